@@ -1,0 +1,22 @@
+# Virtual subject AB2: able-bodied male with a bypass adapter, faster cadence (the seed's AB2).
+# Anthropometry is derived from height and mass with Winter's tables.
+name: AB2
+description: able-bodied male with a bypass adapter, faster cadence (the seed's AB2)
+body:
+  height_m: 1.70
+  mass_kg: 66
+prosthesis:
+  device_mass_kg: 3.0
+  knee_coulomb_friction_nm: 1.0
+  knee_viscous_friction_nms_per_rad: 0.05
+  ankle_stiffness_nm_per_rad: 400.0
+  ankle_damping_nms_per_rad: 3.0
+  flexion_stop_deg: 120.0
+residual_limb:
+  kind: able_bodied_adapter
+  length_fraction: 1.0
+  socket_mass_kg: 0.5
+gait:
+  cadence_scale: 1.04
+  stride_time_cv: 0.025
+  hip_amplitude_cv: 0.03

@@ -1,0 +1,22 @@
+# Virtual subject TF1: unilateral transfemoral amputee, medium residual limb (the seed's TF1).
+# Anthropometry is derived from height and mass with Winter's tables.
+name: TF1
+description: unilateral transfemoral amputee, medium residual limb (the seed's TF1)
+body:
+  height_m: 1.75
+  mass_kg: 80
+prosthesis:
+  device_mass_kg: 3.0
+  knee_coulomb_friction_nm: 1.0
+  knee_viscous_friction_nms_per_rad: 0.05
+  ankle_stiffness_nm_per_rad: 400.0
+  ankle_damping_nms_per_rad: 3.0
+  flexion_stop_deg: 120.0
+residual_limb:
+  kind: transfemoral
+  length_fraction: 0.55
+  socket_mass_kg: 1.2
+gait:
+  cadence_scale: 0.94
+  stride_time_cv: 0.035
+  hip_amplitude_cv: 0.05

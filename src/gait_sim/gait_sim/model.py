@@ -1,0 +1,106 @@
+"""URDF of the planar human-prosthesis model, generated from a subject's anthropometry.
+
+Frames: x forward, z up, y lateral. Every revolute joint turns about the y axis,
+so the model stays in the sagittal plane. Joint signs: hip flexion, knee flexion
+and ankle dorsiflexion are positive on both sides.
+
+Chain::
+
+    world --slide_x (prismatic, x)--> cart --slide_z (prismatic, z)--> pelvis (HAT, upright)
+    pelvis --hip_sound--> sound_thigh --knee_sound--> sound_shank --ankle_sound--> sound_foot
+    pelvis --hip_prosthetic--> residual_thigh (+ socket, knee unit)
+           --knee_prosthetic--> pylon --ankle_prosthetic--> prosthetic_foot
+
+The trunk's pitch is not a degree of freedom: a harness-like constraint holds
+the trunk upright (allowed by the plant issue), while the pelvis moves freely
+up-down and fore-aft under the foot-ground contact forces. Only the feet collide.
+"""
+
+from __future__ import annotations
+
+from gait_sim.subject import Anthropometry, Segment
+
+JOINTS = (
+    "slide_x", "slide_z",
+    "hip_sound", "knee_sound", "ankle_sound",
+    "hip_prosthetic", "knee_prosthetic", "ankle_prosthetic",
+)
+FOOT_WIDTH_M = 0.09
+HIP_HALF_WIDTH_M = 0.09
+
+
+def _inertial(mass: float, com_z: float, izz: float, com_x: float = 0.0) -> str:
+    # A planar model needs only the y-axis inertia; the others are set equal so that
+    # the solver sees a well-conditioned body.
+    i = max(izz, 1e-5)
+    return (
+        f'<inertial><origin xyz="{com_x:.5f} 0 {com_z:.5f}"/><mass value="{mass:.5f}"/>'
+        f'<inertia ixx="{i:.6f}" iyy="{i:.6f}" izz="{i:.6f}" ixy="0" ixz="0" iyz="0"/></inertial>'
+    )
+
+
+def _rod_link(name: str, segment: Segment) -> str:
+    visual = (
+        f'<visual><origin xyz="0 0 {-segment.length / 2:.5f}"/>'
+        f'<geometry><cylinder radius="0.04" length="{segment.length:.5f}"/></geometry></visual>'
+    )
+    return f'<link name="{name}">{_inertial(segment.mass, -segment.com, segment.inertia)}{visual}</link>'
+
+
+def _foot_link(name: str, segment: Segment, anthro: Anthropometry) -> str:
+    # Box from heel to toe, its sole at the ankle height below the ankle joint.
+    cx = segment.length / 2 - anthro.heel_offset
+    cz = -anthro.ankle_height / 2
+    box = f'<box size="{segment.length:.5f} {FOOT_WIDTH_M} {anthro.ankle_height:.5f}"/>'
+    shape = f'<origin xyz="{cx:.5f} 0 {cz:.5f}"/><geometry>{box}</geometry>'
+    return (
+        f'<link name="{name}">{_inertial(segment.mass, cz, segment.inertia, cx)}'
+        f"<visual>{shape}</visual><collision>{shape}</collision></link>"
+    )
+
+
+def _joint(name: str, kind: str, parent: str, child: str, xyz: tuple[float, float, float],
+           axis: str, limits: tuple[float, float] | None = None) -> str:
+    limit = ""
+    if limits is not None:
+        limit = f'<limit lower="{limits[0]:.5f}" upper="{limits[1]:.5f}" effort="1000" velocity="50"/>'
+    return (
+        f'<joint name="{name}" type="{kind}"><parent link="{parent}"/><child link="{child}"/>'
+        f'<origin xyz="{xyz[0]:.5f} {xyz[1]:.5f} {xyz[2]:.5f}"/><axis xyz="{axis}"/>{limit}</joint>'
+    )
+
+
+def build_urdf(anthro: Anthropometry, knee_flexion_stop_rad: float) -> str:
+    """The model as URDF text; the prosthetic knee's hard stops are URDF joint limits."""
+    hat = anthro.hat
+    links = [
+        '<link name="world"/>',
+        f'<link name="cart">{_inertial(0.01, 0.0, 1e-5)}</link>',
+        # The pelvis link frame sits at the hip joints; the HAT's centre of mass above them.
+        f'<link name="pelvis">{_inertial(hat.mass, hat.com, hat.inertia)}'
+        f'<visual><origin xyz="0 0 {hat.length / 2:.5f}"/><geometry><box size="0.2 0.3 '
+        f'{hat.length:.5f}"/></geometry></visual></link>',
+        _rod_link("sound_thigh", anthro.sound_thigh),
+        _rod_link("sound_shank", anthro.sound_shank),
+        _foot_link("sound_foot", anthro.sound_foot, anthro),
+        _rod_link("residual_thigh", anthro.residual_thigh),
+        _rod_link("pylon", anthro.pylon),
+        _foot_link("prosthetic_foot", anthro.prosthetic_foot, anthro),
+    ]
+    thigh, shank = anthro.sound_thigh.length, anthro.sound_shank.length
+    flexion, extension = "0 -1 0", "0 1 0"  # hip flexion / knee flexion about the y axis
+    joints = [
+        _joint("slide_x", "prismatic", "world", "cart", (0, 0, 0), "1 0 0", (-1e4, 1e4)),
+        _joint("slide_z", "prismatic", "cart", "pelvis", (0, 0, 0), "0 0 1", (-1e3, 1e3)),
+        _joint("hip_sound", "continuous", "pelvis", "sound_thigh", (0, HIP_HALF_WIDTH_M, 0),
+               flexion),
+        _joint("knee_sound", "continuous", "sound_thigh", "sound_shank", (0, 0, -thigh), extension),
+        _joint("ankle_sound", "continuous", "sound_shank", "sound_foot", (0, 0, -shank), flexion),
+        _joint("hip_prosthetic", "continuous", "pelvis", "residual_thigh",
+               (0, -HIP_HALF_WIDTH_M, 0), flexion),
+        _joint("knee_prosthetic", "revolute", "residual_thigh", "pylon", (0, 0, -thigh), extension,
+               (0.0, knee_flexion_stop_rad)),
+        _joint("ankle_prosthetic", "continuous", "pylon", "prosthetic_foot",
+               (0, 0, -anthro.pylon.length), flexion),
+    ]
+    return '<?xml version="1.0"?><robot name="human_prosthesis">' + "".join(links + joints) + "</robot>"

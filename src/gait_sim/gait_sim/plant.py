@@ -1,0 +1,370 @@
+"""The plant: a person walking with a powered knee prosthesis, in pybullet.
+
+>>> plant = Plant(load_subject("AB1"), load_task("treadmill"), seed=1)
+>>> sample = plant.reset()
+>>> sample = plant.step(knee_torque=10.0)   # one 1 ms step; returns the sensor sample
+>>> plant.truth.stance                      # ground truth, for evaluation only
+
+No ROS import: ``gait_sim.node`` wraps this class for the ROS graph.
+"""
+
+from __future__ import annotations
+
+import math
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pybullet
+from pybullet_utils.bullet_client import BulletClient
+
+from gait_sim.human import HumanModel
+from gait_sim.model import JOINTS, build_urdf
+from gait_sim.sample import GroundTruth, SensorSample
+from gait_sim.subject import Subject, Task, anthropometry
+
+DEFAULT_DT_S = 0.001
+FALL_HEIGHT_FRACTION = 0.6  # pelvis below 60 % of leg length counts as a fall
+CONTACT_ON_N, CONTACT_OFF_N = 30.0, 10.0  # hysteresis of ground-truth stance [N]
+_NOISE_BLOCK = 4096
+SOLE_STIFFNESS_N_PER_M, SOLE_DAMPING_NS_PER_M = 2e5, 4e3
+CONTACT_DEBOUNCE_S = 0.02  # a foot must stay unloaded this long for a toe-off
+# Hip-flexor pull-off (Winter's H3 burst): a flexion torque on the prosthetic-side hip
+# in pre-swing. Transfemoral users lean on it to flex a knee that has no push-off
+# from the ankle; without it the straight prosthetic leg stays loaded until late.
+PULL_OFF_NM_PER_KG = 1.2
+PULL_OFF_START, PULL_OFF_END = 0.45, 0.72
+
+
+def _pull_off_profile(s: float) -> float:
+    """A half-sine bump over the pre-swing part of the prosthetic gait cycle."""
+    if PULL_OFF_START < s < PULL_OFF_END:
+        return math.sin(math.pi * (s - PULL_OFF_START) / (PULL_OFF_END - PULL_OFF_START))
+    return 0.0
+_I = {name: i for i, name in enumerate(JOINTS)}
+
+
+@dataclass(frozen=True, slots=True)
+class PdGains:
+    """Human joint PD gains: stiffness per body mass [Nm/rad/kg] and Kd / Kp [s] per joint.
+
+    The PD torque is explicit (computed before the physics step), so Kd * dt must stay
+    well below the inertia it acts on; the foot's is tiny, hence its short damping time.
+    """
+
+    hip: float
+    knee: float
+    ankle: float
+    hip_damping_time: float = 0.08
+    knee_damping_time: float = 0.06
+    ankle_damping_time: float = 0.01
+
+
+class Plant:
+    """Planar human-prosthesis walking model stepped at a fixed rate.
+
+    Parameters
+    ----------
+    subject, task : Subject, Task
+        Who walks, and how (treadmill belt speed or self-paced level ground).
+    seed : int
+        Seeds the stride variability, speed drift and sensor noise; the same seed
+        gives the same trace, bit for bit.
+    dt : float
+        Physics and sensor period [s] (1 kHz by default).
+    """
+
+    def __init__(self, subject: Subject, task: Task, seed: int = 0, dt: float = DEFAULT_DT_S):
+        self.subject, self.task, self.seed, self.dt = subject, task, seed, dt
+        self.anthro = anthropometry(subject)
+        mass = subject.body.mass_kg
+        gains = PdGains(hip=subject.gait.hip_stiffness_nm_per_rad_per_kg, knee=8.0, ankle=10.0)
+        self._kp = (gains.hip * mass, gains.hip * mass, gains.knee * mass, gains.ankle * mass)
+        self._kd = (self._kp[0] * gains.hip_damping_time, self._kp[1] * gains.hip_damping_time,
+                    self._kp[2] * gains.knee_damping_time, self._kp[3] * gains.ankle_damping_time)
+        pros = subject.prosthesis
+        self.torque_limit = pros.torque_limit_nm
+        self._fall_height = FALL_HEIGHT_FRACTION * self.anthro.leg_length
+        self._pull_off_gain = PULL_OFF_NM_PER_KG * mass
+        self._lift_off_n = 0.10 * mass * 9.81
+
+        self._p = BulletClient(connection_mode=pybullet.DIRECT)
+        self._build()
+        self.rejected_commands = 0
+        self.reset()
+
+    # -- construction ---------------------------------------------------------------------
+
+    def _build(self) -> None:
+        p = self._p
+        p.resetSimulation()
+        p.setGravity(0, 0, -9.81)
+        p.setPhysicsEngineParameter(fixedTimeStep=self.dt, numSolverIterations=50,
+                                    deterministicOverlappingPairs=1)
+        # One ground plane per foot, at the same height, so that a foot's swing clearance
+        # (below) can lower its own plane without touching the other foot's contact.
+        # (Toggling collision filters instead flushes the whole body's contact cache and
+        # drops the stance foot's contact for a step.)
+        plane = p.createCollisionShape(pybullet.GEOM_PLANE)
+        grounds = [p.createMultiBody(0, plane) for _ in range(2)]
+        for ground in grounds:
+            p.changeDynamics(ground, -1, lateralFriction=1.0, restitution=0.0)
+
+        urdf = build_urdf(self.anthro, math.radians(self.subject.prosthesis.flexion_stop_deg))
+        with tempfile.TemporaryDirectory() as folder:
+            path = Path(folder) / "human_prosthesis.urdf"
+            path.write_text(urdf)
+            self._body = p.loadURDF(str(path), useFixedBase=True,
+                                    flags=pybullet.URDF_USE_INERTIA_FROM_FILE)
+        names = [p.getJointInfo(self._body, j)[1].decode() for j in range(p.getNumJoints(self._body))]
+        assert tuple(names) == JOINTS, names
+        self._joints = list(range(len(JOINTS)))
+        self._sound_foot, self._prosthetic_foot = _I["ankle_sound"], _I["ankle_prosthetic"]
+        self._ground = {self._prosthetic_foot: grounds[0], self._sound_foot: grounds[1]}
+        for foot in (self._sound_foot, self._prosthetic_foot):
+            # A compliant sole (shoe / foot shell) rather than rigid contact: smoother
+            # ground reaction forces and no contact chatter at 1 kHz.
+            p.changeDynamics(self._body, foot, lateralFriction=1.0, restitution=0.0,
+                             contactStiffness=SOLE_STIFFNESS_N_PER_M,
+                             contactDamping=SOLE_DAMPING_NS_PER_M)
+        # The two feet never touch in the sagittal plane (they are side by side).
+        p.setCollisionFilterPair(self._body, self._body, self._sound_foot, self._prosthetic_foot, 0)
+        p.setCollisionFilterPair(self._body, grounds[1], self._prosthetic_foot, -1, 0)
+        p.setCollisionFilterPair(self._body, grounds[0], self._sound_foot, -1, 0)
+        # Switch off the default velocity motors so that joints are torque driven.
+        p.setJointMotorControlArray(self._body, self._joints, pybullet.VELOCITY_CONTROL,
+                                    forces=[0.0] * len(JOINTS))
+
+    # -- public API -----------------------------------------------------------------------
+
+    def reset(self, seed: int | None = None) -> SensorSample:
+        """Put the person in mid-stance on the sound leg, just before prosthetic heel strike."""
+        if seed is not None:
+            self.seed = seed
+        self._rng = np.random.default_rng(self.seed)
+        self._noise_rng = np.random.default_rng([self.seed, 1])
+        self._noise_index = _NOISE_BLOCK
+        self.human = HumanModel(self.subject, self.anthro.sound_thigh.length,
+                                self.anthro.sound_shank.length, self._rng)
+        self.t = 0.0
+        self.steps = 0
+        self.speed = self.task.speed_m_s
+        self._progress_x = 0.0
+        self.human.reset(s=0.9, speed=self.speed)
+
+        targets = self.human.targets()
+        q0 = {
+            "hip_sound": targets.hip_sound[0], "knee_sound": targets.knee_sound[0],
+            "ankle_sound": targets.ankle_sound[0], "hip_prosthetic": targets.hip_prosthetic[0],
+            "knee_prosthetic": math.radians(5.0), "ankle_prosthetic": 0.0,
+        }
+        for name, value in q0.items():
+            self._p.resetJointState(self._body, _I[name], value, 0.0)
+        # Start with the sound foot's sole on the ground.
+        height = self._sound_leg_height(q0)
+        self._p.resetJointState(self._body, _I["slide_z"], height + 0.002, 0.0)
+        self._p.resetJointState(self._body, _I["slide_x"], 0.0, self.speed)
+
+        self._torque = 0.0
+        self._pylon_axial = 0.0
+        self._load_filtered = 0.0
+        self._clearing = [False, False]
+        self._last_grf = [0.0, 0.0]
+        for foot in (self._prosthetic_foot, self._sound_foot):
+            self._p.resetBasePositionAndOrientation(self._ground[foot], (0, 0, 0), (0, 0, 0, 1))
+        self._stance = False
+        self._sound_stance = True
+        self._fallen = False
+        self._velocity_estimate = 0.0
+        self._last_measured_angle = None
+        self._read_state()
+        self._truth = self._make_truth(False, False)
+        return self._make_sample()
+
+    def step(self, knee_torque: float) -> SensorSample:
+        """Apply ``knee_torque`` [Nm, flexion positive] for one period and return the sensors.
+
+        A NaN or infinite command is rejected (zero torque for this step, counted in
+        :attr:`rejected_commands`); a finite one is saturated at the motor's limit.
+        """
+        if not math.isfinite(knee_torque):
+            self.rejected_commands += 1
+            knee_torque = 0.0
+        limit = self.torque_limit
+        self._torque = min(max(knee_torque, -limit), limit)
+
+        self._advance_speed()
+        self.human.advance(self.dt, self.speed)
+        self._update_swing_clearance()
+        self._apply_torques()
+        self._p.stepSimulation()
+        self.t = (self.steps + 1) * self.dt
+        self.steps += 1
+        self._read_state()
+        self._update_truth()
+        return self._make_sample()
+
+    @property
+    def truth(self) -> GroundTruth:
+        """Ground truth of the last step (evaluation only)."""
+        return self._truth
+
+    @property
+    def body_weight(self) -> float:
+        """Body weight [N]."""
+        return self.subject.body.mass_kg * 9.81
+
+    def close(self) -> None:
+        self._p.disconnect()
+
+    # -- internals ------------------------------------------------------------------------
+
+    def _sound_leg_height(self, q: dict[str, float]) -> float:
+        a = self.anthro
+        hip, knee, ankle = q["hip_sound"], q["knee_sound"], q["ankle_sound"]
+        thigh, shank = a.sound_thigh.length, a.sound_shank.length
+        ankle_z = thigh * math.cos(hip) + shank * math.cos(hip - knee)
+        foot = hip - knee + ankle  # sole angle from horizontal, toe up positive
+        heel = ankle_z + a.ankle_height * math.cos(foot) + a.heel_offset * math.sin(foot)
+        toe = heel - a.foot_length * math.sin(foot)
+        return max(heel, toe)
+
+    def _advance_speed(self) -> None:
+        task = self.task
+        if task.speed_drift_sd_m_s > 0.0:
+            # Ornstein-Uhlenbeck drift of the self-selected speed around its mean.
+            theta = self.dt / task.speed_drift_time_constant_s
+            sigma = task.speed_drift_sd_m_s * math.sqrt(2.0 * theta)
+            self.speed += theta * (task.speed_m_s - self.speed) + sigma * self._noise(3)
+        self._progress_x += self.speed * self.dt
+
+    def _update_swing_clearance(self) -> None:
+        """Lower a foot's ground plane out of reach in swing, once the foot has left it.
+
+        A sagittal model cannot circumduct or hike the hip, which is how people clear
+        the ground with a short-flexing leg; without those the swing toe would scuff
+        or drag (and a dragged toe vaults the body over it).
+        The window closes before heel strike, so landing (and therefore the prosthetic
+        knee's extension at heel strike) is simulated in full.
+        """
+        for k, (foot, s) in enumerate(((self._prosthetic_foot, self.human.s),
+                                       (self._sound_foot, (self.human.s + 0.5) % 1.0))):
+            in_window = self.human.in_swing_clearance_window(s)
+            # The person lifts the sound foot on cue; the prosthetic foot must unload first.
+            lifted = k == 1 or self._last_grf[k] < self._lift_off_n
+            if in_window and not self._clearing[k] and lifted:
+                self._p.resetBasePositionAndOrientation(self._ground[foot], (0, 0, -1.0), (0, 0, 0, 1))
+                self._clearing[k] = True
+            elif not in_window and self._clearing[k] and self._above_ground(foot):
+                self._p.resetBasePositionAndOrientation(self._ground[foot], (0, 0, 0), (0, 0, 0, 1))
+                self._clearing[k] = False
+
+    def _above_ground(self, foot: int) -> bool:
+        """True when the foot's collision box is clear of the ground plane (z > 0)."""
+        return self._p.getAABB(self._body, foot)[0][2] > 0.0
+
+    def _apply_torques(self) -> None:
+        q, qd = self._q, self._qd
+        targets = self.human.targets()
+        kp, kd = self._kp, self._kd
+        task = self.task
+        forces = [0.0] * len(JOINTS)
+        forces[_I["slide_x"]] = (task.harness_stiffness_n_per_m * (self._progress_x - q[0])
+                                 + task.harness_damping_ns_per_m * (self.speed - qd[0]))
+        pull_off = self._pull_off_gain * _pull_off_profile(self.human.s)
+        forces[_I["hip_prosthetic"]] += pull_off
+        # The trailing sound leg relaxes in pre-swing: its knee folds as it unloads
+        # instead of vaulting the body over a stiff leg.
+        relax = self.human.pre_swing_relaxation((self.human.s + 0.5) % 1.0)
+        for k, (name, (ref, ref_rate)) in enumerate(
+            (("hip_prosthetic", targets.hip_prosthetic), ("hip_sound", targets.hip_sound),
+             ("knee_sound", targets.knee_sound), ("ankle_sound", targets.ankle_sound))
+        ):
+            j = _I[name]
+            gain = 1.0 if k < 2 else (relax if k == 2 else relax**2)
+            forces[j] += gain * (kp[k] * (ref - q[j]) + kd[k] * (ref_rate - qd[j]))
+        pros = self.subject.prosthesis
+        j = _I["knee_prosthetic"]
+        friction = (pros.knee_coulomb_friction_nm * math.tanh(qd[j] / 0.05)
+                    + pros.knee_viscous_friction_nms_per_rad * qd[j])
+        forces[j] = self._torque - friction
+        j = _I["ankle_prosthetic"]
+        forces[j] = -pros.ankle_stiffness_nm_per_rad * q[j] - pros.ankle_damping_nms_per_rad * qd[j]
+        self._p.setJointMotorControlArray(self._body, self._joints, pybullet.TORQUE_CONTROL,
+                                          forces=forces)
+
+    def _read_state(self) -> None:
+        states = self._p.getJointStates(self._body, self._joints)
+        self._q = [s[0] for s in states]
+        self._qd = [s[1] for s in states]
+
+    def _ground_force(self, foot: int) -> tuple[float, float]:
+        """Ground reaction force on a foot [N]: (fore-aft, vertical), world frame."""
+        fx = fz = 0.0
+        for c in self._p.getContactPoints(self._body, self._ground[foot], foot, -1):
+            # Normal along the plane's +z; friction directions as reported by Bullet.
+            fz += c[9] + c[10] * c[11][2] + c[12] * c[13][2]
+            fx += c[10] * c[11][0] + c[12] * c[13][0]
+        return fx, fz
+
+    def _update_truth(self) -> None:
+        fx, grf = self._ground_force(self._prosthetic_foot)
+        self._last_grf[0] = grf
+        # The load cell in the pylon reads the ground force along the pylon's axis
+        # (the foot's own weight and inertia are small against body weight).
+        shank = self._q[_I["hip_prosthetic"]] - self._q[_I["knee_prosthetic"]]
+        self._pylon_axial = grf * math.cos(shank) + fx * math.sin(shank)
+        threshold = CONTACT_OFF_N if self._stance else CONTACT_ON_N
+        stance = grf > threshold
+        heel_strike = stance and not self._stance
+        toe_off = self._stance and not stance
+        self._stance = stance
+        self._truth = self._make_truth(heel_strike, toe_off, grf)
+        if heel_strike:
+            self.human.entrain(0.0)
+        sound_stance = self._last_grf[1] > (CONTACT_OFF_N if self._sound_stance else CONTACT_ON_N)
+        if sound_stance and not self._sound_stance:
+            self.human.entrain(0.5)
+        self._sound_stance = sound_stance
+
+    def _make_truth(self, heel_strike: bool, toe_off: bool, grf: float = 0.0) -> GroundTruth:
+        self._last_grf[1] = self._ground_force(self._sound_foot)[1]
+        height = self._q[_I["slide_z"]]
+        if height < self._fall_height:
+            self._fallen = True
+        return GroundTruth(
+            t=self.t, stance=self._stance, heel_strike=heel_strike, toe_off=toe_off,
+            knee_angle=self._q[_I["knee_prosthetic"]],
+            knee_velocity=self._qd[_I["knee_prosthetic"]],
+            vertical_grf=grf, sound_vertical_grf=self._last_grf[1],
+            pelvis_height=height, fallen=self._fallen,
+        )
+
+    def _noise(self, channel: int) -> float:
+        if self._noise_index >= _NOISE_BLOCK:
+            self._noise_block = self._noise_rng.standard_normal((_NOISE_BLOCK, 4)).tolist()
+            self._noise_index = 0
+        value = self._noise_block[self._noise_index][channel]
+        if channel == 0:
+            self._noise_index += 1
+        return value
+
+    def _make_sample(self) -> SensorSample:
+        sensors = self.subject.prosthesis.sensors
+        true_angle = self._q[_I["knee_prosthetic"]]
+        angle = true_angle + math.radians(sensors.angle_noise_deg) * self._noise(1)
+        resolution = math.radians(sensors.angle_resolution_deg)
+        if resolution > 0:
+            angle = round(angle / resolution) * resolution
+        # The velocity is the low-passed derivative of the measured angle, as on the device.
+        if self._last_measured_angle is not None:
+            alpha = 1.0 - math.exp(-2.0 * math.pi * sensors.velocity_cutoff_hz * self.dt)
+            raw = (angle - self._last_measured_angle) / self.dt
+            self._velocity_estimate += alpha * (raw - self._velocity_estimate)
+        self._last_measured_angle = angle
+        beta = 1.0 - math.exp(-2.0 * math.pi * sensors.load_cutoff_hz * self.dt)
+        self._load_filtered += beta * (self._pylon_axial - self._load_filtered)
+        load = self._load_filtered + sensors.load_noise_n * self._noise(2)
+        self._noise(0)
+        return SensorSample(self.t, angle, self._velocity_estimate, load, self._torque)
