@@ -126,6 +126,10 @@ class HumanModel:
         self.stride_index = 0
         self.reset(0.0, speed=1.0)
 
+    def expected_stride_time(self, speed: float) -> float:
+        """Nominal stride time at ``speed`` [s], before stride-to-stride variability."""
+        return gait_timing(speed, self._gait.cadence_scale)[0]
+
     def reset(self, s: float, speed: float) -> None:
         self.s = s
         self.stride_index = 0

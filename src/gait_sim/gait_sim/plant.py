@@ -28,7 +28,7 @@ DEFAULT_DT_S = 0.001
 FALL_HEIGHT_FRACTION = 0.6  # pelvis below 60 % of leg length counts as a fall
 CONTACT_ON_N, CONTACT_OFF_N = 30.0, 10.0  # hysteresis of ground-truth stance [N]
 _NOISE_BLOCK = 4096
-SOLE_STIFFNESS_N_PER_M, SOLE_DAMPING_NS_PER_M = 2e5, 4e3
+SOLE_STIFFNESS_N_PER_M, SOLE_DAMPING_NS_PER_M = 1e5, 6e3
 CONTACT_DEBOUNCE_S = 0.02  # a foot must stay unloaded this long for a toe-off
 # Hip-flexor pull-off (Winter's H3 burst): a flexion torque on the prosthetic-side hip
 # in pre-swing. Transfemoral users lean on it to flex a knee that has no push-off

@@ -58,7 +58,7 @@ class Sensors(StrictModel):
     )
     load_noise_n: float = Field(default=5.0, ge=0.0, lt=200.0, description="load-cell noise SD")
     load_cutoff_hz: float = Field(
-        default=30.0, gt=1.0, lt=400.0, description="load-cell amplifier low-pass"
+        default=15.0, gt=1.0, lt=400.0, description="load-cell amplifier low-pass"
     )
 
 

@@ -1,0 +1,86 @@
+# FSM impedance controller of the powered knee (validated by knee_fsm_ic.settings).
+# Angles in degrees, velocities in deg/s, times in seconds, loads as fractions.
+# Knee flexion is positive, velocity positive in flexion, pylon load positive in
+# compression. Every value is a default to be retuned, not a constant of the method.
+
+torque_limit_nm: 80.0        # the seed's device: DC motor + ball screw, 80 Nm peak
+detector: ds                 # ds (Dempster-Shafer evidence) | threshold (the lab's hard rules)
+dwell_s: 0.05                # minimum time in a phase before any transition (both detectors)
+timeout_s: 2.5               # no transition for this long -> safe mode and a fault event
+hold_rejected_samples: 20    # NaN/inf samples: hold the last torque this many in a row, then 0 Nm
+event_queue_size: 1024       # gait/fault events kept until drained; the oldest are dropped
+
+# Expected phase durations before any stride has been measured; afterwards a running
+# estimate of the measured durations takes over. Fractions from Winter's normative curve:
+# STF heel strike -> stance peak (14 %), STE -> toe-off (61 %), SWF -> swing peak (71 %),
+# SWE -> next heel strike.
+timing:
+  nominal_stride_s: 1.2
+  nominal_phase_fractions: [0.14, 0.47, 0.10, 0.29]
+  duration_ema_weight: 0.25
+
+# Safety envelope for every impedance update (the same for every phase).
+impedance_bounds:
+  stiffness_nm_per_deg: [0.0, 10.0]
+  equilibrium_deg: [0.0, 120.0]      # extension stop to flexion stop
+  damping_nms_per_deg: [0.0, 0.3]
+
+# Initial impedance: K [Nm/deg], theta_e [deg], C [Nms/deg]. Plausible values inside the
+# ranges of other labs' powered knees (pice-parameters.md; Sup et al. 2009); retune them
+# against the plant.
+impedance:
+  stf: {stiffness_nm_per_deg: 4.5, equilibrium_deg: 5.0, damping_nms_per_deg: 0.05}
+  ste: {stiffness_nm_per_deg: 3.0, equilibrium_deg: 5.0, damping_nms_per_deg: 0.03}
+  swf: {stiffness_nm_per_deg: 0.2, equilibrium_deg: 60.0, damping_nms_per_deg: 0.004}
+  swe: {stiffness_nm_per_deg: 0.3, equilibrium_deg: 5.0, damping_nms_per_deg: 0.012}
+
+# Safe mode (after a timeout): a stance-like support that holds the knee near
+# extension and damps motion, so a loaded knee does not buckle while the FSM
+# waits for toe-off and then heel-strike evidence to restart in STF.
+safe_impedance: {stiffness_nm_per_deg: 3.0, equilibrium_deg: 5.0, damping_nms_per_deg: 0.05}
+
+# Baseline: the lab's hard-threshold rules (pice-parameters.md). Every condition of a rule
+# must hold on the raw sample (logical AND), after dwell_s in the phase.
+#   STF->STE: knee flexed > stance_flexion_deg AND velocity <= stopped_velocity_deg_s
+#   STE->SWF: load < unloading_fraction_bw * body weight (toe-off)
+#   SWF->SWE: knee flexed > swing_flexion_deg AND velocity <= stopped_velocity_deg_s
+#   SWE->STF: load > loading_fraction_bw * body weight (heel strike)
+threshold:
+  stance_flexion_deg: 5.0
+  swing_flexion_deg: 10.0
+  stopped_velocity_deg_s: 0.0
+  loading_fraction_bw: 0.2
+  unloading_fraction_bw: 0.1
+
+# Dempster-Shafer detector (knee_fsm_ic.detectors.DempsterShaferDetector).
+# Each source is a ramp (knee_fsm_ic.evidence.ramp_mass): m(T) = max_belief * s,
+# m(N) = max_disbelief * (1 - s), s = clip(0.5 +- (value - threshold) / width, 0, 1);
+# the rest is ignorance. threshold and width are in the unit the key names; "fraction"
+# of load means load / running stance-load estimate, so one parameter set serves all
+# subjects; "time_fraction" is time in phase / expected duration of the phase.
+dempster_shafer:
+  belief_threshold: 0.8
+  confirm_s: 0.003                 # Bel(T) above threshold this long (rejects short glitches)
+  signal_cutoff_hz: 20.0           # detector's own low-pass of the median-of-3 knee angle
+  stance_load_ema_weight: 0.3      # stance-load estimate: running mean of stance peaks
+  stance_load_range_bw: [0.5, 2.0] # ... clamped to this range of body weight
+  stf_to_ste:
+    flexion_deg: {threshold: 5.0, width: 4.0, max_belief: 0.3, max_disbelief: 0.9}
+    extension_velocity_deg_s: {threshold: 0.0, width: 40.0, max_belief: 0.6, max_disbelief: 0.6}
+    peak_drop_deg: {threshold: 0.75, width: 1.0, max_belief: 0.8, max_disbelief: 0.0}
+    unloaded_fraction: {threshold: 0.2, width: 0.1, max_belief: 0.9, max_disbelief: 0.0}
+    time_fraction: {threshold: 0.6, width: 0.6, max_belief: 0.3, max_disbelief: 0.6}
+  ste_to_swf:
+    unloaded_fraction: {threshold: 0.15, width: 0.1, max_belief: 0.9, max_disbelief: 0.9}
+    flexion_rise_deg: {threshold: 5.0, width: 6.0, max_belief: 0.4, max_disbelief: 0.0}
+    time_fraction: {threshold: 0.6, width: 0.6, max_belief: 0.3, max_disbelief: 0.6}
+  swf_to_swe:
+    flexion_deg: {threshold: 10.0, width: 6.0, max_belief: 0.3, max_disbelief: 0.9}
+    extension_velocity_deg_s: {threshold: 0.0, width: 60.0, max_belief: 0.6, max_disbelief: 0.6}
+    peak_drop_deg: {threshold: 1.0, width: 1.5, max_belief: 0.8, max_disbelief: 0.0}
+    loaded_fraction: {threshold: 0.3, width: 0.2, max_belief: 0.0, max_disbelief: 0.9}
+    time_fraction: {threshold: 0.6, width: 0.6, max_belief: 0.3, max_disbelief: 0.6}
+  swe_to_stf:
+    loaded_fraction: {threshold: 0.15, width: 0.1, max_belief: 0.9, max_disbelief: 0.9}
+    extension_deg: {threshold: 20.0, width: 20.0, max_belief: 0.3, max_disbelief: 0.3}
+    time_fraction: {threshold: 0.6, width: 0.6, max_belief: 0.3, max_disbelief: 0.6}

@@ -1,0 +1,82 @@
+"""The ``kneesim`` command line."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+
+def _walk(args: argparse.Namespace) -> int:
+    from gait_sim.config import ConfigError
+    from knee_fsm_ic.features import load_targets
+    from tqdm import tqdm
+
+    from kneesim.walk import plot_walk, stride_table, walk
+
+    try:
+        with tqdm(total=args.seconds, unit="sim s", disable=not sys.stderr.isatty()) as bar:
+            def progress(t: float) -> None:
+                bar.n = round(t, 1)
+                bar.refresh()
+
+            plant, log = walk(args.subject, args.task, args.seconds, args.seed, progress=progress)
+        targets = load_targets(args.task)
+    except ConfigError as error:
+        print(f"kneesim walk: {error}", file=sys.stderr)
+        return 2
+    rows = stride_table(log, plant.body_weight)
+    print(f"{'stride':>6} {'start s':>8} {'time s':>7} {'P_STF':>6} {'P_STE':>6} {'P_SWF':>6} "
+          f"{'P_SWE':>6} {'load BW':>7} valid")
+    for r in rows:
+        print(f"{r['stride']:6d} {r['start_s']:8.2f} {r['duration_s']:7.3f} {r['P_STF_deg']:6.1f} "
+              f"{r['P_STE_deg']:6.1f} {r['P_SWF_deg']:6.1f} {r['P_SWE_deg']:6.1f} "
+              f"{r['load_peak_bw']:7.2f} {'yes' if r['valid'] else 'no'}")
+    valid = [r for r in rows if r["valid"]]
+    if valid:
+        durations = np.array([r["duration_s"] for r in valid])
+        expected = plant.human.expected_stride_time(plant.task.speed_m_s)
+        print(f"strides: {len(valid)} valid of {len(rows)}; stride time {durations.mean():.3f} "
+              f"+- {durations.std():.3f} s (expected {expected:.3f} s)")
+    if log.fell_at is not None:
+        print(f"the subject fell at t = {log.fell_at:.2f} s")
+    out = Path(args.out)
+    png = plot_walk(log, targets.peak_angle_deg, targets.duration_fraction,
+                    out / f"walk_{args.subject}_{args.task}.png",
+                    f"{args.subject}, {args.task}: knee angle over the gait cycle")
+    print(f"plot: {png}")
+    return 0 if log.fell_at is None else 1
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="kneesim",
+        description="Emulate a powered knee prosthesis: a walking plant, its FSM impedance "
+        "controller and the PICE tuner.",
+    )
+    commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    walk = commands.add_parser(
+        "walk", help="walk a virtual subject with fixed impedance; per-stride table and plot",
+        description="Walk a virtual subject with the given or default impedance, print a "
+        "per-stride table (stride time, feature angles, loading peak) and write a PNG of the "
+        "knee angle against percent gait cycle (mean +- SD) with the normative curve and "
+        "the target points.",
+    )
+    walk.add_argument("--subject", default="AB1", help="AB1, AB2, TF1, TF2 or a subject YAML")
+    walk.add_argument("--task", default="treadmill", choices=["treadmill", "level_ground"])
+    walk.add_argument("--seconds", type=float, default=60.0, help="simulated time [s]")
+    walk.add_argument("--seed", type=int, default=0, help="seed of variability and noise")
+    walk.add_argument("--out", default="out/walk", help="folder for the plot")
+    walk.set_defaults(run=_walk)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    return args.run(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
