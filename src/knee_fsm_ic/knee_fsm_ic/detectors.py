@@ -267,26 +267,37 @@ class DempsterShaferDetector:
     angle spike corrupts a differentiated velocity for several samples, which
     a median cannot undo afterwards.
 
-    Load is normalised by a running estimate of the stance load (the mean of
-    recent stance peaks, started at body weight and clamped to
-    ``stance_load_range_bw``), so the load thresholds are fractions of what
-    this subject puts through the pylon and one parameter set serves all
-    subjects. Time evidence compares time in phase with the expected phase
-    duration kept in :class:`PhaseContext`.
+    Load is normalised by a running estimate of the stance load: the mean load
+    over each detected stance (STF and STE), averaged over strides, started at
+    body weight and clamped to ``stance_load_range_bw``. The load thresholds are
+    therefore fractions of what this subject puts through the pylon, and one
+    parameter set serves all subjects; the mean rather than the peak keeps the
+    heel-strike transient out of the estimate. Time evidence compares time in
+    phase with the expected phase duration kept in :class:`PhaseContext`.
 
-    Sources per transition (each a :func:`~knee_fsm_ic.evidence.ramp_mass`, named in
-    the decision's record as given in brackets):
+    Sources per transition (each a :func:`~knee_fsm_ic.evidence.ramp_mass`; the
+    names in brackets are those of the decision's record):
 
-    - STF->STE: flexion (precondition), extension velocity, drop below the
-      in-phase peak, unloading (one-sided: if the foot unloads, stance flexion
-      is over, which also lets the FSM catch up after a spurious heel strike),
-      time;
-    - STE->SWF: unloading, rise above the in-phase minimum (knee starting to
-      flex, one-sided and weak, so a knee that only flexes after toe-off does not
-      block the event), time;
-    - SWF->SWE: flexion (precondition), extension velocity, drop below the
-      in-phase peak, load (one-sided, against), time;
-    - SWE->STF: loading, knee extension (weak), time.
+    - STF->STE: knee flexed ("flexion", a precondition: strong against when
+      extended, weak for when flexed), knee extending ("velocity"), angle below
+      its in-phase maximum ("peak_drop", one-sided), foot unloaded ("load",
+      one-sided), time in phase ("time");
+    - STE->SWF: foot unloaded ("load"), knee flexing above its in-phase minimum
+      ("flexion_rise", one-sided and weak, so that a knee that flexes only after
+      toe-off does not delay the event), time;
+    - SWF->SWE: flexion, velocity, peak_drop as for STF, foot loaded ("load",
+      one-sided), time;
+    - SWE->STF: foot loaded ("load"), knee extended ("extension", one-sided and
+      weak), time (weak against, so that loading early in swing, a stumble, is
+      still taken as contact).
+
+    The one-sided load sources of STF and SWF let the FSM catch up when it has
+    lost step with the gait: a foot that unloads during STF (a missed stance
+    peak, a spurious heel strike, a start in the air) ends stance flexion, and
+    a foot that loads during SWF (a missed swing peak) ends swing flexion, so
+    that stance or swing impedance is back within two dwell times instead of a
+    whole step later. For the same reason the flexion preconditions are weaker
+    against than the load sources are for.
 
     The transition fires when the combined Bel(T) has stayed at or above
     ``belief_threshold`` for ``confirm_s`` and at least ``dwell_s`` has passed
@@ -349,7 +360,8 @@ class DempsterShaferDetector:
         self._raw_angle: tuple[float, float] | None = None  # two previous samples [deg]
         self._raw_load: tuple[float, float] = (0.0, 0.0)  # [N]
         self._stance_load: float | None = None  # [N]
-        self._stance_peak = 0.0  # [N], since heel strike
+        self._stance_sum = 0.0  # [N], load summed over the samples of this stance
+        self._stance_count = 0
         self._phase: Phase | None = None
         self._time_in_phase = 0.0
         self._max_angle = 0.0  # in-phase extremes of the smoothed angle [deg]
@@ -374,8 +386,9 @@ class DempsterShaferDetector:
             self._max_angle = angle
         elif angle < self._min_angle:
             self._min_angle = angle
-        if (phase is Phase.STF or phase is Phase.STE) and load > self._stance_peak:
-            self._stance_peak = load
+        if phase is Phase.STF or phase is Phase.STE:
+            self._stance_sum += load
+            self._stance_count += 1
 
         names, masses = self._sources(
             phase,
@@ -413,12 +426,12 @@ class DempsterShaferDetector:
         return min(max(load, low * context.body_weight_n), high * context.body_weight_n)
 
     def _enter(self, phase: Phase, angle: float, context: PhaseContext) -> None:
-        """Reset the in-phase state; after a stance, fold its peak into the stance load."""
-        if self._phase is Phase.STE and phase is not Phase.STE and self._stance_peak > 0.0:
-            peak = self._clamp_load(self._stance_peak, context)
-            self._stance_load += self._load_weight * (peak - self._stance_load)
+        """Reset the in-phase state; after a stance, fold its mean load into the estimate."""
+        if self._phase is Phase.STE and phase is not Phase.STE and self._stance_count:
+            mean = self._clamp_load(self._stance_sum / self._stance_count, context)
+            self._stance_load += self._load_weight * (mean - self._stance_load)
         if phase is Phase.STF or (phase is Phase.STE and self._phase is not Phase.STF):
-            self._stance_peak = 0.0
+            self._stance_sum, self._stance_count = 0.0, 0
         self._phase = phase
         self._max_angle = self._min_angle = angle
         self._confirm_since = None
@@ -453,8 +466,7 @@ class DempsterShaferDetector:
                 ramp_masses(angle, *flexion),
                 ramp_masses(-velocity, *velocity_ramp),
                 ramp_masses(self._max_angle - angle, *drop),
-                # Below the threshold is the transition side; loaded gives N only.
-                ramp_masses(load, *loaded, True),
+                ramp_masses(load, *loaded),
                 ramp_masses(tau, *time),
             )
         loaded, extension, time = self._swe

@@ -163,7 +163,7 @@ class SwingFlexionSources(StrictModel):
     )
     peak_drop_deg: RampSettings = Field(description="drop of the angle below its in-phase maximum")
     loaded_fraction: RampSettings = Field(
-        description="load / stance load; above is evidence against a swing event (one-sided)"
+        description="load / stance load; above supports T (swing is over, one-sided)"
     )
     time_fraction: RampSettings = Field(description="time in phase / expected phase duration")
 
@@ -189,7 +189,7 @@ class DempsterShaferSettings(StrictModel):
         gt=0.5, lt=200.0, description="low-pass cutoff of the detector's angle/velocity [Hz]"
     )
     stance_load_ema_weight: float = Field(
-        gt=0.0, le=1.0, description="weight of the newest stance peak in the stance-load estimate"
+        gt=0.0, le=1.0, description="weight of the newest stance in the stance-load estimate"
     )
     stance_load_range_bw: tuple[float, float] = Field(
         description="clamp of the stance-load estimate, fractions of body weight"

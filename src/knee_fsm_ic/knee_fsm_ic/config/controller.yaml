@@ -52,35 +52,39 @@ threshold:
   loading_fraction_bw: 0.2
   unloading_fraction_bw: 0.1
 
-# Dempster-Shafer detector (knee_fsm_ic.detectors.DempsterShaferDetector).
-# Each source is a ramp (knee_fsm_ic.evidence.ramp_mass): m(T) = max_belief * s,
-# m(N) = max_disbelief * (1 - s), s = clip(0.5 +- (value - threshold) / width, 0, 1);
-# the rest is ignorance. threshold and width are in the unit the key names; "fraction"
-# of load means load / running stance-load estimate, so one parameter set serves all
-# subjects; "time_fraction" is time in phase / expected duration of the phase.
+# Dempster-Shafer detector (knee_fsm_ic.detectors.DempsterShaferDetector; design notes in
+# knee_fsm_ic.evidence). Each source is a ramp (evidence.ramp_mass):
+#   s = clip(0.5 + (value - threshold) / width, 0, 1)   (mirrored for "below" sources)
+#   m(T) = max_belief * s,  m(N) = max_disbelief * (1 - s),  m(Theta) = the rest,
+# so every source keeps at least 1 - max(max_belief, max_disbelief) as ignorance, and
+# max_disbelief: 0 makes a source one-sided. threshold and width are in the unit the key
+# names. "fraction" of load means load / running mean stance load of this subject (so one
+# parameter set serves all subjects); "time_fraction" is time in phase / expected duration.
+# The detector's angle is the median of 3 samples, low-passed at signal_cutoff_hz, and its
+# velocity the slope of that; its load is the median of 3 samples.
 dempster_shafer:
-  belief_threshold: 0.8
-  confirm_s: 0.003                 # Bel(T) above threshold this long (rejects short glitches)
-  signal_cutoff_hz: 20.0           # detector's own low-pass of the median-of-3 knee angle
-  stance_load_ema_weight: 0.3      # stance-load estimate: running mean of stance peaks
-  stance_load_range_bw: [0.5, 2.0] # ... clamped to this range of body weight
-  stf_to_ste:
-    flexion_deg: {threshold: 5.0, width: 4.0, max_belief: 0.3, max_disbelief: 0.9}
+  belief_threshold: 0.8            # combined Bel(T) at or above this ...
+  confirm_s: 0.003                 # ... for this long fires (rejects short glitches)
+  signal_cutoff_hz: 20.0
+  stance_load_ema_weight: 0.3      # stance-load estimate: running mean over stances ...
+  stance_load_range_bw: [0.4, 2.0] # ... clamped to this range of body weight
+  stf_to_ste:                      # stance flexion peak
+    flexion_deg: {threshold: 5.0, width: 4.0, max_belief: 0.3, max_disbelief: 0.6}
     extension_velocity_deg_s: {threshold: 0.0, width: 40.0, max_belief: 0.6, max_disbelief: 0.6}
     peak_drop_deg: {threshold: 0.75, width: 1.0, max_belief: 0.8, max_disbelief: 0.0}
     unloaded_fraction: {threshold: 0.2, width: 0.1, max_belief: 0.9, max_disbelief: 0.0}
     time_fraction: {threshold: 0.6, width: 0.6, max_belief: 0.3, max_disbelief: 0.6}
-  ste_to_swf:
-    unloaded_fraction: {threshold: 0.15, width: 0.1, max_belief: 0.9, max_disbelief: 0.9}
+  ste_to_swf:                      # toe-off
+    unloaded_fraction: {threshold: 0.2, width: 0.1, max_belief: 0.9, max_disbelief: 0.9}
     flexion_rise_deg: {threshold: 5.0, width: 6.0, max_belief: 0.4, max_disbelief: 0.0}
     time_fraction: {threshold: 0.6, width: 0.6, max_belief: 0.3, max_disbelief: 0.6}
-  swf_to_swe:
-    flexion_deg: {threshold: 10.0, width: 6.0, max_belief: 0.3, max_disbelief: 0.9}
+  swf_to_swe:                      # swing flexion peak
+    flexion_deg: {threshold: 10.0, width: 6.0, max_belief: 0.3, max_disbelief: 0.6}
     extension_velocity_deg_s: {threshold: 0.0, width: 60.0, max_belief: 0.6, max_disbelief: 0.6}
     peak_drop_deg: {threshold: 1.0, width: 1.5, max_belief: 0.8, max_disbelief: 0.0}
-    loaded_fraction: {threshold: 0.3, width: 0.2, max_belief: 0.0, max_disbelief: 0.9}
+    loaded_fraction: {threshold: 0.3, width: 0.2, max_belief: 0.9, max_disbelief: 0.0}
     time_fraction: {threshold: 0.6, width: 0.6, max_belief: 0.3, max_disbelief: 0.6}
-  swe_to_stf:
-    loaded_fraction: {threshold: 0.15, width: 0.1, max_belief: 0.9, max_disbelief: 0.9}
-    extension_deg: {threshold: 20.0, width: 20.0, max_belief: 0.3, max_disbelief: 0.3}
-    time_fraction: {threshold: 0.6, width: 0.6, max_belief: 0.3, max_disbelief: 0.6}
+  swe_to_stf:                      # heel strike
+    loaded_fraction: {threshold: 0.2, width: 0.1, max_belief: 0.9, max_disbelief: 0.9}
+    extension_deg: {threshold: 20.0, width: 20.0, max_belief: 0.3, max_disbelief: 0.0}
+    time_fraction: {threshold: 0.6, width: 0.6, max_belief: 0.3, max_disbelief: 0.3}

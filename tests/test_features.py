@@ -1,0 +1,167 @@
+"""Gait-cycle features, their targets and Winter's normative curve."""
+
+from __future__ import annotations
+
+from dataclasses import astuple
+
+import numpy as np
+import pytest
+from gait_sim.config import ConfigError
+from knee_fsm_ic.features import (
+    StrideFeatureTracker,
+    average_features,
+    extract_features,
+    load_targets,
+    normative_knee_curve,
+)
+from knee_fsm_ic.impedance import Phase
+from knee_fsm_ic.reference import synthetic_gait
+
+WINTER_P = np.array([16.3, 5.2, 66.6, -3.0])
+WINTER_D = np.array([0.14, 0.25, 0.32, 0.26])
+
+
+def one_normative_cycle(
+    bounds_percent: tuple[float, float, float] = (25.0, 61.0, 80.0),
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Winter's curve over a 1 s cycle at 1 kHz, labelled STF/STE/SWF/SWE at ``bounds_percent``.
+
+    The default bounds put every feature point inside its phase: STF until 25 %
+    (after the 14 % stance peak), STE until toe-off at 61 %, SWF until 80 %
+    (after the 71 % swing peak), SWE until 100 %.
+    """
+    t = np.arange(1000) / 1000.0
+    angle = normative_knee_curve()(100.0 * t)
+    labels = np.searchsorted(np.array(bounds_percent) / 100.0, t, side="right")
+    return t, angle, labels
+
+
+def test_normative_curve_reproduces_the_stated_feature_points() -> None:
+    curve = normative_knee_curve()
+    percent, angle = curve.extrema()
+    np.testing.assert_allclose(angle, WINTER_P, atol=0.1)
+    np.testing.assert_allclose(percent, [14.0, 39.0, 71.0, 97.0], atol=0.5)
+    # The interpolant passes through every tabulated point but the 100 % one,
+    # which takes the 0 % value for periodicity.
+    np.testing.assert_allclose(curve(curve.percent[:-1]), curve.angle_deg[:-1], atol=1e-9)
+    assert curve(100.0) == pytest.approx(curve(0.0))
+    assert curve(137.0) == pytest.approx(curve(37.0))
+
+
+def test_features_of_the_normative_cycle() -> None:
+    t, angle, labels = one_normative_cycle()
+    features = extract_features(t, angle, labels, t_end=1.0)
+    assert features.valid, features.reason
+    P, D = features.arrays()
+    np.testing.assert_allclose(P, WINTER_P, atol=0.5)
+    np.testing.assert_allclose(D, WINTER_D, atol=0.01)
+    assert features.duration_s == pytest.approx(1.0)
+    # t_end defaults to one sample interval after the last sample.
+    assert extract_features(t, angle, labels).duration_s == pytest.approx(1.0)
+
+
+@pytest.mark.parametrize(
+    ("edit", "reason"),
+    [
+        (lambda lab: np.where(lab == Phase.SWF, Phase.STE, lab), "missing phase(s): SWF"),
+        (lambda lab: np.where(lab == Phase.STF, Phase.SWE, lab), "missing phase(s): STF"),
+        (lambda lab: np.r_[lab[:500], lab[500:][::-1]], "phases out of order"),
+        (lambda lab: np.where(np.arange(lab.size) == 700, -1, lab), "unlabelled"),
+    ],
+)
+def test_malformed_cycle_is_invalid_and_never_averaged(edit, reason: str) -> None:
+    t, angle, labels = one_normative_cycle()
+    good = extract_features(t, angle, labels)
+    bad = extract_features(t, angle, edit(labels))
+    assert not bad.valid
+    assert reason in bad.reason
+    P, D, n_valid = average_features([good, bad, good])
+    assert n_valid == 2
+    np.testing.assert_allclose(P, good.arrays()[0])
+    np.testing.assert_allclose(D, good.arrays()[1])
+
+
+def test_implausible_duration_is_invalid() -> None:
+    t, angle, labels = one_normative_cycle()
+    short = extract_features(t * 0.2, angle, labels)
+    assert not short.valid
+    assert "cycle duration" in short.reason
+    P, _, n_valid = average_features([short])
+    assert n_valid == 0
+    assert np.isnan(P).all()
+
+
+def test_streaming_tracker_matches_the_batch_function() -> None:
+    gait = synthetic_gait(12, seed=3)
+    angle = np.degrees(gait.true_knee_angle)
+    # Label each stride's phases at its true events, with the extrema safely inside.
+    index = np.searchsorted(gait.heel_strikes, gait.t, side="right") - 1
+    x = (gait.t - gait.heel_strikes[index]) / np.diff(gait.heel_strikes)[index]
+    labels = np.searchsorted([0.25, 0.62, 0.8], x, side="right")
+    labels[(index == 5) & (labels == Phase.SWF)] = Phase.STE  # stride 5 misses SWF
+    labels[(index == 8) & (x > 0.9)] = -1  # stride 8 ends in safe mode
+
+    tracker = StrideFeatureTracker()
+    streamed = [
+        f
+        for ti, ai, li in zip(gait.t.tolist(), angle.tolist(), labels.tolist(), strict=True)
+        if (f := tracker.update(ti, ai, Phase(li) if li >= 0 else None)) is not None
+    ]
+    starts = np.flatnonzero((labels[1:] == Phase.STF) & (labels[:-1] != Phase.STF)) + 1
+    batch = [
+        extract_features(gait.t[a:b], angle[a:b], labels[a:b], t_end=float(gait.t[b]))
+        for a, b in zip(starts[:-1], starts[1:], strict=True)
+    ]
+    # The first stride starts at the first sample, which is no heel strike; the last
+    # stride is not closed by a following heel strike.
+    assert len(streamed) == len(batch) == 10
+    for s, b in zip(streamed, batch, strict=True):
+        np.testing.assert_equal(astuple(s), astuple(b))  # NaN-aware equality
+    assert [s.valid for s in streamed] == [i not in (5, 8) for i in range(1, 11)]
+    P, D, n_valid = average_features(streamed)
+    assert n_valid == 8
+    np.testing.assert_allclose(P, WINTER_P, atol=0.5)
+    np.testing.assert_allclose(D, WINTER_D, atol=0.01)
+
+
+def test_streaming_tracker_memory_is_bounded_by_design() -> None:
+    tracker = StrideFeatureTracker()
+    tracker.update(0.0, 0.0, Phase.SWE)
+    tracker.update(0.001, 0.0, Phase.STF)
+    # A flapping FSM: thousands of phase changes within one "cycle".
+    for k in range(2, 5000):
+        tracker.update(k / 1000.0, 0.0, Phase(k % 2 + 1))
+    result = tracker.update(5.0, 0.0, Phase.STF)
+    assert result is not None and not result.valid
+    assert "out of order" in result.reason or "missing" in result.reason
+    assert len(tracker._runs) <= 5
+
+
+def test_targets_per_task() -> None:
+    treadmill = load_targets("treadmill")
+    level = load_targets("level_ground")
+    np.testing.assert_allclose(treadmill.peak_angle_deg, [8.0, 1.0, 50.0, 1.0])
+    for targets in (treadmill, level):
+        assert targets.peak_angle_deg.shape == targets.duration_fraction.shape == (4,)
+        np.testing.assert_allclose(targets.duration_fraction, WINTER_D)
+        assert targets.peak_angle_deg[Phase.SWE] >= 0.0  # extension stop
+    errors = treadmill.errors(WINTER_P, WINTER_D)
+    assert errors.shape == (4, 2)
+    np.testing.assert_allclose(errors[:, 0], WINTER_P - treadmill.peak_angle_deg)
+    with pytest.raises(ConfigError, match="no task 'stairs'"):
+        load_targets("stairs")
+
+
+def test_invalid_targets_file_is_refused(tmp_path) -> None:
+    path = tmp_path / "targets.yaml"
+    path.write_text(
+        "tasks:\n  t:\n    peak_angle_deg: [8, 1, 50, -2]\n"
+        "    duration_fraction: [0.14, 0.25, 0.32, 0.26]\n"
+    )
+    with pytest.raises(ConfigError, match="extension stop"):
+        load_targets("t", path)
+    path.write_text(
+        "tasks:\n  t:\n    peak_angle_deg: [8, 1, 50]\n    duration_fraction: [0.1, 0.2, 0.3, 0.2]"
+    )
+    with pytest.raises(ConfigError, match="tasks.t.peak_angle_deg"):
+        load_targets("t", path)
