@@ -152,6 +152,7 @@ class ImpedanceControllerBase:
         self._last_t: float | None = None
         self._torque = 0.0
         self._bad_run = 0
+        self._pending: ImpedanceSet | None = None
         self.rejected_samples = 0
 
     @property
@@ -187,6 +188,40 @@ class ImpedanceControllerBase:
     def set_phase_impedance(self, phase: Phase, value: PhaseImpedance) -> tuple[bool, str | None]:
         """Replace one phase's K, theta_e and C if in bounds; see :meth:`set_impedance`."""
         return self._holder.set_phase_impedance(phase, value)
+
+    @property
+    def pending_impedance(self) -> ImpedanceSet | None:
+        """The set queued by :meth:`queue_impedance`, not yet in force; None if none."""
+        return self._pending
+
+    def queue_impedance(self, new: ImpedanceSet) -> tuple[bool, str | None]:
+        """Validate ``new`` now and put it in force at the next heel strike (entry to STF).
+
+        This is how the impedance-update loop changes the impedance, in the
+        in-process loop and in the ROS graph alike: never in the middle of a
+        gait cycle, and at a moment that does not depend on message latency as
+        long as the update arrives within the stride it was computed in. A later
+        call replaces a set still pending.
+
+        Returns
+        -------
+        accepted : bool
+            True if ``new`` is in bounds and now pending.
+        reason : str or None
+            Why it was refused (phase, parameter, value and range), None if accepted.
+        """
+        reason = new.violation(self._holder.bounds)
+        if reason is not None:
+            self._holder.refused_updates += 1
+            return False, reason
+        self._pending = new
+        return True, None
+
+    def _apply_pending(self) -> None:
+        """Called on entry to STF: put a queued impedance set in force."""
+        if self._pending is not None:
+            self._holder.set_impedance(self._pending)
+            self._pending = None
 
     def _accept(self, sample: SensorSample) -> bool:
         """Validate ``sample``; on refusal count it and set the held torque."""
@@ -333,6 +368,8 @@ class FsmImpedanceController(ImpedanceControllerBase):
         )
         self._phase = new
         self._phase_start = t
+        if new is Phase.STF:
+            self._apply_pending()
 
     def _enter_safe_mode(self, t: float, phase: Phase) -> None:
         self.timeouts += 1

@@ -124,6 +124,8 @@ class GroundTruthPhaseController(ImpedanceControllerBase):
     def _enter(self, phase: Phase) -> None:
         self._phase = phase
         self._flexed = False
+        if phase is Phase.STF:
+            self._apply_pending()
 
 
 @dataclass(frozen=True)
