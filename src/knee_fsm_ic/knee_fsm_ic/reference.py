@@ -25,14 +25,19 @@ from knee_fsm_ic.impedance import DEFAULT_TORQUE_LIMIT_NM, ImpedanceBounds, Impe
 from knee_fsm_ic.settings import ControllerConfig
 
 
+PEAK_HYSTERESIS_DEG = 0.5
+
+
 class GroundTruthPhaseController(ImpedanceControllerBase):
     """Impedance control with the phase taken from ground truth.
 
     Phase rule: heel strike (or the start of ground contact) enters STF;
-    within stance STF lasts until the noise-free knee velocity turns negative
-    after the knee has flexed (the stance flexion peak), then STE; toe-off (end
-    of contact) enters SWF, which lasts until the velocity turns negative after
-    flexing (swing peak), then SWE. The first sample starts in STF if the foot
+    within stance STF lasts until the noise-free knee angle has fallen
+    ``PEAK_HYSTERESIS_DEG`` below its in-phase maximum after the knee has
+    flexed (the stance flexion peak), then STE; unloading (see below) or toe-off
+    enters SWF, which ends the same way at the swing peak, then SWE. The
+    hysteresis keeps the velocity dip of the heel-strike impact, a few
+    milliseconds into loading, from being taken for the stance peak. The first sample starts in STF if the foot
     is in contact, else in SWF. A stance without any flexion goes from STF
     straight to SWF at toe-off: the reference follows the truth, not the FSM's
     order.
@@ -64,6 +69,7 @@ class GroundTruthPhaseController(ImpedanceControllerBase):
         super().__init__(impedance, bounds, torque_limit_nm, hold_rejected_samples)
         self._phase: Phase | None = None
         self._flexed = False  # the knee has flexed since the phase began
+        self._peak = 0.0  # in-phase maximum of the true knee angle [rad]
         self._carried = False  # the prosthetic foot has carried most weight this stance
 
     @classmethod
@@ -118,12 +124,14 @@ class GroundTruthPhaseController(ImpedanceControllerBase):
         elif phase is Phase.STF or phase is Phase.SWF:
             if truth.knee_velocity > 0.0:
                 self._flexed = True
-            elif self._flexed and truth.knee_velocity < 0.0:
+            self._peak = max(self._peak, truth.knee_angle)
+            if self._flexed and truth.knee_angle < self._peak - math.radians(PEAK_HYSTERESIS_DEG):
                 self._enter(phase.next())
 
     def _enter(self, phase: Phase) -> None:
         self._phase = phase
         self._flexed = False
+        self._peak = -math.inf
         if phase is Phase.STF:
             self._apply_pending()
 
