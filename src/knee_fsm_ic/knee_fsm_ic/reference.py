@@ -24,7 +24,6 @@ from knee_fsm_ic.features import normative_knee_curve
 from knee_fsm_ic.impedance import DEFAULT_TORQUE_LIMIT_NM, ImpedanceBounds, ImpedanceSet, Phase
 from knee_fsm_ic.settings import ControllerConfig
 
-
 PEAK_HYSTERESIS_DEG = 0.5
 
 
