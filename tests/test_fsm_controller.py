@@ -13,7 +13,7 @@ from gait_sim.sample import GroundTruth, SensorSample
 from knee_fsm_ic.controller import FsmImpedanceController
 from knee_fsm_ic.evidence import MassAssignment
 from knee_fsm_ic.impedance import ImpedanceSet, Phase, PhaseImpedance, impedance_torque
-from knee_fsm_ic.reference import GroundTruthPhaseController, synthetic_gait
+from knee_fsm_ic.reference import PEAK_HYSTERESIS_DEG, GroundTruthPhaseController, synthetic_gait
 from knee_fsm_ic.settings import DEFAULT_CONFIG_PATH, load_controller_config
 
 BODY_WEIGHT_N = 700.0
@@ -181,6 +181,11 @@ def _write(tmp_path, edit) -> str:
         (lambda d: d["impedance"]["stf"].update(colour="red"), "impedance.stf.colour"),
         (lambda d: d.pop("timeout_s"), "timeout_s"),
         (lambda d: d["impedance"]["stf"].update(stiffness_nm_per_deg=12.0), "stiffness"),
+        (
+            lambda d: d["dempster_shafer"]["ste_to_swf"]["unloaded_fraction"].update(threshold=math.nan),
+            "dempster_shafer.ste_to_swf.unloaded_fraction.threshold",
+        ),
+        (lambda d: d["threshold"].update(stopped_velocity_deg_s=math.inf), "threshold.stopped_velocity_deg_s"),
     ],
 )
 def test_invalid_yaml_is_refused_naming_the_field(tmp_path, edit, field: str) -> None:
@@ -191,11 +196,31 @@ def test_invalid_yaml_is_refused_naming_the_field(tmp_path, edit, field: str) ->
     assert path in str(error.value)
 
 
+def test_malformed_yaml_is_refused_with_its_line(tmp_path) -> None:
+    path = tmp_path / "controller.yaml"
+    path.write_text(DEFAULT_CONFIG_PATH.read_text().replace("dwell_s: 0.05", "dwell_s: [0.05"))
+    with pytest.raises(ConfigError, match=r"not valid YAML \(line \d+") as error:
+        load_controller_config(path)
+    assert str(path) in str(error.value)
+
+
 def test_packaged_config_loads() -> None:
     config = load_controller_config()
     assert config.detector in ("ds", "threshold")
     assert config.torque_limit_nm == 80.0
     assert config.impedance.to_set().violation(config.impedance_bounds.to_bounds()) is None
+
+
+def past_the_peak(gait, starts: np.ndarray, peaks: np.ndarray) -> np.ndarray:
+    """First sample after each peak with the true angle PEAK_HYSTERESIS_DEG below the phase's maximum."""
+    times = []
+    for start, peak in zip(starts, peaks, strict=True):
+        after = gait.t >= peak
+        in_phase = (gait.t >= start) & (gait.t <= peak + 0.2)
+        top = gait.true_knee_angle[in_phase].max()
+        below = after & (gait.true_knee_angle < top - math.radians(PEAK_HYSTERESIS_DEG))
+        times.append(gait.t[np.argmax(below)])
+    return np.array(times)
 
 
 def test_ground_truth_reference_switches_phase_at_the_true_events() -> None:
@@ -226,9 +251,9 @@ def test_ground_truth_reference_switches_phase_at_the_true_events() -> None:
         assert tau == law
     true_events = {
         Phase.STF: gait.heel_strikes[:-1],
-        Phase.STE: gait.stance_peaks,
+        Phase.STE: past_the_peak(gait, gait.heel_strikes[:-1], gait.stance_peaks),
         Phase.SWF: gait.toe_offs,
-        Phase.SWE: gait.swing_peaks,
+        Phase.SWE: past_the_peak(gait, gait.toe_offs, gait.swing_peaks),
     }
     for phase, times in true_events.items():
         entered = np.array([t for t, p in changes if p is phase])

@@ -24,7 +24,7 @@ def test_shipped_subjects() -> None:
 @pytest.mark.parametrize("subject", SUBJECTS)
 @pytest.mark.parametrize("task", TASKS)
 def test_walks_sixty_seconds(subject: str, task: str) -> None:
-    plant, log = walk(subject, task, seconds=60.0, seed=1)
+    plant, log = walk(subject, task, seconds=60.0, seed=1, detector="reference")
     assert log.fell_at is None, f"{subject} fell at {log.fell_at} s"
     rows = stride_table(log, plant.body_weight)[1:]  # the first stride starts from rest
     durations = np.array([r["duration_s"] for r in rows])
@@ -39,7 +39,8 @@ def test_walks_sixty_seconds(subject: str, task: str) -> None:
 
 
 def _features(impedance: np.ndarray, seconds: float = 20.0) -> tuple[np.ndarray, np.ndarray]:
-    _, log = walk("AB1", "treadmill", seconds, seed=2, impedance=ImpedanceSet.from_array(impedance))
+    _, log = walk("AB1", "treadmill", seconds, seed=2, impedance=ImpedanceSet.from_array(impedance),
+                  detector="reference")
     assert log.fell_at is None
     P, D, n = average_features(log.strides[2:])
     assert n >= 10
@@ -65,11 +66,11 @@ def test_knee_responds_to_impedance() -> None:
 def test_same_seed_same_trace_bit_for_bit() -> None:
     traces = []
     for _ in range(2):
-        _, log = walk("TF1", "level_ground", seconds=5.0, seed=7)
+        _, log = walk("TF1", "level_ground", seconds=5.0, seed=7, detector="reference")
         traces.append(log.arrays())
     for name in traces[0]:
         assert np.array_equal(traces[0][name], traces[1][name]), name
-    _, other = walk("TF1", "level_ground", seconds=5.0, seed=8)
+    _, other = walk("TF1", "level_ground", seconds=5.0, seed=8, detector="reference")
     assert not np.array_equal(traces[0]["knee_angle"], other.arrays()["knee_angle"])
 
 

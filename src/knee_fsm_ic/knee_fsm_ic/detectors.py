@@ -280,8 +280,9 @@ class DempsterShaferDetector:
 
     - STF->STE: knee flexed ("flexion", a precondition: strong against when
       extended, weak for when flexed), knee extending ("velocity"), angle below
-      its in-phase maximum ("peak_drop", one-sided), foot unloaded ("load",
-      one-sided), time in phase ("time");
+      its in-phase maximum ("peak_drop", one-sided), load ("load": against until
+      the stance has carried load, then for when the foot unloads), time in
+      phase ("time");
     - STE->SWF: foot unloaded ("load"), knee flexing above its in-phase minimum
       ("flexion_rise", one-sided and weak, so that a knee that flexes only after
       toe-off does not delay the event), time;
@@ -292,16 +293,22 @@ class DempsterShaferDetector:
       still taken as contact).
 
     The one-sided load sources of STF and SWF let the FSM catch up when it has
-    lost step with the gait: a foot that unloads during STF (a missed stance
-    peak, a spurious heel strike, a start in the air) ends stance flexion, and
-    a foot that loads during SWF (a missed swing peak) ends swing flexion, so
-    that stance or swing impedance is back within two dwell times instead of a
-    whole step later. For the same reason the flexion preconditions are weaker
-    against than the load sources are for.
+    lost step with the gait: a foot that unloads during STF after carrying at
+    least ``stance_loaded_fraction`` of the stance load (a missed stance peak)
+    ends stance flexion, and a foot that loads during SWF (a missed swing peak)
+    ends swing flexion, so that swing or stance impedance is back within two
+    dwell times instead of a whole step later. An STF that never carried load
+    (a start with the foot in the air, a spurious heel strike in swing) is not
+    hurried on: its stiff stance impedance is the safe state to land in. For the
+    same reason the flexion preconditions are weaker against than the load
+    sources are for.
 
     The transition fires when the combined Bel(T) has stayed at or above
-    ``belief_threshold`` for ``confirm_s`` and at least ``dwell_s`` has passed
-    in the phase.
+    ``belief_threshold`` for the transition's ``confirm_s`` and at least
+    ``dwell_s`` has passed in the phase. A few milliseconds of confirmation
+    keep noise that briefly lifts Bel(T) over the threshold from firing: the
+    load is only median-filtered, and on the tests' noisy synthetic gait (knee
+    angle noise 1 deg) about 80 % of the stance peaks fire early without it.
 
     Parameters
     ----------
@@ -313,10 +320,10 @@ class DempsterShaferDetector:
 
     def __init__(self, settings: DempsterShaferSettings, dwell_s: float) -> None:
         self._threshold = settings.belief_threshold
-        self._confirm = settings.confirm_s
         self._dwell = dwell_s
         self._load_weight = settings.stance_load_ema_weight
         self._load_range = settings.stance_load_range_bw
+        self._stance_loaded = settings.stance_loaded_fraction
         stf, ste, swf, swe = (
             settings.stf_to_ste,
             settings.ste_to_swf,
@@ -351,6 +358,7 @@ class DempsterShaferDetector:
             )
         )
         self._swe = tuple(map(_ramp, (swe.loaded_fraction, swe.extension_deg, swe.time_fraction)))
+        self._confirm = tuple(block.confirm_s for block in (stf, ste, swf, swe))  # by Phase
         self._angle = VelocityEstimator(settings.signal_cutoff_hz)
         self.reset()
 
@@ -366,6 +374,7 @@ class DempsterShaferDetector:
         self._time_in_phase = 0.0
         self._max_angle = 0.0  # in-phase extremes of the smoothed angle [deg]
         self._min_angle = 0.0
+        self._max_load = 0.0  # in-phase maximum of the median load [N]
         self._confirm_since: float | None = None  # time Bel(T) first reached the threshold
 
     @property
@@ -386,6 +395,8 @@ class DempsterShaferDetector:
             self._max_angle = angle
         elif angle < self._min_angle:
             self._min_angle = angle
+        if load > self._max_load:
+            self._max_load = load
         if phase is Phase.STF or phase is Phase.STE:
             self._stance_sum += load
             self._stance_count += 1
@@ -402,7 +413,7 @@ class DempsterShaferDetector:
         if belief >= self._threshold and time_in_phase >= self._dwell:
             if self._confirm_since is None:
                 self._confirm_since = time_in_phase
-            fires = time_in_phase - self._confirm_since >= self._confirm
+            fires = time_in_phase - self._confirm_since >= self._confirm[phase]
         else:
             self._confirm_since = None
         return TransitionDecision(fires, belief, conflict, names, masses)
@@ -434,6 +445,7 @@ class DempsterShaferDetector:
             self._stance_sum, self._stance_count = 0.0, 0
         self._phase = phase
         self._max_angle = self._min_angle = angle
+        self._max_load = 0.0
         self._confirm_since = None
 
     def _sources(
@@ -446,11 +458,20 @@ class DempsterShaferDetector:
         """
         if phase is Phase.STF:
             flexion, velocity_ramp, drop, unloaded, time = self._stf
+            # Before this stance has carried load there is no stance peak to pass: the
+            # load source then speaks against the event, as strongly as it would for
+            # it. An STF entered in the air (start-up, spurious heel strike) so keeps
+            # the stiff stance impedance until the foot lands, rather than being hurried
+            # into swing flexion; once loaded, unloading ends stance flexion.
+            if self._max_load >= self._stance_loaded * self._stance_load:
+                load_mass = ramp_masses(load, *unloaded, True)
+            else:
+                load_mass = (0.0, unloaded[2], 1.0 - unloaded[2])
             return _STF_SOURCES, (
                 ramp_masses(angle, *flexion),
                 ramp_masses(-velocity, *velocity_ramp),
                 ramp_masses(self._max_angle - angle, *drop),
-                ramp_masses(load, *unloaded, True),
+                load_mass,
                 ramp_masses(tau, *time),
             )
         if phase is Phase.STE:

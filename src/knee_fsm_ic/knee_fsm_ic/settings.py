@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Annotated, Literal
 
 from gait_sim.config import StrictModel, load_model
-from pydantic import Field, model_validator
+from pydantic import ConfigDict, Field, model_validator
 
 from knee_fsm_ic.impedance import ImpedanceBounds, ImpedanceSet, PhaseImpedance
 
@@ -23,7 +23,16 @@ DEFAULT_CONFIG_PATH = Path(__file__).parent / "config" / "controller.yaml"
 Fraction = Annotated[float, Field(ge=0.0, le=1.0)]
 
 
-class PhaseImpedanceSettings(StrictModel):
+class Settings(StrictModel):
+    """Base of the controller's settings: strict, and NaN or infinite numbers are refused.
+
+    A NaN threshold would compare false with every signal and silently disable a rule.
+    """
+
+    model_config = ConfigDict(allow_inf_nan=False)
+
+
+class PhaseImpedanceSettings(Settings):
     """Impedance of one phase in the seed's units."""
 
     stiffness_nm_per_deg: float = Field(ge=0.0, description="K [Nm/deg]")
@@ -36,7 +45,7 @@ class PhaseImpedanceSettings(StrictModel):
         )
 
 
-class ImpedanceSettings(StrictModel):
+class ImpedanceSettings(Settings):
     """The twelve impedance parameters, one block per phase."""
 
     stf: PhaseImpedanceSettings
@@ -50,7 +59,7 @@ class ImpedanceSettings(StrictModel):
         )  # type: ignore[arg-type]
 
 
-class BoundsSettings(StrictModel):
+class BoundsSettings(Settings):
     """Admissible impedance ranges ``[low, high]``, the same for every phase."""
 
     stiffness_nm_per_deg: tuple[float, float]
@@ -73,7 +82,7 @@ class BoundsSettings(StrictModel):
         )
 
 
-class TimingSettings(StrictModel):
+class TimingSettings(Settings):
     """Expected phase durations before the controller has measured any (time evidence)."""
 
     nominal_stride_s: float = Field(gt=0.3, lt=5.0, description="stride time [s]")
@@ -94,7 +103,7 @@ class TimingSettings(StrictModel):
         return self
 
 
-class ThresholdSettings(StrictModel):
+class ThresholdSettings(Settings):
     """The lab's hard-threshold rules (the baseline detector)."""
 
     stance_flexion_deg: float = Field(ge=0.0, description="STF->STE: knee flexed more than [deg]")
@@ -118,7 +127,12 @@ class ThresholdSettings(StrictModel):
         return self
 
 
-class RampSettings(StrictModel):
+Confirm = Annotated[
+    float, Field(ge=0.0, lt=0.1, description="Bel(T) must stay above the threshold this long [s]")
+]
+
+
+class RampSettings(Settings):
     """One evidence source: see :func:`knee_fsm_ic.evidence.ramp_mass`.
 
     ``threshold`` and ``width`` are in the unit the source's key names.
@@ -130,8 +144,10 @@ class RampSettings(StrictModel):
     max_disbelief: Fraction
 
 
-class StanceFlexionSources(StrictModel):
+class StanceFlexionSources(Settings):
     """STF->STE: the stance flexion peak has passed."""
+
+    confirm_s: Confirm
 
     flexion_deg: RampSettings = Field(description="knee angle; flexed supports T (precondition)")
     extension_velocity_deg_s: RampSettings = Field(
@@ -144,8 +160,10 @@ class StanceFlexionSources(StrictModel):
     time_fraction: RampSettings = Field(description="time in phase / expected phase duration")
 
 
-class ToeOffSources(StrictModel):
+class ToeOffSources(Settings):
     """STE->SWF: toe-off."""
+
+    confirm_s: Confirm
 
     unloaded_fraction: RampSettings = Field(description="load / stance load; below supports T")
     flexion_rise_deg: RampSettings = Field(
@@ -154,8 +172,10 @@ class ToeOffSources(StrictModel):
     time_fraction: RampSettings = Field(description="time in phase / expected phase duration")
 
 
-class SwingFlexionSources(StrictModel):
+class SwingFlexionSources(Settings):
     """SWF->SWE: the swing flexion peak has passed."""
+
+    confirm_s: Confirm
 
     flexion_deg: RampSettings = Field(description="knee angle; flexed supports T (precondition)")
     extension_velocity_deg_s: RampSettings = Field(
@@ -168,22 +188,21 @@ class SwingFlexionSources(StrictModel):
     time_fraction: RampSettings = Field(description="time in phase / expected phase duration")
 
 
-class HeelStrikeSources(StrictModel):
+class HeelStrikeSources(Settings):
     """SWE->STF: heel strike."""
+
+    confirm_s: Confirm
 
     loaded_fraction: RampSettings = Field(description="load / stance load; above supports T")
     extension_deg: RampSettings = Field(description="knee angle; extended (below) supports T")
     time_fraction: RampSettings = Field(description="time in phase / expected phase duration")
 
 
-class DempsterShaferSettings(StrictModel):
+class DempsterShaferSettings(Settings):
     """Evidence-based detector: sources per transition, combination and firing rule."""
 
     belief_threshold: float = Field(
         gt=0.5, lt=1.0, description="combined Bel(T) at or above which the transition fires"
-    )
-    confirm_s: float = Field(
-        ge=0.0, lt=0.1, description="Bel(T) must stay above the threshold this long [s]"
     )
     signal_cutoff_hz: float = Field(
         gt=0.5, lt=200.0, description="low-pass cutoff of the detector's angle/velocity [Hz]"
@@ -193,6 +212,11 @@ class DempsterShaferSettings(StrictModel):
     )
     stance_load_range_bw: tuple[float, float] = Field(
         description="clamp of the stance-load estimate, fractions of body weight"
+    )
+    stance_loaded_fraction: float = Field(
+        gt=0.0,
+        lt=2.0,
+        description="load / stance load from which an STF counts as having carried weight",
     )
     stf_to_ste: StanceFlexionSources
     ste_to_swf: ToeOffSources
@@ -209,7 +233,7 @@ class DempsterShaferSettings(StrictModel):
         return self
 
 
-class ControllerConfig(StrictModel):
+class ControllerConfig(Settings):
     """Everything :class:`knee_fsm_ic.controller.FsmImpedanceController` needs."""
 
     torque_limit_nm: float = Field(gt=0.0, le=200.0, description="torque saturation [Nm]")

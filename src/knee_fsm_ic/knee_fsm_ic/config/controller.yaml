@@ -25,13 +25,21 @@ impedance_bounds:
   equilibrium_deg: [0.0, 120.0]      # extension stop to flexion stop
   damping_nms_per_deg: [0.0, 0.3]
 
-# Initial impedance: K [Nm/deg], theta_e [deg], C [Nms/deg]. Plausible values inside the
-# ranges of other labs' powered knees (pice-parameters.md; Sup et al. 2009); retune them
-# against the plant.
+# Initial impedance: K [Nm/deg], theta_e [deg], C [Nms/deg], found by hand against the plant
+# (gait_sim) with this FSM; every shipped subject walks on both tasks with it
+# (tests/test_fsm_closed_loop.py). STF, SWF and SWE are those of kneesim.walk.DEFAULT_IMPEDANCE.
+# STE differs because the FSM's STE lasts until toe-off: in the plant the knee flexes to about
+# 50 deg in pre-swing while the toe is still down (the weight has passed to the sound leg),
+# so STE must let it flex. The reference controller's STE (1.0, 10, 0.03) resists that
+# flexion with -40 Nm at 50 deg: the foot then leaves the ground late, swing runs late against
+# the person's rhythm and the still-flexed knee lands the foot: with it AB1 fell on the
+# treadmill in 2 of 4 seeds (at 15 and 41 s); with this STE no subject fell in 7 seeds x 60 s
+# on either task. In single support the load line in front of the knee holds it at the
+# extension stop whatever this soft setting.
 impedance:
   stf: {stiffness_nm_per_deg: 4.5, equilibrium_deg: 5.0, damping_nms_per_deg: 0.05}
-  ste: {stiffness_nm_per_deg: 3.0, equilibrium_deg: 5.0, damping_nms_per_deg: 0.03}
-  swf: {stiffness_nm_per_deg: 0.2, equilibrium_deg: 60.0, damping_nms_per_deg: 0.004}
+  ste: {stiffness_nm_per_deg: 0.3, equilibrium_deg: 30.0, damping_nms_per_deg: 0.01}
+  swf: {stiffness_nm_per_deg: 0.15, equilibrium_deg: 50.0, damping_nms_per_deg: 0.004}
   swe: {stiffness_nm_per_deg: 0.3, equilibrium_deg: 5.0, damping_nms_per_deg: 0.012}
 
 # Safe mode (after a timeout): a stance-like support that holds the knee near
@@ -63,28 +71,36 @@ threshold:
 # The detector's angle is the median of 3 samples, low-passed at signal_cutoff_hz, and its
 # velocity the slope of that; its load is the median of 3 samples.
 dempster_shafer:
-  belief_threshold: 0.8            # combined Bel(T) at or above this ...
-  confirm_s: 0.003                 # ... for this long fires (rejects short glitches)
-  signal_cutoff_hz: 20.0
+  belief_threshold: 0.8            # combined Bel(T) at or above this, for the transition's
+                                   # confirm_s [s], fires (confirmation rejects load glitches)
+  signal_cutoff_hz: 25.0
   stance_load_ema_weight: 0.3      # stance-load estimate: running mean over stances ...
   stance_load_range_bw: [0.4, 2.0] # ... clamped to this range of body weight
+  stance_loaded_fraction: 0.5      # STF has carried load once its load reached this fraction
   stf_to_ste:                      # stance flexion peak
+    confirm_s: 0.003
     flexion_deg: {threshold: 5.0, width: 4.0, max_belief: 0.3, max_disbelief: 0.6}
-    extension_velocity_deg_s: {threshold: 0.0, width: 40.0, max_belief: 0.6, max_disbelief: 0.6}
+    extension_velocity_deg_s: {threshold: -10.0, width: 30.0, max_belief: 0.7, max_disbelief: 0.6}
     peak_drop_deg: {threshold: 0.75, width: 1.0, max_belief: 0.8, max_disbelief: 0.0}
     unloaded_fraction: {threshold: 0.2, width: 0.1, max_belief: 0.9, max_disbelief: 0.0}
-    time_fraction: {threshold: 0.6, width: 0.6, max_belief: 0.3, max_disbelief: 0.6}
+    time_fraction: {threshold: 0.7, width: 0.6, max_belief: 0.3, max_disbelief: 0.6}
   ste_to_swf:                      # toe-off
+    confirm_s: 0.003
     unloaded_fraction: {threshold: 0.2, width: 0.1, max_belief: 0.9, max_disbelief: 0.9}
     flexion_rise_deg: {threshold: 5.0, width: 6.0, max_belief: 0.4, max_disbelief: 0.0}
     time_fraction: {threshold: 0.6, width: 0.6, max_belief: 0.3, max_disbelief: 0.6}
   swf_to_swe:                      # swing flexion peak
+    confirm_s: 0.003
     flexion_deg: {threshold: 10.0, width: 6.0, max_belief: 0.3, max_disbelief: 0.6}
-    extension_velocity_deg_s: {threshold: 0.0, width: 60.0, max_belief: 0.6, max_disbelief: 0.6}
+    extension_velocity_deg_s: {threshold: -20.0, width: 40.0, max_belief: 0.7, max_disbelief: 0.7}
     peak_drop_deg: {threshold: 1.0, width: 1.5, max_belief: 0.8, max_disbelief: 0.0}
     loaded_fraction: {threshold: 0.3, width: 0.2, max_belief: 0.9, max_disbelief: 0.0}
-    time_fraction: {threshold: 0.6, width: 0.6, max_belief: 0.3, max_disbelief: 0.6}
+    time_fraction: {threshold: 0.4, width: 0.4, max_belief: 0.3, max_disbelief: 0.6}
   swe_to_stf:                      # heel strike
-    loaded_fraction: {threshold: 0.2, width: 0.1, max_belief: 0.9, max_disbelief: 0.9}
+    # Low, because the load cell's 15 Hz low-pass slows the rise: at 0.2 of the stance
+    # load heel strikes came 15-18 ms after contact on the TF subjects' treadmill walks,
+    # at 0.1 they come 4-10 ms after it, and the noise tests still see no false one.
+    confirm_s: 0.003
+    loaded_fraction: {threshold: 0.1, width: 0.08, max_belief: 0.9, max_disbelief: 0.9}
     extension_deg: {threshold: 20.0, width: 20.0, max_belief: 0.3, max_disbelief: 0.0}
     time_fraction: {threshold: 0.6, width: 0.6, max_belief: 0.3, max_disbelief: 0.3}

@@ -1,0 +1,79 @@
+"""The FSM impedance controller closed with the plant (issue 3, "tests that measure" 2).
+
+Every shipped subject walks 60 s on both tasks with the Dempster-Shafer FSM and its
+default impedance (``config/controller.yaml``). One walk per subject and task is shared
+by the tests of this module (about 8 x 60 s of simulation at ~20x real time).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from gait_sim.subject import subject_names
+from knee_fsm_ic.impedance import Phase
+from kneesim.cli import build_parser, main
+from kneesim.walk import WalkLog, detection_report, walk
+
+SECONDS = 60.0
+TASKS = ("treadmill", "level_ground")
+MAX_MEDIAN_ERROR_S = 0.020
+MAX_ERROR_S = 0.050  # no single event far off, though within the 150 ms pairing tolerance
+CASES = [(subject, task) for subject in subject_names() for task in TASKS]
+
+
+@pytest.fixture(scope="module", params=CASES, ids=[f"{s}-{t}" for s, t in CASES])
+def session(request: pytest.FixtureRequest) -> WalkLog:
+    subject, task = request.param
+    _, log = walk(subject, task, SECONDS, seed=0, detector="ds")
+    return log
+
+
+def test_walks_sixty_seconds_without_faults(session: WalkLog) -> None:
+    assert session.fell_at is None, f"fell at {session.fell_at} s"
+    assert session.t[-1] == pytest.approx(SECONDS)
+    assert session.faults == []  # no timeout, no safe mode, no sensor fault
+
+
+def test_phases_cycle_in_order_in_every_stride(session: WalkLog) -> None:
+    events = session.events
+    assert all(e.from_phase is not None and e.to_phase is e.from_phase.next() for e in events)
+    # The stride tracker marks a cycle invalid unless it holds exactly STF, STE, SWF, SWE.
+    assert session.strides and all(s.valid for s in session.strides), [
+        s.reason for s in session.strides if not s.valid
+    ]
+    heel_strikes = session.detected(Phase.STF)
+    assert len(session.strides) == heel_strikes.size - 1
+    # Exactly one entry to every phase between consecutive detected heel strikes.
+    entries = np.array([e.t for e in events])
+    for start, end in zip(heel_strikes[:-1], heel_strikes[1:], strict=True):
+        inside = [e.to_phase for e, t in zip(events, entries, strict=True) if start <= t < end]
+        assert inside == [Phase.STF, Phase.STE, Phase.SWF, Phase.SWE], (start, inside)
+
+
+def test_heel_strike_and_toe_off_match_the_ground_truth(session: WalkLog) -> None:
+    """STE -> SWF fires at toe-off (the foot leaves the ground), SWE -> STF at heel strike."""
+    report = detection_report(session)
+    for name, match in report.items():
+        errors = 1e3 * match.errors_s
+        print(
+            f"\n{name}: {errors.size} matched, {match.missed} missed, {match.extra} extra; "
+            f"error median {np.median(errors):+.1f} ms, |error| median "
+            f"{1e3 * match.median_abs_error_s:.1f} ms, max {np.abs(errors).max():.1f} ms"
+        )
+        assert (match.missed, match.extra) == (0, 0), name
+        assert match.errors_s.size >= 0.8 * SECONDS / 1.6  # strides last 1.0-1.6 s
+        assert match.median_abs_error_s <= MAX_MEDIAN_ERROR_S, name
+        assert np.abs(match.errors_s).max() <= MAX_ERROR_S, name
+
+
+@pytest.mark.parametrize("detector", ["ds", "reference"])
+def test_kneesim_walk_command(tmp_path, capsys: pytest.CaptureFixture[str], detector: str) -> None:
+    assert build_parser().parse_args(["walk"]).detector == "ds"  # the FSM by default
+    argv = ["walk", "--subject", "TF1", "--seconds", "5", "--out", str(tmp_path)]
+    assert main([*argv, "--detector", detector]) == 0
+    out = capsys.readouterr().out
+    assert "P_STF" in out and "strides:" in out  # the per-stride table
+    assert ("detected heel strike (ds) vs ground truth" in out) == (detector == "ds")
+    for kind in ("walk", "features"):
+        png = tmp_path / f"{kind}_TF1_treadmill_{detector}.png"
+        assert png.stat().st_size > 10_000, png
