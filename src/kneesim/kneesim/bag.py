@@ -1,0 +1,559 @@
+"""Read, inspect and replay rosbag2 MCAP bags, finished or not.
+
+A bag is a rosbag2 directory (``metadata.yaml`` and one or more ``.mcap``
+files) as written by the recorder node, or a bare ``.mcap`` file. The reader
+walks the MCAP records itself instead of trusting the summary section, so a bag
+whose recorder was killed (no ``metadata.yaml``, no footer, a half-written last
+chunk) is read up to its last complete chunk and reported as truncated; MCAP
+chunks are self-contained, which is what makes that possible.
+
+Reading needs no rclpy: messages are deserialised with the ``rosbags``
+typestore of ROS 2 Jazzy. Only :func:`play` imports rclpy.
+"""
+
+from __future__ import annotations
+
+import mmap
+import struct
+import sys
+import time
+import zlib
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import yaml
+
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+# MCAP opcodes (https://mcap.dev/spec).
+_SCHEMA, _CHANNEL, _MESSAGE, _CHUNK, _DATA_END, _FOOTER = 0x03, 0x04, 0x05, 0x06, 0x0F, 0x02
+_RECORD_HEAD = struct.Struct("<BQ")
+_RECORD_NAMES = {0x01: "header", 0x02: "footer", 0x03: "schema", 0x04: "channel", 0x05: "message",
+                 0x06: "chunk", 0x07: "message index", 0x08: "chunk index", 0x0B: "statistics",
+                 0x0C: "metadata", 0x0D: "metadata index", 0x0E: "summary offset", 0x0F: "data end"}
+NOT_REPLAYED = ("/rosout", "/parameter_events")  # unless asked for by name
+_MESSAGE_HEAD = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
+_CHUNK_HEAD = struct.Struct("<QQQI")  # start, end, uncompressed size, uncompressed crc
+
+
+class BagError(Exception):
+    """A bag that cannot be read at all (missing, not MCAP, corrupt header)."""
+
+
+class RawMessage(NamedTuple):
+    """One recorded message, still CDR-serialised."""
+
+    topic: str
+    msgtype: str
+    log_time_ns: int
+    data: bytes
+
+
+@dataclass
+class TopicInfo:
+    """What a bag holds on one topic."""
+
+    name: str
+    msgtype: str
+    count: int = 0
+    offered_qos: str = ""  # the rosbag2 YAML list of the publishers' QoS profiles
+
+
+@dataclass
+class BagInfo:
+    """Summary of a bag from a full pass over its readable records.
+
+    Attributes
+    ----------
+    complete : bool
+        ``metadata.yaml`` present and every MCAP file ends with its footer.
+    problems : list of str
+        Why the bag is not complete (empty when it is).
+    start_ns, end_ns : int
+        First and last log time [ns since the epoch]; 0 for an empty bag.
+    """
+
+    path: Path
+    files: list[Path]
+    complete: bool
+    problems: list[str]
+    topics: dict[str, TopicInfo]
+    start_ns: int = 0
+    end_ns: int = 0
+    metadata_counts: dict[str, int] | None = field(default=None, repr=False)
+
+    @property
+    def message_count(self) -> int:
+        return sum(t.count for t in self.topics.values())
+
+    @property
+    def duration_s(self) -> float:
+        return (self.end_ns - self.start_ns) * 1e-9
+
+
+def mcap_files(path: str | Path) -> tuple[Path, list[Path], dict[str, Any] | None]:
+    """The bag directory, its MCAP files in order and its parsed metadata (None if missing).
+
+    Raises
+    ------
+    BagError
+        The path does not exist, holds no ``.mcap`` file, or ``metadata.yaml`` is unreadable.
+    """
+    path = Path(path)
+    if not path.exists():
+        raise BagError(f"{path}: no such bag")
+    if path.is_file():
+        return path.parent, [path], None
+    meta_path = path / "metadata.yaml"
+    metadata = None
+    if meta_path.exists():
+        try:
+            metadata = yaml.safe_load(meta_path.read_text())["rosbag2_bagfile_information"]
+            files = [path / name for name in metadata["relative_file_paths"]]
+        except (yaml.YAMLError, KeyError, TypeError) as error:
+            raise BagError(f"{meta_path}: not a rosbag2 metadata file ({error})") from None
+        missing = [f.name for f in files if not f.exists()]
+        if missing:
+            raise BagError(f"{path}: metadata.yaml lists missing files {missing}")
+    else:
+        files = sorted(path.glob("*.mcap"))
+    if not files:
+        raise BagError(f"{path}: no .mcap file in the bag")
+    return path, files, metadata
+
+
+class _Scan:
+    """A pass over the records of MCAP files; remembers channels and what went wrong."""
+
+    def __init__(self, files: list[Path]) -> None:
+        self.files = files
+        self.schemas: dict[int, str] = {}
+        self.channels: dict[int, tuple[str, str, str]] = {}  # id -> topic, msgtype, offered qos
+        self.problems: list[str] = []
+
+    def messages(self) -> Iterator[tuple[int, int, bytes]]:
+        """``(channel id, log time ns, data)`` of every message in complete chunks, file order."""
+        for index, path in enumerate(self.files):
+            # Channel ids are per file; a split bag restarts them.
+            if index:
+                self.channels.clear()
+                self.schemas.clear()
+            yield from self._file(path)
+
+    def _file(self, path: Path) -> Iterator[tuple[int, int, bytes]]:
+        with path.open("rb") as file:
+            if path.stat().st_size < len(MCAP_MAGIC) or file.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
+                raise BagError(f"{path}: not an MCAP file (no MCAP magic at its start)")
+            # Mapped, not read: a bag can be larger than memory.
+            with mmap.mmap(file.fileno(), 0, access=mmap.ACCESS_READ) as data:
+                yield from self._walk(path, data)
+
+    def _walk(self, path: Path, data: mmap.mmap) -> Iterator[tuple[int, int, bytes]]:
+        offset = len(MCAP_MAGIC)
+        while True:
+            if offset == len(data):
+                self.problems.append(f"{path.name}: ends at byte {offset} without the MCAP footer "
+                                     "(recorder did not finish)")
+                return
+            if offset + _RECORD_HEAD.size > len(data):
+                self.problems.append(f"{path.name}: cut inside a record header at byte {offset}")
+                return
+            opcode, length = _RECORD_HEAD.unpack_from(data, offset)
+            body_start = offset + _RECORD_HEAD.size
+            if body_start + length > len(data):
+                self.problems.append(f"{path.name}: {_record_name(opcode)} record at byte {offset} needs "
+                                     f"{length} bytes, {len(data) - body_start} left (cut while writing)")
+                return
+            body = data[body_start:body_start + length]
+            offset = body_start + length
+            try:
+                if opcode == _FOOTER:
+                    return
+                if opcode == _CHUNK:
+                    yield from self._records(self._chunk_records(body))
+                elif opcode in (_SCHEMA, _CHANNEL, _MESSAGE):
+                    yield from self._records(body, top_level=(opcode, length))
+            except (struct.error, UnicodeDecodeError, ValueError, zlib.error) as error:
+                self.problems.append(f"{path.name}: corrupt {_record_name(opcode)} record at byte "
+                                     f"{offset - length - _RECORD_HEAD.size}: {error}")
+                return
+
+    @staticmethod
+    def _chunk_records(body: bytes) -> bytes:
+        _, _, size, crc = _CHUNK_HEAD.unpack_from(body, 0)
+        pos = _CHUNK_HEAD.size
+        (n,) = struct.unpack_from("<I", body, pos)
+        compression = body[pos + 4:pos + 4 + n].decode()
+        pos += 4 + n
+        (n,) = struct.unpack_from("<Q", body, pos)
+        records = body[pos + 8:pos + 8 + n]
+        if compression == "zstd":
+            from backports import zstd
+
+            records = zstd.decompress(records)
+        elif compression == "lz4":
+            from lz4.frame import decompress
+
+            records = decompress(records)
+        elif compression:
+            raise ValueError(f"unsupported chunk compression {compression!r}")
+        if len(records) != size:
+            raise ValueError(f"chunk holds {len(records)} bytes, its header says {size}")
+        if crc and zlib.crc32(records) != crc:
+            raise ValueError("chunk CRC mismatch")
+        return records
+
+    def _records(self, data: bytes, top_level: tuple[int, int] | None = None
+                 ) -> Iterator[tuple[int, int, bytes]]:
+        """Parse a run of records (a chunk's content), or one top-level record body."""
+        items = [(top_level[0], 0, len(data))] if top_level is not None else self._split(data)
+        for opcode, start, end in items:
+            if opcode == _MESSAGE:
+                channel, _, log_time, _ = _MESSAGE_HEAD.unpack_from(data, start)
+                if channel not in self.channels:
+                    raise ValueError(f"message on undeclared channel {channel}")
+                yield channel, log_time, data[start + _MESSAGE_HEAD.size:end]
+            elif opcode == _SCHEMA:
+                (sid,) = struct.unpack_from("<H", data, start)
+                name, _ = _string(data, start + 2)
+                self.schemas[sid] = name
+            elif opcode == _CHANNEL:
+                cid, sid = struct.unpack_from("<HH", data, start)
+                topic, pos = _string(data, start + 4)
+                _, pos = _string(data, pos)  # message encoding, always cdr here
+                self.channels[cid] = (topic, self.schemas.get(sid, ""), _metadata(data, pos, end).get(
+                    "offered_qos_profiles", ""))
+
+    @staticmethod
+    def _split(data: bytes) -> list[tuple[int, int, int]]:
+        items, pos = [], 0
+        while pos < len(data):
+            opcode, length = _RECORD_HEAD.unpack_from(data, pos)
+            start = pos + _RECORD_HEAD.size
+            if start + length > len(data):
+                raise ValueError("record overruns its chunk")
+            items.append((opcode, start, start + length))
+            pos = start + length
+        return items
+
+
+def _record_name(opcode: int) -> str:
+    return _RECORD_NAMES.get(opcode, f"0x{opcode:02x}")
+
+
+def _string(data: bytes, pos: int) -> tuple[str, int]:
+    (n,) = struct.unpack_from("<I", data, pos)
+    return data[pos + 4:pos + 4 + n].decode(), pos + 4 + n
+
+
+def _metadata(data: bytes, pos: int, end: int) -> dict[str, str]:
+    (n,) = struct.unpack_from("<I", data, pos)
+    pos, stop, out = pos + 4, pos + 4 + n, {}
+    while pos < min(stop, end):
+        key, pos = _string(data, pos)
+        value, pos = _string(data, pos)
+        out[key] = value
+    return out
+
+
+def read_raw(bag: str | Path, topics: Iterable[str] | None = None,
+             problems: list[str] | None = None) -> Iterator[RawMessage]:
+    """Every readable message of a bag, serialised, in recording order.
+
+    Parameters
+    ----------
+    bag : path
+        Bag directory or ``.mcap`` file.
+    topics : iterable of str, optional
+        Only these topics (default: all).
+    problems : list, optional
+        Filled with the reasons the bag is truncated or corrupt, once the
+        iteration is done; a truncated bag is read up to its last complete chunk.
+    """
+    _, files, _ = mcap_files(bag)
+    wanted = None if topics is None else set(topics)
+    scan = _Scan(files)
+    for channel, log_time, data in scan.messages():
+        topic, msgtype, _ = scan.channels[channel]
+        if wanted is None or topic in wanted:
+            yield RawMessage(topic, msgtype, log_time, data)
+    if problems is not None:
+        problems.extend(scan.problems)
+
+
+def read_messages(bag: str | Path, topics: Iterable[str] | None = None,
+                  problems: list[str] | None = None) -> Iterator[tuple[str, int, Any]]:
+    """``(topic, log time [ns], message)`` of every readable message, deserialised.
+
+    Messages are ``rosbags`` dataclasses with the ROS field names (arrays as
+    numpy arrays); the sample time of stamped messages is in ``msg.header.stamp``.
+    See :func:`read_raw` for the parameters.
+    """
+    from rosbags.typesys import Stores, get_typestore
+
+    store = get_typestore(Stores.ROS2_JAZZY)
+    for raw in read_raw(bag, topics, problems):
+        if raw.msgtype not in store.types:
+            raise BagError(f"{raw.topic}: type {raw.msgtype} is unknown to the ROS 2 Jazzy typestore")
+        yield raw.topic, raw.log_time_ns, store.deserialize_cdr(raw.data, raw.msgtype)
+
+
+def info(bag: str | Path) -> BagInfo:
+    """Summarise a bag: topics, types, counts, time span, and whether it is complete."""
+    path, files, metadata = mcap_files(bag)
+    scan = _Scan(files)
+    topics: dict[str, TopicInfo] = {}
+    start = end = 0
+    for channel, log_time, _ in scan.messages():
+        topic, msgtype, qos = scan.channels[channel]
+        entry = topics.get(topic)
+        if entry is None:
+            entry = topics[topic] = TopicInfo(topic, msgtype, 0, qos)
+        entry.count += 1
+        start = log_time if not start else min(start, log_time)
+        end = max(end, log_time)
+    # Channels declared without messages are topics too (a latched topic never published).
+    for topic, msgtype, qos in scan.channels.values():
+        topics.setdefault(topic, TopicInfo(topic, msgtype, 0, qos))
+    problems = list(scan.problems)
+    counts = None
+    if metadata is None and Path(bag).is_dir():
+        problems.insert(0, "metadata.yaml is missing (recorder did not finish)")
+    if metadata is not None:
+        counts = {t["topic_metadata"]["name"]: t["message_count"]
+                  for t in metadata["topics_with_message_count"]}
+        for name, count in counts.items():
+            have = topics[name].count if name in topics else 0
+            if have != count:
+                problems.append(f"{name}: metadata.yaml says {count} messages, {have} readable")
+    return BagInfo(path, files, not problems, problems, dict(sorted(topics.items())), start, end, counts)
+
+
+def format_info(summary: BagInfo) -> str:
+    """The text of ``kneesim bag info``."""
+    lines = [f"bag:       {summary.path}",
+             f"files:     {', '.join(f.name for f in summary.files)} "
+             f"({sum(f.stat().st_size for f in summary.files) / 1e6:.2f} MB)"]
+    if summary.complete:
+        lines.append("status:    complete")
+    else:
+        lines.append(f"status:    TRUNCATED / unfinished; {summary.message_count} messages readable "
+                     "(up to the last complete chunk)")
+        lines += [f"           - {p}" for p in summary.problems]
+    if summary.message_count:
+        start = time.strftime("%Y-%m-%d %H:%M:%S", time.gmtime(summary.start_ns * 1e-9))
+        lines.append(f"start:     {start} UTC ({summary.start_ns * 1e-9:.3f} s)")
+    lines.append(f"duration:  {summary.duration_s:.3f} s")
+    lines.append(f"messages:  {summary.message_count}")
+    width = max((len(t) for t in summary.topics), default=5)
+    lines.append(f"topics:    {len(summary.topics)}")
+    for topic in summary.topics.values():
+        rate = topic.count / summary.duration_s if summary.duration_s > 0 else 0.0
+        lines.append(f"  {topic.name:<{width}}  {topic.msgtype:<38} {topic.count:>9} msgs {rate:9.1f} Hz")
+    return "\n".join(lines)
+
+
+def qos_from_offered(offered: str, fallback_depth: int = 1000) -> Any:
+    """The rclpy QoS profile to replay a topic with, from its recorded ``offered_qos_profiles``.
+
+    Reliability and durability follow the recorded publishers (transient_local
+    only if all were, reliable only if all were), so latched topics are
+    republished latched. The depth of a volatile topic is ``fallback_depth``:
+    DDS discovery does not carry the publisher's depth, and a deep queue keeps a
+    fast replay from overwriting samples a slow subscriber has not yet taken.
+    """
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    try:
+        profiles = yaml.safe_load(offered) or []
+    except yaml.YAMLError:
+        profiles = []
+    reliable = all(p.get("reliability") != "best_effort" for p in profiles)
+    latched = bool(profiles) and all(p.get("durability") == "transient_local" for p in profiles)
+    depth = max([int(p.get("depth", 0)) for p in profiles] + [1]) if latched else fallback_depth
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST, depth=depth,
+        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
+    )
+
+
+def replay_qos(topic: str, offered: str, fallback_depth: int = 1000) -> Any:
+    """QoS to replay ``topic`` with: the contract's for a graph topic (a deep queue if
+    volatile, its own depth if latched, which discovery does not record), else
+    :func:`qos_from_offered`."""
+    from gait_sim.contract import TOPICS, Qos, qos_profile
+
+    spec = next((t.qos for t in TOPICS if t.name == topic), None)
+    if spec is None:
+        return qos_from_offered(offered, fallback_depth)
+    depth = spec.depth if spec.transient_local else max(spec.depth, fallback_depth)
+    return qos_profile(Qos(depth, spec.reliable, spec.transient_local))
+
+
+@dataclass
+class PlayResult:
+    """What :func:`play` published."""
+
+    counts: dict[str, int]
+    wall_s: float
+    bag_s: float
+    problems: list[str]
+
+
+def play(bag: str | Path, rate: float = 1.0, topics: Iterable[str] | None = None, clock: bool = False,
+         wait_for_subscribers_s: float = 0.0, delay_s: float = 0.0, node: Any = None) -> PlayResult:
+    """Republish a bag's messages with their recorded timing, scaled by ``rate``.
+
+    Parameters
+    ----------
+    bag : path
+        Bag directory or ``.mcap`` file (a truncated bag plays up to its last complete chunk).
+    rate : float
+        Playback speed: 2 plays twice as fast; 0 plays as fast as possible.
+    topics : iterable of str, optional
+        Only these topics (default: all recorded topics but ``/rosout`` and
+        ``/parameter_events``: replayed logs and parameter events would pollute
+        the live graph's own).
+    clock : bool
+        Publish ``/clock`` (rosgraph_msgs/Clock) with each message's recorded
+        (receive, wall-clock) time before the message, as ``ros2 bag play
+        --clock`` does. The recorded ``/clock`` topic is then not replayed. To
+        replay the sim-time graph, leave this off: its recorded ``/clock`` (sim
+        time, matching the header stamps) is replayed like any topic.
+    wait_for_subscribers_s : float
+        Before playing, wait up to this long [s] until every played topic has a
+        matched subscription (DDS discovery takes a moment; a publisher that
+        starts sending at once loses the first messages).
+    delay_s : float
+        Extra wait [s] before the first message.
+    node : rclpy Node, optional
+        Publish from this node (default: a new ``kneesim_bag_player`` node in an
+        rclpy context initialised here).
+    """
+    import rclpy
+    from gait_sim.contract import msg_type
+    from rclpy.duration import Duration
+    from rclpy.signals import SignalHandlerOptions
+
+    if rate < 0:
+        raise ValueError(f"rate must be >= 0, got {rate}")
+    summary = info(bag)
+    selected = set(summary.topics) - set(NOT_REPLAYED) if topics is None else set(topics)
+    unknown = selected - set(summary.topics)
+    if unknown:
+        raise BagError(f"{summary.path}: no topics {sorted(unknown)} in the bag")
+    if clock:
+        selected.discard("/clock")
+    own = node is None
+    if own:
+        rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+        node = rclpy.create_node("kneesim_bag_player")
+    try:
+        publishers = {name: node.create_publisher(msg_type(t.msgtype), name, replay_qos(name, t.offered_qos))
+                      for name, t in summary.topics.items() if name in selected}
+        clock_pub = None
+        if clock:
+            from gait_sim.contract import CLOCK, qos_profile
+            from rosgraph_msgs.msg import Clock
+
+            clock_pub = node.create_publisher(Clock, CLOCK.name, qos_profile(CLOCK.qos))
+        deadline = time.monotonic() + wait_for_subscribers_s
+        while time.monotonic() < deadline and any(p.get_subscription_count() == 0 for p in publishers.values()):
+            time.sleep(0.05)
+        time.sleep(delay_s)
+        counts = dict.fromkeys(publishers, 0)
+        problems: list[str] = []
+        first = last_clock = None
+        wall0 = time.monotonic()
+        for message in read_raw(bag, publishers, problems):
+            if first is None:
+                first = message.log_time_ns
+            if rate > 0:
+                wait = wall0 + (message.log_time_ns - first) * 1e-9 / rate - time.monotonic()
+                if wait > 0:
+                    time.sleep(wait)
+            if clock_pub is not None and (last_clock is None or message.log_time_ns > last_clock):
+                stamp = Clock()
+                stamp.clock.sec, stamp.clock.nanosec = divmod(message.log_time_ns, 1_000_000_000)
+                clock_pub.publish(stamp)
+                last_clock = message.log_time_ns
+            publishers[message.topic].publish(message.data)
+            counts[message.topic] += 1
+        wall = time.monotonic() - wall0
+        # Reliable samples still in flight are lost if the process exits now.
+        for publisher in publishers.values():
+            publisher.wait_for_all_acked(Duration(seconds=5))
+        bag_s = 0.0 if first is None else (summary.end_ns - first) * 1e-9
+        return PlayResult(counts, wall, bag_s, problems)
+    finally:
+        if own:
+            node.destroy_node()
+            rclpy.try_shutdown()
+
+
+def main_info(bag: str) -> int:
+    """``kneesim bag info BAG``: 0 complete, 1 truncated, 2 unreadable."""
+    try:
+        summary = info(bag)
+    except BagError as error:
+        print(f"kneesim bag info: {error}", file=sys.stderr)
+        return 2
+    print(format_info(summary))
+    return 0 if summary.complete else 1
+
+
+def main_play(bag: str, rate: float, topics: list[str] | None, clock: bool, wait_s: float,
+              delay_s: float) -> int:
+    """``kneesim bag play BAG``."""
+    try:
+        result = play(bag, rate, topics, clock, wait_s, delay_s)
+    except (BagError, ValueError) as error:
+        print(f"kneesim bag play: {error}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("kneesim bag play: interrupted", file=sys.stderr)
+        return 130
+    for problem in result.problems:
+        print(f"kneesim bag play: warning: {problem}", file=sys.stderr)
+    total = sum(result.counts.values())
+    print(f"played {total} messages on {len(result.counts)} topics in {result.wall_s:.3f} s "
+          f"(bag span {result.bag_s:.3f} s)")
+    for name, count in sorted(result.counts.items()):
+        print(f"  {name}: {count}")
+    return 0
+
+
+def _cli(args: Any) -> int:
+    if args.bag_command == "info":
+        return main_info(args.bag)
+    if args.domain_id is not None:
+        import os
+
+        os.environ["ROS_DOMAIN_ID"] = str(args.domain_id)
+    rate = 0.0 if args.as_fast_as_possible else args.rate
+    return main_play(args.bag, rate, args.topics, args.clock, args.wait_for_subscribers, args.delay)
+
+
+def add_cli(commands: Any) -> None:
+    """Add ``kneesim bag info|play`` to the CLI's subcommands."""
+    parser = commands.add_parser("bag", help="inspect and replay rosbag2 MCAP bags (info, play)",
+                                 description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="bag_command", required=True, metavar="ACTION")
+    inf = sub.add_parser("info", help="duration, topics, types, counts; says if the bag is truncated "
+                         "(exit 1) or unreadable (exit 2)")
+    inf.add_argument("bag", help="bag directory or .mcap file")
+    ply = sub.add_parser("play", help="republish a bag with its recorded timing")
+    ply.add_argument("bag", help="bag directory or .mcap file")
+    ply.add_argument("--rate", type=float, default=1.0, help="speed factor; 0 = as fast as possible")
+    ply.add_argument("--as-fast-as-possible", action="store_true", help="same as --rate 0")
+    ply.add_argument("--topics", nargs="+", help="only these topics")
+    ply.add_argument("--clock", action="store_true",
+                     help="publish /clock from the recorded receive times instead of replaying the bag's "
+                     "/clock (for a sim-time graph leave it off: its /clock is replayed with the rest)")
+    ply.add_argument("--wait-for-subscribers", type=float, default=0.0, metavar="S",
+                     help="wait up to S seconds until every played topic has a subscriber")
+    ply.add_argument("--delay", type=float, default=0.0, help="wait [s] before the first message")
+    ply.add_argument("--domain-id", type=int, help="ROS domain id (default: ROS_DOMAIN_ID)")
+    parser.set_defaults(run=_cli)
