@@ -12,7 +12,14 @@ phase model per phase, seeded):
   with the default R_a = 1e-5 I, where greedy actions saturate, the LSTD
   solutions are indefinite and every evaluation needs the constrained solver.
 
-Run: .venv/bin/python benchmarks/pice_offline.py [--repeats N]
+A third data set, "plant", is 105 samples per phase collected on AB1 treadmill
+(``--samples FILE`` from ``kneesim collect``, or collected here with
+``kneesim.tuning.collect_samples``), the seed's "105 samples, all four phases".
+``--trial`` also times one full tuning trial (135 updates, random policies,
+ground-truth phases) in the fast in-process path.
+
+Run: .venv/bin/python benchmarks/pice_offline.py [--repeats N] [--samples FILE] [--trial]
+     [--targets FILE]
 """
 
 from __future__ import annotations
@@ -74,12 +81,57 @@ def run(name: str, make_phase, config: PiceConfig, repeats: int) -> None:
           f"iteration, evaluation methods {methods}")
 
 
+def plant_phases(path: str | None, targets: str | None) -> list[SampleSet]:
+    """105 samples per phase from AB1 treadmill (a file, or collected now)."""
+    if path is not None:
+        data = SampleSet.load(path)
+    else:
+        from kneesim.tuning import collect_samples
+
+        t0 = time.perf_counter()
+        data, trials = collect_samples("AB1", "treadmill", N_SAMPLES, targets_path=targets)
+        print(f"{'plant':>10}: collected {len(data)} samples in {len(trials)} trials, "
+              f"{time.perf_counter() - t0:.0f} s wall")
+    phases = [data.for_phase(p) for p in range(N_PHASES)]
+    short = [len(p) for p in phases if len(p) < N_SAMPLES]
+    if short:
+        raise SystemExit(f"plant data has fewer than {N_SAMPLES} samples in a phase: {short}")
+    return [p.select(np.arange(N_SAMPLES)) for p in phases]
+
+
+def time_trial(targets: str | None) -> None:
+    """Wall time of one full trial (135 updates unless it succeeds or falls first)."""
+    from knee_fsm_ic.features import load_targets
+    from kneesim.tuning import run_trial
+    from kneesim.walk import DEFAULT_IMPEDANCE
+    from pice_tuner.config import load_tuner_config
+    from pice_tuner.policy_bank import PolicyBank
+
+    config = load_tuner_config()
+    trial = run_trial("AB1", "treadmill", 0, PolicyBank(config, seed=0), DEFAULT_IMPEDANCE,
+                      detector="reference", config=config,
+                      targets=load_targets("treadmill", targets))
+    print(f"{'trial':>10}: {trial.n_updates} updates, {trial.sim_time_s:.0f} s simulated in "
+          f"{trial.wall_time_s:.1f} s wall ({trial.sim_time_s / trial.wall_time_s:.1f}x real "
+          f"time, {1e3 * trial.wall_time_s / max(trial.n_updates, 1):.0f} ms per update)"
+          + (f", fell at {trial.fell_at:.0f} s" if trial.fell_at is not None else ""))
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--samples", default=None, help="plant sample file (kneesim collect)")
+    parser.add_argument("--plant", action="store_true", help="also the plant data set")
+    parser.add_argument("--trial", action="store_true", help="also time one full trial")
+    parser.add_argument("--targets", default=None, help="targets YAML for collecting/trial")
     args = parser.parse_args()
     run("linear", linear_phase, PiceConfig(r_a_diag=(0.01, 0.01, 0.01)), args.repeats)
     run("saturating", saturating_phase, PiceConfig(), args.repeats)
+    if args.plant or args.samples:
+        phases = plant_phases(args.samples, args.targets)
+        run("plant", lambda p, config: phases[p], PiceConfig(), args.repeats)
+    if args.trial:
+        time_trial(args.targets)
 
 
 if __name__ == "__main__":
