@@ -15,4 +15,7 @@ setup(
         ("share/gait_sim/config", glob("gait_sim/config/*.yaml")),
     ],
     zip_safe=True,
+    entry_points={"console_scripts": [
+        "kneesim-plant = gait_sim.plant_node:main",
+    ]},
 )

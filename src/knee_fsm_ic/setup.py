@@ -15,4 +15,7 @@ setup(
         ("share/knee_fsm_ic/config", glob("knee_fsm_ic/config/*.yaml")),
     ],
     zip_safe=True,
+    entry_points={"console_scripts": [
+        "kneesim-fsm-ic = knee_fsm_ic.fsm_node:main",
+    ]},
 )

@@ -15,4 +15,8 @@ setup(
         ("share/pice_tuner/config", glob("pice_tuner/config/*.yaml")),
     ],
     zip_safe=True,
+    entry_points={"console_scripts": [
+        "kneesim-impedance-update = pice_tuner.update_node:main",
+        "kneesim-policy-server = pice_tuner.policy_server_node:main",
+    ]},
 )

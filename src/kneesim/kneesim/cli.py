@@ -14,7 +14,7 @@ def _walk(args: argparse.Namespace) -> int:
     from knee_fsm_ic.features import load_targets
     from tqdm import tqdm
 
-    from kneesim.walk import plot_walk, stride_table, walk
+    from kneesim.walk import detection_report, plot_features, plot_walk, stride_table, walk
 
     try:
         with tqdm(total=args.seconds, unit="sim s", disable=not sys.stderr.isatty()) as bar:
@@ -22,7 +22,8 @@ def _walk(args: argparse.Namespace) -> int:
                 bar.n = round(t, 1)
                 bar.refresh()
 
-            plant, log = walk(args.subject, args.task, args.seconds, args.seed, progress=progress)
+            plant, log = walk(args.subject, args.task, args.seconds, args.seed, progress=progress,
+                              detector=args.detector)
         targets = load_targets(args.task)
     except ConfigError as error:
         print(f"kneesim walk: {error}", file=sys.stderr)
@@ -40,14 +41,46 @@ def _walk(args: argparse.Namespace) -> int:
         expected = plant.human.expected_stride_time(plant.task.speed_m_s)
         print(f"strides: {len(valid)} valid of {len(rows)}; stride time {durations.mean():.3f} "
               f"+- {durations.std():.3f} s (expected {expected:.3f} s)")
+    if args.detector != "reference":
+        for name, match in detection_report(log).items():
+            print(f"detected {name} ({args.detector}) vs ground truth: median |error| "
+                  f"{1e3 * match.median_abs_error_s:.1f} ms over {match.errors_s.size}, "
+                  f"{match.missed} missed, {match.extra} extra")
+        for fault in log.faults:
+            print(f"fault at t = {fault.t:.2f} s: {fault.kind}: {fault.message}")
     if log.fell_at is not None:
         print(f"the subject fell at t = {log.fell_at:.2f} s")
     out = Path(args.out)
-    png = plot_walk(log, targets.peak_angle_deg, targets.duration_fraction,
-                    out / f"walk_{args.subject}_{args.task}.png",
-                    f"{args.subject}, {args.task}: knee angle over the gait cycle")
-    print(f"plot: {png}")
+    name = f"{args.subject}_{args.task}_{args.detector}"
+    walk_png = plot_walk(log, targets, out / f"walk_{name}.png",
+                         f"{args.subject}, {args.task}, {args.detector}: knee angle over the gait cycle")
+    features_png = plot_features(log, targets, out / f"features_{name}.png",
+                                 f"{args.subject}, {args.task}, {args.detector}: per-stride features")
+    print(f"plots: {walk_png} {features_png}")
     return 0 if log.fell_at is None else 1
+
+
+def _train(args: argparse.Namespace) -> int:
+    from gait_sim.config import ConfigError
+
+    try:
+        import torch
+        from drl_agents.env import load_env_config
+        from drl_agents.train import train
+    except ModuleNotFoundError as error:
+        print(f"kneesim train: {error.name} is missing; install the drl extra: pip install -e '.[drl]'",
+              file=sys.stderr)
+        return 2
+
+    torch.set_num_threads(args.threads)
+    try:
+        env_config = load_env_config(args.env_config)
+        model = train(args.agent, args.steps, args.seed, args.out, env_config)
+    except (ConfigError, ValueError) as error:
+        print(f"kneesim train: {error}", file=sys.stderr)
+        return 2
+    print(f"model: {model}\nlearning curve: {Path(args.out) / 'progress.csv'}")
+    return 0
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -58,18 +91,46 @@ def build_parser() -> argparse.ArgumentParser:
     )
     commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     walk = commands.add_parser(
-        "walk", help="walk a virtual subject with fixed impedance; per-stride table and plot",
-        description="Walk a virtual subject with the given or default impedance, print a "
-        "per-stride table (stride time, feature angles, loading peak) and write a PNG of the "
-        "knee angle against percent gait cycle (mean +- SD) with the normative curve and "
-        "the target points.",
+        "walk", help="walk a virtual subject with fixed impedance; per-stride table and plots",
+        description="Walk a virtual subject with the default impedance under the FSM impedance "
+        "controller (or the ground-truth-phase reference), print a per-stride table (stride "
+        "time, feature angles, loading peak) and the detected gait events against the ground "
+        "truth, and write two PNGs: the knee angle against percent gait cycle (mean +- SD) with "
+        "the detected phase boundaries, the normative curve and the target points, above a time "
+        "trace of the last seconds on the detected phases; and the per-stride features P, D "
+        "against their targets.",
     )
     walk.add_argument("--subject", default="AB1", help="AB1, AB2, TF1, TF2 or a subject YAML")
     walk.add_argument("--task", default="treadmill", choices=["treadmill", "level_ground"])
     walk.add_argument("--seconds", type=float, default=60.0, help="simulated time [s]")
     walk.add_argument("--seed", type=int, default=0, help="seed of variability and noise")
-    walk.add_argument("--out", default="out/walk", help="folder for the plot")
+    walk.add_argument("--detector", default="ds", choices=["ds", "threshold", "reference"],
+                      help="FSM gait-event detector: ds (Dempster-Shafer, default) or threshold "
+                      "(the lab's hard rules); reference: phases from the simulator's ground truth")
+    walk.add_argument("--out", default="out/walk", help="folder for the plots")
     walk.set_defaults(run=_walk)
+    train = commands.add_parser(
+        "train", help="train PPO+IL or PPO-CMA+IL to walk with the prosthesis (needs the drl extra)",
+        description="Train a deep-RL agent on the planar transfemoral walking environment "
+        "(drl_agents/TransfemoralWalk-v0) with the thesis's imitation reward; writes "
+        "progress.csv (per iteration: return, episode duration, angle RMSE, actuator torques) "
+        "and the model to --out.",
+    )
+    train.add_argument("--agent", required=True, choices=["ppo", "ppo-cma"])
+    train.add_argument("--steps", type=int, default=100_000, help="environment steps (0.005 s each)")
+    train.add_argument("--seed", type=int, default=0)
+    train.add_argument("--out", default="out/train", help="folder for progress.csv and the model")
+    train.add_argument("--env-config", default=None, help="environment YAML (default: the packaged one)")
+    train.add_argument("--threads", type=int, default=1, help="torch CPU threads")
+    train.set_defaults(run=_train)
+    from kneesim import bag, launch, topic
+
+    topic.add_cli(commands)
+    bag.add_cli(commands)
+    launch.add_cli(commands)
+    from kneesim.tuning_commands import add_tuning_commands
+
+    add_tuning_commands(commands)
     return parser
 
 

@@ -1,0 +1,241 @@
+"""What every node of the graph shares: parameters with descriptors, start-up and shutdown.
+
+Node-side code (imports rclpy); the names, types and QoS come from
+:mod:`gait_sim.contract`.
+
+A node's ``main`` is ``run_node(MyNode)``: it initialises rclpy with the
+command line (``--ros-args --params-file FILE``), builds the node and spins it
+on a :class:`~rclpy.executors.SingleThreadedExecutor` until SIGINT or SIGTERM.
+A malformed parameter file, a parameter of the wrong type or out of its range,
+or a bad configuration file is reported in one clear line on stderr and the
+process exits with :data:`EXIT_BAD_PARAMETERS`, before anything is published.
+"""
+
+from __future__ import annotations
+
+import sys
+from array import array
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.impl.implementation_singleton import rclpy_implementation
+from rclpy.node import Node
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+
+from gait_sim.config import ConfigError
+from gait_sim.contract import Topic, msg_type, qos_profile
+
+EXIT_OK, EXIT_ERROR, EXIT_BAD_PARAMETERS = 0, 1, 2
+
+
+class StartupError(Exception):
+    """A node cannot start with the parameters or configuration it was given."""
+
+
+@dataclass(frozen=True, slots=True)
+class Param:
+    """A node parameter: default, description, and a range or a set of choices.
+
+    ``read_only`` parameters are fixed at start-up (a runtime ``set_parameters``
+    is refused with that reason); the others may be changed while running, within
+    their range.
+    """
+
+    name: str
+    default: Any
+    description: str
+    range: tuple[float, float] | None = None
+    choices: tuple[str, ...] | None = None
+    read_only: bool = True
+
+    def descriptor(self) -> ParameterDescriptor:
+        descriptor = ParameterDescriptor(description=self.description, read_only=self.read_only)
+        if self.range is not None:
+            low, high = self.range
+            if isinstance(self.default, int) and not isinstance(self.default, bool):
+                descriptor.integer_range = [IntegerRange(from_value=int(low), to_value=int(high), step=1)]
+            else:
+                descriptor.floating_point_range = [FloatingPointRange(from_value=float(low),
+                                                                      to_value=float(high))]
+        if self.choices is not None:
+            descriptor.additional_constraints = "one of " + ", ".join(self.choices)
+        return descriptor
+
+
+def declare(node: Node, params: Iterable[Param]) -> dict[str, Any]:
+    """Declare ``params`` on ``node`` and return their values (YAML overrides applied).
+
+    Raises
+    ------
+    StartupError
+        If a value from the parameter file is of the wrong type, out of range or
+        not one of the choices; the message names the parameter.
+    """
+    values = {}
+    for param in params:
+        try:
+            value = node.declare_parameter(param.name, param.default, param.descriptor()).value
+        except ParameterException as error:
+            raise StartupError(f"parameter {param.name}: {error}") from None
+        if param.choices is not None and value not in param.choices:
+            raise StartupError(f"parameter {param.name}: {value!r} is not one of {', '.join(param.choices)}")
+        values[param.name] = value
+    return values
+
+
+# Per-sample topics go without rclpy's default QoS-event handlers: each is one more
+# waitable that every wait of the executor walks, 1000 times a second. Their QoS
+# comes from this contract on both ends, so an incompatible-QoS warning cannot arise.
+def publisher(node: Node, topic: Topic) -> Any:
+    events = PublisherEventCallbacks(use_default_callbacks=topic.rate != "sample")
+    return node.create_publisher(msg_type(topic.type), topic.name, qos_profile(topic.qos),
+                                 event_callbacks=events)
+
+
+def subscription(node: Node, topic: Topic, callback: Callable[[Any], None]) -> Any:
+    events = SubscriptionEventCallbacks(use_default_callbacks=topic.rate != "sample")
+    return node.create_subscription(msg_type(topic.type), topic.name, callback, qos_profile(topic.qos),
+                                    event_callbacks=events)
+
+
+class HotTopics:
+    """Wait for and take messages of a few high-rate subscriptions without the executor.
+
+    An rclpy executor rebuilds its wait set from every entity of the node
+    (parameter services, clock, events) on each ``spin_once`` and wraps each
+    callback in a task: about 0.15 ms per message here, more than the whole
+    control step. At 1 kHz lockstep the subscriptions are therefore taken
+    through one reused wait set holding only them; the executor is left with
+    the parameter services and timers, and the node spins it between samples
+    (:func:`spin_hot`).
+
+    Parameters
+    ----------
+    node : Node
+        Owner of the subscriptions.
+    subscriptions : sequence of Subscription
+        Created with :func:`subscription`; their callbacks are called here.
+    """
+
+    def __init__(self, node: Node, subscriptions: Sequence[Any]) -> None:
+        self._subs = [(sub.handle, sub.msg_type, sub.callback) for sub in subscriptions]
+        self._wait_set = rclpy_implementation.WaitSet(len(self._subs), 0, 0, 0, 0, 0, node.context.handle)
+
+    def spin_once(self, timeout_s: float) -> bool:
+        """Wait up to ``timeout_s`` [s]; call the callback of every message taken. True if any was."""
+        wait_set = self._wait_set
+        wait_set.clear_entities()
+        for handle, _, _ in self._subs:
+            wait_set.add_subscription(handle)
+        wait_set.wait(int(timeout_s * 1e9))
+        ready = wait_set.get_ready_entities("subscription")
+        if not ready:
+            return False
+        for handle, kind, callback in self._subs:
+            if handle.pointer in ready:
+                taken = handle.take_message(kind, False)
+                if taken is not None:
+                    callback(taken[0])
+        return True
+
+
+def spin_hot(node: Node, executor: Any, done: Callable[[], bool] = lambda: False,
+             service_every: int = 100, idle_s: float = 0.05) -> None:
+    """Spin ``node``: every subscription through :class:`HotTopics`, the executor in between.
+
+    The executor (parameter services, timers) gets one ``spin_once`` after every
+    ``service_every`` messages and whenever nothing arrived for ``idle_s`` [s].
+    Returns when ``done()`` is true or rclpy is shut down (SIGINT, SIGTERM).
+    """
+    hot = HotTopics(node, list(node.subscriptions))
+    taken = 0
+    while rclpy.ok() and not done():
+        if hot.spin_once(idle_s):
+            taken += 1
+            if taken % service_every:
+                continue
+        executor.spin_once(timeout_sec=0.0)
+
+
+def multiarray(dims: Sequence[tuple[str, int]], extra: int = 0, leading: int = 0) -> Float64MultiArray:
+    """A Float64MultiArray with a row-major layout of ``dims``.
+
+    ``leading`` elements (an index or a stamp) come before the array
+    (``layout.data_offset``), ``extra`` elements after it.
+    """
+    msg = Float64MultiArray()
+    stride = 1
+    for _, size in dims:
+        stride *= size
+    total = stride
+    for label, size in dims:
+        msg.layout.dim.append(MultiArrayDimension(label=label, size=size, stride=stride))
+        stride //= size
+    msg.layout.data_offset = leading
+    msg.data = array("d", [0.0] * (leading + total + extra))
+    return msg
+
+
+def diagnostic(name: str, message: str, values: dict[str, Any], stamp: Any = None,
+               level: bytes = DiagnosticStatus.OK) -> DiagnosticArray:
+    """A DiagnosticArray with one status; values are written with ``str`` (floats with repr)."""
+    msg = DiagnosticArray()
+    if stamp is not None:
+        msg.header.stamp = stamp
+    status = DiagnosticStatus(level=level, name=name, message=message)
+    status.values = [KeyValue(key=k, value=repr(v) if isinstance(v, float) else str(v))
+                     for k, v in values.items()]
+    msg.status = [status]
+    return msg
+
+
+def run_node(name: str, factory: Callable[[], Node], args: list[str] | None = None) -> int:
+    """Initialise rclpy, build the node, spin it (or its ``run(executor)``) and shut down.
+
+    Returns the process exit code: 0 after a clean shutdown (SIGINT, SIGTERM or
+    the node's own end), :data:`EXIT_BAD_PARAMETERS` when it cannot start with
+    its parameters, :data:`EXIT_ERROR` when its ``run`` reports a failure.
+    """
+    args = sys.argv if args is None else args
+    try:
+        rclpy.init(args=args)
+    except Exception as error:  # rcl reports a malformed --params-file as RCLError
+        first = str(error).splitlines()[0]
+        print(f"[{name}] cannot start: bad ROS arguments or parameter file: {first}", file=sys.stderr)
+        return EXIT_BAD_PARAMETERS
+    node = None
+    code = EXIT_OK
+    try:
+        node = factory()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        run = getattr(node, "run", None)
+        if run is not None:
+            code = run(executor)
+        else:
+            executor.spin()
+    except (StartupError, ConfigError) as error:
+        print(f"[{name}] cannot start: {error}", file=sys.stderr)
+        code = EXIT_BAD_PARAMETERS
+    except (KeyboardInterrupt, ExternalShutdownException):
+        code = EXIT_OK
+    except rclpy_implementation.RCLError:
+        if rclpy.ok():
+            raise
+        code = EXIT_OK  # SIGINT/SIGTERM shut the context down while waiting
+    finally:
+        if node is not None:
+            close = getattr(node, "close", None)
+            if close is not None:
+                close()
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    return code

@@ -1,0 +1,333 @@
+"""The plant node: steps :class:`gait_sim.plant.Plant` and publishes its sensors and clock.
+
+Per sample ``k`` it publishes ``/knee/joint_state`` and ``/knee/pylon_wrench``
+(both stamped with the sample time), ``/clock`` every ``clock_decimation``
+samples and, for evaluation only, ground-truth heel strikes and toe-offs. It
+applies the torque of ``/knee/torque_command``.
+
+Two modes:
+
+- ``lockstep``: after publishing sample ``k`` the node waits for the command
+  stamped with sample ``k``'s stamp and steps with it (deterministic, as fast
+  as the graph allows). A command that does not come within
+  ``command_timeout_s`` (wall clock) is reported and the last command is held;
+  once commands have been missing for ``controller_lost_s`` the plant steps
+  with 0 Nm and reports the controller lost, so a dead controller never
+  deadlocks the plant.
+- ``realtime``: steps on a wall-clock schedule at ``rate_hz`` with the latest
+  command; a command that has not answered the previous sample by the next
+  step is a missed deadline.
+
+Before the first step it waits until the nodes named in ``wait_for_nodes``
+are in the graph and its sensor publishers are matched, so that nobody misses
+the first samples. With ``stats_path`` set it writes loop statistics (rate,
+real-time factor, sensor-to-command latency, missed deadlines) as JSON on exit.
+A fall of the subject is reported on ``/knee/fault`` and, with ``stop_on_fall``,
+ends the run with exit code 3 (what the in-process trial does too).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+import time
+from array import array
+from pathlib import Path
+
+import numpy as np
+import rclpy
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticStatus
+from rclpy.executors import Executor
+from rclpy.node import Node
+
+from gait_sim import contract as c
+from gait_sim.node_support import (
+    EXIT_ERROR,
+    EXIT_OK,
+    HotTopics,
+    Param,
+    declare,
+    diagnostic,
+    publisher,
+    run_node,
+    subscription,
+)
+from gait_sim.plant import Plant
+from gait_sim.subject import load_subject, load_task
+
+SERVICE_EVERY = 100  # samples between two turns of the executor (parameter services)
+PARAMS = (
+    Param("subject", "AB1", "subject name (AB1, AB2, TF1, TF2) or subject YAML path"),
+    Param("task", "treadmill", "walking task", choices=("treadmill", "level_ground")),
+    Param("seed", 0, "seed of stride variability and sensor noise", range=(0, 2**31 - 1)),
+    Param("mode", "lockstep", "lockstep (wait for each command) or realtime (wall-clock paced)",
+          choices=("lockstep", "realtime")),
+    Param("rate_hz", c.DEFAULT_RATE_HZ, "sample rate [Hz]; the physics step is 1 / rate_hz",
+          range=(100.0, 5000.0)),
+    Param("duration_s", 0.0, "simulated time to run [s], 0 = until shut down", range=(0.0, 1e6)),
+    Param("clock_decimation", 10, "publish /clock every this many samples", range=(1, 1000)),
+    Param("command_timeout_s", 0.5, "lockstep: wall-clock wait for a sample's command [s]",
+          range=(0.001, 60.0), read_only=False),
+    Param("controller_lost_s", 2.0, "lockstep: commands missing this long -> 0 Nm and a fault [s]",
+          range=(0.01, 600.0), read_only=False),
+    Param("wait_for_nodes", "fsm_ic", "comma-separated node names to wait for before the first step"),
+    Param("startup_timeout_s", 30.0, "give up (exit 1) if those nodes are not up by then [s]",
+          range=(0.1, 600.0)),
+    Param("settle_s", 0.5, "wait after discovery so that every endpoint is matched [s]", range=(0.0, 30.0)),
+    Param("stats_path", "", "write loop statistics as JSON here on exit ('' = do not)"),
+    Param("stop_on_fall", True, "end the run (exit code 3) when the subject falls"),
+)
+EXIT_FELL = 3
+
+
+class PlantNode(Node):
+    """Publishes the plant's sensors per sample and applies the torque commands."""
+
+    def __init__(self) -> None:
+        super().__init__(c.PLANT_NODE)
+        p = declare(self, PARAMS)
+        self.params = p
+        subject, task = load_subject(p["subject"]), load_task(p["task"])  # ConfigError: exit 2
+        self.plant = Plant(subject, task, seed=p["seed"], dt=1.0 / p["rate_hz"])
+        self.period_s = self.plant.dt
+        self._clock_decimation = p["clock_decimation"]
+
+        self._pub_joint = publisher(self, c.JOINT_STATE)
+        self._pub_wrench = publisher(self, c.PYLON_WRENCH)
+        self._pub_clock = publisher(self, c.CLOCK)
+        self._pub_truth = publisher(self, c.TRUTH_EVENT)
+        self._pub_fault = publisher(self, c.FAULT)
+        self._command_sub = subscription(self, c.TORQUE_COMMAND, self._on_command)
+        self._hot = HotTopics(self, [self._command_sub])
+
+        # Prebuilt messages: per sample only the stamp and the values change.
+        self._stamp = Time()
+        self._joint = c.msg_type(c.JOINT_STATE.type)()
+        self._joint.name = [c.JOINT_NAME]
+        self._wrench = c.msg_type(c.PYLON_WRENCH.type)()
+        self._wrench.header.frame_id = c.WRENCH_FRAME
+        self._clock_msg = c.msg_type(c.CLOCK.type)()
+
+        self._command = 0.0
+        self._command_ns = -1  # stamp [ns] of the sample the last command answered
+        self._sample_ns = -1
+        self._published_at = 0.0
+        self._latencies: list[float] = []
+        self.rejected_commands = 0
+        self.late_commands = 0
+        self.command_timeouts = 0
+        self.missed_deadlines = 0
+        self._missing_since: float | None = None
+        self._controller_lost = False
+        self._lockstep = p["mode"] == "lockstep"
+        self._last_command_at = time.perf_counter()
+        self._fell = False
+        self._strides = 0
+
+    # -- commands -------------------------------------------------------------------------
+
+    def _on_command(self, msg) -> None:
+        ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        self._last_command_at = time.perf_counter()
+        if ns != self._sample_ns:
+            self.late_commands += 1  # answers an earlier sample
+            # Lockstep: that sample timed out already, its command is void. Realtime: the
+            # latest command is what the motor gets.
+            if self._lockstep or ns <= self._command_ns:
+                return
+        effort = msg.effort
+        value = effort[0] if len(effort) == 1 else math.nan
+        if not math.isfinite(value):
+            # Plant.step rejects it (0 Nm for the step); count and say so, throttled.
+            self.rejected_commands += 1
+            self.get_logger().warn(
+                f"rejected torque command for t={ns * 1e-9:.3f} s: effort {list(effort)} "
+                f"({self.rejected_commands} so far)", throttle_duration_sec=1.0)
+        self._command = value
+        self._command_ns = ns
+        if ns == self._sample_ns:
+            self._latencies.append(self._last_command_at - self._published_at)
+
+    # -- publishing -----------------------------------------------------------------------
+
+    def _publish(self, sample) -> None:
+        sec, nanosec = c.stamp_of(sample.t)
+        self._sample_ns = sec * 1_000_000_000 + nanosec
+        stamp = self._stamp
+        stamp.sec, stamp.nanosec = sec, nanosec
+        joint = self._joint
+        joint.header.stamp = stamp
+        joint.position = array("d", (sample.knee_angle,))
+        joint.velocity = array("d", (sample.knee_velocity,))
+        joint.effort = array("d", (sample.knee_torque,))
+        wrench = self._wrench
+        wrench.header.stamp = stamp
+        wrench.wrench.force.z = sample.pylon_load
+        self._published_at = time.perf_counter()
+        self._pub_joint.publish(joint)
+        self._pub_wrench.publish(wrench)
+        if (self.plant.steps - 1) % self._clock_decimation == 0:
+            self._clock_msg.clock = stamp
+            self._pub_clock.publish(self._clock_msg)
+        truth = self.plant.truth
+        if truth.heel_strike or truth.toe_off:
+            self._strides += truth.heel_strike
+            event = "heel_strike" if truth.heel_strike else "toe_off"
+            self._pub_truth.publish(diagnostic(c.TRUTH_EVENT_STATUS, event,
+                                               {"t": sample.t, "stride": self._strides}, stamp))
+        if truth.fallen and not self._fell:
+            self._fell = True
+            self._fault("fall", f"the subject fell at t={sample.t:.3f} s", DiagnosticStatus.ERROR)
+
+    def _fault(self, kind: str, message: str, level: bytes = DiagnosticStatus.WARN) -> None:
+        self.get_logger().warn(message)
+        self._pub_fault.publish(diagnostic(f"{c.PLANT_NODE}/{kind}", message, {"t": self.plant.t}, self._stamp,
+                                           level))
+
+    # -- main loop ------------------------------------------------------------------------
+
+    def run(self, executor: Executor) -> int:
+        if not self._wait_for_graph(executor):
+            return EXIT_ERROR if rclpy.ok() else EXIT_OK  # timed out, or shut down while waiting
+        mode = self.params["mode"]
+        self.get_logger().info(f"stepping {self.plant.subject.name} on {self.plant.task.kind}, {mode}, "
+                               f"{1.0 / self.period_s:g} Hz")
+        steps = round(self.params["duration_s"] / self.period_s) or None
+        self._started = self._last_command_at = time.perf_counter()
+        torque = 0.0
+        try:
+            if mode == "lockstep":
+                while rclpy.ok() and (steps is None or self.plant.steps < steps) and not self._stop_now():
+                    self._publish(self.plant.step(torque))
+                    torque = self._await_command()
+                    if self.plant.steps % SERVICE_EVERY == 0:
+                        executor.spin_once(timeout_sec=0.0)  # parameter requests
+            else:
+                self._run_realtime(executor, steps)
+        finally:
+            self._report()
+        return EXIT_FELL if self._stop_now() else EXIT_OK
+
+    def _stop_now(self) -> bool:
+        return self._fell and self.params["stop_on_fall"]
+
+    def _await_command(self) -> float:
+        """Wait until the command for the sample just published arrives, or time out."""
+        ns = self._sample_ns
+        timeout = self.get_parameter("command_timeout_s").value
+        deadline = time.perf_counter() + timeout
+        while self._command_ns != ns:
+            remaining = deadline - time.perf_counter()
+            if remaining <= 0.0:
+                return self._command_missing(timeout)
+            self._hot.spin_once(min(remaining, 0.1))
+        if self._missing_since is not None:
+            self.get_logger().info(f"torque commands are back at t={self.plant.t:.3f} s")
+            self._missing_since, self._controller_lost = None, False
+        return self._command
+
+    def _command_missing(self, timeout: float) -> float:
+        """Lockstep: no command within ``timeout``; hold the last one, 0 Nm once the controller is lost.
+
+        Realtime calls it with ``timeout`` 0 once commands have been missing for ``controller_lost_s``.
+        """
+        now = time.perf_counter()
+        if timeout > 0.0:
+            self.command_timeouts += 1
+        if self._missing_since is None:
+            self._missing_since = now - timeout
+            self._fault("command_timeout", f"no torque command for t={self.plant.t:.3f} s within "
+                        f"{timeout:g} s; holding {self._command:.2f} Nm")
+        if now - self._missing_since >= self.get_parameter("controller_lost_s").value:
+            if not self._controller_lost:
+                self._controller_lost = True
+                self._fault("controller_lost", f"no torque commands for {now - self._missing_since:.1f} s; "
+                            "stepping with 0 Nm", DiagnosticStatus.ERROR)
+            self._command = 0.0
+        return self._command
+
+    def _run_realtime(self, executor: Executor, steps: int | None) -> None:
+        period = self.period_s
+        next_step = time.perf_counter()
+        torque = 0.0
+        while rclpy.ok() and (steps is None or self.plant.steps < steps) and not self._stop_now():
+            self._publish(self.plant.step(torque))
+            answered = self._sample_ns
+            next_step += period
+            while (remaining := next_step - time.perf_counter()) > 0.0:
+                self._hot.spin_once(remaining)
+            if self.plant.steps % SERVICE_EVERY == 0:
+                executor.spin_once(timeout_sec=0.0)
+            if self._command_ns != answered:
+                self.missed_deadlines += 1
+            silent = time.perf_counter() - self._last_command_at
+            if silent >= self.get_parameter("controller_lost_s").value:
+                self._missing_since = self._missing_since or self._last_command_at
+                self._command_missing(0.0)  # reports once, then 0 Nm
+            elif self._missing_since is not None:
+                self._missing_since, self._controller_lost = None, False
+            torque = self._command
+            if -remaining > period:
+                next_step = time.perf_counter()  # overran by a whole period: do not try to catch up
+
+    def _wait_for_graph(self, executor: Executor) -> bool:
+        wanted = {name.strip() for name in self.params["wait_for_nodes"].split(",") if name.strip()}
+        deadline = time.monotonic() + self.params["startup_timeout_s"]
+        while rclpy.ok():
+            missing = wanted - set(self.get_node_names())
+            matched = not wanted or (self._pub_joint.get_subscription_count() > 0
+                                     and self._command_sub.get_publisher_count() > 0)
+            if not missing and matched:
+                break
+            if time.monotonic() > deadline:
+                self.get_logger().error(f"nodes {sorted(missing)} did not come up within "
+                                        f"{self.params['startup_timeout_s']:g} s")
+                return False
+            executor.spin_once(timeout_sec=0.05)
+        settle = time.monotonic() + self.params["settle_s"]
+        while rclpy.ok() and time.monotonic() < settle:
+            executor.spin_once(timeout_sec=0.05)
+        return rclpy.ok()
+
+    def statistics(self) -> dict[str, float]:
+        wall = time.perf_counter() - getattr(self, "_started", time.perf_counter())
+        latency = np.asarray(self._latencies) * 1e3
+        return {
+            "mode": self.params["mode"],
+            "samples": self.plant.steps,
+            "sim_s": self.plant.t,
+            "wall_s": wall,
+            "rtf": self.plant.t / wall if wall > 0 else math.nan,
+            "rate_hz": self.plant.steps / wall if wall > 0 else math.nan,
+            "latency_p50_ms": float(np.percentile(latency, 50)) if latency.size else math.nan,
+            "latency_p99_ms": float(np.percentile(latency, 99)) if latency.size else math.nan,
+            "latency_max_ms": float(latency.max()) if latency.size else math.nan,
+            "missed_deadlines": self.missed_deadlines,
+            "command_timeouts": self.command_timeouts,
+            "late_commands": self.late_commands,
+            "rejected_commands": self.rejected_commands,
+        }
+
+    def _report(self) -> None:
+        stats = self.statistics()
+        print(f"[{c.PLANT_NODE}] {stats['samples']} samples, {stats['sim_s']:.2f} sim s in "
+              f"{stats['wall_s']:.2f} s "
+              f"(RTF {stats['rtf']:.2f}); command timeouts {self.command_timeouts}, "
+              f"missed deadlines {self.missed_deadlines}", file=sys.stderr)
+        if self.params["stats_path"]:
+            path = Path(self.params["stats_path"])
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_text(json.dumps(stats, indent=2))
+
+    def close(self) -> None:
+        self.plant.close()
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(c.PLANT_NODE, PlantNode, args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,220 @@
+"""``kneesim launch``: start the whole node graph natively, supervise it, stop it cleanly.
+
+No ``ros2 launch`` exists outside a ROS image, so this is the native
+supervisor (``ros_ws/`` has the ``ros2 launch`` file for ROS users, with the
+same entry points and YAML parameters). Every node is its own process
+(the console scripts of ``pyproject.toml``), in its own process group, with
+``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` and the chosen ``ROS_DOMAIN_ID``.
+Each node reads its packaged YAML parameters (``--ros-args --params-file``);
+the launch options override subject, task, mode and seed.
+
+Supervision: a node that exits on its own is reported with its exit code and
+the graph is shut down (exit code 1), except the ``impedance_update`` node
+ending with 0, which is the normal end of a run (``--updates N`` reached or
+the trial finished: it has printed its summary). SIGINT (Ctrl-C) or SIGTERM
+stops the graph: SIGINT to each process group (the plant first, the recorder
+last so that it records everything), a grace period, then SIGTERM and SIGKILL.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import importlib
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from datetime import datetime
+from pathlib import Path
+
+from gait_sim import contract as c
+
+GRACE_S = 5.0  # SIGINT -> SIGTERM -> SIGKILL steps
+
+
+def _config(package: str, name: str) -> Path:
+    """A node's packaged parameter file."""
+    return Path(importlib.import_module(package).__file__).parent / "config" / name
+
+
+@dataclass
+class NodeProcess:
+    """A started node: its name, command line and process."""
+
+    name: str
+    argv: list[str]
+    process: subprocess.Popen | None = None
+
+    def signal(self, signum: int) -> None:
+        if self.process is not None and self.process.poll() is None:
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(self.process.pid, signum)
+
+
+def _executable(name: str) -> str | None:
+    """The console script ``name`` next to this Python (the venv) or on PATH."""
+    local = Path(sys.executable).parent / name
+    return str(local) if local.exists() else shutil.which(name)
+
+
+def graph_commands(args: argparse.Namespace, bag_path: Path | None) -> list[NodeProcess]:
+    """The command line of every node, in start order (the plant last: it waits for the others)."""
+    record = bag_path is not None
+    waited = [c.FSM_NODE, c.UPDATE_NODE, c.POLICY_NODE] + ([c.RECORDER_NODE] if record else [])
+    sim_time = ["-p", "use_sim_time:=true"]
+
+    def node(name: str, script: str, package: str, config: str, *overrides: str) -> NodeProcess:
+        exe = _executable(script)
+        if exe is None:
+            raise FileNotFoundError(f"console script {script} not found (is the project installed?)")
+        argv = [exe, "--ros-args", "--params-file", str(_config(package, config))]
+        for override in overrides:
+            argv += ["-p", override]
+        return NodeProcess(name, argv)
+
+    nodes = []
+    if record:
+        exe = _executable("kneesim-recorder")
+        nodes.append(NodeProcess(c.RECORDER_NODE, [exe, "--output", str(bag_path)]))
+    nodes += [
+        node(c.POLICY_NODE, "kneesim-policy-server", "pice_tuner", "policy_server_node.yaml",
+             f"seed:={args.seed}"),
+        node(c.UPDATE_NODE, "kneesim-impedance-update", "pice_tuner", "update_node.yaml",
+             f"task:={args.task}", f"stop_after_updates:={args.updates}"),
+        node(c.FSM_NODE, "kneesim-fsm-ic", "knee_fsm_ic", "fsm_node.yaml", f"subject:={args.subject}"),
+        node(c.PLANT_NODE, "kneesim-plant", "gait_sim", "plant_node.yaml", f"subject:={args.subject}",
+             f"task:={args.task}", f"seed:={args.seed}", f"mode:={args.mode}",
+             f"wait_for_nodes:={','.join(waited)}"),
+    ]
+    for n in nodes:
+        if n.name not in (c.PLANT_NODE, c.RECORDER_NODE, c.POLICY_NODE):
+            n.argv += sim_time
+    return nodes
+
+
+class Supervisor:
+    """Starts the node processes, watches them and stops them all."""
+
+    def __init__(self, nodes: list[NodeProcess], env: dict[str, str]) -> None:
+        self.nodes = nodes
+        self.env = env
+        self._stop: int | None = None
+
+    def _on_signal(self, signum: int, frame) -> None:
+        self._stop = signum
+
+    def run(self, finisher: str | None = c.UPDATE_NODE) -> int:
+        """Start every node and wait; returns 0 for a normal end or a signal, 1 if a node died."""
+        previous = {sig: signal.signal(sig, self._on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
+        try:
+            for n in self.nodes:
+                n.process = subprocess.Popen(n.argv, env=self.env, start_new_session=True)
+            code = self._watch(finisher)
+        finally:
+            self.shutdown()
+            for sig, handler in previous.items():
+                signal.signal(sig, handler)
+        return code
+
+    def _watch(self, finisher: str | None) -> int:
+        while self._stop is None:
+            for n in self.nodes:
+                rc = n.process.poll()
+                if rc is None:
+                    continue
+                if n.name == finisher and rc == 0:
+                    print(f"[launch] {n.name} finished", flush=True)
+                    return 0
+                print(f"[launch] node {n.name} exited with code {rc}; shutting the graph down",
+                      file=sys.stderr, flush=True)
+                return 1
+            time.sleep(0.1)
+        print(f"[launch] {signal.Signals(self._stop).name}: stopping the graph", file=sys.stderr, flush=True)
+        return 0
+
+    def shutdown(self) -> None:
+        """SIGINT the plant, then the other nodes, then the recorder; escalate to SIGTERM, SIGKILL."""
+        order = sorted(self.nodes, key=lambda n: (n.name != c.PLANT_NODE, n.name == c.RECORDER_NODE))
+        for n in order:
+            n.signal(signal.SIGINT)
+            self._wait([n], 1.0 if n.name == c.PLANT_NODE else 0.0)
+        for signum in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
+            running = [n for n in order if n.process is not None and n.process.poll() is None]
+            if not running:
+                return
+            if signum != signal.SIGINT:
+                print(f"[launch] {signal.Signals(signum).name} to {[n.name for n in running]}", file=sys.stderr)
+                for n in running:
+                    n.signal(signum)
+            self._wait(running, GRACE_S)
+
+    @staticmethod
+    def _wait(nodes: list[NodeProcess], timeout: float) -> None:
+        end = time.monotonic() + timeout
+        for n in nodes:
+            if n.process is None:
+                continue
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                n.process.wait(timeout=max(0.0, end - time.monotonic()))
+
+
+def graph_env(domain_id: int | None) -> dict[str, str]:
+    """The environment of every node: this one, discovery on this host, the domain id."""
+    env = dict(os.environ)
+    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", c.DISCOVERY_RANGE)
+    if domain_id is not None:
+        env["ROS_DOMAIN_ID"] = str(domain_id)
+    env.setdefault("PYTHONUNBUFFERED", "1")
+    return env
+
+
+def launch(args: argparse.Namespace) -> int:
+    """``kneesim launch``: the graph until ``--updates`` updates, the trial's end or a signal."""
+    if args.updates < 0:
+        print("kneesim launch: --updates must be >= 0", file=sys.stderr)
+        return 2
+    record = not args.no_bag and _executable("kneesim-recorder") is not None
+    if not args.no_bag and not record:
+        print("[launch] kneesim-recorder is not installed: not recording", file=sys.stderr)
+    bag_path = None
+    if record:
+        bag_path = Path(args.bag_dir) / f"kneesim_{args.subject}_{datetime.now():%Y%m%d_%H%M%S}"
+        Path(args.bag_dir).mkdir(parents=True, exist_ok=True)
+    try:
+        nodes = graph_commands(args, bag_path)
+    except FileNotFoundError as error:
+        print(f"kneesim launch: {error}", file=sys.stderr)
+        return 2
+    code = Supervisor(nodes, graph_env(args.domain_id)).run()
+    if bag_path is not None:
+        print(f"bag: {bag_path}", flush=True)
+    return code
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--subject", default="AB1", help="AB1, AB2, TF1, TF2 or a subject YAML")
+    parser.add_argument("--task", default="treadmill", choices=["treadmill", "level_ground"])
+    parser.add_argument("--mode", default="lockstep", choices=["lockstep", "realtime"],
+                        help="lockstep: the plant waits for each command; realtime: wall-clock paced")
+    parser.add_argument("--updates", type=int, default=0,
+                        help="stop after this many impedance updates (0: at the trial's end)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the plant and the policies")
+    parser.add_argument("--bag-dir", default="bags", help="folder of the recorded bags")
+    parser.add_argument("--no-bag", action="store_true", help="do not start the recorder")
+    parser.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID (default: inherited)")
+
+
+def add_cli(commands: argparse._SubParsersAction) -> None:
+    """Register ``kneesim launch`` on the umbrella command's subparsers."""
+    parser = commands.add_parser(
+        "launch", help="start the whole node graph as separate processes and supervise it",
+        description="Start plant, fsm_ic, impedance_update, pice_policy_server and the recorder as "
+        "separate processes (DDS on this host only), run until --updates updates, the trial's end "
+        "or Ctrl-C, print the tuning summary and the bag path.",
+    )
+    add_arguments(parser)
+    parser.set_defaults(run=launch)

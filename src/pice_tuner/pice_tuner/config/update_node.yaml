@@ -1,0 +1,9 @@
+# Parameters of the impedance_update node (pice_tuner.update_node; descriptors and ranges there).
+impedance_update:
+  ros__parameters:
+    task: treadmill               # target features of this task
+    tuner_config: ""              # "" = the packaged config/tuner.yaml
+    controller_config: ""         # impedance bounds; "" = the packaged controller.yaml
+    max_updates: 135              # trial cap (the seed)
+    stop_after_updates: 0         # 0 = run to the trial's end; kneesim launch --updates N sets it
+    action_timeout_s: 5.0

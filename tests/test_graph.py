@@ -1,0 +1,189 @@
+"""The node graph as separate processes over real DDS (issue 5, tests 1, 3 and 4).
+
+One lockstep run of ``kneesim launch --updates 10`` (plant, fsm_ic,
+impedance_update, pice_policy_server, recorder) is watched by an independent
+plain-rclpy subscriber process (``tests/graph_probe.py``) and then compared
+with the in-process fast path (``kneesim.tuning.run_trial``) and replayed from
+its bag into a fresh ``fsm_ic``. Each run has its own ``ROS_DOMAIN_ID``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import knee_fsm_ic
+from gait_sim import contract as c
+
+UPDATES = 10
+SEED = 0
+PROBE = Path(__file__).parent / "graph_probe.py"
+BIN = Path(sys.executable).parent
+SAMPLE_TOPICS = [t.name for t in c.TOPICS if t.rate == "sample"]
+UPDATE_TOPICS = [c.IMPEDANCE_COMMAND.name, c.PICE_REQUEST.name, c.PICE_ACTION.name, c.TUNER_UPDATE.name]
+
+
+def domain_id(offset: int) -> int:
+    """A domain id of its own for this test process (0..101 are valid with Fast DDS)."""
+    return 1 + (os.getpid() * 3 + offset) % 100
+
+
+def ros_env(domain: int) -> dict[str, str]:
+    return {**os.environ, "ROS_DOMAIN_ID": str(domain), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
+            "PYTHONUNBUFFERED": "1"}
+
+
+def start_probe(out: Path, env: dict[str, str], topics: list[str] | None = None) -> subprocess.Popen:
+    argv = [sys.executable, str(PROBE), "--out", str(out)] + (["--topics", *topics] if topics else [])
+    probe = subprocess.Popen(argv, env=env, stdout=subprocess.PIPE, text=True)
+    assert probe.stdout.readline().strip() == "ready"
+    return probe
+
+
+def stop_probe(probe: subprocess.Popen, out: Path) -> dict:
+    probe.send_signal(signal.SIGINT)
+    assert probe.wait(timeout=60) == 0
+    return json.loads(out.read_text())
+
+
+@dataclass
+class GraphRun:
+    rc: int
+    output: str
+    probe: dict
+    bag: Path | None
+
+
+@pytest.fixture(scope="module")
+def graph_run(tmp_path_factory) -> GraphRun:
+    tmp = tmp_path_factory.mktemp("graph")
+    env = ros_env(domain_id(0))
+    probe = start_probe(tmp / "probe.json", env)
+    try:
+        launch = subprocess.run(
+            [str(BIN / "kneesim"), "launch", "--updates", str(UPDATES), "--seed", str(SEED),
+             "--bag-dir", str(tmp / "bags")],
+            env=env, capture_output=True, text=True, timeout=900)
+    finally:
+        data = stop_probe(probe, tmp / "probe.json")
+    output = launch.stdout + launch.stderr
+    bag = next((Path(line.split(": ", 1)[1]) for line in launch.stdout.splitlines()
+                if line.startswith("bag: ")), None)
+    return GraphRun(launch.returncode, output, data, bag)
+
+
+def test_launch_runs_updates_and_every_topic_is_seen_at_its_rate(graph_run):
+    assert graph_run.rc == 0, graph_run.output[-3000:]
+    assert f"tuning summary: {UPDATES} updates" in graph_run.output
+    counts, stamps, types = graph_run.probe["counts"], graph_run.probe["stamps"], graph_run.probe["types"]
+    # Every contract topic exists with the contract's type, and nothing else on that name.
+    for topic in c.TOPICS:
+        assert types.get(topic.name) == [topic.type], (topic.name, types.get(topic.name))
+
+    # Per-sample topics: one message per plant sample, stamped k * 1 ms, in order, no repeats.
+    # The probe is one more subscriber competing for 2 cores; reliable keep-last drops what it
+    # has not taken 10 s of samples later, which it may miss on a loaded machine: up to 2 % of a
+    # topic may be missing at the probe (exact counts are the recorder's test, issue 5 test 2).
+    n = stamps[c.JOINT_STATE.name][-1] // 1_000_000  # samples the plant published
+    assert stamps[c.JOINT_STATE.name][0] == 1_000_000  # the plant's first sample, t = 1 ms
+    assert n > UPDATES * 4 * 1000  # at least 4 strides (> 1 s each) per update
+    for name in SAMPLE_TOPICS:
+        seen = stamps[name]
+        steps = np.diff(seen)
+        assert (steps >= 1_000_000).all() and (steps % 1_000_000 == 0).all(), name
+        assert 0.98 * n <= counts[name] <= n, (name, counts[name], n)
+        assert seen[-1] >= (n - 1) * 1_000_000  # the last sample may lack its command or state
+    sim_s = n * 1e-3
+    # /clock at rate_hz / clock_decimation = 100 Hz of sim time. Keep-last 10: only the latest
+    # time matters, so a subscriber that stalls may miss ticks, not samples.
+    assert 0.97 * sim_s * 100 <= counts[c.CLOCK.name] <= sim_s * 100 + 1
+    # Gait: 4 transitions and 2 ground-truth events per stride, strides of 0.9 .. 1.6 s.
+    strides = sum(e["message"] == "heel_strike" for e in graph_run.probe["data"][c.TRUTH_EVENT.name])
+    assert sim_s / 1.6 <= strides <= sim_s / 0.9
+    assert abs(counts[c.TRUTH_EVENT.name] - 2 * strides) <= 2
+    assert abs(counts[c.GAIT_EVENT.name] - 4 * strides) <= 4
+    # /knee/phase is latched with depth 1 (a state, not a stream): the start phase, then each change,
+    # of which a stalled subscriber keeps only the latest.
+    phases = graph_run.probe["data"][c.PHASE.name]
+    assert 0.97 * counts[c.GAIT_EVENT.name] <= len(phases) <= counts[c.GAIT_EVENT.name] + 1
+    assert phases[0] == "STF" and phases[-1] == graph_run.probe["data"][c.GAIT_EVENT.name][-1]["to"]
+    # One message per update on each update topic, indices in order.
+    for name in UPDATE_TOPICS:
+        assert counts[name] == UPDATES, name
+    assert [d[-1] for d in graph_run.probe["data"][c.IMPEDANCE_COMMAND.name]] == list(range(UPDATES))
+    assert [d[0] for d in graph_run.probe["data"][c.PICE_ACTION.name]] == list(range(UPDATES))
+    # /knee/impedance: the initial set (index -1), then each update once it is in force.
+    in_force = [d[-1] for d in graph_run.probe["data"][c.IMPEDANCE.name]]
+    assert in_force[0] == -1 and in_force[1:] == list(range(len(in_force) - 1))
+    assert len(in_force) >= UPDATES  # the last update may be made after the plant stopped
+    assert counts[c.PICE_POLICY.name] >= 1 and graph_run.probe["data"][c.PICE_POLICY.name][0][0] == 0
+    assert counts[c.FAULT.name] == 0, graph_run.probe["data"][c.FAULT.name]
+
+
+def test_graph_and_in_process_trial_make_the_same_updates(graph_run):
+    """Lockstep over DDS and the fast path give bit-identical impedance updates (tolerance 0).
+
+    Both run the same objects on the same samples: the stamps map back to the
+    plant's exact times, doubles cross DDS unchanged, and a queued update takes
+    effect at the next heel strike in both (it reaches fsm_ic well within the
+    stride it was computed in).
+    """
+    from kneesim.tuning import run_trial
+    from kneesim.walk import DEFAULT_IMPEDANCE
+    from pice_tuner.config import load_tuner_config
+    from pice_tuner.policy_bank import PolicyBank
+
+    assert graph_run.rc == 0, graph_run.output[-3000:]
+    trial = run_trial("AB1", "treadmill", SEED, PolicyBank(load_tuner_config(), seed=SEED), DEFAULT_IMPEDANCE,
+                      max_updates=UPDATES, detector="ds")
+    fast = np.array([r.impedance.ravel() for r in trial.updates])
+    graph = np.array(graph_run.probe["data"][c.IMPEDANCE_COMMAND.name])[:, :12]
+    assert fast.shape == graph.shape == (UPDATES, 12)
+    np.testing.assert_array_equal(graph, fast)
+    summaries = graph_run.probe["data"][c.TUNER_UPDATE.name]
+    assert [s["reset"] == "True" for s in summaries] == [r.reset for r in trial.updates]
+    assert [float(s["t"]) for s in summaries] == [r.t for r in trial.updates]
+
+
+def test_replaying_the_sensor_topics_reproduces_the_phase_sequence(graph_run, tmp_path):
+    assert graph_run.bag is not None and graph_run.bag.exists(), graph_run.output[-2000:]
+    env = ros_env(domain_id(1))
+    probe = start_probe(tmp_path / "replay.json", env, [c.GAIT_EVENT.name, c.FSM_STATE.name])
+    fsm = subprocess.Popen([str(BIN / "kneesim-fsm-ic"), "--ros-args", "--params-file",
+                            str(Path(knee_fsm_ic.__file__).parent / "config" / "fsm_node.yaml")],
+                           env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        play = subprocess.run([str(BIN / "kneesim"), "bag", "play", str(graph_run.bag), "--rate", "1",
+                               "--topics", *c.SENSOR_TOPICS, "--wait-for-subscribers", "20", "--delay", "1"],
+                              env=env, capture_output=True, text=True, timeout=600)
+    finally:
+        fsm.send_signal(signal.SIGINT)
+        fsm_rc = fsm.wait(timeout=30)
+        replay = stop_probe(probe, tmp_path / "replay.json")
+    assert play.returncode == 0, play.stdout + play.stderr
+    assert fsm_rc == 0, fsm.stderr.read()[-2000:]
+
+    from rosbags.highlevel import AnyReader
+
+    recorded = []
+    with AnyReader([graph_run.bag]) as reader:
+        # Complete samples: the last one may lack its wrench (the graph was stopped in between).
+        sensor_samples = min(sum(conn.msgcount for conn in reader.connections if conn.topic == name)
+                             for name in c.SENSOR_TOPICS)
+        events = [conn for conn in reader.connections if conn.topic == c.GAIT_EVENT.name]
+        for conn, _, raw in reader.messages(connections=events):
+            status = reader.deserialize(raw, conn.msgtype).status[0]
+            values = {kv.key: kv.value for kv in status.values}
+            recorded.append((values["t"], status.message))
+    replayed = [(e["t"], e["message"]) for e in replay["data"][c.GAIT_EVENT.name]]
+    assert replay["counts"][c.FSM_STATE.name] == sensor_samples  # every replayed sample was answered
+    assert len(recorded) > 4 * 10
+    assert replayed == recorded
