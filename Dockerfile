@@ -1,16 +1,28 @@
-# kneesim in a ROS 2 Jazzy image: the same packages and entry points as the
-# native install (pyproject.toml), plus ros2cli / rosbag2 from the image.
+# kneesim in a ROS 2 Jazzy image: the packages of src/ built with colcon in ros_ws/,
+# the same console scripts and YAML parameters as the native install, plus ros2cli,
+# ros2 launch and rosbag2 (MCAP) from the image.
+#
+#   docker build -t kneesim .
+#   docker run --rm -it -v "$PWD/bags:/kneesim/bags" kneesim          # the graph, recording a bag
+#   docker run --rm -it --net=host kneesim ros2 topic list             # see README for more
 FROM ros:jazzy
-RUN apt-get update && apt-get install -y --no-install-recommends python3-pip python3-venv \
+
+RUN apt-get update && apt-get install -y --no-install-recommends \
+        python3-pip ros-jazzy-rosbag2-storage-mcap \
     && rm -rf /var/lib/apt/lists/*
+
 WORKDIR /kneesim
 COPY . .
-# The image's rclpy is used (the pip ROS wheels are for a bare Python); the other
-# pinned dependencies come from PyPI.
-RUN python3 -m venv --system-site-packages /opt/venv \
-    && /opt/venv/bin/pip install --no-deps -e . \
-    && /opt/venv/bin/pip install numpy==2.4.6 scipy==1.17.1 osqp==1.1.3 pybullet==3.2.7 \
-       mcap==1.6.0 rosbags==0.11.9 PyYAML==6.0.4 matplotlib==3.11.2 tqdm==4.70.1 pydantic==2.14.4
-RUN . /opt/ros/jazzy/setup.sh && cd ros_ws && colcon build --base-paths ../src
-ENV PATH=/opt/venv/bin:$PATH
-CMD ["kneesim", "walk", "--subject", "AB1", "--task", "treadmill", "--seconds", "60", "--out", "/kneesim/out/walk"]
+
+# The image's rclpy and message packages replace the ros-jazzy-* wheels of pyproject.toml;
+# every other pinned dependency comes from PyPI, read from pyproject.toml so the pins live
+# in one place.
+RUN python3 -c "import tomllib; deps = tomllib.load(open('pyproject.toml', 'rb'))['project']['dependencies']; \
+print('\n'.join(d for d in deps if not d.startswith('ros-jazzy-')))" > /tmp/requirements.txt \
+    && pip3 install --break-system-packages --no-cache-dir -r /tmp/requirements.txt
+
+RUN . /opt/ros/jazzy/setup.sh && cd ros_ws && colcon build --base-paths ../src src
+
+ENV ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
+ENTRYPOINT ["/kneesim/ros_ws/entrypoint.sh"]
+CMD ["ros2", "launch", "kneesim_bringup", "graph.launch.py", "bag_dir:=/kneesim/bags"]

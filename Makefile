@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: run test lint bench clean
+.PHONY: run test bench clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -13,15 +13,21 @@ $(STAMP): pyproject.toml
 	$(BIN)/pip install --quiet -e '.[dev]'
 	touch $(STAMP)
 
+# The node graph on the default virtual subject: a tuning trial to success or the
+# 135-update cap, recorded to a rosbag2 MCAP bag under bags/. Shorter: make run ARGS="--updates 10".
+ARGS ?=
 run: $(STAMP)
-	$(BIN)/kneesim walk --subject AB1 --task treadmill --seconds 60 --out out/walk
+	$(BIN)/kneesim launch --subject AB1 --task treadmill --mode lockstep --bag-dir bags $(ARGS)
 
 test: $(STAMP)
-	$(BIN)/ruff check src tests benchmarks
+	$(BIN)/ruff check src tests benchmarks ros_ws/src
 	$(BIN)/python -m pytest -q
 
+# The quick benchmarks (a few minutes); the README lists the long ones.
 bench: $(STAMP)
 	$(BIN)/python benchmarks/plant_rtf.py
+	$(BIN)/python benchmarks/controller_cost.py
+	$(BIN)/python benchmarks/pice_offline.py
 
 clean:
 	rm -rf $(VENV) out build *.egg-info

@@ -102,8 +102,8 @@ def test_launch_runs_updates_and_every_topic_is_seen_at_its_rate(graph_run):
         assert 0.98 * n <= counts[name] <= n, (name, counts[name], n)
         assert seen[-1] >= (n - 1) * 1_000_000  # the last sample may lack its command or state
     sim_s = n * 1e-3
-    # /clock at rate_hz / clock_decimation = 100 Hz of sim time. Keep-last 10: only the latest
-    # time matters, so a subscriber that stalls may miss ticks, not samples.
+    # /clock at rate_hz / clock_decimation = 100 Hz of sim time. Keep-last 100: only the latest
+    # time matters, so a subscriber that stalls for over 100 ticks may miss some, never samples.
     assert 0.97 * sim_s * 100 <= counts[c.CLOCK.name] <= sim_s * 100 + 1
     # Gait: 4 transitions and 2 ground-truth events per stride, strides of 0.9 .. 1.6 s.
     strides = sum(e["message"] == "heel_strike" for e in graph_run.probe["data"][c.TRUTH_EVENT.name])
@@ -136,13 +136,15 @@ def test_graph_and_in_process_trial_make_the_same_updates(graph_run):
     effect at the next heel strike in both (it reaches fsm_ic well within the
     stride it was computed in).
     """
+    from knee_fsm_ic.settings import load_controller_config
     from kneesim.tuning import run_trial
-    from kneesim.walk import DEFAULT_IMPEDANCE
     from pice_tuner.config import load_tuner_config
     from pice_tuner.policy_bank import PolicyBank
 
     assert graph_run.rc == 0, graph_run.output[-3000:]
-    trial = run_trial("AB1", "treadmill", SEED, PolicyBank(load_tuner_config(), seed=SEED), DEFAULT_IMPEDANCE,
+    # fsm_ic starts from the controller configuration's impedance, as the fast path does here.
+    initial = load_controller_config().impedance.to_set()
+    trial = run_trial("AB1", "treadmill", SEED, PolicyBank(load_tuner_config(), seed=SEED), initial,
                       max_updates=UPDATES, detector="ds")
     fast = np.array([r.impedance.ravel() for r in trial.updates])
     graph = np.array(graph_run.probe["data"][c.IMPEDANCE_COMMAND.name])[:, :12]

@@ -107,7 +107,7 @@ class Topic:
     rate: str = "event"
 
 
-CLOCK = Topic("/clock", "rosgraph_msgs/msg/Clock", Qos(10), "plant -> all",
+CLOCK = Topic("/clock", "rosgraph_msgs/msg/Clock", Qos(100), "plant -> all",
               "sim time, one per clock_decimation samples", "clock")
 JOINT_STATE = Topic("/knee/joint_state", "sensor_msgs/msg/JointState", Qos(SAMPLE_DEPTH),
                     "plant -> fsm_ic, recorder",

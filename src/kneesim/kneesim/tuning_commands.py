@@ -22,11 +22,16 @@ def _load_common(args: argparse.Namespace):
 
 
 def _initial(args: argparse.Namespace, config) -> np.ndarray:
+    from knee_fsm_ic.settings import load_controller_config
+
     from kneesim.tuning import random_feasible_impedance
     from kneesim.walk import DEFAULT_IMPEDANCE
 
     if args.initial == "default":
-        return DEFAULT_IMPEDANCE.copy()
+        # Each controller's own default: the reference's plant-validation set, the FSM's config.
+        if args.detector == "reference":
+            return DEFAULT_IMPEDANCE.copy()
+        return load_controller_config().impedance.to_set().as_array()
     impedance, checks = random_feasible_impedance(
         args.subject, args.task, args.seed, detector=args.detector, config=config,
         targets_path=args.targets,
