@@ -18,6 +18,7 @@ from knee_fsm_ic.evidence import MassAssignment, combine, ramp_mass
 from knee_fsm_ic.impedance import Phase
 from knee_fsm_ic.reference import SyntheticGait, stance_load_profile, synthetic_gait
 from knee_fsm_ic.settings import load_controller_config
+from kneesim.walk import match_events
 
 BODY_WEIGHT_N = 700.0
 MATCH_TOLERANCE_S = 0.06  # 5 % of a 1.2 s stride
@@ -121,24 +122,9 @@ def test_velocity_estimator_tracks_slopes_with_irregular_steps() -> None:
 
 
 def match(truth: np.ndarray, detected: list[float]) -> tuple[np.ndarray, int, int]:
-    """Pair detections with true events within the tolerance, nearest first.
-
-    Returns the lags (detected - true) [s] of the pairs, the number of missed true
-    events and the number of extra detections. A detection outside the tolerance
-    counts as one missed and one extra.
-    """
-    used = np.zeros(truth.size, dtype=bool)
-    lags, extra = [], 0
-    for d in detected:
-        i = int(np.searchsorted(truth, d))
-        candidates = [j for j in (i - 1, i) if 0 <= j < truth.size and not used[j]]
-        j = min(candidates, key=lambda j: abs(d - truth[j]), default=None)
-        if j is None or abs(d - truth[j]) > MATCH_TOLERANCE_S:
-            extra += 1
-        else:
-            used[j] = True
-            lags.append(d - truth[j])
-    return np.array(lags), int((~used).sum()), extra
+    """Lags (detected - true) [s], missed and extra events, as ``kneesim walk`` reports them."""
+    paired = match_events(truth, detected, MATCH_TOLERANCE_S)
+    return paired.errors_s, paired.missed, paired.extra
 
 
 def run_controller(gait: SyntheticGait, detector: str, body_weight_n: float = BODY_WEIGHT_N):
