@@ -9,7 +9,7 @@ import pytest
 from gait_sim.config import ConfigError
 from gait_sim.plant import Plant
 from gait_sim.subject import load_subject, load_task, subject_names
-from knee_fsm_ic.features import average_features
+from knee_fsm_ic.features import average_features, load_targets
 from knee_fsm_ic.impedance import ImpedanceSet
 from kneesim.walk import DEFAULT_IMPEDANCE, stride_table, walk
 
@@ -33,9 +33,10 @@ def test_walks_sixty_seconds(subject: str, task: str) -> None:
     assert np.all(np.abs(durations / expected - 1.0) < 0.10), (durations.min(), durations.max())
     peaks = np.array([r["load_peak_bw"] for r in rows])
     # Every stride loads the prosthesis with a body-weight-sized peak. The issue asks
-    # for 0.6-1.3 BW; the heel-strike transient of a straight-knee landing reaches up to
-    # ~1.9 BW on level ground at present (see the issue note), so the upper bound is 2.0.
-    assert np.all(peaks > 0.6) and np.all(peaks < 2.0), (peaks.min(), peaks.max())
+    # for 0.6-1.3 BW; the foot-flat slap after heel strike (the prosthetic foot's ankle
+    # spring lets the forefoot fall onto the ground) reaches ~1.4 BW on the treadmill and up
+    # to ~1.6 BW on level ground at present (see the issue note), so the upper bound is 1.75.
+    assert np.all(peaks > 0.6) and np.all(peaks < 1.75), (peaks.min(), peaks.max())
 
 
 def _features(impedance: np.ndarray, seconds: float = 20.0) -> tuple[np.ndarray, np.ndarray]:
@@ -47,20 +48,37 @@ def _features(impedance: np.ndarray, seconds: float = 20.0) -> tuple[np.ndarray,
     return P, D
 
 
-def test_knee_responds_to_impedance() -> None:
-    """What the knee measurably does when impedance changes (see the issue note for what
-    the issue asks and this plant does not yet give: a +50 % STF stiffness lowers the
-    stance peak by only ~0.7 deg, and the swing peak and durations do not move reliably
-    with SWF impedance, so no swing assertion is made here)."""
-    base_P, base_D = _features(DEFAULT_IMPEDANCE)
+@pytest.fixture(scope="module")
+def default_features() -> tuple[np.ndarray, np.ndarray]:
+    return _features(DEFAULT_IMPEDANCE)
 
-    soft_stance = DEFAULT_IMPEDANCE.copy()
-    soft_stance[0, 0] *= 0.5  # STF stiffness halved
-    P, D = _features(soft_stance)
-    print("STF K -50 %: P_STF", base_P[0], "->", P[0], "D_STF", base_D[0], "->", D[0])
-    assert P[0] - base_P[0] >= 1.5
-    assert D[0] - base_D[0] >= 0.01
 
+def test_default_impedance_reaches_the_targets(default_features) -> None:
+    """Reachability: the documented default set puts all four peaks within the tolerance."""
+    P, _ = default_features
+    targets = load_targets("treadmill")
+    print("P", P, "targets", targets.peak_angle_deg)
+    assert np.all(np.abs(P - targets.peak_angle_deg) <= 1.5), P - targets.peak_angle_deg
+
+
+def test_stance_flexion_responds_to_stf_stiffness(default_features) -> None:
+    base_P, base_D = default_features
+    stiff = DEFAULT_IMPEDANCE.copy()
+    stiff[0, 0] *= 1.5  # STF stiffness +50 %
+    P, D = _features(stiff)
+    print("STF K +50 %: P_STF", base_P[0], "->", P[0], "D_STF", base_D[0], "->", D[0])
+    assert base_P[0] - P[0] >= 1.5
+    assert base_D[0] - D[0] >= 0.005  # the stiffer knee also stops flexing sooner
+
+
+def test_swing_flexion_responds_to_swf_impedance(default_features) -> None:
+    base_P, base_D = default_features
+    soft = DEFAULT_IMPEDANCE.copy()
+    soft[2, [0, 2]] *= 0.5  # SWF stiffness and damping halved
+    P, D = _features(soft)
+    print("SWF K, C -50 %: P_SWF", base_P[2], "->", P[2], "D_SWF", base_D[2], "->", D[2])
+    assert P[2] - base_P[2] >= 1.5
+    assert D[2] - base_D[2] >= 0.005  # the softer knee flexes for longer
 
 
 def test_same_seed_same_trace_bit_for_bit() -> None:

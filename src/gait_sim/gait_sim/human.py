@@ -185,13 +185,14 @@ class HumanModel:
         error = (heel_strike_s - self.s + 0.5) % 1.0 - 0.5
         self.s = (self.s + self._gait.phase_reset_gain * error) % 1.0
 
-    def pre_swing_relaxation(self, s: float) -> float:
-        """Gain factor of a leg's knee and ankle PD at gait fraction ``s``: dips to
-        :data:`PRE_SWING_GAIN` around toe-off, 1 elsewhere."""
+    def pre_swing_relaxation(self, s: float, floor: float = PRE_SWING_GAIN) -> float:
+        """Gain factor of a leg's PD at gait fraction ``s``: dips to ``floor`` around
+        toe-off, 1 elsewhere (the sound knee and ankle use :data:`PRE_SWING_GAIN`; the
+        prosthetic-side hip its own, see :mod:`gait_sim.plant`)."""
         start, end = self.stance_fraction - 0.12, self.stance_fraction + 0.04
         if start < s < end:
             bump = math.sin(math.pi * (s - start) / (end - start))
-            return 1.0 - (1.0 - PRE_SWING_GAIN) * bump
+            return 1.0 - (1.0 - floor) * bump
         return 1.0
 
     def in_swing_clearance_window(self, s: float) -> bool:

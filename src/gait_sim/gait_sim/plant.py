@@ -28,13 +28,22 @@ DEFAULT_DT_S = 0.001
 FALL_HEIGHT_FRACTION = 0.6  # pelvis below 60 % of leg length counts as a fall
 CONTACT_ON_N, CONTACT_OFF_N = 30.0, 10.0  # hysteresis of ground-truth stance [N]
 _NOISE_BLOCK = 4096
+START_S, START_KNEE_DEG = 0.78, 40.0  # initial gait fraction and prosthetic knee angle
 SOLE_STIFFNESS_N_PER_M, SOLE_DAMPING_NS_PER_M = 1e5, 6e3
-CONTACT_DEBOUNCE_S = 0.02  # a foot must stay unloaded this long for a toe-off
-# Hip-flexor pull-off (Winter's H3 burst): a flexion torque on the prosthetic-side hip
-# in pre-swing. Transfemoral users lean on it to flex a knee that has no push-off
-# from the ankle; without it the straight prosthetic leg stays loaded until late.
-PULL_OFF_NM_PER_KG = 1.2
+# Pre-swing of the prosthetic leg, as a transfemoral user walks it. The hip is not a stiff
+# position servo there: its PD gain dips to HIP_PRE_SWING_GAIN around toe-off and a hip-flexor
+# pull-off torque (Winter's H3 burst) drives the thigh instead. With a stiff hip servo the
+# planted foot, the tethered pelvis and the prescribed thigh angle fix the knee angle by
+# geometry, so the knee reached ~52 deg before toe-off whatever its torque, and the swing peak
+# followed 40 ms later, insensitive to the swing impedance. With this pre-swing the knee
+# leaves the ground at ~43 deg near 66 % of the cycle and the swing peak is the swing's own.
+PULL_OFF_NM_PER_KG = 0.6
 PULL_OFF_START, PULL_OFF_END = 0.45, 0.72
+HIP_PRE_SWING_GAIN = 0.3
+# The prosthetic foot's ground is dropped for swing once it carries less than this fraction
+# of body weight inside the swing window: the person lifts the unloading foot (in place of
+# the hip hiking a planar model cannot do) rather than waiting for it to come off by itself.
+LIFT_OFF_FRACTION = 0.4
 
 
 def _pull_off_profile(s: float) -> float:
@@ -87,9 +96,15 @@ class Plant:
         self.torque_limit = pros.torque_limit_nm
         self._fall_height = FALL_HEIGHT_FRACTION * self.anthro.leg_length
         self._pull_off_gain = PULL_OFF_NM_PER_KG * mass
-        self._lift_off_n = 0.10 * mass * 9.81
+        self._lift_off_n = LIFT_OFF_FRACTION * mass * 9.81
 
         self._p = BulletClient(connection_mode=pybullet.DIRECT)
+        # The calls of every step, bound once: BulletClient looks an attribute up and wraps it
+        # anew on each access, which cost ~7 % of a step.
+        p = self._p
+        self._step_simulation, self._set_motors = p.stepSimulation, p.setJointMotorControlArray
+        self._get_joint_states, self._get_contact_points = p.getJointStates, p.getContactPoints
+        self._get_aabb, self._reset_base = p.getAABB, p.resetBasePositionAndOrientation
         self._build()
         self.rejected_commands = 0
         self.reset()
@@ -139,7 +154,13 @@ class Plant:
     # -- public API -----------------------------------------------------------------------
 
     def reset(self, seed: int | None = None) -> SensorSample:
-        """Put the person in mid-stance on the sound leg, just before prosthetic heel strike."""
+        """Put the person in mid-stance on the sound leg, the prosthetic knee at its swing peak.
+
+        Starting from the swing peak, not from an extended knee in late swing, lets any
+        swing impedance extend the knee for the first landing: a swing-flexion impedance
+        stiff enough to shape the swing would otherwise flex a late-swing knee before it
+        lands (the first heel strike then came on a 26 deg flexed knee and bounced).
+        """
         if seed is not None:
             self.seed = seed
         self._rng = np.random.default_rng(self.seed)
@@ -151,16 +172,18 @@ class Plant:
         self.steps = 0
         self.speed = self.task.speed_m_s
         self._progress_x = 0.0
-        self.human.reset(s=0.9, speed=self.speed)
+        self.human.reset(s=START_S, speed=self.speed)
 
         targets = self.human.targets()
         q0 = {
             "hip_sound": targets.hip_sound[0], "knee_sound": targets.knee_sound[0],
             "ankle_sound": targets.ankle_sound[0], "hip_prosthetic": targets.hip_prosthetic[0],
-            "knee_prosthetic": math.radians(5.0), "ankle_prosthetic": 0.0,
+            "knee_prosthetic": math.radians(START_KNEE_DEG), "ankle_prosthetic": 0.0,
         }
+        qd0 = {"hip_sound": targets.hip_sound[1], "knee_sound": targets.knee_sound[1],
+               "ankle_sound": targets.ankle_sound[1], "hip_prosthetic": targets.hip_prosthetic[1]}
         for name, value in q0.items():
-            self._p.resetJointState(self._body, _I[name], value, 0.0)
+            self._p.resetJointState(self._body, _I[name], value, qd0.get(name, 0.0))
         # Start with the sound foot's sole on the ground.
         height = self._sound_leg_height(q0)
         self._p.resetJointState(self._body, _I["slide_z"], height + 0.002, 0.0)
@@ -198,7 +221,7 @@ class Plant:
         self.human.advance(self.dt, self.speed)
         self._update_swing_clearance()
         self._apply_torques()
-        self._p.stepSimulation()
+        self._step_simulation()
         self.t = (self.steps + 1) * self.dt
         self.steps += 1
         self._read_state()
@@ -254,15 +277,15 @@ class Plant:
             # The person lifts the sound foot on cue; the prosthetic foot must unload first.
             lifted = k == 1 or self._last_grf[k] < self._lift_off_n
             if in_window and not self._clearing[k] and lifted:
-                self._p.resetBasePositionAndOrientation(self._ground[foot], (0, 0, -1.0), (0, 0, 0, 1))
+                self._reset_base(self._ground[foot], (0, 0, -1.0), (0, 0, 0, 1))
                 self._clearing[k] = True
             elif not in_window and self._clearing[k] and self._above_ground(foot):
-                self._p.resetBasePositionAndOrientation(self._ground[foot], (0, 0, 0), (0, 0, 0, 1))
+                self._reset_base(self._ground[foot], (0, 0, 0), (0, 0, 0, 1))
                 self._clearing[k] = False
 
     def _above_ground(self, foot: int) -> bool:
         """True when the foot's collision box is clear of the ground plane (z > 0)."""
-        return self._p.getAABB(self._body, foot)[0][2] > 0.0
+        return self._get_aabb(self._body, foot)[0][2] > 0.0
 
     def _apply_torques(self) -> None:
         q, qd = self._q, self._qd
@@ -277,12 +300,13 @@ class Plant:
         # The trailing sound leg relaxes in pre-swing: its knee folds as it unloads
         # instead of vaulting the body over a stiff leg.
         relax = self.human.pre_swing_relaxation((self.human.s + 0.5) % 1.0)
+        hip_relax = self.human.pre_swing_relaxation(self.human.s, HIP_PRE_SWING_GAIN)  # see above
         for k, (name, (ref, ref_rate)) in enumerate(
             (("hip_prosthetic", targets.hip_prosthetic), ("hip_sound", targets.hip_sound),
              ("knee_sound", targets.knee_sound), ("ankle_sound", targets.ankle_sound))
         ):
             j = _I[name]
-            gain = 1.0 if k < 2 else (relax if k == 2 else relax**2)
+            gain = (hip_relax, 1.0, relax, relax**2)[k]
             forces[j] += gain * (kp[k] * (ref - q[j]) + kd[k] * (ref_rate - qd[j]))
         pros = self.subject.prosthesis
         j = _I["knee_prosthetic"]
@@ -291,18 +315,18 @@ class Plant:
         forces[j] = self._torque - friction
         j = _I["ankle_prosthetic"]
         forces[j] = -pros.ankle_stiffness_nm_per_rad * q[j] - pros.ankle_damping_nms_per_rad * qd[j]
-        self._p.setJointMotorControlArray(self._body, self._joints, pybullet.TORQUE_CONTROL,
-                                          forces=forces)
+        self._set_motors(self._body, self._joints, pybullet.TORQUE_CONTROL,
+                         forces=forces)
 
     def _read_state(self) -> None:
-        states = self._p.getJointStates(self._body, self._joints)
+        states = self._get_joint_states(self._body, self._joints)
         self._q = [s[0] for s in states]
         self._qd = [s[1] for s in states]
 
     def _ground_force(self, foot: int) -> tuple[float, float]:
         """Ground reaction force on a foot [N]: (fore-aft, vertical), world frame."""
         fx = fz = 0.0
-        for c in self._p.getContactPoints(self._body, self._ground[foot], foot, -1):
+        for c in self._get_contact_points(self._body, self._ground[foot], foot, -1):
             # Normal along the plane's +z; friction directions as reported by Bullet.
             fz += c[9] + c[10] * c[11][2] + c[12] * c[13][2]
             fx += c[10] * c[11][0] + c[12] * c[13][0]

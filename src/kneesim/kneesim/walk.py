@@ -25,12 +25,14 @@ from knee_fsm_ic.reference import GroundTruthPhaseController
 from knee_fsm_ic.settings import load_controller_config
 
 # Default impedance of the reference controller, found by hand against the plant (issue 2):
-# K [Nm/deg], theta_e [deg], C [Nms/deg] for STF, STE, SWF, SWE. The FSM's default is the
-# `impedance` block of knee_fsm_ic's config/controller.yaml: the same but for a softer STE,
-# because the FSM stays in STE until toe-off while the reference enters SWF at unloading
-# (the comments there say why).
+# K [Nm/deg], theta_e [deg], C [Nms/deg] for STF, STE, SWF, SWE. On AB1's treadmill walk it
+# puts all four peak features within 1.5 deg of the treadmill targets (config/targets.yaml of
+# knee_fsm_ic; tests/test_plant.py measures it), so it is also the documented reachable set.
+# The FSM's default is the `impedance` block of knee_fsm_ic's config/controller.yaml: the same
+# but for a softer STE, because the FSM stays in STE until toe-off while the reference enters
+# SWF at unloading (the comments there say why).
 DEFAULT_IMPEDANCE = np.array(
-    [[4.5, 5.0, 0.05], [1.0, 10.0, 0.03], [0.15, 50.0, 0.004], [0.3, 5.0, 0.012]]
+    [[4.5, 0.0, 0.05], [1.0, 10.0, 0.03], [0.6, 30.0, 0.02], [2.0, 0.0, 0.03]]
 )
 DETECTORS = ("ds", "threshold", "reference")
 
@@ -186,8 +188,11 @@ class EventMatch:
         return float(np.median(np.abs(self.errors_s))) if self.errors_s.size else math.nan
 
 
+MATCH_TOLERANCE_S = 0.15
+
+
 def match_events(true_s: Sequence[float], detected_s: Sequence[float],
-                 tolerance_s: float = 0.15) -> EventMatch:
+                 tolerance_s: float = MATCH_TOLERANCE_S) -> EventMatch:
     """Pair each detection with the nearest unused true event within ``tolerance_s`` [s].
 
     Both sequences are times in ascending order. A detection farther than the
@@ -213,14 +218,19 @@ def detection_report(log: WalkLog) -> dict[str, EventMatch]:
     """Detected heel strikes (entries to STF) and toe-offs (entries to SWF) against the truth.
 
     The FSM starts in STF, so the true heel strikes up to its first transition (the
-    landing in the STF the controller starts in) are left out.
+    landing in the STF the controller starts in) are left out, and so is a last true event
+    too close to the end of the log for its detection to have come yet.
     """
     first = log.events[0].t if log.events else math.inf
-    return {
-        "heel strike": match_events([t for t in log.heel_strikes if t > first],
-                                    log.detected(Phase.STF)),
-        "toe-off": match_events(log.toe_offs, log.detected(Phase.SWF)),
-    }
+    end = log.t[-1] if log.t else 0.0
+    pairs = {"heel strike": ([t for t in log.heel_strikes if t > first], log.detected(Phase.STF)),
+             "toe-off": (list(log.toe_offs), log.detected(Phase.SWF))}
+    report = {}
+    for name, (truth, detected) in pairs.items():
+        if truth and truth[-1] > end - MATCH_TOLERANCE_S and not np.any(detected >= truth[-1]):
+            truth = truth[:-1]
+        report[name] = match_events(truth, detected)
+    return report
 
 
 def stride_table(log: WalkLog, body_weight: float) -> list[dict[str, float]]:

@@ -27,20 +27,19 @@ impedance_bounds:
 
 # Initial impedance: K [Nm/deg], theta_e [deg], C [Nms/deg], found by hand against the plant
 # (gait_sim) with this FSM; every shipped subject walks on both tasks with it
-# (tests/test_fsm_closed_loop.py). STF, SWF and SWE are those of kneesim.walk.DEFAULT_IMPEDANCE.
-# STE differs because the FSM's STE lasts until toe-off: in the plant the knee flexes to about
-# 50 deg in pre-swing while the toe is still down (the weight has passed to the sound leg),
-# so STE must let it flex. The reference controller's STE (1.0, 10, 0.03) resists that
-# flexion with -40 Nm at 50 deg: the foot then leaves the ground late, swing runs late against
-# the person's rhythm and the still-flexed knee lands the foot: with it AB1 fell on the
-# treadmill in 2 of 4 seeds (at 15 and 41 s); with this STE no subject fell in 7 seeds x 60 s
-# on either task. In single support the load line in front of the knee holds it at the
-# extension stop whatever this soft setting.
+# (tests/test_fsm_closed_loop.py), and on AB1's treadmill walk its four peak features lie
+# within 1.5 deg of the treadmill targets (8.0, 1.2, 50.0, -0.4 deg against 8, 1, 50, 1).
+# STF, SWF and SWE are those of kneesim.walk.DEFAULT_IMPEDANCE. STE differs because the FSM's
+# STE lasts until toe-off: in pre-swing the knee flexes to about 40 deg while the toe is still
+# down (the weight has passed to the sound leg), so STE must let it flex; the reference
+# controller, which enters SWF at unloading, keeps a stiffer STE (1.0, 10, 0.03). The SWE
+# stiffness holds the knee extended against gravity in late swing: a softer SWE lets the
+# shank sag back and the foot lands on a flexed knee.
 impedance:
-  stf: {stiffness_nm_per_deg: 4.5, equilibrium_deg: 5.0, damping_nms_per_deg: 0.05}
+  stf: {stiffness_nm_per_deg: 4.5, equilibrium_deg: 0.0, damping_nms_per_deg: 0.05}
   ste: {stiffness_nm_per_deg: 0.3, equilibrium_deg: 30.0, damping_nms_per_deg: 0.01}
-  swf: {stiffness_nm_per_deg: 0.15, equilibrium_deg: 50.0, damping_nms_per_deg: 0.004}
-  swe: {stiffness_nm_per_deg: 0.3, equilibrium_deg: 5.0, damping_nms_per_deg: 0.012}
+  swf: {stiffness_nm_per_deg: 0.6, equilibrium_deg: 30.0, damping_nms_per_deg: 0.02}
+  swe: {stiffness_nm_per_deg: 2.0, equilibrium_deg: 0.0, damping_nms_per_deg: 0.03}
 
 # Safe mode (after a timeout): a stance-like support that holds the knee near
 # extension and damps motion, so a loaded knee does not buckle while the FSM

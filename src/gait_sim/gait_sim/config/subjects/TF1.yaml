@@ -9,8 +9,8 @@ prosthesis:
   device_mass_kg: 3.0
   knee_coulomb_friction_nm: 1.0
   knee_viscous_friction_nms_per_rad: 0.05
-  ankle_stiffness_nm_per_rad: 400.0
-  ankle_damping_nms_per_rad: 3.0
+  ankle_stiffness_nm_per_rad: 500.0
+  ankle_damping_nms_per_rad: 4.0
   flexion_stop_deg: 120.0
 residual_limb:
   kind: transfemoral
