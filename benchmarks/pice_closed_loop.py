@@ -8,9 +8,7 @@ and the table; exits 0 if both reach success on >= 4 of the seeds and the
 pre-trained start needs fewer updates on average.
 
 ``--targets`` replaces the packaged targets (knee_fsm_ic/config/targets.yaml),
-e.g. with a diagnostic file whose SWF peak target the plant can reach; the
-packaged treadmill SWF target (50 deg) is below the plant's swing peak (58-61
-deg for every initial impedance), so with it no feasible start exists.
+e.g. with a diagnostic file, to see which target the plant cannot reach.
 
 Run: .venv/bin/python benchmarks/pice_closed_loop.py [--seeds 0 1 2 3 4] [--targets FILE]
 """
