@@ -72,8 +72,10 @@ def test_out_of_bounds_update_is_refused_and_the_last_valid_set_kept() -> None:
 
 def test_non_finite_samples_are_rejected_counted_and_torque_stays_finite() -> None:
     controller = make(hold_rejected_samples=5)
-    tau = controller.step(SensorSample(0.0, math.radians(20.0), 0.0, BODY_WEIGHT_N, 0.0))
-    assert tau == pytest.approx(4.5 * (5.0 - 20.0))
+    stf = controller.impedance[Phase.STF]
+    tau = controller.step(SensorSample(0.0, math.radians(10.0), 0.0, BODY_WEIGHT_N, 0.0))
+    assert tau == pytest.approx(stf.stiffness * (stf.equilibrium - 10.0))  # the law at 10 deg, at rest
+    assert abs(tau) < controller.torque_limit_nm
     bad = [
         SensorSample(0.001, math.nan, 0.0, BODY_WEIGHT_N, 0.0),
         SensorSample(0.002, 0.1, math.inf, BODY_WEIGHT_N, 0.0),
