@@ -96,7 +96,8 @@ class Topic:
         What the message holds, with units.
     rate : str
         Nominal rate: ``"sample"`` (one per plant sample), ``"clock"`` (one per
-        ``clock_decimation`` samples), ``"stride"``, ``"update"``, ``"event"``.
+        ``clock_decimation`` samples), ``"stride"``, ``"update"``, ``"event"``,
+        ``"diagnostics"`` (about 1 Hz of wall time per node).
     """
 
     name: str
@@ -138,7 +139,8 @@ IMPEDANCE_COMMAND = Topic("/knee/impedance_command", "std_msgs/msg/Float64MultiA
                           "layout of /knee/impedance plus a trailing update index; validated against the "
                           "bounds, queued for the next heel strike, refusals logged with the reason", "update")
 FAULT = Topic("/knee/fault", "diagnostic_msgs/msg/DiagnosticArray", Qos(100), "fsm_ic, plant",
-              "faults: timeout, sensor, rejected sample/update, lockstep command timeout")
+              "faults: timeout, sensor, rejected sample/update, lockstep command timeout, watchdog "
+              "(ERROR tripped, OK recovered), plant_restart, fault_injected/fault_cleared")
 TRUTH_EVENT = Topic("/ground_truth/gait_event", "diagnostic_msgs/msg/DiagnosticArray", Qos(100), "plant",
                     "evaluation only: heel_strike / toe_off of the prosthetic foot, value t", "stride")
 TUNER_UPDATE = Topic("/tuner/update", "diagnostic_msgs/msg/DiagnosticArray", Qos(10, transient_local=True),
@@ -151,11 +153,15 @@ PICE_REQUEST = Topic("/pice/request", "std_msgs/msg/Float64MultiArray", Qos(10),
                      + ", ".join(SAMPLE_FIELDS) + ")", "update")
 PICE_ACTION = Topic("/pice/action", "std_msgs/msg/Float64MultiArray", Qos(10),
                     "pice_policy_server -> impedance_update", "update index, u (4x3)", "update")
+DIAGNOSTICS = Topic("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", Qos(10), "every node",
+                    "health, ~1 Hz of wall time per node (status name = node): loop rate [Hz], latency, "
+                    "fault state, counters (ROS convention, shown by kneesim topic echo)", "diagnostics")
 PICE_POLICY = Topic("/pice/policy", "std_msgs/msg/Float64MultiArray", Qos(1, transient_local=True),
                     "pice_policy_server", "version, H (4x5x5)")
 
 TOPICS = (CLOCK, JOINT_STATE, PYLON_WRENCH, TORQUE_COMMAND, FSM_STATE, PHASE, GAIT_EVENT, IMPEDANCE,
-          IMPEDANCE_COMMAND, FAULT, TRUTH_EVENT, TUNER_UPDATE, PICE_REQUEST, PICE_ACTION, PICE_POLICY)
+          IMPEDANCE_COMMAND, FAULT, TRUTH_EVENT, TUNER_UPDATE, PICE_REQUEST, PICE_ACTION, PICE_POLICY,
+          DIAGNOSTICS)
 RETRAIN_SERVICE = ("/pice/retrain_offline", "std_srvs/srv/Trigger", "-> pice_policy_server",
                    "retrain from the configured data")
 # What the plant's two sensor topics are called when a bag is replayed into fsm_ic.

@@ -14,6 +14,7 @@ process exits with :data:`EXIT_BAD_PARAMETERS`, before anything is published.
 from __future__ import annotations
 
 import sys
+import time
 from array import array
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
@@ -22,15 +23,16 @@ from typing import Any
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
-from rclpy.exceptions import ParameterException
+from rclpy.exceptions import ParameterException, ParameterNotDeclaredException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation
 from rclpy.node import Node
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from gait_sim.config import ConfigError
-from gait_sim.contract import Topic, msg_type, qos_profile
+from gait_sim.contract import DIAGNOSTICS, Topic, msg_type, qos_profile
 
 EXIT_OK, EXIT_ERROR, EXIT_BAD_PARAMETERS = 0, 1, 2
 
@@ -67,6 +69,33 @@ class Param:
         if self.choices is not None:
             descriptor.additional_constraints = "one of " + ", ".join(self.choices)
         return descriptor
+
+
+class GraphNode(Node):
+    """A node of the graph: every refused parameter change is logged with its reason and counted.
+
+    rclpy answers a ``set_parameters`` request that breaks a descriptor (type,
+    range, read-only) or names an undeclared parameter without telling the
+    node; here each refusal is also written to the node's log.
+    """
+
+    refused_parameters = 0
+
+    def set_parameters_atomically(self, parameter_list: list[Any]) -> Any:
+        names = ", ".join(f"{p.name}={p.value!r}" for p in parameter_list)
+        try:
+            result = super().set_parameters_atomically(parameter_list)
+        except ParameterNotDeclaredException as error:
+            self._refused(names, f"not declared: {error}")
+            raise
+        if not result.successful:
+            self._refused(names, result.reason)
+        return result
+
+    def _refused(self, names: str, reason: str) -> None:
+        self.refused_parameters += 1
+        self.get_logger().warn(f"refused parameter change {names[:200]}: {reason} "
+                               f"({self.refused_parameters} refused so far)")
 
 
 def declare(node: Node, params: Iterable[Param]) -> dict[str, Any]:
@@ -147,21 +176,26 @@ class HotTopics:
 
 
 def spin_hot(node: Node, executor: Any, done: Callable[[], bool] = lambda: False,
-             service_every: int = 100, idle_s: float = 0.05) -> None:
+             service_every: int = 100, idle_s: float = 0.05, service_period_s: float = 0.05) -> None:
     """Spin ``node``: every subscription through :class:`HotTopics`, the executor in between.
 
     The executor (parameter services, timers) gets one ``spin_once`` after every
-    ``service_every`` messages and whenever nothing arrived for ``idle_s`` [s].
+    ``service_every`` messages, at least every ``service_period_s`` [s] of wall
+    time (at a low message rate ``service_every`` messages take long, and one
+    ``spin_once`` serves one timer or request only, so timers alone would starve
+    the parameter services), and whenever nothing arrived for ``idle_s`` [s].
     Returns when ``done()`` is true or rclpy is shut down (SIGINT, SIGTERM).
     """
     hot = HotTopics(node, list(node.subscriptions))
     taken = 0
+    turn = time.perf_counter()
     while rclpy.ok() and not done():
         if hot.spin_once(idle_s):
             taken += 1
-            if taken % service_every:
+            if taken % service_every and time.perf_counter() - turn < service_period_s:
                 continue
         executor.spin_once(timeout_sec=0.0)
+        turn = time.perf_counter()
 
 
 def multiarray(dims: Sequence[tuple[str, int]], extra: int = 0, leading: int = 0) -> Float64MultiArray:
@@ -194,6 +228,49 @@ def diagnostic(name: str, message: str, values: dict[str, Any], stamp: Any = Non
                      for k, v in values.items()]
     msg.status = [status]
     return msg
+
+
+class Diagnostics:
+    """Publishes a node's health on ``/diagnostics`` every ``period_s`` of wall (steady) time.
+
+    The timer runs on the steady clock, not on ``/clock``: health must still be
+    reported when the simulation is paused or gone. It fires from the node's
+    executor, which :func:`spin_hot` and the plant's loop turn between samples.
+
+    Parameters
+    ----------
+    node : Node
+        The node reported; its name is the status name.
+    status : callable
+        Returns ``(level, message, values)`` for one DiagnosticStatus; ``values``
+        may use :meth:`rate` for counters turned into rates.
+    period_s : float
+        Publication period [s].
+    """
+
+    def __init__(self, node: Node, status: Callable[[], tuple[bytes, str, dict[str, Any]]],
+                 period_s: float = 1.0) -> None:
+        self._node = node
+        self._status = status
+        self._publisher = publisher(node, DIAGNOSTICS)
+        self._last: dict[str, tuple[float, float]] = {}
+        self.published = 0
+        self._timer = node.create_timer(period_s, self.publish, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def rate(self, key: str, count: float) -> float:
+        """Rate [1/s] of the counter ``key`` since the previous call with that key (nan at the first)."""
+        now = time.monotonic()
+        previous = self._last.get(key)
+        self._last[key] = (now, count)
+        if previous is None or now <= previous[0]:
+            return float("nan")
+        return (count - previous[1]) / (now - previous[0])
+
+    def publish(self) -> None:
+        level, message, values = self._status()
+        self._publisher.publish(diagnostic(self._node.get_name(), message, values,
+                                           self._node.get_clock().now().to_msg(), level))
+        self.published += 1
 
 
 def run_node(name: str, factory: Callable[[], Node], args: list[str] | None = None) -> int:

@@ -24,6 +24,20 @@ the first samples. With ``stats_path`` set it writes loop statistics (rate,
 real-time factor, sensor-to-command latency, missed deadlines) as JSON on exit.
 A fall of the subject is reported on ``/knee/fault`` and, with ``stop_on_fall``,
 ends the run with exit code 3 (what the in-process trial does too).
+
+Fault injection (:mod:`gait_sim.faults`): the faults of ``faults_file`` and
+those requested at run time through the ``fault_*`` parameters (set
+``fault_kind`` last, or all at once: setting it injects a fault starting
+``fault_delay_s`` after the current sample) act between the plant and its
+sensors and motor. Each fault's start and end are reported on
+``/knee/fault`` (``plant/fault_injected``, ``plant/fault_cleared``). A step
+whose sample does not reach the bus complete (a load-cell dropout, a
+latency filling its delay line) has no command to wait for: the plant holds
+the last command, as a motor driver does.
+
+``/diagnostics`` carries, once a second of wall time: loop rate, real-time
+factor, sensor-to-command latency (p50, max over the period), missed
+deadlines, command timeouts, late and rejected commands, active faults.
 """
 
 from __future__ import annotations
@@ -39,13 +53,17 @@ import numpy as np
 import rclpy
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticStatus
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.executors import Executor
-from rclpy.node import Node
 
 from gait_sim import contract as c
+from gait_sim.config import ConfigError
+from gait_sim.faults import FAULT_KINDS, FaultInjector, fault_from_mapping, load_faults
 from gait_sim.node_support import (
     EXIT_ERROR,
     EXIT_OK,
+    Diagnostics,
+    GraphNode,
     HotTopics,
     Param,
     declare,
@@ -57,7 +75,8 @@ from gait_sim.node_support import (
 from gait_sim.plant import Plant
 from gait_sim.subject import load_subject, load_task
 
-SERVICE_EVERY = 100  # samples between two turns of the executor (parameter services)
+SERVICE_EVERY = 100  # samples between two turns of the executor (parameter services, diagnostics) ...
+SERVICE_PERIOD_S = 0.05  # ... and at least this often [s of wall time] (see node_support.spin_hot)
 PARAMS = (
     Param("subject", "AB1", "subject name (AB1, AB2, TF1, TF2) or subject YAML path"),
     Param("task", "treadmill", "walking task", choices=("treadmill", "level_ground")),
@@ -78,11 +97,24 @@ PARAMS = (
     Param("settle_s", 0.5, "wait after discovery so that every endpoint is matched [s]", range=(0.0, 30.0)),
     Param("stats_path", "", "write loop statistics as JSON here on exit ('' = do not)"),
     Param("stop_on_fall", True, "end the run (exit code 3) when the subject falls"),
+    Param("faults_file", "", "fault-injection YAML (gait_sim.faults; '' = none)"),
+    Param("fault_kind", "none", "run time: setting it injects this fault (with the fault_* values)",
+          choices=("none", *FAULT_KINDS), read_only=False),
+    Param("fault_magnitude", 0.0, "run time: the fault's magnitude (unit per kind, see gait_sim.faults)",
+          range=(-5000.0, 5000.0), read_only=False),
+    Param("fault_duration_s", 0.1, "run time: how long the fault lasts [s of sim time]",
+          range=(0.001, 1e6), read_only=False),
+    Param("fault_delay_s", 0.0, "run time: start the fault this long after the current sample [s]",
+          range=(0.0, 1e6), read_only=False),
+    Param("fault_probability", 0.05, "run time: encoder_spikes probability per sample", range=(0.0, 1.0),
+          read_only=False),
+    Param("diagnostics_period_s", 1.0, "period of /diagnostics [s of wall time]", range=(0.05, 60.0)),
 )
+FAULT_PARAMS = ("fault_kind", "fault_magnitude", "fault_duration_s", "fault_delay_s", "fault_probability")
 EXIT_FELL = 3
 
 
-class PlantNode(Node):
+class PlantNode(GraphNode):
     """Publishes the plant's sensors per sample and applies the torque commands."""
 
     def __init__(self) -> None:
@@ -92,6 +124,7 @@ class PlantNode(Node):
         subject, task = load_subject(p["subject"]), load_task(p["task"])  # ConfigError: exit 2
         self.plant = Plant(subject, task, seed=p["seed"], dt=1.0 / p["rate_hz"])
         self.period_s = self.plant.dt
+        self._half_period_ns = round(self.period_s * 5e8)
         self._clock_decimation = p["clock_decimation"]
 
         self._pub_joint = publisher(self, c.JOINT_STATE)
@@ -114,7 +147,7 @@ class PlantNode(Node):
         self._command_ns = -1  # stamp [ns] of the sample the last command answered
         self._sample_ns = -1
         self._published_at = 0.0
-        self._latencies: list[float] = []
+        self._latencies = array("d")  # [s], one per answered sample: 8 bytes each, not a list's 32
         self.rejected_commands = 0
         self.late_commands = 0
         self.command_timeouts = 0
@@ -125,11 +158,26 @@ class PlantNode(Node):
         self._last_command_at = time.perf_counter()
         self._fell = False
         self._strides = 0
+        faults = load_faults(p["faults_file"]) if p["faults_file"] else ()  # ConfigError: exit 2
+        self.faults = FaultInjector(faults, dt=self.period_s, seed=p["seed"])
+        self._active_faults: set[int] = set()
+        self._awaiting = False  # a complete sample went out this step: lockstep waits for its command
+        self.refused_faults = 0
+        self.add_on_set_parameters_callback(self._check_fault_request)
+        self.add_post_set_parameters_callback(self._inject_requested)
+        self._latency_mark = 0
+        self.diagnostics = Diagnostics(self, self._health, p["diagnostics_period_s"])
 
     # -- commands -------------------------------------------------------------------------
 
     def _on_command(self, msg) -> None:
         ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        if ns > self._sample_ns + self._half_period_ns:
+            # Answers no sample yet published: in real time it would shadow every true command after it.
+            self.rejected_commands += 1
+            self.get_logger().warn(f"rejected torque command stamped {ns * 1e-9:.3f} s, after the last sample "
+                                   f"({self.rejected_commands} so far)", throttle_duration_sec=1.0)
+            return
         self._last_command_at = time.perf_counter()
         if ns != self._sample_ns:
             self.late_commands += 1  # answers an earlier sample
@@ -152,11 +200,31 @@ class PlantNode(Node):
 
     # -- publishing -----------------------------------------------------------------------
 
-    def _publish(self, sample) -> None:
-        sec, nanosec = c.stamp_of(sample.t)
-        self._sample_ns = sec * 1_000_000_000 + nanosec
+    def _publish(self, true_sample) -> None:
+        """Publish what the (possibly faulty) sensors deliver for the physics sample ``true_sample``."""
+        self._awaiting = False
+        delivered, load_lost = self.faults.sense(true_sample)
+        for sample in delivered:
+            self._publish_sensors(sample, load_lost)
+        self._report_faults(true_sample.t)
         stamp = self._stamp
-        stamp.sec, stamp.nanosec = sec, nanosec
+        stamp.sec, stamp.nanosec = c.stamp_of(true_sample.t)
+        if (self.plant.steps - 1) % self._clock_decimation == 0:
+            self._clock_msg.clock = stamp
+            self._pub_clock.publish(self._clock_msg)
+        truth = self.plant.truth
+        if truth.heel_strike or truth.toe_off:
+            self._strides += truth.heel_strike
+            event = "heel_strike" if truth.heel_strike else "toe_off"
+            self._pub_truth.publish(diagnostic(c.TRUTH_EVENT_STATUS, event,
+                                               {"t": true_sample.t, "stride": self._strides}, stamp))
+        if truth.fallen and not self._fell:
+            self._fell = True
+            self._fault("fall", f"the subject fell at t={true_sample.t:.3f} s", DiagnosticStatus.ERROR)
+
+    def _publish_sensors(self, sample, load_lost: bool) -> None:
+        sec, nanosec = c.stamp_of(sample.t)
+        stamp = Time(sec=sec, nanosec=nanosec)
         joint = self._joint
         joint.header.stamp = stamp
         joint.position = array("d", (sample.knee_angle,))
@@ -167,19 +235,83 @@ class PlantNode(Node):
         wrench.wrench.force.z = sample.pylon_load
         self._published_at = time.perf_counter()
         self._pub_joint.publish(joint)
+        if load_lost:
+            return
         self._pub_wrench.publish(wrench)
-        if (self.plant.steps - 1) % self._clock_decimation == 0:
-            self._clock_msg.clock = stamp
-            self._pub_clock.publish(self._clock_msg)
-        truth = self.plant.truth
-        if truth.heel_strike or truth.toe_off:
-            self._strides += truth.heel_strike
-            event = "heel_strike" if truth.heel_strike else "toe_off"
-            self._pub_truth.publish(diagnostic(c.TRUTH_EVENT_STATUS, event,
-                                               {"t": sample.t, "stride": self._strides}, stamp))
-        if truth.fallen and not self._fell:
-            self._fell = True
-            self._fault("fall", f"the subject fell at t={sample.t:.3f} s", DiagnosticStatus.ERROR)
+        self._sample_ns = sec * 1_000_000_000 + nanosec
+        self._awaiting = True
+
+    def _report_faults(self, t: float) -> None:
+        """Report each injected fault's start and end on /knee/fault."""
+        active = {i for i, f in enumerate(self.faults.faults) if f.active(t)}
+        for i in sorted(active ^ self._active_faults):
+            f = self.faults.faults[i]
+            started = i in active
+            message = (f"{f.kind} (magnitude {f.magnitude:g}) {'injected' if started else 'cleared'} at "
+                       f"t={t:.3f} s, {f.duration_s:g} s from t={f.start_s:.3f} s")
+            if started:
+                self.get_logger().warn(message)
+            else:
+                self.get_logger().info(message)
+            self._pub_fault.publish(diagnostic(f"{c.PLANT_NODE}/fault_{'injected' if started else 'cleared'}",
+                                               message, {"t": t, "kind": f.kind, "start_s": f.start_s,
+                                                         "duration_s": f.duration_s, "magnitude": f.magnitude},
+                                               self._stamp, DiagnosticStatus.WARN))
+        self._active_faults = active
+
+    # -- run-time fault requests ----------------------------------------------------------
+
+    def _requested_fault(self, values: dict):
+        spec = {"kind": values["fault_kind"], "start_s": self.plant.t + values["fault_delay_s"],
+                "duration_s": values["fault_duration_s"], "probability": values["fault_probability"]}
+        if values["fault_kind"] not in ("load_dropout", "encoder_frozen"):
+            spec["magnitude"] = values["fault_magnitude"]
+        return fault_from_mapping(spec, "fault request")
+
+    def _check_fault_request(self, parameters) -> SetParametersResult:
+        """Refuse (with the reason) a fault request that would not validate."""
+        values = {name: self.get_parameter(name).value for name in FAULT_PARAMS}
+        values.update({p.name: p.value for p in parameters if p.name in FAULT_PARAMS})
+        if values["fault_kind"] == "none" or not any(p.name == "fault_kind" for p in parameters):
+            return SetParametersResult(successful=True)
+        try:
+            self._requested_fault(values)
+        except ConfigError as error:
+            self.refused_faults += 1
+            self.get_logger().error(f"refused fault request: {error}")
+            return SetParametersResult(successful=False, reason=str(error))
+        return SetParametersResult(successful=True)
+
+    def _inject_requested(self, parameters) -> None:
+        if not any(p.name == "fault_kind" for p in parameters):
+            return
+        values = {name: self.get_parameter(name).value for name in FAULT_PARAMS}
+        if values["fault_kind"] != "none":
+            fault = self._requested_fault(values)
+            self.faults.add(fault)
+            self.get_logger().info(f"fault requested: {fault.kind} from t={fault.start_s:.3f} s "
+                                   f"for {fault.duration_s:g} s, magnitude {fault.magnitude:g}")
+
+    def _health(self) -> tuple[bytes, str, dict]:
+        latency = np.asarray(self._latencies[self._latency_mark:]) * 1e3
+        self._latency_mark = len(self._latencies)
+        active = self.faults.active(self.plant.t)
+        if self._controller_lost or self._fell:
+            level, message = DiagnosticStatus.ERROR, "controller lost" if self._controller_lost else "fallen"
+        elif active or self._missing_since is not None:
+            level, message = DiagnosticStatus.WARN, "faults injected: " + ", ".join(active) if active \
+                else "torque commands missing"
+        else:
+            level, message = DiagnosticStatus.OK, f"stepping, {self.params['mode']}"
+        return level, message, {
+            "loop_rate_hz": self.diagnostics.rate("steps", self.plant.steps),
+            "rtf": self.diagnostics.rate("sim", self.plant.t), "sim_s": self.plant.t,
+            "latency_p50_ms": float(np.percentile(latency, 50)) if latency.size else math.nan,
+            "latency_max_ms": float(latency.max()) if latency.size else math.nan,
+            "missed_deadlines": self.missed_deadlines, "command_timeouts": self.command_timeouts,
+            "late_commands": self.late_commands, "rejected_commands": self.rejected_commands,
+            "faults_active": ",".join(active) or "none", "refused_fault_requests": self.refused_faults,
+        }
 
     def _fault(self, kind: str, message: str, level: bytes = DiagnosticStatus.WARN) -> None:
         self.get_logger().warn(message)
@@ -195,20 +327,26 @@ class PlantNode(Node):
         self.get_logger().info(f"stepping {self.plant.subject.name} on {self.plant.task.kind}, {mode}, "
                                f"{1.0 / self.period_s:g} Hz")
         steps = round(self.params["duration_s"] / self.period_s) or None
-        self._started = self._last_command_at = time.perf_counter()
+        self._started = self._last_command_at = self._turn = time.perf_counter()
         torque = 0.0
         try:
             if mode == "lockstep":
                 while rclpy.ok() and (steps is None or self.plant.steps < steps) and not self._stop_now():
-                    self._publish(self.plant.step(torque))
-                    torque = self._await_command()
-                    if self.plant.steps % SERVICE_EVERY == 0:
-                        executor.spin_once(timeout_sec=0.0)  # parameter requests
+                    self._publish(self.plant.step(self.faults.actuate(torque, self.plant.t)))
+                    torque = self._await_command() if self._awaiting else self._command
+                    self._service(executor)
             else:
                 self._run_realtime(executor, steps)
         finally:
             self._report()
         return EXIT_FELL if self._stop_now() else EXIT_OK
+
+    def _service(self, executor: Executor) -> None:
+        """A turn of the executor (parameter requests, diagnostics) every SERVICE_EVERY steps or period."""
+        now = time.perf_counter()
+        if self.plant.steps % SERVICE_EVERY == 0 or now - self._turn >= SERVICE_PERIOD_S:
+            executor.spin_once(timeout_sec=0.0)
+            self._turn = now
 
     def _stop_now(self) -> bool:
         return self._fell and self.params["stop_on_fall"]
@@ -253,13 +391,12 @@ class PlantNode(Node):
         next_step = time.perf_counter()
         torque = 0.0
         while rclpy.ok() and (steps is None or self.plant.steps < steps) and not self._stop_now():
-            self._publish(self.plant.step(torque))
+            self._publish(self.plant.step(self.faults.actuate(torque, self.plant.t)))
             answered = self._sample_ns
             next_step += period
             while (remaining := next_step - time.perf_counter()) > 0.0:
                 self._hot.spin_once(remaining)
-            if self.plant.steps % SERVICE_EVERY == 0:
-                executor.spin_once(timeout_sec=0.0)
+            self._service(executor)
             if self._command_ns != answered:
                 self.missed_deadlines += 1
             silent = time.perf_counter() - self._last_command_at

@@ -15,18 +15,51 @@ set in force and the index of the update that set it.
 A sample with a NaN or a malformed field is not a crash: the controller
 rejects it (held torque, then 0 Nm, see the controller), the node counts it,
 logs it (throttled) and reports the first of each run of bad samples.
+
+Safety envelope (:mod:`knee_fsm_ic.watchdog`):
+
+- *Sample watchdog.* No sample for ``watchdog_window_s`` (wall time in
+  ``mode: realtime``, sample stamps in both modes; in lockstep a wall-clock
+  silence is a paused plant) trips safe mode: damping-only torque
+  ``-safe_damping_nms_per_deg * omega``. On a wall-clock trip the node sends
+  that torque at once, computed on the last velocity and stamped 1 ns after
+  the last sample (the real-time plant applies the newest command). The FSM
+  keeps running on the samples that arrive, so phases stay in order; after
+  ``watchdog_recover_samples`` regular samples the impedance torque is back.
+  Trip and recovery go to ``/knee/fault`` (``fsm_ic/watchdog``, ERROR then OK).
+- *Torque limit.* Every command is clipped to the controller's
+  ``torque_limit_nm`` (a non-finite one is sent as 0 Nm).
+- *Impedance rate limit.* An update changing a parameter by more than
+  ``max_impedance_step`` from the set in force is refused with the reason,
+  like an out-of-bounds one (except a return to the initial set, the safety
+  reset).
+
+A sample stamped more than ``RESTART_GAP_S`` before the last one means the
+plant was restarted (a new trial from t = 0): the node starts a fresh
+controller on the impedance in force (a pending update stays pending) and a
+fresh watchdog, drops the unpaired halves of the old run, and reports a
+``plant_restart`` fault.
+
+``/diagnostics`` carries, once a second of wall time: sample rate, samples,
+rejected samples and updates, watchdog state, trips and longest gap, FSM
+phase, strides and the controller's timeouts.
 """
 
 from __future__ import annotations
 
 import math
 import sys
+import time
 from array import array
 
 import numpy as np
+import rclpy
 from diagnostic_msgs.msg import DiagnosticStatus
 from gait_sim.node_support import (
     EXIT_OK,
+    Diagnostics,
+    GraphNode,
+    HotTopics,
     Param,
     StartupError,
     declare,
@@ -34,28 +67,50 @@ from gait_sim.node_support import (
     multiarray,
     publisher,
     run_node,
-    spin_hot,
     subscription,
 )
 from gait_sim.sample import SensorSample
 from gait_sim.subject import load_subject
-from rclpy.node import Node
 from std_msgs.msg import String
 
 from gait_sim import contract as c
 from knee_fsm_ic.controller import FsmImpedanceController
 from knee_fsm_ic.impedance import ImpedanceSet
 from knee_fsm_ic.settings import load_controller_config
+from knee_fsm_ic.watchdog import (
+    RECOVERED,
+    TRIPPED,
+    SampleWatchdog,
+    WatchdogEvent,
+    damping_torque,
+    rate_violation,
+)
+
+SERVICE_EVERY = 100  # samples between two turns of the executor (parameter services, diagnostics)
+RESTART_GAP_S = 1.0  # stamps going back by more than this: the plant was restarted [s]
+SERVICE_PERIOD_S = 0.05  # and at least this often [s of wall time] (see node_support.spin_hot)
+IDLE_S = 0.05  # longest wait for a sample before the executor gets a turn [s]
 
 PARAMS = (
     Param("subject", "AB1", "subject name or YAML path (for the body weight the detector scales loads by)"),
     Param("controller_config", "", "controller YAML ('' = the packaged config/controller.yaml)"),
     Param("sample_period_s", 1.0 / c.DEFAULT_RATE_HZ, "plant sample period [s]; stamps map back to k * period",
           range=(0.0002, 0.01)),
+    Param("mode", "lockstep", "the plant's mode: the watchdog measures wall-clock gaps in realtime only",
+          choices=("lockstep", "realtime")),
+    Param("watchdog_window_s", 0.02, "longest gap between two sensor samples before safe mode [s]",
+          range=(0.002, 10.0)),
+    Param("watchdog_recover_samples", 20, "regular samples in a row that end the watchdog's safe mode",
+          range=(1, 100000)),
+    Param("safe_damping_nms_per_deg", 0.05, "damping C of the watchdog's damping-only safe mode [Nms/deg]",
+          range=(0.0, 0.3), read_only=False),
+    Param("max_impedance_step", [0.5, 5.0, 0.005],
+          "largest change per update of [K Nm/deg, theta_e deg, C Nms/deg]; larger updates are refused"),
+    Param("diagnostics_period_s", 1.0, "period of /diagnostics [s of wall time]", range=(0.05, 60.0)),
 )
 
 
-class FsmNode(Node):
+class FsmNode(GraphNode):
     """Runs the controller per sensor sample and publishes its command, state and events."""
 
     def __init__(self) -> None:
@@ -64,7 +119,8 @@ class FsmNode(Node):
         self.period_s = p["sample_period_s"]
         config = load_controller_config(p["controller_config"] or None)  # ConfigError: exit 2
         subject = load_subject(p["subject"])
-        self.controller = FsmImpedanceController(config, body_weight_n=subject.body.mass_kg * 9.81)
+        self._config, self._body_weight = config, subject.body.mass_kg * 9.81
+        self.controller = FsmImpedanceController(config, body_weight_n=self._body_weight)
         initial = declare(self, (Param(
             "initial_impedance", config.impedance.to_set().as_array().ravel().tolist(),
             "impedance at start, 12 values phase-major [K Nm/deg, theta_e deg, C Nms/deg] x STF..SWE "
@@ -74,6 +130,17 @@ class FsmNode(Node):
         accepted, reason = self.controller.set_impedance(ImpedanceSet.from_array(np.reshape(initial, (4, 3))))
         if not accepted:
             raise StartupError(f"parameter initial_impedance: {reason}")
+        self._initial = np.reshape(np.asarray(initial, dtype=float), (4, 3))
+        step = self._max_step = np.asarray(p["max_impedance_step"], dtype=float)
+        if step.shape != (3,) or not (np.isfinite(step).all() and (step > 0).all()):
+            raise StartupError(f"parameter max_impedance_step: 3 finite values > 0 needed, got {step}")
+        self._watchdog_args = (p["watchdog_window_s"], p["watchdog_recover_samples"], p["mode"] == "realtime")
+        self.watchdog = SampleWatchdog(*self._watchdog_args)
+        self.plant_restarts = 0
+        self._last_t = -math.inf
+        self._last_stamp = None
+        self._last_velocity = 0.0
+        self.clipped_torques = 0
 
         self._pub_command = publisher(self, c.TORQUE_COMMAND)
         self._pub_state = publisher(self, c.FSM_STATE)
@@ -104,6 +171,7 @@ class FsmNode(Node):
         self.refused_updates = 0
         self._publish_impedance()
         self._publish_phase()
+        self.diagnostics = Diagnostics(self, self._health, p["diagnostics_period_s"])
 
     # -- sensor samples -------------------------------------------------------------------
 
@@ -147,11 +215,22 @@ class FsmNode(Node):
             self._drop_unpaired(ns)
         controller = self.controller
         t = c.time_of(stamp.sec, stamp.nanosec, self.period_s)
+        if t < self._last_t - RESTART_GAP_S:
+            self._plant_restarted(t, stamp)
+        self._last_t = max(self._last_t, t)
         angle, velocity, measured = joint
         sample = SensorSample(t, angle, velocity, load, measured)
         pending = controller.pending_impedance
+        watch = self.watchdog.on_sample(t, time.perf_counter())
         torque = controller.step(sample)
+        if self.watchdog.tripped:
+            torque = damping_torque(velocity, self.get_parameter("safe_damping_nms_per_deg").value,
+                                    controller.torque_limit_nm)
+        torque = self._limited(torque)
         self.samples += 1
+        self._last_stamp, self._last_velocity = stamp, velocity
+        if watch is not None:
+            self._watchdog_event(watch, stamp)
 
         command = self._command
         command.header.stamp = stamp
@@ -178,6 +257,86 @@ class FsmNode(Node):
         if events or self._phase_shown != phase:
             self._publish_phase()
 
+    def _plant_restarted(self, t: float, stamp) -> None:
+        """A new trial: a fresh controller on the impedance in force, a fresh watchdog, no old halves."""
+        old = self.controller
+        self.controller = FsmImpedanceController(self._config, body_weight_n=self._body_weight)
+        self.controller.set_impedance(old.impedance)
+        if old.pending_impedance is not None:
+            self.controller.queue_impedance(old.pending_impedance)
+        self.watchdog = SampleWatchdog(*self._watchdog_args)
+        self._joints = {k: v for k, v in self._joints.items() if k <= stamp.sec * 1_000_000_000 + stamp.nanosec}
+        self._loads = {k: v for k, v in self._loads.items() if k <= stamp.sec * 1_000_000_000 + stamp.nanosec}
+        self.plant_restarts += 1
+        message = (f"sample time went back from {self._last_t:.3f} s to {t:.3f} s: plant restarted "
+                   f"({self.plant_restarts}); fresh controller on the impedance in force")
+        self._last_rejected, self._last_t = 0, -math.inf
+        self.get_logger().warn(message)
+        self._publish_fault("plant_restart", message, stamp, DiagnosticStatus.WARN)
+        self._publish_phase()
+
+    def _limited(self, torque: float) -> float:
+        """The command within the device limit; a non-finite torque is sent as 0 Nm."""
+        limit = self.controller.torque_limit_nm
+        if math.isfinite(torque) and -limit <= torque <= limit:
+            return torque
+        self.clipped_torques += 1
+        return min(limit, max(-limit, torque)) if math.isfinite(torque) else 0.0
+
+    def _watchdog_event(self, event: WatchdogEvent, stamp) -> None:
+        if event.kind == TRIPPED:
+            message = (f"no sensor sample for {event.gap_s * 1e3:.1f} ms ({event.clock} clock) after "
+                       f"t={event.stamp_s:.3f} s, window {self.watchdog.window_s * 1e3:g} ms: "
+                       "safe mode, damping-only torque")
+            self.get_logger().error(message)
+            self._publish_fault("watchdog", message, stamp, DiagnosticStatus.ERROR, state=TRIPPED,
+                                gap_ms=event.gap_s * 1e3, clock=event.clock)
+        elif event.kind == RECOVERED:
+            message = (f"sensor samples regular again at t={event.stamp_s:.3f} s after a gap of "
+                       f"{event.gap_s * 1e3:.1f} ms: impedance control resumed in {self._phase_name()}")
+            self.get_logger().info(message)
+            self._publish_fault("watchdog", message, stamp, DiagnosticStatus.OK, state=RECOVERED,
+                                gap_ms=event.gap_s * 1e3, clock=event.clock)
+
+    def _watchdog_poll(self) -> None:
+        """Real time: trip on a wall-clock silence and command damping-only torque at once."""
+        event = self.watchdog.poll(time.perf_counter())
+        if event is None or self._last_stamp is None:
+            return
+        stamp = self._last_stamp
+        after = type(stamp)(sec=stamp.sec, nanosec=stamp.nanosec + 1) if stamp.nanosec < 999_999_999 \
+            else type(stamp)(sec=stamp.sec + 1, nanosec=0)
+        torque = self._limited(damping_torque(self._last_velocity,
+                                              self.get_parameter("safe_damping_nms_per_deg").value,
+                                              self.controller.torque_limit_nm))
+        self._command.header.stamp = after
+        self._command.effort = array("d", (torque,))
+        self._pub_command.publish(self._command)
+        self._watchdog_event(event, after)
+
+    def _phase_name(self) -> str:
+        phase = self.controller.phase
+        return c.SAFE_PHASE_NAME if phase is None else phase.name
+
+    def _health(self) -> tuple[bytes, str, dict]:
+        wd = self.watchdog
+        if wd.tripped:
+            level, message = DiagnosticStatus.ERROR, "watchdog: no sensor samples, damping-only safe mode"
+        elif self.controller.safe_mode:
+            level, message = DiagnosticStatus.WARN, "controller safe mode (no transition within its timeout)"
+        else:
+            level, message = DiagnosticStatus.OK, f"running, phase {self._phase_name()}"
+        return level, message, {
+            "sample_rate_hz": self.diagnostics.rate("samples", self.samples),
+            "samples": self.samples, "rejected_samples": self.bad_samples, "unpaired_halves": self.unpaired,
+            "watchdog": "tripped" if wd.tripped else "ok", "watchdog_trips": wd.trips,
+            "watchdog_recoveries": wd.recoveries, "longest_gap_ms": wd.longest_gap_s * 1e3,
+            "phase": self._phase_name(), "strides": self.controller.strides,
+            "controller_timeouts": self.controller.timeouts, "sensor_faults": self.controller.sensor_faults,
+            "refused_updates": self.refused_updates, "clipped_torques": self.clipped_torques,
+            "update_in_force": int(self._index_in_force), "plant_restarts": self.plant_restarts,
+        }
+
     def _rejected(self, sample: SensorSample, stamp) -> None:
         self._last_rejected = self.controller.rejected_samples
         self.bad_samples += 1
@@ -196,7 +355,15 @@ class FsmNode(Node):
             self._refuse(math.nan, f"expected 13 values (4x3 impedance + update index), got {data.size}")
             return
         index = float(data[12])
-        accepted, reason = self.controller.queue_impedance(ImpedanceSet.from_array(data[:12].reshape(4, 3)))
+        new = data[:12].reshape(4, 3)
+        candidate = ImpedanceSet.from_array(new)
+        # Bounds first (their reason is the more fundamental), then the rate limit, then queue.
+        reason = candidate.violation(self.controller.bounds)
+        if reason is None:
+            reason = rate_violation(self.controller.impedance.as_array(), new, self._max_step, self._initial)
+        accepted = reason is None
+        if accepted:
+            accepted, reason = self.controller.queue_impedance(candidate)
         if not accepted:
             self._refuse(index, reason)
             return
@@ -210,7 +377,20 @@ class FsmNode(Node):
         self._publish_fault("rejected_update", message, self._stamp_now(), DiagnosticStatus.WARN)
 
     def run(self, executor) -> int:
-        spin_hot(self, executor)
+        """Take samples through one reused wait set (see ``HotTopics``); poll the watchdog in between."""
+        hot = HotTopics(self, list(self.subscriptions))
+        taken = 0
+        turn = time.perf_counter()
+        while rclpy.ok():
+            timeout = min(IDLE_S, self.watchdog.time_left(time.perf_counter()))
+            if hot.spin_once(timeout):
+                taken += 1
+                if taken % SERVICE_EVERY and time.perf_counter() - turn < SERVICE_PERIOD_S:
+                    continue
+            else:
+                self._watchdog_poll()
+            executor.spin_once(timeout_sec=0.0)
+            turn = time.perf_counter()
         return EXIT_OK
 
     # -- publishing -----------------------------------------------------------------------
@@ -236,9 +416,9 @@ class FsmNode(Node):
             values[name] = f"{masses.transition:.4f}/{masses.no_transition:.4f}/{masses.ignorance:.4f}"
         self._pub_event.publish(diagnostic(c.GAIT_EVENT_STATUS, f"{old}->{event.to_phase.name}", values, stamp))
 
-    def _publish_fault(self, kind: str, message: str, stamp, level: bytes) -> None:
-        self._pub_fault.publish(diagnostic(f"{c.FSM_NODE}/{kind}", message, {"samples": self.samples}, stamp,
-                                           level))
+    def _publish_fault(self, kind: str, message: str, stamp, level: bytes, **values) -> None:
+        self._pub_fault.publish(diagnostic(f"{c.FSM_NODE}/{kind}", message, {"samples": self.samples, **values},
+                                           stamp, level))
 
 
 def main(args: list[str] | None = None) -> int:

@@ -11,7 +11,16 @@ the launch options override subject, task, mode and seed.
 Supervision: a node that exits on its own is reported with its exit code and
 the graph is shut down (exit code 1), except the ``impedance_update`` node
 ending with 0, which is the normal end of a run (``--updates N`` reached or
-the trial finished: it has printed its summary). SIGINT (Ctrl-C) or SIGTERM
+the trial finished: it has printed its summary). With ``--restart NODE,...``
+a named node that dies (non-zero exit code or a signal; not exit code 2, bad
+parameters, which a restart cannot mend) is started again with the same
+command line, up to ``--max-restarts`` times, and each restart is reported;
+at the end the supervisor prints the restarts per node. A restarted
+``fsm_ic`` starts from its initial impedance (the next update sets the
+tuned one again) and the plant holds its last command meanwhile, then 0 Nm
+(``controller_lost_s``); a restarted plant starts its trial again from t = 0,
+which ``fsm_ic`` recognises by the stamps going back and answers with a fresh
+controller on the impedance in force. SIGINT (Ctrl-C) or SIGTERM
 stops the graph: SIGINT to each process group (the plant first, the recorder
 last so that it records everything), a grace period, then SIGTERM and SIGKILL.
 """
@@ -34,6 +43,8 @@ from pathlib import Path
 from gait_sim import contract as c
 
 GRACE_S = 5.0  # SIGINT -> SIGTERM -> SIGKILL steps
+EXIT_BAD_PARAMETERS = 2  # gait_sim.node_support: a node that cannot start with its parameters
+NODE_NAMES = (c.PLANT_NODE, c.FSM_NODE, c.UPDATE_NODE, c.POLICY_NODE, c.RECORDER_NODE)
 
 
 def _config(package: str, name: str) -> Path:
@@ -85,7 +96,8 @@ def graph_commands(args: argparse.Namespace, bag_path: Path | None) -> list[Node
              f"seed:={args.seed}"),
         node(c.UPDATE_NODE, "kneesim-impedance-update", "pice_tuner", "update_node.yaml",
              f"task:={args.task}", f"stop_after_updates:={args.updates}"),
-        node(c.FSM_NODE, "kneesim-fsm-ic", "knee_fsm_ic", "fsm_node.yaml", f"subject:={args.subject}"),
+        node(c.FSM_NODE, "kneesim-fsm-ic", "knee_fsm_ic", "fsm_node.yaml", f"subject:={args.subject}",
+             f"mode:={args.mode}"),
         node(c.PLANT_NODE, "kneesim-plant", "gait_sim", "plant_node.yaml", f"subject:={args.subject}",
              f"task:={args.task}", f"seed:={args.seed}", f"mode:={args.mode}",
              f"wait_for_nodes:={','.join(waited)}"),
@@ -99,9 +111,13 @@ def graph_commands(args: argparse.Namespace, bag_path: Path | None) -> list[Node
 class Supervisor:
     """Starts the node processes, watches them and stops them all."""
 
-    def __init__(self, nodes: list[NodeProcess], env: dict[str, str]) -> None:
+    def __init__(self, nodes: list[NodeProcess], env: dict[str, str], restart: frozenset[str] = frozenset(),
+                 max_restarts: int = 5) -> None:
         self.nodes = nodes
         self.env = env
+        self.restart = restart
+        self.max_restarts = max_restarts
+        self.restarts = {n.name: 0 for n in nodes}
         self._stop: int | None = None
 
     def _on_signal(self, signum: int, frame) -> None:
@@ -129,12 +145,27 @@ class Supervisor:
                 if n.name == finisher and rc == 0:
                     print(f"[launch] {n.name} finished", flush=True)
                     return 0
+                if self._restartable(n, rc):
+                    self.restarts[n.name] += 1
+                    print(f"[launch] node {n.name} exited with code {rc}; restarting it "
+                          f"(restart {self.restarts[n.name]} of {self.max_restarts})",
+                          file=sys.stderr, flush=True)
+                    n.process = subprocess.Popen(n.argv, env=self.env, start_new_session=True)
+                    continue
                 print(f"[launch] node {n.name} exited with code {rc}; shutting the graph down",
                       file=sys.stderr, flush=True)
                 return 1
             time.sleep(0.1)
         print(f"[launch] {signal.Signals(self._stop).name}: stopping the graph", file=sys.stderr, flush=True)
         return 0
+
+    def _restartable(self, n: NodeProcess, rc: int) -> bool:
+        return (n.name in self.restart and rc not in (0, EXIT_BAD_PARAMETERS)
+                and self.restarts[n.name] < self.max_restarts)
+
+    def report(self) -> str:
+        """One line: the restarts per node."""
+        return "[launch] restarts: " + ", ".join(f"{name} {k}" for name, k in self.restarts.items())
 
     def shutdown(self) -> None:
         """SIGINT the plant, then the other nodes, then the recorder; escalate to SIGTERM, SIGKILL."""
@@ -177,6 +208,11 @@ def launch(args: argparse.Namespace) -> int:
     if args.updates < 0:
         print("kneesim launch: --updates must be >= 0", file=sys.stderr)
         return 2
+    restart = frozenset(name.strip() for name in args.restart.split(",") if name.strip())
+    if restart - set(NODE_NAMES):
+        print(f"kneesim launch: --restart: unknown node(s) {sorted(restart - set(NODE_NAMES))}; "
+              f"nodes are {', '.join(NODE_NAMES)}", file=sys.stderr)
+        return 2
     record = not args.no_bag and _executable("kneesim-recorder") is not None
     if not args.no_bag and not record:
         print("[launch] kneesim-recorder is not installed: not recording", file=sys.stderr)
@@ -189,7 +225,10 @@ def launch(args: argparse.Namespace) -> int:
     except FileNotFoundError as error:
         print(f"kneesim launch: {error}", file=sys.stderr)
         return 2
-    code = Supervisor(nodes, graph_env(args.domain_id)).run()
+    supervisor = Supervisor(nodes, graph_env(args.domain_id), restart, args.max_restarts)
+    code = supervisor.run()
+    if restart:
+        print(supervisor.report(), flush=True)
     if bag_path is not None:
         print(f"bag: {bag_path}", flush=True)
     return code
@@ -206,6 +245,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--bag-dir", default="bags", help="folder of the recorded bags")
     parser.add_argument("--no-bag", action="store_true", help="do not start the recorder")
     parser.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID (default: inherited)")
+    parser.add_argument("--restart", default="", metavar="NODE[,NODE]",
+                        help="restart these nodes when they crash (" + ", ".join(NODE_NAMES) + ")")
+    parser.add_argument("--max-restarts", type=int, default=5, help="restarts per node before giving up")
 
 
 def add_cli(commands: argparse._SubParsersAction) -> None:

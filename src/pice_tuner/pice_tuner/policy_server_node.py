@@ -14,17 +14,42 @@ Every policy change is published on latched ``/pice/policy`` (late joiners
 get the current policy). At start-up the bank is random (seeded), loaded from
 ``initial_policy`` or pre-trained offline on ``offline_data``; the
 ``/pice/retrain_offline`` service (std_srvs/Trigger) pre-trains again from
-``offline_data``. With ``save_path`` set the bank is saved on exit.
+``offline_data``.
+
+Persistence: with ``save_path`` set the bank is saved (atomically: a temporary
+file, then a rename) after every answered request, before the answer goes out,
+so after every policy update too, and on exit; the answers given so far go to
+``<save_path>.answered.json``. A server restarted with the same ``save_path``
+(and ``resume``) starts from that bank and still recognises the requests it
+answered before it died: the ``impedance_update`` node re-sends the requests
+it answered locally while the server was gone, and a request answered twice
+never records its samples twice.
+
+``/diagnostics`` (1 Hz, wall time): requests served and repeated, malformed
+ones, policy version, samples recorded, learning phases.
 """
 
 from __future__ import annotations
 
+import json
+import os
 import sys
 from array import array
+from pathlib import Path
 
 import numpy as np
-from gait_sim.node_support import Param, StartupError, declare, multiarray, publisher, run_node, subscription
-from rclpy.node import Node
+from diagnostic_msgs.msg import DiagnosticStatus
+from gait_sim.node_support import (
+    Diagnostics,
+    GraphNode,
+    Param,
+    StartupError,
+    declare,
+    multiarray,
+    publisher,
+    run_node,
+    subscription,
+)
 
 from gait_sim import contract as c
 from pice_tuner.config import load_tuner_config
@@ -36,12 +61,13 @@ PARAMS = (
     Param("seed", 0, "seed of the random initial policies and the exploration noise", range=(0, 2**31 - 1)),
     Param("initial_policy", "", "policy bank .npz to start from ('' = random or offline_data)"),
     Param("offline_data", "", "pice-samples/1 .npz to pre-train on at start and on retrain_offline"),
-    Param("save_path", "", "save the bank here on exit ('' = do not)"),
+    Param("save_path", "", "save the bank here after every answered request and on exit ('' = do not)"),
+    Param("resume", True, "start from save_path (and its answered requests) if it exists"),
 )
 _WIDTH = len(c.SAMPLE_FIELDS)
 
 
-class PolicyServerNode(Node):
+class PolicyServerNode(GraphNode):
     """Answers action requests with the PICE policies and learns from their samples."""
 
     def __init__(self) -> None:
@@ -49,8 +75,15 @@ class PolicyServerNode(Node):
         p = declare(self, PARAMS)
         self.params = p
         self.config = load_tuner_config(p["tuner_config"] or None)  # ConfigError: exit 2
+        self._save = self._save_file(p["save_path"]) if p["save_path"] else None
+        self._answered: dict[int, array] = {}
         try:
-            if p["initial_policy"]:
+            if self._save is not None and p["resume"] and self._save.exists():
+                self.bank = PolicyBank.load(self._save, self.config, seed=p["seed"])
+                self._answered = self._load_answered()
+                self.get_logger().info(f"resumed from {self._save}: policy version {self.bank.version}, "
+                                       f"{len(self._answered)} requests answered before")
+            elif p["initial_policy"]:
                 self.bank = PolicyBank.load(p["initial_policy"], self.config, seed=p["seed"])
             else:
                 self.bank = PolicyBank(self.config, seed=p["seed"])
@@ -58,8 +91,9 @@ class PolicyServerNode(Node):
                     self.bank.pretrain(SampleSet.load(p["offline_data"]))
         except (OSError, ValueError) as error:
             raise StartupError(f"policies: {error}") from None
-        self._answered: dict[int, array] = {}
         self.malformed = 0
+        self.served = 0
+        self.repeated = 0
         self._pub_action = publisher(self, c.PICE_ACTION)
         self._pub_policy = publisher(self, c.PICE_POLICY)
         subscription(self, c.PICE_REQUEST, self._on_request)
@@ -67,26 +101,66 @@ class PolicyServerNode(Node):
         self._action = multiarray(c.ACTION_DIMS, leading=1)
         self._policy = multiarray(c.POLICY_DIMS, leading=1)
         self._publish_policy()
+        self.diagnostics = Diagnostics(self, self._health)
+
+    @staticmethod
+    def _save_file(path: str) -> Path:
+        return Path(path if path.endswith(".npz") else path + ".npz")
+
+    def _answered_file(self) -> Path:
+        return self._save.with_name(self._save.name + ".answered.json")
+
+    def _load_answered(self) -> dict[int, array]:
+        path = self._answered_file()
+        if not path.exists():
+            return {}
+        try:
+            return {int(k): array("d", v) for k, v in json.loads(path.read_text()).items()}
+        except (ValueError, TypeError) as error:
+            raise StartupError(f"{path}: {error}") from None
+
+    def _persist(self) -> None:
+        """Write the bank and the answers atomically (temporary file, then rename)."""
+        tmp = self._save.with_name(self._save.name + ".tmp.npz")
+        self.bank.save(tmp)
+        os.replace(tmp, self._save)
+        tmp = self._answered_file().with_suffix(".tmp")
+        tmp.write_text(json.dumps({str(k): list(v) for k, v in self._answered.items()}))
+        os.replace(tmp, self._answered_file())
 
     def _on_request(self, msg) -> None:
         data = np.asarray(msg.data, dtype=float)
         n = (data.size - 10) // _WIDTH
-        if data.size < 10 or data.size != 10 + n * _WIDTH or not np.isfinite(data[:10]).all():
+        rows = data[10:].reshape(-1, _WIDTH) if data.size >= 10 and (data.size - 10) % _WIDTH == 0 else None
+        problem = None
+        if rows is None or n < 0:
+            problem = f"{data.size} values"
+        elif not np.isfinite(data[:10]).all():
+            problem = "non-finite index, reset or state"
+        elif data[0] != round(data[0]) or abs(data[0]) > 2**31:
+            problem = f"update index {data[0]} is not an integer"
+        elif len(rows) and not np.isin(rows[:, 0], (0.0, 1.0, 2.0, 3.0)).all():
+            problem = f"sample phase not in 0..3: {rows[:, 0].tolist()[:8]}"
+        if problem is not None:
             self.malformed += 1
-            self.get_logger().error(f"malformed {c.PICE_REQUEST.name}: {data.size} values "
-                                    f"({self.malformed} so far)")
+            self.get_logger().error(f"malformed {c.PICE_REQUEST.name}: {problem} ({self.malformed} so far)")
             return
         index, reset, x = int(data[0]), bool(data[1]), data[2:10].reshape(4, 2)
         if index not in self._answered:
             version = self.bank.version
-            for row in data[10:].reshape(n, _WIDTH):
+            for row in rows:
                 phase = int(row[0])
                 sample = Sample(phase, row[1:3].copy(), row[3:6].copy(), float(row[6]), row[7:9].copy())
                 self.bank.record(phase, sample, reset=reset)
             u = np.array([self.bank.act(phase, x[phase]) for phase in range(4)])
             self._answered[index] = array("d", [float(index), *u.ravel()])
+            self.served += 1
+            if self._save is not None:
+                self._persist()  # before the answer: a server killed after it answered has saved
             if self.bank.version != version:
                 self._publish_policy()
+        else:
+            self.repeated += 1
         self._action.data = self._answered[index]
         self._pub_action.publish(self._action)
 
@@ -112,10 +186,19 @@ class PolicyServerNode(Node):
         self._policy.data = array("d", [float(self.bank.version), *self.bank.snapshot().ravel()])
         self._pub_policy.publish(self._policy)
 
+    def _health(self) -> tuple[bytes, str, dict]:
+        return DiagnosticStatus.OK, f"serving, policy version {self.bank.version}", {
+            "requests_served": self.served, "requests_repeated": self.repeated,
+            "request_rate_hz": self.diagnostics.rate("served", self.served),
+            "malformed_requests": self.malformed, "policy_version": self.bank.version,
+            "learning_phases": str(np.flatnonzero(self.bank.learning).tolist()),
+            "saving_to": str(self._save) if self._save is not None else "",
+        }
+
     def close(self) -> None:
-        if self.params["save_path"]:
-            self.bank.save(self.params["save_path"])
-            print(f"[{c.POLICY_NODE}] saved policies to {self.params['save_path']}", file=sys.stderr)
+        if self._save is not None:
+            self._persist()
+            print(f"[{c.POLICY_NODE}] saved policies to {self._save}", file=sys.stderr)
 
 
 def main(args: list[str] | None = None) -> int:

@@ -14,6 +14,21 @@ The trial's initial impedance (restored at a safety reset) is the one
 before it has arrived are not used. With ``stop_after_updates`` > 0 the node
 ends after that many updates, or at the trial's end (success or cap), and
 prints a summary: ``kneesim launch --updates N`` waits for that exit.
+
+Without the policy server: the node holds the latest latched ``/pice/policy``.
+A request that cannot reach the server (no subscriber matched when it is sent)
+or is not answered within ``action_timeout_s`` (wall clock) is answered
+locally with that policy's greedy action per phase (``GreedyPolicy`` on the
+same H, the server's semantics minus its exploration noise), and the update
+goes on. The request is kept until the server acknowledges it (answers its
+index): it is re-sent, in order, every ``RESEND_S`` while the request topic
+is matched and before any newer request, so that a restarted server records
+its samples. The server records the samples of an index once (it persists
+what it answered and repeats that answer), and an answer to an index that is
+no longer open is ignored here, so no update is lost or applied twice.
+
+``/diagnostics`` (1 Hz, wall time): updates, local updates, requests
+re-sent, policy version held, open request and its age, malformed messages.
 """
 
 from __future__ import annotations
@@ -22,11 +37,15 @@ import math
 import sys
 import time
 from array import array
+from typing import Any
 
 import numpy as np
 import rclpy
+from diagnostic_msgs.msg import DiagnosticStatus
 from gait_sim.node_support import (
     EXIT_OK,
+    Diagnostics,
+    GraphNode,
     Param,
     declare,
     diagnostic,
@@ -41,10 +60,10 @@ from knee_fsm_ic.impedance import ImpedanceSet, Phase
 from knee_fsm_ic.settings import load_controller_config
 from rclpy.clock import Clock, ClockType
 from rclpy.executors import Executor
-from rclpy.node import Node
 
 from gait_sim import contract as c
 from pice_tuner.config import load_tuner_config
+from pice_tuner.pice import GreedyPolicy
 from pice_tuner.update_loop import ImpedanceUpdateLoop, UpdateRequest, UpdateResult
 
 PARAMS = (
@@ -54,13 +73,16 @@ PARAMS = (
     Param("max_updates", 135, "trial cap on impedance updates", range=(1, 100000)),
     Param("stop_after_updates", 0, "exit after this many updates (0 = at the trial's end only)",
           range=(0, 100000)),
-    Param("action_timeout_s", 5.0, "warn when the policy server has not answered a request for this long "
-          "(wall clock) [s]", range=(0.1, 600.0), read_only=False),
+    Param("action_timeout_s", 5.0, "act locally with the last policy when the policy server has not "
+          "answered a request for this long (wall clock) [s]", range=(0.1, 600.0), read_only=False),
 )
+CHECK_S = 0.25  # period of the action-timeout check [s of wall time]
+RESTART_GAP_S = 1.0  # sample time going back by more than this: the plant was restarted [s]
+RESEND_S = 1.0  # period of re-sending requests the server has not acknowledged [s of wall time]
 _PHASES = {float(p): p for p in Phase}
 
 
-class UpdateNode(Node):
+class UpdateNode(GraphNode):
     """Turns the controller's sample stream into impedance updates."""
 
     def __init__(self) -> None:
@@ -79,7 +101,16 @@ class UpdateNode(Node):
         self._requested_at = 0.0
         self._warned = False
         self.malformed = 0
+        self._malformed_logged: dict[str, float] = {}
         self.done = False
+        self._policies: list[GreedyPolicy] | None = None
+        self.policy_version = -1
+        self._unsent: dict[int, Any] = {}  # requests answered locally, by index, until the server answers them
+        self._resent_at = 0.0
+        self._server_matched = False
+        self.local_updates = 0
+        self.resent = 0
+        self._last_t = -math.inf
 
         self._pub_request = publisher(self, c.PICE_REQUEST)
         self._pub_command = publisher(self, c.IMPEDANCE_COMMAND)
@@ -87,11 +118,44 @@ class UpdateNode(Node):
         subscription(self, c.IMPEDANCE, self._on_impedance)
         subscription(self, c.FSM_STATE, self._on_state)
         subscription(self, c.PICE_ACTION, self._on_action)
+        subscription(self, c.PICE_POLICY, self._on_policy)
         self._command = multiarray(c.IMPEDANCE_DIMS, extra=1)
-        self.create_timer(1.0, self._check_action, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.create_timer(CHECK_S, self._check_action, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.diagnostics = Diagnostics(self, self._health)
+
+    def _on_policy(self, msg) -> None:
+        data = np.asarray(msg.data, dtype=float)
+        n = self.config.pice_config().n_x + self.config.pice_config().n_u
+        if data.size != 1 + 4 * n * n or not np.isfinite(data).all():
+            self._malformed(c.PICE_POLICY.name, f"{data.size} values, {1 + 4 * n * n} finite needed")
+            return
+        pice = self.config.pice_config()
+        H = data[1:].reshape(4, n, n)
+        if min(np.linalg.eigvalsh(0.5 * (h + h.T)).min() for h in H) < -1e-9:
+            self._malformed(c.PICE_POLICY.name, "a Q matrix is not positive semi-definite")
+            return
+        self._policies = [GreedyPolicy(H[p], pice.n_x, pice.action_low, pice.action_high) for p in range(4)]
+        self.policy_version = int(data[0])
+        self._resend()
+
+    def _malformed(self, topic: str, what: str) -> None:
+        """Count and log a rejected message: at most one line per topic and second (rclpy throttles per call
+        site, which would let one topic's flood hide another's)."""
+        self.malformed += 1
+        now = time.monotonic()
+        if now - self._malformed_logged.get(topic, -math.inf) >= 1.0:
+            self._malformed_logged[topic] = now
+            self.get_logger().warn(f"malformed {topic} message ({what}; {self.malformed} so far)")
 
     def _on_impedance(self, msg) -> None:
-        if self.loop is not None or len(msg.data) != 13:
+        if len(msg.data) != 13 or not np.isfinite(msg.data).all():
+            self._malformed(c.IMPEDANCE.name, f"{len(msg.data)} values, 13 finite needed")
+            return
+        if self.loop is not None:
+            return
+        reason = ImpedanceSet.from_array(np.asarray(msg.data[:12]).reshape(4, 3)).violation(self.bounds)
+        if reason is not None:
+            self._malformed(c.IMPEDANCE.name, f"initial impedance out of bounds: {reason}")
             return
         initial = ImpedanceSet.from_array(np.asarray(msg.data[:12]).reshape(4, 3))
         self.loop = ImpedanceUpdateLoop(self.config, self.targets, initial, self.bounds)
@@ -102,11 +166,18 @@ class UpdateNode(Node):
         if self.loop is None or self.done:
             return
         if len(data) != len(c.FSM_STATE_FIELDS):
-            self.malformed += 1
-            self.get_logger().warn(f"malformed {c.FSM_STATE.name} message ({len(data)} values; "
-                                   f"{self.malformed} so far)", throttle_duration_sec=1.0)
+            self._malformed(c.FSM_STATE.name, f"{len(data)} values")
             return
         t, angle, _, _, _, phase = data
+        if not math.isfinite(t):
+            self._malformed(c.FSM_STATE.name, f"time {t}")
+            return
+        if t < self._last_t - RESTART_GAP_S:
+            # The plant was restarted (a new trial from t = 0): the stride in progress is void.
+            self.get_logger().warn(f"sample time went back from {self._last_t:.3f} s to {t:.3f} s: plant "
+                                   "restarted; the stride in progress is discarded")
+            self.tracker = StrideFeatureTracker()
+        self._last_t = t
         stride = self.tracker.update(t, math.degrees(angle), _PHASES.get(phase))
         if stride is None:
             return
@@ -120,15 +191,60 @@ class UpdateNode(Node):
         msg.data = array("d", [request.index, float(request.reset), *request.x.ravel(),
                                *np.ravel(rows)])
         self._request, self._requested_at, self._warned = request, time.monotonic(), False
+        self._request_msg = msg
+        self._server_matched = self._pub_request.get_subscription_count() > 0
+        if self._server_matched:
+            self._resend()  # older requests first: the server records samples in order
         self._pub_request.publish(msg)
+        if not self._server_matched:
+            self._act_locally("the policy server is not in the graph")
+
+    def _act_locally(self, why: str) -> None:
+        """Complete the open request with the last policy's greedy actions; keep it for the server."""
+        request = self._request
+        if self._policies is None:
+            if not self._warned:
+                self._warned = True
+                self.get_logger().warn(f"update {request.index}: {why}, and no policy is known yet; waiting")
+            return
+        x = np.asarray(request.x, dtype=float)
+        u = np.array([self._policies[p](x[p]) if np.isfinite(x[p]).all() else np.zeros(3) for p in range(4)])
+        self._unsent[request.index] = self._request_msg
+        self.local_updates += 1
+        self.get_logger().warn(f"update {request.index}: {why}; acting locally with policy version "
+                               f"{self.policy_version} ({self.local_updates} local updates)")
+        self._complete(request, u)
+
+    def _resend(self) -> None:
+        """Re-send the requests not acknowledged yet, oldest first, and an open one never delivered."""
+        if self._pub_request.get_subscription_count() == 0:
+            return
+        self._resent_at = time.monotonic()
+        for msg in self._unsent.values():
+            self._pub_request.publish(msg)
+        self.resent += len(self._unsent)
+        if self._request is not None and not self._server_matched:
+            self._server_matched = True
+            self._requested_at = time.monotonic()
+            self._pub_request.publish(self._request_msg)
 
     def _on_action(self, msg) -> None:
         request = self._request
         data = np.asarray(msg.data, dtype=float)
+        if data.size != 13 or not np.isfinite(data).all():
+            self._malformed(c.PICE_ACTION.name, f"{data.size} values, 13 finite needed")
+            return
+        if data.size == 13 and np.isfinite(data[0]) and self._unsent.pop(int(data[0]), None) is not None:
+            self.get_logger().info(f"policy server acknowledged request {int(data[0])} (answered locally); "
+                                   f"{len(self._unsent)} left")
+            return
         if request is None or data.size != 13 or data[0] != request.index:
             return  # not an answer to the open request (late duplicate or malformed)
+        self._complete(request, data[1:].reshape(4, 3))
+
+    def _complete(self, request: UpdateRequest, u: np.ndarray) -> None:
         self._request = None
-        result = self.loop.complete(request, data[1:].reshape(4, 3))
+        result = self.loop.complete(request, u)
         self.results.append(result)
         self._command.data = array("d", [*result.impedance.ravel(), float(result.index)])
         self._pub_command.publish(self._command)
@@ -143,11 +259,28 @@ class UpdateNode(Node):
             self.done = True
 
     def _check_action(self) -> None:
-        if (self._request is not None and not self._warned
-                and time.monotonic() - self._requested_at > self.get_parameter("action_timeout_s").value):
-            self._warned = True
-            self.get_logger().warn(f"no action from {c.POLICY_NODE} for update {self._request.index} yet; "
-                                   "waiting")
+        undelivered = self._request is not None and not self._server_matched
+        if (self._unsent or undelivered) and time.monotonic() - self._resent_at > RESEND_S:
+            self._resend()
+        if self._request is None:
+            return
+        waited = time.monotonic() - self._requested_at
+        if waited > self.get_parameter("action_timeout_s").value:
+            self._act_locally(f"no action from {c.POLICY_NODE} within {waited:.1f} s")
+
+    def _health(self) -> tuple[bytes, str, dict]:
+        waiting = time.monotonic() - self._requested_at if self._request is not None else 0.0
+        if self._unsent:
+            level, message = DiagnosticStatus.WARN, f"policy server gone: {len(self._unsent)} local update(s)"
+        else:
+            level, message = DiagnosticStatus.OK, f"{len(self.results)} updates"
+        return level, message, {
+            "updates": len(self.results), "local_updates": self.local_updates, "requests_resent": self.resent,
+            "requests_unsent": len(self._unsent), "policy_version": self.policy_version,
+            "open_request": self._request.index if self._request is not None else -1,
+            "open_request_age_s": waiting, "malformed_messages": self.malformed,
+            "strides": self.loop.counters.strides if self.loop is not None else 0,
+        }
 
     def run(self, executor: Executor) -> int:
         spin_hot(self, executor, done=lambda: self.done)

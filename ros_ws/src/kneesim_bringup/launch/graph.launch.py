@@ -34,7 +34,7 @@ def generate_launch_description() -> LaunchDescription:
     )
     fsm = Node(
         package="knee_fsm_ic", executable="kneesim-fsm-ic", name="fsm_ic", output="screen",
-        parameters=[_params("knee_fsm_ic", "fsm_node.yaml"), {"subject": subject}, sim_time],
+        parameters=[_params("knee_fsm_ic", "fsm_node.yaml"), {"subject": subject, "mode": mode}, sim_time],
     )
     update = Node(
         package="pice_tuner", executable="kneesim-impedance-update", name="impedance_update",

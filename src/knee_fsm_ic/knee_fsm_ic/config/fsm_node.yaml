@@ -6,3 +6,14 @@ fsm_ic:
     sample_period_s: 0.001        # the plant's period: stamps map back to k * period exactly
     # initial_impedance: 12 values, rows STF, STE, SWF, SWE of [K Nm/deg, theta_e deg, C Nms/deg].
     # Unset = the `impedance` block of the controller configuration (the set the FSM walks with).
+    mode: lockstep                # the plant's mode (kneesim launch sets it): realtime -> wall-clock watchdog
+    # Sample watchdog (knee_fsm_ic.watchdog): a gap between samples above the window -> damping-only
+    # safe mode. Lockstep: gaps of the sample stamps only (a wall-clock silence is a paused plant).
+    watchdog_window_s: 0.02       # 20 ms = 20 samples at 1 kHz
+    watchdog_recover_samples: 20  # regular samples in a row that end the safe mode
+    safe_damping_nms_per_deg: 0.05  # C of the damping-only torque (the safe impedance's damping)
+    # Impedance rate limit per update [dK Nm/deg, d theta_e deg, dC Nms/deg]: 10 times the PICE
+    # tuner's step per unit action (config/tuner.yaml action_step); larger changes are refused,
+    # except a return to the initial set (the tuner's safety reset).
+    max_impedance_step: [0.5, 5.0, 0.005]
+    diagnostics_period_s: 1.0     # /diagnostics, wall time

@@ -1,0 +1,155 @@
+"""Soak benchmark of the node graph (issue 8, test 5): real time at 1 kHz with the recorder, for a long time.
+
+Starts the whole graph with the command lines of ``kneesim launch --mode
+realtime`` (every node its own process; the recorder on), lets the plant run
+``--minutes`` of wall-clock time and reports:
+
+- dropped messages: per per-sample topic, the messages the bag holds against
+  the samples the plant published (goal 0; torque commands net of the one
+  damping command per watchdog trip);
+- missed control deadlines (a command not back before the next 1 ms step),
+  command timeouts, late commands, the loop rate and p50 / p99 / max
+  sensor-to-command latency, from the plant's statistics;
+- memory: resident set size of every node process, sampled every
+  ``--sample-s``; growth = last sample - the sample one minute in (after
+  start-up), and the fitted slope [MiB/h];
+- the watchdog trips ``fsm_ic`` reported (each one is 20 ms without a sample).
+
+Not a test and not run in CI: the issue asks for 30 minutes (the default).
+
+Usage::
+
+    python benchmarks/soak.py [--minutes 30] [--sample-s 10] [--keep-bag DIR]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+from kneesim.bag import info, read_messages
+from kneesim.launch import Supervisor, graph_commands, graph_env
+
+from gait_sim import contract as c
+
+WARMUP_S = 60.0  # memory growth is measured from here: start-up allocations are not growth
+
+
+def rss_mib(pid: int) -> float:
+    """Resident set size [MiB] of ``pid`` (nan once it has ended)."""
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024.0
+    except (FileNotFoundError, ProcessLookupError):
+        pass
+    return float("nan")
+
+
+class MemorySampler(threading.Thread):
+    """Samples the RSS of every started node every ``period_s`` until stopped."""
+
+    def __init__(self, nodes, period_s: float) -> None:
+        super().__init__(daemon=True)
+        self.nodes, self.period_s = nodes, period_s
+        self.samples: dict[str, list[tuple[float, float]]] = {n.name: [] for n in nodes}
+        self.stop = threading.Event()
+        self.t0 = time.monotonic()
+
+    def run(self) -> None:
+        while not self.stop.wait(self.period_s):
+            now = time.monotonic() - self.t0
+            for n in self.nodes:
+                if n.process is not None and n.process.poll() is None:
+                    self.samples[n.name].append((now, rss_mib(n.process.pid)))
+
+    def growth(self) -> dict[str, dict[str, float]]:
+        out = {}
+        for name, samples in self.samples.items():
+            if len(samples) < 3:
+                continue
+            t, rss = np.array(samples).T
+            late = t >= min(WARMUP_S, t[-1] / 2)
+            slope = np.polyfit(t[late], rss[late], 1)[0] * 3600.0 if late.sum() >= 2 else float("nan")
+            out[name] = {"start_mib": float(rss[late][0]), "end_mib": float(rss[-1]),
+                         "growth_mib": float(rss[-1] - rss[late][0]), "slope_mib_per_h": float(slope)}
+        return out
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--minutes", type=float, default=30.0, help="wall-clock minutes of real time")
+    parser.add_argument("--sample-s", type=float, default=10.0, help="memory sampling period [s]")
+    parser.add_argument("--domain-id", type=int, default=80 + os.getpid() % 10)
+    parser.add_argument("--keep-bag", default="", help="copy the bag here (default: deleted)")
+    args = parser.parse_args()
+    folder = Path(tempfile.mkdtemp(prefix="soak_"))
+    bag = folder / "bag"
+    stats_path = folder / "plant_stats.json"
+    launch_args = argparse.Namespace(subject="AB1", task="treadmill", mode="realtime", updates=0, seed=0)
+    nodes = graph_commands(launch_args, bag)
+    for n in nodes:
+        if n.name == c.PLANT_NODE:
+            n.argv += ["-p", f"duration_s:={args.minutes * 60.0}", "-p", f"stats_path:={stats_path}",
+                       "-p", "stop_on_fall:=false"]
+        elif n.name == c.UPDATE_NODE:
+            # No trial cap within the soak (a tuning success still ends the trial and, with it, the soak:
+            # the report gives the minutes actually run).
+            n.argv += ["-p", "max_updates:=100000"]
+    sampler = MemorySampler(nodes, args.sample_s)
+    sampler.start()
+    code = Supervisor(nodes, graph_env(args.domain_id)).run(finisher=c.PLANT_NODE)
+    sampler.stop.set()
+    if not stats_path.exists():
+        print(f"the graph failed (exit {code}) before the plant ran", file=sys.stderr)
+        return 1
+    stats = json.loads(stats_path.read_text())
+    summary = info(bag)
+    counts = {name: t.count for name, t in summary.topics.items()}
+    trips = 0
+    for _, _, msg in read_messages(bag, [c.FAULT.name]):
+        status = msg.status[0]
+        values = {kv.key: kv.value for kv in status.values}
+        trips += status.name == f"{c.FSM_NODE}/watchdog" and values.get("state") == "tripped"
+    samples = stats["samples"]
+    report = {
+        "minutes": stats["wall_s"] / 60.0, "exit": code, "bag_complete": summary.complete,
+        "plant": stats,
+        # Per topic: samples the plant published minus messages the bag holds. fsm_ic answers each complete
+        # sample once, plus one damping command per watchdog trip.
+        "dropped": {
+            c.JOINT_STATE.name: samples - counts.get(c.JOINT_STATE.name, 0),
+            c.PYLON_WRENCH.name: samples - counts.get(c.PYLON_WRENCH.name, 0),
+            c.TORQUE_COMMAND.name: samples - (counts.get(c.TORQUE_COMMAND.name, 0) - trips),
+            c.FSM_STATE.name: samples - counts.get(c.FSM_STATE.name, 0),
+        },
+        "watchdog_trips": trips,
+        "memory": sampler.growth(),
+        "bag_counts": counts,
+    }
+    if args.keep_bag:
+        shutil.copytree(bag, Path(args.keep_bag) / bag.name, dirs_exist_ok=True)
+    shutil.rmtree(folder, ignore_errors=True)
+    missed = stats["missed_deadlines"]
+    print(f"soak {stats['wall_s'] / 60.0:.2f} min realtime: {samples} samples, rate {stats['rate_hz']:.1f} Hz, "
+          f"missed deadlines {missed} ({100.0 * missed / max(samples, 1):.2f} %), "
+          f"latency p50 {stats['latency_p50_ms']:.3f} / p99 {stats['latency_p99_ms']:.3f} / max "
+          f"{stats['latency_max_ms']:.2f} ms, watchdog trips {trips}")
+    print("dropped: " + ", ".join(f"{k} {v}" for k, v in report["dropped"].items()))
+    for name, m in report["memory"].items():
+        print(f"memory {name:20s} {m['start_mib']:7.1f} -> {m['end_mib']:7.1f} MiB "
+              f"({m['growth_mib']:+.1f} MiB, {m['slope_mib_per_h']:+.1f} MiB/h)")
+    print(json.dumps(report, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
