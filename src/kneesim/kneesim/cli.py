@@ -131,6 +131,9 @@ def build_parser() -> argparse.ArgumentParser:
     from kneesim.tuning_commands import add_tuning_commands
 
     add_tuning_commands(commands)
+    from kneesim.experiment import add_cli as add_experiment_command
+
+    add_experiment_command(commands)
     return parser
 
 

@@ -1,0 +1,825 @@
+"""The PICE seed's experiments (Section V) and the DRL comparison, one command each (issue 7).
+
+``kneesim experiment NAME`` (or ``python -m kneesim.experiment NAME``) with NAME one of:
+
+``offline-convergence`` (seed Fig. 4a)
+    ``--trials`` independent offline data sets of 105 samples per phase
+    collected on AB1 treadmill under random behaviour policies; offline PICE
+    per phase; ||r_i - r_(i-1)|| per policy iteration and the time it took.
+``offline-data-size`` (seed Fig. 4b)
+    One AB1 data set of 135 samples per phase, its nested subsets of 15, 45,
+    75, 105 and 135; a policy trained offline on each, evaluated in
+    ``--trials`` trials (default 5) from one random feasible initial impedance
+    with no online update (greedy policy, no exploration); phases reaching
+    success against data size.
+``online-vs-pretrained`` (seed Table I, Figs. 5-7)
+    ``--trials`` blocks on AB1 treadmill (the seed: 3) plus ``max(1, trials // 3)``
+    on TF1 treadmill; per block a random feasible initial impedance and two
+    online trials from it: random initial policies and policies pre-trained
+    offline on 105 samples of the block's subject.
+``robustness`` (seed Fig. 8)
+    Policies pre-trained on 105 AB2 treadmill samples and validated (refined
+    online) in one AB2 treadmill trial, then applied as initial policies, online
+    learning on, in ``--trials`` trials each on AB2 level ground and TF2 treadmill.
+``drl-compare`` (thesis Tables V-VII)
+    PPO+IL and PPO-CMA+IL (``drl_agents.train``) under the same step budget,
+    ``--trials`` seeds each.
+
+Every trial is seeded from (``--seed``, trial index) by
+:func:`kneesim.experiment_runner.trial_seed`, so the CSVs do not depend on
+``--workers`` or the backend; wall times go to ``timing.csv`` only. A trial
+that raises (no feasible start, a config error) is a row with its ``error``;
+a fall is a row with ``fell_at_s``. ``--quick`` shrinks every budget (update
+cap, data sets, DRL steps) for CI; the numbers of a quick run say nothing about
+PICE. ``--targets`` replaces the packaged target features, as in ``kneesim tune``.
+
+Outputs under ``--out/NAME``: ``report.md``, ``trials.csv``, series CSVs,
+``timing.csv`` and PNG figures (:mod:`kneesim.experiment_report`).
+``python -m kneesim.experiment all --out docs/results`` runs experiments 1-4 and
+writes ``docs/results.md``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from kneesim.experiment_report import Comparison, Outcome, write_outcome, write_summary
+from kneesim.experiment_runner import Backend, make_backend, trial_seed
+
+PHASES = ("STF", "STE", "SWF", "SWE")
+
+
+@dataclass(frozen=True)
+class Budget:
+    """Sizes of one run: the seed's (full) or a CI smoke run (quick).
+
+    Attributes
+    ----------
+    max_updates : int
+        Impedance-update cap per tuning trial (the seed: 135).
+    offline_samples : int
+        Samples per phase of a pre-training set (the seed: 105).
+    data_sizes : tuple of int
+        Offline set sizes of ``offline-data-size`` (the seed: 15 ... 135).
+    collect_updates, collect_max_trials : int
+        Updates per collection trial and the most collection trials per set.
+    feasible_tries : int
+        Candidates drawn for a random feasible initial impedance.
+    drl_steps : int
+        Environment steps per DRL agent and seed.
+    """
+
+    max_updates: int = 135
+    offline_samples: int = 105
+    data_sizes: tuple[int, ...] = (15, 45, 75, 105, 135)
+    collect_updates: int = 30
+    collect_max_trials: int = 20
+    feasible_tries: int = 30
+    drl_steps: int = 200_000
+
+
+QUICK = Budget(max_updates=3, offline_samples=4, data_sizes=(2, 4), collect_updates=6,
+               collect_max_trials=2, feasible_tries=12, drl_steps=600)
+
+
+@dataclass(frozen=True)
+class Context:
+    """What an experiment needs: its budget, seed, trial count, targets and the backend."""
+
+    budget: Budget
+    seed: int
+    trials: int
+    targets: str | None
+    backend: Backend
+    initial: str = "random"
+
+    def seed_of(self, index: int) -> int:
+        """Seed of task ``index`` (each experiment numbers its tasks, preparation included)."""
+        return trial_seed(self.seed, index)
+
+
+# ---------------------------------------------------------------------------
+# Tasks: module-level functions of a picklable spec (run in workers or on Ray).
+# ---------------------------------------------------------------------------
+
+def _config():
+    from pice_tuner.config import load_tuner_config
+
+    return load_tuner_config()
+
+
+def collect_task(spec: dict[str, Any]) -> dict[str, Any]:
+    """Collect ``n_samples`` per phase on (subject, task) and train offline on them."""
+    from pice_tuner.policy_bank import PolicyBank
+
+    from kneesim.tuning import collect_samples
+
+    config = _config()
+    if spec["mode"] == "default":
+        data, trials = _collect_from_default(spec, config)
+    else:
+        data, trials = collect_samples(
+            spec["subject"], spec["task"], spec["n_samples"], seed=spec["seed"],
+            updates_per_trial=spec["updates"], max_trials=spec["max_trials"], config=config,
+            targets_path=spec["targets"],
+        )
+    counts = [len(data.for_phase(p)) for p in range(4)]
+    if min(counts) < spec["n_samples"]:
+        raise RuntimeError(f"{len(trials)} collection trials gave {counts} samples per phase, "
+                           f"need {spec['n_samples']} (every update a safety reset?)")
+    result: dict[str, Any] = {"data": data, "counts": counts, "collection_trials": len(trials)}
+    if spec.get("pretrain", True):
+        bank = PolicyBank(config, seed=spec["seed"])
+        result.update(_offline_summary(bank.pretrain(_first_per_phase(data, spec["n_samples"]))))
+        result["H"] = bank.snapshot()
+    return result
+
+
+def _collect_from_default(spec: dict[str, Any], config):
+    """``collect_samples`` with every trial from ``kneesim.walk.DEFAULT_IMPEDANCE`` (``--initial default``).
+
+    Trial i: plant and random policy seeded ``seed + i``, as in ``collect_samples``.
+    """
+    from knee_fsm_ic.features import load_targets
+    from pice_tuner.policy_bank import PolicyBank
+    from pice_tuner.samples import SampleSet
+
+    from kneesim.tuning import run_trial
+    from kneesim.walk import DEFAULT_IMPEDANCE
+
+    targets = load_targets(spec["task"], spec["targets"])
+    data, trials = SampleSet.empty(), []
+    for i in range(spec["max_trials"]):
+        s = spec["seed"] + i
+        trials.append(run_trial(spec["subject"], spec["task"], s, PolicyBank(config, seed=s), DEFAULT_IMPEDANCE,
+                                max_updates=spec["updates"], config=config, targets=targets))
+        data = data.concatenate(trials[-1].samples())
+        if min(len(data.for_phase(p)) for p in range(4)) >= spec["n_samples"]:
+            break
+    return data, trials
+
+
+def _first_per_phase(data, n: int):
+    """The first ``n`` samples of each phase (nested subsets of one collection)."""
+    from pice_tuner.samples import SampleSet
+
+    keep = np.concatenate([np.flatnonzero(data.phase == p)[:n] for p in range(4)])
+    keep.sort()
+    return SampleSet(data.phase[keep], data.x[keep], data.u[keep], data.g[keep], data.x_next[keep],
+                     meta=dict(data.meta))
+
+
+def _offline_summary(results) -> dict[str, Any]:
+    return {"iterations": [r.iterations for r in results],
+            "converged": [bool(r.converged) for r in results],
+            "distances": [r.distances.tolist() for r in results],
+            "iteration_times": [r.iteration_times.tolist() for r in results]}
+
+
+def train_task(spec: dict[str, Any]) -> dict[str, Any]:
+    """Offline PICE per phase on the first ``n_samples`` per phase of ``data``."""
+    from pice_tuner.policy_bank import PolicyBank
+
+    bank = PolicyBank(_config(), seed=spec["seed"])
+    results = bank.pretrain(_first_per_phase(spec["data"], spec["n_samples"]))
+    return {"H": bank.snapshot(), **_offline_summary(results)}
+
+
+def initial_task(spec: dict[str, Any]) -> dict[str, Any]:
+    """A random feasible initial impedance for (subject, task, seed), or the default (``mode``)."""
+    from kneesim.tuning import random_feasible_impedance
+    from kneesim.walk import DEFAULT_IMPEDANCE
+
+    if spec["mode"] == "default":
+        return {"impedance": DEFAULT_IMPEDANCE.copy(), "tries": 0}
+
+    impedance, checks = random_feasible_impedance(
+        spec["subject"], spec["task"], spec["seed"], max_tries=spec["tries"], config=_config(),
+        targets_path=spec["targets"])
+    return {"impedance": impedance, "tries": len(checks)}
+
+
+class FrozenPolicies:
+    """The greedy policies of fixed Q matrices: no exploration, no online update (Fig. 4b)."""
+
+    def __init__(self, H: np.ndarray) -> None:
+        from pice_tuner.pice import make_policy
+
+        pice = _config().pice_config()
+        self._policies = [make_policy(H[p], pice) for p in range(4)]
+
+    def record(self, phase: int, sample, reset: bool = False) -> None:
+        return None
+
+    def act(self, phase: int, x: np.ndarray) -> np.ndarray:
+        return self._policies[phase](x)
+
+
+def tune_task(spec: dict[str, Any]) -> dict[str, Any]:
+    """One tuning trial; ``spec["policy"]`` is "random", "pretrained" (online) or "frozen".
+
+    Returns the summary row, the per-update series and, for learning banks, the
+    final Q matrices and training data (the robustness experiment's validation).
+    """
+    from knee_fsm_ic.features import load_targets
+    from pice_tuner.policy_bank import PolicyBank
+
+    from kneesim.tuning import run_trial
+
+    config = _config()
+    seed, policy = spec["seed"], spec["policy"]
+    if policy == "random":
+        bank = PolicyBank(config, seed)
+    elif policy == "pretrained":
+        bank = PolicyBank(config, seed, initial=spec["H"], data=spec["data"])
+    elif policy == "frozen":
+        bank = FrozenPolicies(spec["H"])
+    else:
+        raise ValueError(f"unknown policy {policy!r}")
+    series: list[dict[str, Any]] = []
+
+    def progress(result, events) -> None:
+        updated = {p for p, e in events if e.kind == "update"}
+        learning = bank.learning if isinstance(bank, PolicyBank) else np.zeros(4, bool)
+        row: dict[str, Any] = {"update": result.index, "t_s": result.t, "reset": int(result.reset)}
+        for p, name in enumerate(PHASES):
+            row[f"peak_error_deg_{name}"] = result.errors[p, 0]
+            row[f"duration_error_{name}"] = result.errors[p, 1]
+            row[f"cost_{name}"] = result.cost[p]
+            for j, par in enumerate(("K", "theta_e", "C")):
+                row[f"{par}_{name}"] = result.impedance[p, j]
+            row[f"policy_update_{name}"] = int(p in updated)
+            row[f"learning_{name}"] = int(learning[p])
+            row[f"succeeded_{name}"] = int(result.phase_succeeded[p])
+        series.append(row)
+
+    targets = load_targets(spec["task"], spec["targets"])
+    trial = run_trial(spec["subject"], spec["task"], seed, bank, spec["initial"],
+                      max_updates=spec["max_updates"], progress=progress, config=config,
+                      targets=targets)
+    counts = [sum(1 for _, p, e in trial.events if p == q and e.kind == "update") for q in range(4)]
+    succeeded = trial.updates[-1].phase_succeeded if trial.updates else np.zeros(4, bool)
+    row = {"success": int(trial.success), "n_updates": trial.n_updates, "resets": trial.resets,
+           "fell_at_s": trial.fell_at, "sim_time_s": round(trial.sim_time_s, 3),
+           "phases_succeeded": int(np.sum(succeeded)),
+           "phases_updated": ",".join(str(p + 1) for p in trial.updated_phases),
+           "n_phases_updated": len(trial.updated_phases),
+           **{f"policy_updates_{n}": c for n, c in zip(PHASES, counts, strict=True)}}
+    if trial.updates:
+        first, last = trial.updates[0], trial.updates[-1]
+        for p, name in enumerate(PHASES):
+            row[f"first_P_deg_{name}"] = first.P[p]
+            row[f"last_P_deg_{name}"] = last.P[p]
+            row[f"last_peak_error_deg_{name}"] = last.errors[p, 0]
+            row[f"last_duration_error_{name}"] = last.errors[p, 1]
+            row[f"succeeded_{name}"] = int(last.phase_succeeded[p])
+    out = {"row": row, "series": series}
+    if spec.get("profiles") and trial.updates:
+        out["profiles"] = _profiles(spec, {"initial": trial.initial_impedance,
+                                           "final": trial.updates[-1].impedance})
+    if isinstance(bank, PolicyBank):
+        out["H"] = bank.snapshot()
+        out["data"] = bank.training_data().filter_valid()[0]
+    return out
+
+
+def _profiles(spec: dict[str, Any], impedances: dict[str, np.ndarray], seconds: float = 14.0):
+    """Fig. 5: knee angle over the gait cycle, mean and SD over strides, per impedance.
+
+    Walks ``seconds`` with the reference controller on the trial's plant seed;
+    the first two strides (start-up) are left out.
+    """
+    from knee_fsm_ic.impedance import ImpedanceSet
+
+    from kneesim.walk import gait_cycle_profiles, walk
+
+    rows = []
+    for label, impedance in impedances.items():
+        _, log = walk(spec["subject"], spec["task"], seconds, spec["seed"],
+                      impedance=ImpedanceSet.from_array(impedance), detector="reference")
+        strides = gait_cycle_profiles(log)[2:]
+        if len(strides) == 0:
+            continue
+        mean, sd = strides.mean(axis=0), strides.std(axis=0)
+        rows += [{"profile": label, "percent": i, "angle_deg": mean[i], "sd_deg": sd[i],
+                  "strides": len(strides)} for i in range(mean.size)]
+    return rows
+
+
+def drl_task(spec: dict[str, Any]) -> dict[str, Any]:
+    """Train one DRL agent for ``steps``; the last iteration's row of ``progress.csv``."""
+    import csv
+
+    import torch
+    from drl_agents.train import train
+
+    torch.set_num_threads(1)
+    with tempfile.TemporaryDirectory() as folder:
+        train(spec["agent"], spec["steps"], spec["seed"], folder, echo=None)
+        with open(Path(folder) / "progress.csv", newline="") as f:
+            rows = list(csv.DictReader(f))
+    if not rows:
+        raise RuntimeError("training wrote no iteration")
+    # Per-iteration wall times are not deterministic: dropped; the task total goes to timing.csv.
+    return {"row": {k: v for k, v in rows[-1].items() if k != "wall_s"},
+            "series": [{k: v for k, v in r.items() if k != "wall_s"} for r in rows]}
+
+
+# ---------------------------------------------------------------------------
+# Experiments
+# ---------------------------------------------------------------------------
+
+def _error_of(result: dict[str, Any]) -> str:
+    return result.get("error", "")
+
+
+def _trial_row(base: dict[str, Any], result: dict[str, Any]) -> dict[str, Any]:
+    return {**base, **result.get("row", {}), "error": _error_of(result)}
+
+
+def _mean(values) -> float:
+    values = [float(v) for v in values if v is not None and v != "" and np.isfinite(float(v))]
+    return float(np.mean(values)) if values else float("nan")
+
+
+def _num(value: float, digits: int = 1) -> str:
+    """``value`` rounded, or "n/a" where nothing was measured (NaN)."""
+    return "n/a" if not np.isfinite(value) else f"{value:.{digits}f}"
+
+
+def _two_cycle(distances: list[float], last: int = 5) -> bool:
+    """The last ``last`` distances are equal within 1 % and not zero: iteration alternates."""
+    tail = np.array(distances[-last:])
+    return bool(tail.size == last and tail.min() > 0 and np.ptp(tail) <= 0.01 * tail.mean())
+
+
+def offline_convergence(ctx: Context) -> Outcome:
+    """Fig. 4a: ||r_i - r_(i-1)|| per offline iteration per phase, and its time."""
+    b = ctx.budget
+    n = b.offline_samples
+    tasks = [(collect_task, {"subject": "AB1", "task": "treadmill", "n_samples": n,
+                             "seed": ctx.seed_of(i), "updates": b.collect_updates,
+                             "max_trials": b.collect_max_trials, "mode": ctx.initial, "targets": ctx.targets})
+             for i in range(ctx.trials)]
+    results = ctx.backend.map(tasks, desc="offline-convergence")
+    rows, iterations, timing = [], [], []
+    for i, ((_, spec), res) in enumerate(zip(tasks, results, strict=True)):
+        for p, name in enumerate(PHASES):
+            ok = "iterations" in res
+            rows.append({"trial": i, "seed": spec["seed"], "phase": name, "samples": n,
+                         "iterations": res["iterations"][p] if ok else None,
+                         "converged": int(res["converged"][p]) if ok else None,
+                         "final_distance": res["distances"][p][-1] if ok and res["distances"][p] else None,
+                         "error": _error_of(res)})
+            if ok:
+                iterations += [{"trial": i, "phase": name, "iteration": k + 1, "distance": d}
+                               for k, d in enumerate(res["distances"][p])]
+                timing.append({"trial": i, "phase": name,
+                               "offline_time_s": float(np.sum(res["iteration_times"][p]))})
+        timing.append({"trial": i, "phase": "all", "task_wall_s": res["wall_s"]})
+    good = [r for r in rows if r["iterations"] is not None]
+    its = [r["iterations"] for r in good]
+    per_training = [sum(t["offline_time_s"] for t in timing if t.get("trial") == i and "offline_time_s" in t)
+                    for i in {r["trial"] for r in good}]
+    median_its = float(np.median(its)) if its else float("nan")
+    comparisons = [
+        Comparison("phases converged to eps_a = 1e-4", "all (4 of 4)",
+                   f"{sum(r['converged'] for r in good)} of {len(good)}",
+                   bool(good) and all(r["converged"] for r in good), "every trained phase converges"),
+        Comparison("offline policy iterations to converge", "6",
+                   f"median {median_its:g} (range {min(its, default=0)}-{max(its, default=0)})",
+                   bool(its) and 3 <= median_its <= 12, "median within a factor 2 of 6"),
+        Comparison("time of one offline training (4 phases) [s]", "about 10",
+                   f"{_num(_mean(per_training), 2)} mean",
+                   bool(per_training) and _mean(per_training) <= 20.0, "at most twice the seed's"),
+    ]
+    stalled = [r for r in good if not r["converged"]]
+    cycles = sum(_two_cycle([i["distance"] for i in iterations
+                             if i["trial"] == r["trial"] and i["phase"] == r["phase"]]) for r in stalled)
+    notes = [f"{len(stalled)} phase trainings hit the cap of {_config().pice.max_offline_iterations} "
+             f"iterations; {cycles} of them end in a two-cycle (the last 5 distances equal within 1 %: the "
+             "policy alternates between two Q matrices), the others keep wandering."] if stalled else []
+    return Outcome("offline-convergence", "Seed Fig. 4a: offline convergence", rows,
+                   {"iterations": iterations}, timing, comparisons, extra={"notes": notes},
+                   setup={"subject / task": "AB1 treadmill", "samples per phase": n,
+                          "data sets (trials)": ctx.trials,
+                          "collection": f"trials of {b.collect_updates} updates under random policies"})
+
+
+def offline_data_size(ctx: Context) -> Outcome:
+    """Fig. 4b: phases reaching success (no online update) against offline data size."""
+    b = ctx.budget
+    n_max = max(b.data_sizes)
+    prep = ctx.backend.map([
+        (collect_task, {"subject": "AB1", "task": "treadmill", "n_samples": n_max, "seed": ctx.seed_of(0),
+                        "updates": b.collect_updates, "max_trials": b.collect_max_trials, "mode": ctx.initial,
+                        "targets": ctx.targets, "pretrain": False}),
+        (initial_task, {"subject": "AB1", "task": "treadmill", "seed": ctx.seed_of(1),
+                        "tries": b.feasible_tries, "mode": ctx.initial, "targets": ctx.targets}),
+    ], desc="offline-data-size: data")
+    data_res, init_res = prep
+    prep_error = _error_of(data_res) or _error_of(init_res)
+    trained: list[dict[str, Any]] = [{"error": prep_error}] * len(b.data_sizes)
+    if not prep_error:
+        trained = ctx.backend.map([(train_task, {"data": data_res["data"], "n_samples": n, "seed": 0})
+                                   for n in b.data_sizes], desc="offline-data-size: train")
+    tasks, bases = [], []
+    for n, tr in zip(b.data_sizes, trained, strict=True):
+        for k in range(ctx.trials):
+            index = 2 + len(bases)
+            base = {"samples": n, "trial": k, "seed": ctx.seed_of(index)}
+            bases.append((base, _error_of(tr)))
+            if not _error_of(tr):
+                tasks.append((tune_task, {"subject": "AB1", "task": "treadmill", "seed": base["seed"],
+                                          "policy": "frozen", "H": tr["H"], "initial": init_res["impedance"],
+                                          "max_updates": b.max_updates, "targets": ctx.targets}))
+    results = iter(ctx.backend.map(tasks, desc="offline-data-size: trials"))
+    rows, timing, series = [], [], []
+    for base, error in bases:
+        res = {"error": error} if error else next(results)
+        rows.append(_trial_row(base, res))
+        timing.append({**base, "wall_s": res.get("wall_s")})
+        series += [{**base, **s} for s in res.get("series", [])]
+    means = []
+    for n in b.data_sizes:
+        vals = [r["phases_succeeded"] for r in rows if r["samples"] == n and not r["error"]]
+        means.append(_mean(vals))
+    # The seed's trend: more data never fewer successful phases, and more at the largest set.
+    trend = (len(means) > 1 and bool(np.isfinite(means).all()) and bool(np.all(np.diff(means) >= 0))
+             and means[-1] > means[0])
+    comparisons = [
+        Comparison("phases reaching success vs data size", "increases (0 to 4 as data grows to 135)",
+                   ", ".join(f"{n}: {_num(m, 2)}" for n, m in zip(b.data_sizes, means, strict=True)),
+                   trend, "mean phases succeeded never drops with more data and ends above its start"),
+        Comparison(f"phases reaching success with {n_max} samples", "4",
+                   f"{_num(means[-1], 2)} mean",
+                   bool(means) and means[-1] == 4.0, "all trials succeed in all 4 phases"),
+    ]
+    setup = {"subject / task": "AB1 treadmill", "data sizes": list(b.data_sizes),
+             "trials per size": ctx.trials, "update cap": b.max_updates,
+             "initial impedance": "one draw (or the default), the same for every trial",
+             "policy": "greedy policy of the offline Q, no exploration, no online update"}
+    if prep_error:
+        setup["preparation error"] = prep_error
+    else:
+        setup["initial impedance tries"] = init_res["tries"]
+        setup["collected samples per phase"] = data_res["counts"]
+    return Outcome("offline-data-size", "Seed Fig. 4b: offline data size", rows, {"updates": series},
+                   timing, comparisons, setup=setup,
+                   extra={"sizes": list(b.data_sizes), "means": means})
+
+
+def online_vs_pretrained(ctx: Context) -> Outcome:
+    """Table I and Figs. 5-7: pre-trained vs random initial policies, per block."""
+    from knee_fsm_ic.features import load_targets
+
+    b = ctx.budget
+    blocks = [("AB1", i) for i in range(ctx.trials)] + [("TF1", i) for i in range(max(1, ctx.trials // 3))]
+    subjects = sorted({s for s, _ in blocks})
+    prep_tasks = [(collect_task, {"subject": s, "task": "treadmill", "n_samples": b.offline_samples,
+                                  "seed": ctx.seed_of(k), "updates": b.collect_updates,
+                                  "max_trials": b.collect_max_trials, "mode": ctx.initial,
+                                  "targets": ctx.targets})
+                  for k, s in enumerate(subjects)]
+    block_seeds = [ctx.seed_of(100 + j) for j in range(len(blocks))]
+    prep_tasks += [(initial_task, {"subject": s, "task": "treadmill", "seed": seed,
+                                   "tries": b.feasible_tries, "mode": ctx.initial, "targets": ctx.targets})
+                   for (s, _), seed in zip(blocks, block_seeds, strict=True)]
+    prep = ctx.backend.map(prep_tasks, desc="online-vs-pretrained: data, starts")
+    pre = dict(zip(subjects, prep[:len(subjects)], strict=True))
+    starts = prep[len(subjects):]
+    tasks, bases = [], []
+    for j, ((subject, _), seed, start) in enumerate(zip(blocks, block_seeds, starts, strict=True)):
+        for condition in ("pretrained", "random"):
+            base = {"block": f"B{j + 1}", "subject": subject, "condition": condition, "seed": seed}
+            error = _error_of(start) or (_error_of(pre[subject]) if condition == "pretrained" else "")
+            bases.append((base, error))
+            if not error:
+                spec = {"subject": subject, "task": "treadmill", "seed": seed, "policy": condition,
+                        "initial": start["impedance"], "max_updates": b.max_updates, "targets": ctx.targets}
+                if condition == "pretrained":
+                    spec.update(H=pre[subject]["H"], profiles=True,
+                                data=_first_per_phase(pre[subject]["data"], b.offline_samples))
+                tasks.append((tune_task, spec))
+    results = iter(ctx.backend.map(tasks, desc="online-vs-pretrained: trials"))
+    rows, timing, series, profiles = [], [], [], []
+    for base, error in bases:
+        res = {"error": error} if error else next(results)
+        rows.append(_trial_row(base, res))
+        timing.append({**base, "wall_s": res.get("wall_s")})
+        series += [{**base, **s} for s in res.get("series", [])]
+        profiles += [{**base, **s} for s in res.get("profiles", [])]
+    ok = {c: [r for r in rows if r["condition"] == c and not r["error"]] for c in ("pretrained", "random")}
+    succ = {c: [r for r in ok[c] if r["success"]] for c in ok}
+    upd = {c: _mean(r["n_updates"] for r in succ[c]) for c in ok}
+    phases = {c: _mean(r["n_phases_updated"] for r in ok[c]) for c in ok}
+    comparisons = [
+        Comparison("trials reaching success (pre-trained / random)", "4/4 and 4/4",
+                   f"{len(succ['pretrained'])}/{len(ok['pretrained'])} and "
+                   f"{len(succ['random'])}/{len(ok['random'])} (of {len(blocks)} blocks)",
+                   all(len(succ[c]) == len(blocks) for c in ok), "every block succeeds in both"),
+        Comparison("impedance updates to success, pre-trained", "38 mean (28-43)",
+                   f"{_num(upd['pretrained'])} mean of successful",
+                   bool(np.isfinite(upd["pretrained"])) and upd["pretrained"] <= 60, "mean <= 60"),
+        Comparison("impedance updates to success, random", "96 mean (53-126)",
+                   f"{_num(upd['random'])} mean of successful",
+                   bool(np.isfinite(upd["random"])) and 48 <= upd["random"] <= b.max_updates,
+                   "mean within 48 and the cap"),
+        Comparison("pre-trained needs fewer updates than random", "yes (58 fewer on average)",
+                   f"random minus pre-trained: {_num(upd['random'] - upd['pretrained'])}",
+                   bool(upd["pretrained"] < upd["random"]), "successful pre-trained mean < random mean"),
+        Comparison("phases requiring policy updates (pre-trained / random)", "1 / 4 on average",
+                   f"{_num(phases['pretrained'], 2)} / {_num(phases['random'], 2)}",
+                   bool(phases["pretrained"] < phases["random"]), "pre-trained fewer than random"),
+    ]
+    target = load_targets("treadmill", ctx.targets)
+    setup = {"blocks": ", ".join(f"B{j + 1} {s}" for j, (s, _) in enumerate(blocks)), "task": "treadmill",
+             "pre-training samples per phase": b.offline_samples, "update cap": b.max_updates}
+    for s in subjects:
+        setup[f"{s} pre-training"] = (_error_of(pre[s]) or
+                                      f"{pre[s]['collection_trials']} collection trials, offline iterations "
+                                      f"{pre[s]['iterations']}")
+    return Outcome("online-vs-pretrained", "Seed Table I, Figs. 5-7: pre-trained vs random initial policies",
+                   rows, {"updates": series, "profiles": profiles}, timing, comparisons, setup=setup,
+                   extra={"targets": {s: (target.peak_angle_deg, target.duration_fraction) for s in subjects}})
+
+
+def robustness(ctx: Context) -> Outcome:
+    """Fig. 8: AB2-treadmill policies applied to AB2 level ground and TF2 treadmill."""
+    b = ctx.budget
+    conditions = [("AB2", "level_ground"), ("TF2", "treadmill")]
+    prep = ctx.backend.map(
+        [(collect_task, {"subject": "AB2", "task": "treadmill", "n_samples": b.offline_samples,
+                         "seed": ctx.seed_of(0), "updates": b.collect_updates,
+                         "max_trials": b.collect_max_trials, "mode": ctx.initial, "targets": ctx.targets}),
+         (initial_task, {"subject": "AB2", "task": "treadmill", "seed": ctx.seed_of(1),
+                         "tries": b.feasible_tries, "mode": ctx.initial, "targets": ctx.targets})]
+        + [(initial_task, {"subject": s, "task": t, "seed": ctx.seed_of(10 + 10 * c + k),
+                           "tries": b.feasible_tries, "mode": ctx.initial, "targets": ctx.targets})
+           for c, (s, t) in enumerate(conditions) for k in range(ctx.trials)],
+        desc="robustness: data, starts")
+    data_res, val_start, starts = prep[0], prep[1], prep[2:]
+    validation = {"error": _error_of(data_res) or _error_of(val_start)}
+    if not validation["error"]:
+        validation = ctx.backend.map([(tune_task, {
+            "subject": "AB2", "task": "treadmill", "seed": ctx.seed_of(1), "policy": "pretrained",
+            "H": data_res["H"], "data": _first_per_phase(data_res["data"], b.offline_samples),
+            "initial": val_start["impedance"], "max_updates": b.max_updates, "targets": ctx.targets,
+        })], desc="robustness: validation")[0]
+    tasks, bases = [], []
+    for i, start in enumerate(starts):
+        c, k = divmod(i, ctx.trials)
+        subject, task = conditions[c]
+        base = {"condition": f"{subject} {task}", "subject": subject, "task": task, "trial": k,
+                "seed": ctx.seed_of(10 + 10 * c + k)}
+        error = _error_of(validation) or _error_of(start)
+        bases.append((base, error))
+        if not error:
+            tasks.append((tune_task, {"subject": subject, "task": task, "seed": base["seed"],
+                                      "policy": "pretrained", "H": validation["H"], "data": validation["data"],
+                                      "initial": start["impedance"], "max_updates": b.max_updates,
+                                      "targets": ctx.targets}))
+    results = iter(ctx.backend.map(tasks, desc="robustness: trials"))
+    rows, timing, series = [], [], []
+    val_base = {"condition": "AB2 treadmill (validation)", "subject": "AB2", "task": "treadmill", "trial": 0,
+                "seed": ctx.seed_of(1)}
+    for base, res in [(val_base, validation)] + [(bb, {"error": e} if e else next(results)) for bb, e in bases]:
+        rows.append(_trial_row(base, res))
+        timing.append({**base, "wall_s": res.get("wall_s")})
+        series += [{**base, **s} for s in res.get("series", [])]
+    lg = [r for r in rows if r["condition"] == "AB2 level_ground" and not r["error"]]
+    tf = [r for r in rows if r["condition"] == "TF2 treadmill" and not r["error"]]
+    lg_updates = sum(sum(r[f"policy_updates_{n}"] for n in PHASES) for r in lg)
+    tf_other = sum(sum(r[f"policy_updates_{n}"] for n in PHASES[1:]) for r in tf)
+    tf_stf = [r["policy_updates_STF"] for r in tf]
+    comparisons = [
+        Comparison("AB2 level ground: policy updates needed", "0 (success after 46 updates)",
+                   f"{lg_updates} in {len(lg)} trial(s); success {sum(r['success'] for r in lg)}/{len(lg)}, "
+                   f"updates {_num(_mean(r['n_updates'] for r in lg))} mean",
+                   bool(lg) and lg_updates == 0 and all(r["success"] for r in lg),
+                   "no policy update and success in every trial"),
+        Comparison("TF2 treadmill: policy updates", "3, all in STF (stop criterion after 72 updates)",
+                   f"STF {tf_stf}, other phases {tf_other}; success {sum(r['success'] for r in tf)}/{len(tf)}",
+                   bool(tf) and tf_other == 0 and all(0 < s <= 6 for s in tf_stf),
+                   "updates only in STF, 1-6 per trial"),
+    ]
+    setup = {"policies": f"pre-trained on {b.offline_samples} AB2 treadmill samples per phase, validated "
+                         "(refined online) in one AB2 treadmill trial",
+             "conditions": ", ".join(f"{s} {t}" for s, t in conditions), "trials per condition": ctx.trials,
+             "update cap": b.max_updates}
+    return Outcome("robustness", "Seed Fig. 8: robustness to task and user", rows, {"updates": series},
+                   timing, comparisons, setup=setup)
+
+
+def drl_compare(ctx: Context) -> Outcome:
+    """Thesis Tables V-VII: PPO+IL vs PPO-CMA+IL under one step budget, several seeds."""
+    steps = ctx.budget.drl_steps
+    bases = [{"agent": a, "trial": k, "seed": ctx.seed_of(k), "steps": steps}
+             for a in ("ppo", "ppo-cma") for k in range(ctx.trials)]
+    results = ctx.backend.map([(drl_task, dict(b)) for b in bases], desc="drl-compare")
+    rows, series, timing = [], [], []
+    for base, res in zip(bases, results, strict=True):
+        rows.append(_trial_row(base, res))
+        series += [{**base, **s} for s in res.get("series", [])]
+        timing.append({**base, "wall_s": res.get("wall_s")})
+    ok = {a: [r for r in rows if r["agent"] == a and not r["error"]] for a in ("ppo", "ppo-cma")}
+    m = {key: {a: _mean(r.get(key) for r in ok[a]) for a in ok}
+         for key in ("mean_return", "mean_duration_s", "angle_rmse_deg", "actuator_sum_nm")}
+
+    def pair(key: str, digits: int = 2) -> str:
+        return f"PPO-CMA+IL {_num(m[key]['ppo-cma'], digits)} vs PPO+IL {_num(m[key]['ppo'], digits)}"
+
+    rmse = m["angle_rmse_deg"]
+    comparisons = [
+        Comparison("mean episode return (Table V)", "PPO-CMA+IL 240.7 vs PPO+IL 51.8", pair("mean_return"),
+                   bool(m["mean_return"]["ppo-cma"] > m["mean_return"]["ppo"]), "PPO-CMA+IL higher"),
+        Comparison("mean episode duration [s] (Table V)", "PPO-CMA+IL 2.03 vs PPO+IL 0.72",
+                   pair("mean_duration_s"),
+                   bool(m["mean_duration_s"]["ppo-cma"] > m["mean_duration_s"]["ppo"]), "PPO-CMA+IL longer"),
+        Comparison("joint-angle error (Table VI; ours: angle RMSE [deg])",
+                   "similar: sum of mean differences 126.7 vs 126.0 deg", pair("angle_rmse_deg"),
+                   bool(abs(rmse["ppo-cma"] - rmse["ppo"]) <= 0.1 * max(rmse["ppo-cma"], rmse["ppo"])),
+                   "within 10 % of each other"),
+        Comparison("actuator usage (Table VII; ours: actuators only [Nm])",
+                   "PPO+IL 12.7 % larger (muscles and actuators)", pair("actuator_sum_nm"),
+                   bool(m["actuator_sum_nm"]["ppo"] > m["actuator_sum_nm"]["ppo-cma"]), "PPO+IL larger"),
+    ]
+    return Outcome("drl-compare", "Thesis Tables V-VII: PPO+IL vs PPO-CMA+IL", rows, {"iterations": series},
+                   timing, comparisons, setup={"steps per agent and seed": steps, "seeds": ctx.trials})
+
+
+@dataclass(frozen=True)
+class Experiment:
+    """A registered experiment: its function and its default number of trials."""
+
+    run: Callable[[Context], Outcome]
+    default_trials: int
+    summary: str
+
+
+EXPERIMENTS: dict[str, Experiment] = {
+    "offline-convergence": Experiment(offline_convergence, 3, "seed Fig. 4a: offline convergence"),
+    "offline-data-size": Experiment(offline_data_size, 5, "seed Fig. 4b: phases succeeding vs data size"),
+    "online-vs-pretrained": Experiment(online_vs_pretrained, 3, "seed Table I, Figs. 5-7"),
+    "robustness": Experiment(robustness, 1, "seed Fig. 8: AB2 level ground, TF2 treadmill"),
+    "drl-compare": Experiment(drl_compare, 3, "thesis Tables V-VII: PPO+IL vs PPO-CMA+IL"),
+}
+SEED_EXPERIMENTS = ("offline-convergence", "offline-data-size", "online-vs-pretrained", "robustness")
+
+
+def run_experiment(name: str, out: str | Path, trials: int | None = None, workers: int = 1, seed: int = 0,
+                   ray: str | None = None, quick: bool = False, targets: str | None = None,
+                   backend: Backend | None = None, initial: str = "random") -> Outcome:
+    """Run experiment ``name`` and write its report, CSVs and figures under ``out``.
+
+    Parameters
+    ----------
+    name : str
+        A key of :data:`EXPERIMENTS`.
+    out : path-like
+        Output folder (created).
+    trials : int, optional
+        Trials (data sets, blocks, seeds: see the module docstring); default per experiment.
+    workers : int
+        Local worker processes (or CPUs of a local Ray instance).
+    seed : int
+        Experiment seed; trial seeds derive from (seed, trial index).
+    ray : str, optional
+        Ray address or "local"; default: local processes.
+    quick : bool
+        CI budget (:data:`QUICK`).
+    targets : str, optional
+        Targets YAML replacing the packaged one.
+    initial : {"random", "default"}
+        Initial impedance of every trial and collection trial: a random feasible draw
+        (the seed's protocol) or ``kneesim.walk.DEFAULT_IMPEDANCE`` (as ``kneesim tune --initial``).
+    backend : Backend, optional
+        An open backend to reuse (then ``workers`` and ``ray`` are ignored and it is not closed).
+    """
+    if name not in EXPERIMENTS:
+        raise ValueError(f"unknown experiment {name!r}: {', '.join(EXPERIMENTS)}")
+    experiment = EXPERIMENTS[name]
+    trials = experiment.default_trials if trials is None else trials
+    if trials < 1:
+        raise ValueError(f"trials must be >= 1, got {trials}")
+    if initial not in ("random", "default"):
+        raise ValueError(f"initial must be 'random' or 'default', got {initial!r}")
+    if targets is not None:
+        from knee_fsm_ic.features import load_targets
+
+        load_targets("treadmill", targets)  # a bad file is one clear ConfigError, not N failed trials
+    own = backend is None
+    backend = backend or make_backend(workers, ray)
+    t0 = time.perf_counter()
+    try:
+        ctx = Context(QUICK if quick else Budget(), seed, trials, targets, backend, initial)
+        outcome = experiment.run(ctx)
+    finally:
+        if own:
+            backend.close()
+    outcome.setup.update({"command": _command(name, trials, workers, seed, ray, quick, targets, initial),
+                          "initial impedance of every trial": ("random feasible draw" if initial == "random"
+                                                               else "kneesim.walk.DEFAULT_IMPEDANCE"),
+                          "seed": seed, "budget": "quick (CI smoke run)" if quick else "the seed's",
+                          "targets": targets or "packaged (knee_fsm_ic/config/targets.yaml)",
+                          "wall time [s]": round(time.perf_counter() - t0, 1)})
+    write_outcome(outcome, Path(out))
+    return outcome
+
+
+def _command(name: str, trials: int, workers: int, seed: int, ray: str | None, quick: bool,
+             targets: str | None, initial: str) -> str:
+    parts = ["kneesim experiment", name, f"--trials {trials}", f"--workers {workers}", f"--seed {seed}"]
+    parts += [f"--ray {ray}"] * bool(ray) + ["--quick"] * quick + [f"--targets {targets}"] * bool(targets)
+    parts += [f"--initial {initial}"] * (initial != "random")
+    return " ".join(parts)
+
+
+def _run(args: argparse.Namespace) -> int:
+    from gait_sim.config import ConfigError
+
+    names = list(SEED_EXPERIMENTS) if args.name == "all" else [args.name]
+    out = Path(args.out)
+    outcomes = []
+    t0 = time.perf_counter()
+    try:
+        backend = make_backend(args.workers, args.ray)
+    except (RuntimeError, ValueError) as error:
+        print(f"kneesim experiment: {error}", file=sys.stderr)
+        return 2
+    try:
+        for name in names:
+            folder = out / name if args.name == "all" else out
+            outcome = run_experiment(name, folder, args.trials, args.workers, args.seed, args.ray, args.quick,
+                                     args.targets, backend=backend, initial=args.initial)
+            outcomes.append((folder, outcome))
+            failed = sum(bool(r.get("error")) for r in outcome.rows)
+            print(f"{name}: {len(outcome.rows)} rows ({failed} failed), "
+                  f"{sum(bool(c.matched) for c in outcome.comparisons)}/{len(outcome.comparisons)} "
+                  f"points match the seed -> {folder / 'report.md'}")
+    except (ConfigError, ValueError) as error:
+        print(f"kneesim experiment: {error}", file=sys.stderr)
+        return 2
+    finally:
+        backend.close()
+    if args.name == "all":
+        summary = write_summary(outcomes, out.with_suffix(".md") if out.name else out / "results.md",
+                                " ".join(["python -m kneesim.experiment", *sys.argv[1:]]),
+                                time.perf_counter() - t0)
+        print(f"summary -> {summary}")
+    return 0
+
+
+def add_arguments(parser: argparse.ArgumentParser, allow_all: bool = False) -> None:
+    """The experiment options, shared by ``kneesim experiment`` and ``python -m kneesim.experiment``."""
+    names = [*EXPERIMENTS, "all"] if allow_all else list(EXPERIMENTS)
+    summaries = "; ".join(f"{k}: {e.summary}" for k, e in EXPERIMENTS.items())
+    parser.add_argument("name", choices=names,
+                        help=summaries + ("; all: experiments 1-4 and a summary <out>.md" if allow_all else ""))
+    parser.add_argument("--trials", type=int, default=None, help="trials (default per experiment)")
+    parser.add_argument("--workers", type=int, default=1, help="local worker processes")
+    parser.add_argument("--out", default=None, help="output folder (default out/experiment/NAME)")
+    parser.add_argument("--seed", type=int, default=0, help="experiment seed")
+    parser.add_argument("--ray", default=None, metavar="ADDRESS",
+                        help="run trials as Ray tasks on this cluster, or 'local' to start one")
+    parser.add_argument("--quick", action="store_true", help="tiny CI budget (numbers meaningless)")
+    parser.add_argument("--targets", default=None, help="targets YAML (default: packaged)")
+    parser.add_argument("--initial", default="random", choices=["random", "default"],
+                        help="initial impedance: random feasible draws (the seed's) or kneesim.walk's default")
+    parser.set_defaults(run=_run_with_default_out)
+
+
+def _run_with_default_out(args: argparse.Namespace) -> int:
+    if args.out is None:
+        args.out = "out/experiment" if args.name == "all" else f"out/experiment/{args.name}"
+    return _run(args)
+
+
+def add_cli(commands: argparse._SubParsersAction) -> None:
+    """Register ``kneesim experiment`` on the umbrella parser."""
+    parser = commands.add_parser(
+        "experiment", help="reproduce one of the seeds' experiments: report, CSV, figures",
+        description=__doc__.split("\n\n")[0] + " Writes report.md, trials.csv, series CSVs and PNGs.",
+    )
+    add_arguments(parser)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m kneesim.experiment",
+                                     description="Run the seeds' experiments; 'all' runs 1-4 and a summary.")
+    add_arguments(parser, allow_all=True)
+    args = parser.parse_args(argv)
+    return args.run(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,184 @@
+"""Issue 7: the seeds' experiments at CI budgets (``--quick``): outputs, consistency, workers, Ray.
+
+The quick budget (3 updates per trial, data sets of a few samples) says nothing
+about PICE; these tests check the machinery: the report and CSVs are written
+with the expected columns, the numbers agree with each other and with the
+caps, failed trials are rows with their error, and the results are the same
+in one process, in two worker processes and on a local Ray instance.
+
+The runs start from ``kneesim.walk.DEFAULT_IMPEDANCE`` (``initial="default"``):
+random feasible draws are the seed's protocol, but how many candidates a
+feasible one takes depends on the plant, and CI needs trials that run.
+"""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import pytest
+from kneesim.experiment import PHASES, QUICK, run_experiment
+from kneesim.experiment_runner import LocalBackend, run_task, trial_seed
+
+from kneesim import cli
+
+
+def read_csv(path: Path) -> list[dict[str, str]]:
+    with path.open(newline="") as f:
+        return list(csv.DictReader(f))
+
+
+@pytest.fixture(scope="module")
+def data_size_one_worker(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("data_size_w1")
+    run_experiment("offline-data-size", out, trials=1, workers=1, seed=3, quick=True, initial="default")
+    return out
+
+
+def _table_rows(report: str) -> int:
+    """Rows of the report's trials table."""
+    section = report.split("## Trials", 1)[1].split("\n\n")[1]
+    return len(section.splitlines()) - 2
+
+
+def test_trial_seed_depends_on_experiment_seed_and_index_only():
+    assert trial_seed(0, 1) == trial_seed(0, 1)
+    assert len({trial_seed(s, i) for s in range(3) for i in range(5)}) == 15
+    assert all(0 <= trial_seed(7, i) < 2**31 for i in range(20))
+
+
+def _boom(spec):
+    raise RuntimeError(f"trial {spec['i']} broke")
+
+
+def _square(spec):
+    return {"row": {"y": spec["i"] ** 2}}
+
+
+def test_failed_task_is_a_row_and_order_is_kept():
+    tasks = [(_square, {"i": 0}), (_boom, {"i": 1}), (_square, {"i": 2})]
+    results = LocalBackend(2).map(tasks)
+    assert [r.get("row", {}).get("y") for r in results] == [0, None, 4]
+    assert results[1]["error"] == "RuntimeError: trial 1 broke"
+    assert all(r["wall_s"] >= 0 for r in results)
+    assert run_task(_boom, {"i": 5})["error"] == "RuntimeError: trial 5 broke"
+
+
+def test_offline_convergence_via_cli(tmp_path):
+    out = tmp_path / "conv"
+    assert cli.main(["experiment", "offline-convergence", "--quick", "--trials", "1", "--seed", "1",
+                     "--out", str(out), "--initial", "default"]) == 0
+    rows = read_csv(out / "trials.csv")
+    assert list(rows[0]) == ["trial", "seed", "phase", "samples", "iterations", "converged",
+                             "final_distance", "error"]
+    assert [r["phase"] for r in rows] == list(PHASES)
+    iterations = read_csv(out / "iterations.csv")
+    for r in rows:
+        assert r["error"] == ""
+        n = int(r["iterations"])
+        distances = [float(i["distance"]) for i in iterations if i["phase"] == r["phase"]]
+        assert len(distances) == n and 1 <= n <= 50
+        assert float(r["final_distance"]) == distances[-1]
+        assert (r["converged"] == "1") == (distances[-1] <= 1e-4)
+    report = (out / "report.md").read_text()
+    assert "## The seed beside ours" in report and "| offline policy iterations to converge | 6 |" in report
+    assert _table_rows(report) == len(rows)
+    assert (out / "fig4a_offline_convergence.png").stat().st_size > 0
+
+
+def test_data_size_frozen_policies_are_consistent(data_size_one_worker):
+    out = data_size_one_worker
+    rows = read_csv(out / "trials.csv")
+    assert [int(r["samples"]) for r in rows] == list(QUICK.data_sizes)
+    updates = read_csv(out / "updates.csv")
+    for r in rows:
+        assert r["error"] == ""
+        assert 0 <= int(r["phases_succeeded"]) <= 4
+        assert 1 <= int(r["n_updates"]) <= QUICK.max_updates
+        # Frozen: no policy update and no learning, ever.
+        assert int(r["n_phases_updated"]) == 0 and r["phases_updated"] == ""
+        mine = [u for u in updates if u["samples"] == r["samples"] and u["seed"] == r["seed"]]
+        assert len(mine) == int(r["n_updates"])
+        assert int(r["resets"]) == sum(int(u["reset"]) for u in mine)
+        assert all(u[f"learning_{p}"] == "0" and u[f"policy_update_{p}"] == "0" for u in mine for p in PHASES)
+    assert (out / "fig4b_data_size.png").exists()
+
+
+def test_two_workers_give_identical_csvs(tmp_path, data_size_one_worker):
+    run_experiment("offline-data-size", tmp_path, trials=1, workers=2, seed=3, quick=True, initial="default")
+    for name in ("trials.csv", "updates.csv"):
+        assert (tmp_path / name).read_text() == (data_size_one_worker / name).read_text()
+
+
+def test_ray_local_instance_gives_identical_csvs(tmp_path, data_size_one_worker):
+    run_experiment("offline-data-size", tmp_path, trials=1, workers=2, seed=3, quick=True, initial="default",
+                   ray="local")
+    for name in ("trials.csv", "updates.csv"):
+        assert (tmp_path / name).read_text() == (data_size_one_worker / name).read_text()
+
+
+def test_online_vs_pretrained_table_and_failed_rows(tmp_path):
+    outcome = run_experiment("online-vs-pretrained", tmp_path, trials=1, seed=0, quick=True, initial="default")
+    rows = read_csv(tmp_path / "trials.csv")
+    # One AB1 block and one TF1 block, each run twice.
+    assert [(r["block"], r["subject"], r["condition"]) for r in rows] == [
+        ("B1", "AB1", "pretrained"), ("B1", "AB1", "random"),
+        ("B2", "TF1", "pretrained"), ("B2", "TF1", "random")]
+    updates = read_csv(tmp_path / "updates.csv")
+    for r in rows:
+        if r["error"]:
+            # A failed trial keeps its identity and leaves its measurements empty.
+            assert r["n_updates"] == "" and r["success"] == ""
+            continue
+        n = int(r["n_updates"])
+        assert 1 <= n <= QUICK.max_updates
+        assert 0 <= int(r["n_phases_updated"]) <= 4
+        updated = [i + 1 for i, p in enumerate(PHASES) if int(r[f"policy_updates_{p}"]) > 0]
+        assert r["phases_updated"] == ",".join(map(str, updated))
+        assert r["success"] in ("0", "1")
+        assert len([u for u in updates if u["block"] == r["block"] and u["condition"] == r["condition"]]) == n
+    report = (tmp_path / "report.md").read_text()
+    matched = sum(c.matched for c in outcome.comparisons)
+    assert f"{matched} of {len(outcome.comparisons)} points match" in report
+    assert "38 mean (28-43)" in report and _table_rows(report) == len(rows)
+    assert all((tmp_path / f).exists() for f in ("fig5_profiles.png", "fig6_errors.png", "fig7_impedance.png"))
+
+
+def test_robustness_rows_and_events(tmp_path):
+    run_experiment("robustness", tmp_path, trials=1, seed=0, quick=True, initial="default")
+    rows = read_csv(tmp_path / "trials.csv")
+    assert [r["condition"] for r in rows] == ["AB2 treadmill (validation)", "AB2 level_ground", "TF2 treadmill"]
+    updates = read_csv(tmp_path / "updates.csv")
+    for r in rows:
+        if r["error"]:
+            continue
+        mine = [u for u in updates if u["condition"] == r["condition"]]
+        assert len(mine) == int(r["n_updates"]) <= QUICK.max_updates
+        for p in PHASES:
+            assert int(r[f"policy_updates_{p}"]) == sum(int(u[f"policy_update_{p}"]) for u in mine)
+    assert "## What matched and what did not" in (tmp_path / "report.md").read_text()
+
+
+def test_drl_compare_quick(tmp_path):
+    run_experiment("drl-compare", tmp_path, trials=1, seed=0, quick=True)
+    rows = read_csv(tmp_path / "trials.csv")
+    assert [r["agent"] for r in rows] == ["ppo", "ppo-cma"]
+    for r in rows:
+        assert r["error"] == ""
+        assert int(r["env_steps"]) >= QUICK.drl_steps
+    curves = read_csv(tmp_path / "iterations.csv")
+    assert {c["agent"] for c in curves} == {"ppo", "ppo-cma"}
+    assert (tmp_path / "drl_learning_curves.png").exists()
+
+
+def test_bad_arguments_are_refused(tmp_path):
+    with pytest.raises(ValueError, match="unknown experiment"):
+        run_experiment("nope", tmp_path)
+    with pytest.raises(ValueError, match="trials must be >= 1"):
+        run_experiment("robustness", tmp_path, trials=0)
+    with pytest.raises(SystemExit):
+        cli.main(["experiment", "nope"])
+    bad = tmp_path / "targets.yaml"
+    bad.write_text("tasks: {treadmill: {peak_angle_deg: [1, 2]}}\n")
+    assert cli.main(["experiment", "robustness", "--targets", str(bad), "--out", str(tmp_path / "o")]) == 2
+    assert not (tmp_path / "o").exists()
