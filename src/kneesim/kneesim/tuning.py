@@ -54,12 +54,12 @@ from pice_tuner.update_loop import ImpedanceUpdateLoop, LoopCounters, UpdateResu
 Detector = Literal["ds", "threshold", "reference"]
 
 # Ranges of the random initial impedance per phase (STF, STE, SWF, SWE), columns
-# [K Nm/deg, theta_e deg, C Nms/deg], low and high. Around the impedance that walks the
-# plant (kneesim.walk.DEFAULT_IMPEDANCE) and inside the ranges of other labs' knees
-# (pice-parameters.md); every draw is still checked by walking it.
+# [K Nm/deg, theta_e deg, C Nms/deg], low and high: about +-40 % around the FSM's default
+# (the `impedance` block of knee_fsm_ic/config/controller.yaml, which reaches the treadmill
+# targets), theta_e kept inside the joint range. Every draw is still checked by walking it.
 INITIAL_RANGES = np.array([
-    [[3.0, 3.0, 0.02], [1.0, 8.0, 0.02], [0.08, 42.0, 0.004], [0.2, 2.0, 0.008]],
-    [[5.5, 9.0, 0.07], [2.5, 14.0, 0.05], [0.25, 55.0, 0.016], [0.45, 8.0, 0.028]],
+    [[3.0, 0.0, 0.03], [0.2, 20.0, 0.005], [0.4, 25.0, 0.01], [1.4, 0.0, 0.02]],
+    [[6.0, 6.0, 0.07], [0.5, 40.0, 0.02], [0.8, 40.0, 0.03], [2.6, 4.0, 0.04]],
 ])
 
 
