@@ -27,6 +27,8 @@ from typing import Any
 
 import numpy as np
 
+from kneesim.plots import save_figure
+
 PHASES = ("STF", "STE", "SWF", "SWE")
 COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:red")
 
@@ -212,12 +214,7 @@ def write_summary(outcomes: list[tuple[Path, Outcome]], path: Path, command: str
 # ---------------------------------------------------------------------------
 
 def _save(fig, path: Path) -> Path:
-    import matplotlib.pyplot as plt
-
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, dpi=110)
 
 
 def _floats(rows: list[dict[str, Any]], key: str) -> np.ndarray:

@@ -11,6 +11,8 @@ from pathlib import Path
 
 import numpy as np
 
+from kneesim.plots import save_figure
+
 PHASES = ("STF", "STE", "SWF", "SWE")
 
 
@@ -207,13 +209,7 @@ def plot_trial(trial, targets, config, out: Path, stem: str) -> list[Path]:
 
 
 def _save(fig, path: Path) -> Path:
-    import matplotlib.pyplot as plt
-
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, dpi=110)
 
 
 def _common(parser: argparse.ArgumentParser) -> None:

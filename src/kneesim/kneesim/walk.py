@@ -24,6 +24,8 @@ from knee_fsm_ic.impedance import ImpedanceSet, Phase
 from knee_fsm_ic.reference import GroundTruthPhaseController
 from knee_fsm_ic.settings import load_controller_config
 
+from kneesim.plots import save_figure
+
 # Default impedance of the reference controller, found by hand against the plant (issue 2):
 # K [Nm/deg], theta_e [deg], C [Nms/deg] for STF, STE, SWF, SWE. On AB1's treadmill walk it
 # puts all four peak features within 1.5 deg of the treadmill targets (config/targets.yaml of
@@ -361,11 +363,7 @@ def plot_walk(log: WalkLog, targets: Targets, path: Path, title: str,
     trace.set_xlabel("Time (s)")
     trace.set_ylabel("Knee angle (deg)")
     trace.set_title(f"Last {trace_seconds:g} s: {log.detector} phases (shaded)")
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 def plot_features(log: WalkLog, targets: Targets, path: Path, title: str) -> Path:
@@ -398,8 +396,4 @@ def plot_features(log: WalkLog, targets: Targets, path: Path, title: str) -> Pat
             if row == 1:
                 ax.set_xlabel("Stride")
     fig.suptitle(f"{title} ({int(valid.sum())} valid of {len(valid)} strides; red: target)")
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
