@@ -120,22 +120,28 @@ def _timed_bag(path: Path, n: int, period_ns: int) -> list[int]:
     return times
 
 
+def _play_into_subscriber(bag: Path, play_args: list[str], env: dict[str, str], expected: int,
+                          topics: list[str]) -> tuple[subprocess.CompletedProcess, dict]:
+    """``kneesim bag play`` into a subscriber process; the player and what the subscriber got."""
+    sub = subprocess.Popen([sys.executable, "-c", SUBSCRIBER, str(expected), "30", *topics], env=env,
+                           stdout=subprocess.PIPE, text=True)
+    try:
+        assert sub.stdout.readline().strip() == "ready"
+        play = kneesim(["bag", "play", str(bag), *play_args, "--wait-for-subscribers", "20"], env)
+        assert play.returncode == 0, play.stderr
+        return play, json.loads(sub.communicate(timeout=60)[0])
+    finally:
+        sub.kill()
+
+
 @pytest.mark.parametrize("rate", [2.0, 0.5])
 def test_play_count_and_timing(tmp_path: Path, ros_env, rate: float) -> None:
     n, period_ns = 200, 5_000_000  # 200 Hz for 1 s of bag time
     times = _timed_bag(tmp_path / "bag", n, period_ns)
     assert info(tmp_path / "bag").topics[c.JOINT_STATE.name].count == n
     expected = 2 * n + 1  # joint states, one clock per message with --clock, the latched phase
-    sub = subprocess.Popen([sys.executable, "-c", SUBSCRIBER, str(expected), "30", c.JOINT_STATE.name,
-                            c.CLOCK.name, c.PHASE.name], env=ros_env, stdout=subprocess.PIPE, text=True)
-    try:
-        assert sub.stdout.readline().strip() == "ready"
-        play = kneesim(["bag", "play", str(tmp_path / "bag"), "--rate", str(rate), "--clock",
-                        "--wait-for-subscribers", "20"], ros_env)
-        assert play.returncode == 0, play.stderr
-        got = json.loads(sub.communicate(timeout=60)[0])
-    finally:
-        sub.kill()
+    _, got = _play_into_subscriber(tmp_path / "bag", ["--rate", str(rate), "--clock"], ros_env, expected,
+                                   [c.JOINT_STATE.name, c.CLOCK.name, c.PHASE.name])
     joint = got[c.JOINT_STATE.name]
     assert [v for _, v in joint] == list(range(n))
     span = (joint[-1][0] - joint[0][0]) * 1e-9
@@ -153,16 +159,8 @@ def test_play_as_fast_as_possible(tmp_path: Path, ros_env) -> None:
     # against a player at full speed, so a longer burst would overwrite samples not yet taken.
     n = 1000
     _timed_bag(tmp_path / "bag", n, 10_000_000)  # 10 s of bag time
-    sub = subprocess.Popen([sys.executable, "-c", SUBSCRIBER, str(n), "30", c.JOINT_STATE.name], env=ros_env,
-                           stdout=subprocess.PIPE, text=True)
-    try:
-        assert sub.stdout.readline().strip() == "ready"
-        play = kneesim(["bag", "play", str(tmp_path / "bag"), "--as-fast-as-possible", "--topics",
-                        c.JOINT_STATE.name, "--wait-for-subscribers", "20"], ros_env)
-        assert play.returncode == 0, play.stderr
-        got = json.loads(sub.communicate(timeout=60)[0])
-    finally:
-        sub.kill()
+    play, got = _play_into_subscriber(tmp_path / "bag", ["--as-fast-as-possible", "--topics",
+                                                         c.JOINT_STATE.name], ros_env, n, [c.JOINT_STATE.name])
     joint = got[c.JOINT_STATE.name]
     assert [v for _, v in joint] == list(range(n))
     # 10 s of bag time: published in a fraction of it (the player's own clock), received
