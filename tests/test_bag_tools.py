@@ -48,6 +48,8 @@ SUBSCRIBER = textwrap.dedent("""
     while time.monotonic() < end and sum(map(len, got.values())) < expected:
         rclpy.spin_once(node, timeout_sec=0.05)
     print(json.dumps(got), flush=True)
+    node.destroy_node()
+    rclpy.shutdown()
 """)
 
 # Publishes /knee/joint_state at rate_1 and /knee/fsm/state at rate_2 for `seconds`.
@@ -129,7 +131,9 @@ def _play_into_subscriber(bag: Path, play_args: list[str], env: dict[str, str], 
         assert sub.stdout.readline().strip() == "ready"
         play = kneesim(["bag", "play", str(bag), *play_args, "--wait-for-subscribers", "20"], env)
         assert play.returncode == 0, play.stderr
-        return play, json.loads(sub.communicate(timeout=60)[0])
+        # The result line, not the process's exit: DDS teardown at exit can stall on a loaded
+        # machine, and the subscriber bounds its own wait, so the line always comes.
+        return play, json.loads(sub.stdout.readline())
     finally:
         sub.kill()
 

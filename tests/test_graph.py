@@ -100,7 +100,9 @@ def test_launch_runs_updates_and_every_topic_is_seen_at_its_rate(graph_run):
         steps = np.diff(seen)
         assert (steps >= 1_000_000).all() and (steps % 1_000_000 == 0).all(), name
         assert 0.98 * n <= counts[name] <= n, (name, counts[name], n)
-        assert seen[-1] >= (n - 1) * 1_000_000  # the last sample may lack its command or state
+        # Every topic runs to the end of the run. The last samples are the ones a lagging probe
+        # is most likely to lose (the writers exit at shutdown), so allow 0.1 s of tail.
+        assert seen[-1] >= (n - 100) * 1_000_000, (name, seen[-1], n)
     sim_s = n * 1e-3
     # /clock at rate_hz / clock_decimation = 100 Hz of sim time. Keep-last 100: only the latest
     # time matters, so a subscriber that stalls for over 100 ticks may miss some, never samples.
