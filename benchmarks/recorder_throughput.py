@@ -25,6 +25,8 @@ from pathlib import Path
 
 from kneesim.bag import info, read_raw
 
+GRAPH_RATE_HZ = 8000.0
+
 PUBLISHER = textwrap.dedent("""
     import json, sys, time, rclpy
     from rclpy.duration import Duration
@@ -45,6 +47,7 @@ PUBLISHER = textwrap.dedent("""
     while pub.get_subscription_count() == 0:
         time.sleep(0.02)
     time.sleep(0.5)
+    print("start", flush=True)
     n, t0 = 0, time.monotonic()
     while time.monotonic() - t0 < seconds:
         pub.publish(data)
@@ -78,15 +81,28 @@ def writer_alone(size: int, n: int, folder: Path) -> tuple[float, float]:
     return n / elapsed, n * size / elapsed / 1e6
 
 
-def recorded(size: int, rate: float, seconds: float, folder: Path, env: dict[str, str]) -> dict[str, float]:
-    bag = folder / f"bag_{size}_{int(rate)}"
+def cpu_seconds(pid: int) -> float:
+    """User + system CPU time [s] a process has used so far (Linux /proc)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def recorded(size: int, rate: float, seconds: float, folder: Path, env: dict[str, str],
+             batch_period: float | None = None) -> dict[str, float]:
+    bag = folder / f"bag_{size}_{int(rate)}_{batch_period}"
+    extra = [] if batch_period is None else ["--batch-period", str(batch_period)]
     recorder = subprocess.Popen([sys.executable, "-m", "kneesim.recorder_node", "-o", str(bag), "--topics",
-                                 "/bench", "--discovery-period", "0.2"], env=env, stdout=subprocess.DEVNULL,
-                                stderr=subprocess.DEVNULL)
+                                 "/bench", "--discovery-period", "0.2", *extra], env=env,
+                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
-        out = subprocess.run([sys.executable, "-c", PUBLISHER, str(size), str(rate), str(seconds)], env=env,
-                             capture_output=True, text=True, timeout=seconds + 60, check=True)
-        sent = json.loads(out.stdout)
+        publisher = subprocess.Popen([sys.executable, "-c", PUBLISHER, str(size), str(rate), str(seconds)],
+                                     env=env, stdout=subprocess.PIPE, text=True)
+        assert publisher.stdout.readline().strip() == "start"
+        cpu_start = cpu_seconds(recorder.pid)
+        out, _ = publisher.communicate(timeout=seconds + 60)
+        cpu = cpu_seconds(recorder.pid) - cpu_start
+        assert publisher.returncode == 0
+        sent = json.loads(out)
         time.sleep(0.5)
     finally:
         recorder.send_signal(signal.SIGTERM)
@@ -97,7 +113,8 @@ def recorded(size: int, rate: float, seconds: float, folder: Path, env: dict[str
     span = (stamps[-1] - stamps[0]) * 1e-9 if count > 1 else float("nan")
     return {"offered_hz": sent["n"] / sent["elapsed"], "sent": sent["n"], "recorded": count,
             "rate_hz": (count - 1) / span, "mb_s": count * sent["bytes"] / span / 1e6,
-            "loss": 1 - count / sent["n"], "bytes": sent["bytes"], "complete": summary.complete}
+            "loss": 1 - count / sent["n"], "bytes": sent["bytes"], "complete": summary.complete,
+            "cpu_us_per_msg": 1e6 * cpu / sent["n"], "cpu_share": cpu / sent["elapsed"]}
 
 
 def main() -> None:
@@ -113,13 +130,26 @@ def main() -> None:
         for size in (128, 65536):
             msgs, mb = writer_alone(size, 50_000 if size < 1024 else 5_000, folder / str(size))
             print(f"writer alone, {size:6d} B messages: {msgs:9.0f} msg/s {mb:8.1f} MB/s")
-        print(f"{'payload B':>9} {'offered/s':>10} {'sent':>7} {'recorded':>8} {'rec msg/s':>9} {'MB/s':>7} "
-              f"{'loss %':>7}")
+        header = (f"{'payload B':>9} {'offered/s':>10} {'sent':>7} {'recorded':>8} {'rec msg/s':>9} "
+                  f"{'MB/s':>7} {'loss %':>7} {'CPU us/msg':>10} {'CPU %':>6}")
+        print(header)
         for size, rate in cases:
-            row = recorded(size, rate, args.seconds, folder, env)
-            print(f"{row['bytes']:9d} {row['offered_hz']:10.0f} {row['sent']:7d} {row['recorded']:8d} "
-                  f"{row['rate_hz']:9.0f} {row['mb_s']:7.2f} {100 * row['loss']:7.2f}"
-                  + ("" if row["complete"] else "  (bag not complete!)"), flush=True)
+            print_row(recorded(size, rate, args.seconds, folder, env))
+        # The graph's load: ~8 topics at 1 kHz. Both runs in this process, so the ratio holds.
+        print(f"batched take (default) against one take per message, {GRAPH_RATE_HZ:.0f} msg/s:")
+        print(header)
+        rows = {}
+        for period in (None, 0.0):
+            rows[period] = recorded(0, GRAPH_RATE_HZ, args.seconds, folder, env, batch_period=period)
+            print_row(rows[period])
+        print(f"CPU per message, batched / per message: "
+              f"{rows[None]['cpu_us_per_msg'] / rows[0.0]['cpu_us_per_msg']:.2f}")
+
+
+def print_row(row: dict[str, float]) -> None:
+    print(f"{row['bytes']:9d} {row['offered_hz']:10.0f} {row['sent']:7d} {row['recorded']:8d} "
+          f"{row['rate_hz']:9.0f} {row['mb_s']:7.2f} {100 * row['loss']:7.2f} {row['cpu_us_per_msg']:10.1f} "
+          f"{100 * row['cpu_share']:6.1f}" + ("" if row["complete"] else "  (bag not complete!)"), flush=True)
 
 
 if __name__ == "__main__":

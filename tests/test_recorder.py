@@ -313,3 +313,12 @@ def test_truncated_and_corrupt_files(tmp_path: Path) -> None:
     summary = info(tmp_path / "damaged2.mcap")
     assert summary.message_count == per_chunk and any("corrupt" in p for p in summary.problems)
     assert sum(1 for _ in read_raw(tmp_path / "damaged2.mcap")) == per_chunk
+
+
+@pytest.mark.parametrize("flag, value", [("--flush-interval", "0"), ("--batch-period", "-0.1"),
+                                         ("--batch-period", "nan")])
+def test_bad_options_are_refused_by_name(tmp_path: Path, flag: str, value: str) -> None:
+    argv = [sys.executable, "-m", "kneesim.recorder_node", "-o", str(tmp_path / "bag"), flag, value]
+    cli = subprocess.run(argv, capture_output=True, text=True, timeout=60)
+    assert cli.returncode == 2 and flag in cli.stderr and "Traceback" not in cli.stderr, cli.stderr
+    assert not (tmp_path / "bag").exists()  # nothing created for a refused start

@@ -285,6 +285,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--flush-interval", type=float, default=0.5, help="chunk flush period [s]")
     parser.add_argument("--max-chunk-bytes", type=int, default=1 << 20, help="flush a chunk at this size [B]")
     parser.add_argument("--discovery-period", type=float, default=1.0, help="graph re-poll period [s]")
+    parser.add_argument("--batch-period", type=float, default=0.005,
+                        help="take the queued messages at most this often [s]; 0: as each one arrives")
     parser.add_argument("--drain", type=float, default=0.3,
                         help="after SIGINT/SIGTERM, keep taking queued messages for this long [s]")
     parser.add_argument("--domain-id", type=int, help="ROS domain id (default: ROS_DOMAIN_ID)")
@@ -298,6 +300,9 @@ def main(argv: list[str] | None = None) -> int:
         if not value > 0:
             print(f"kneesim-recorder: --{name} must be > 0, got {value}", file=sys.stderr)
             return 2
+    if not 0 <= args.batch_period <= 1.0:
+        print(f"kneesim-recorder: --batch-period must be in [0, 1] s, got {args.batch_period}", file=sys.stderr)
+        return 2
     bag_path = Path(args.output) if args.output else default_bag_path(args.bags_dir)
     if bag_path.exists():
         print(f"kneesim-recorder: {bag_path} exists already, not overwriting", file=sys.stderr)
@@ -323,6 +328,10 @@ def main(argv: list[str] | None = None) -> int:
         while not stop:
             executor.spin_once(timeout_sec=0.1)
             recorder.drain()
+            # Waking for every sample of several 1 kHz topics costs an executor turn each;
+            # letting a few milliseconds queue up (the queues hold 10 s) takes them in one drain.
+            if args.batch_period > 0:
+                time.sleep(args.batch_period)
         # Take what the DDS queues already hold before closing.
         end = time.monotonic() + args.drain
         while time.monotonic() < end:
