@@ -30,7 +30,13 @@ def test_walks_sixty_seconds(subject: str, task: str) -> None:
     durations = np.array([r["duration_s"] for r in rows])
     expected = plant.human.expected_stride_time(plant.task.speed_m_s)
     assert len(rows) >= 0.8 * 60.0 / expected
+    # Every stride within 10 % of the cadence the speed asks for (no missed or doubled step),
+    # centred on it, and scattered as the subject's variability says (its clock's coefficient
+    # of variation, plus a little landing jitter and, on level ground, the speed drift).
     assert np.all(np.abs(durations / expected - 1.0) < 0.10), (durations.min(), durations.max())
+    assert abs(durations.mean() / expected - 1.0) < 0.03, (durations.mean(), expected)
+    cv = plant.subject.gait.stride_time_cv
+    assert np.std(durations) / expected < 1.5 * cv + 0.01, (np.std(durations) / expected, cv)
     peaks = np.array([r["load_peak_bw"] for r in rows])
     # Every stride loads the prosthesis with a body-weight-sized peak. The issue asks
     # for 0.6-1.3 BW; the foot-flat slap after heel strike (the prosthetic foot's ankle

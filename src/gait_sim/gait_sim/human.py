@@ -7,13 +7,19 @@ stride of :mod:`gait_sim.reference_gait`, re-timed and re-scaled for the task:
   (:func:`gait_sim.subject.gait_timing`); each stride draws its time and its
   excursion from the subject's coefficients of variation;
 * the absolute thigh and shank angles are scaled about the thigh's mean angle,
-  and the foot angle about level, by one excursion factor chosen so that, with this subject's
-  segment lengths, the ankle of the flat stance foot travels (relative to the
-  hip) exactly as far as the body progresses while the foot is flat: the legs'
-  kinematics then agree with the walking speed instead of fighting it. One pivot
-  for thigh and shank scales the knee angle about full extension (slow walkers
-  flex less, and the leg is still straight at heel strike); scaling segment
-  angles, not joint angles, keeps the stance foot flat on the ground. Joint angles follow for an upright trunk:
+  and the foot angle about level, by one excursion factor, and both segments
+  lean by one angle, the two chosen so that, with this subject's segment lengths,
+  (1) the ankle of the flat stance foot travels (relative to the hip) exactly as
+  far as the body progresses while the foot is flat, and (2) at heel strike the
+  leading and the trailing leg put the hip at the same height: the legs'
+  kinematics then agree with the walking speed instead of fighting it, and the
+  swinging foot reaches the ground when the stride says it lands. (Without the
+  lean, the shrunken strides of slow walking kept the stance leg tilted forward:
+  at 0.6 m/s the hip stayed high through late stance and the other foot landed
+  12 % of a cycle late, then bounced.) One pivot for thigh and shank scales the
+  knee angle about full extension (slow walkers flex less, and the leg is still
+  straight at heel strike); scaling segment angles, not joint angles, keeps the
+  stance foot flat on the ground. Joint angles follow for an upright trunk:
   hip = thigh, knee = thigh - shank, ankle = foot - shank;
 * from terminal stance through swing the ankle follows the clip's own ankle
   angle: its push-off plantarflexion unloads the trailing leg, and its near-neutral
@@ -36,10 +42,10 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import brentq
+from scipy.optimize import fsolve
 
 from gait_sim.reference_gait import reference_gait
-from gait_sim.subject import Subject, gait_timing
+from gait_sim.subject import Anthropometry, Subject, gait_timing
 
 TABLE_SIZE = 2000
 PRE_SWING_GAIN = 0.3
@@ -104,16 +110,15 @@ class HumanModel:
     ----------
     subject : Subject
         Supplies cadence and variability.
-    thigh_length, shank_length : float
-        Segment lengths [m], hip to knee and knee to ankle.
+    anthro : Anthropometry
+        The sound leg's segments (thigh, shank, foot), which the stride is fitted to.
     rng : numpy.random.Generator
         Source of the stride-to-stride variability.
     """
 
-    def __init__(self, subject: Subject, thigh_length: float, shank_length: float,
-                 rng: np.random.Generator) -> None:
+    def __init__(self, subject: Subject, anthro: Anthropometry, rng: np.random.Generator) -> None:
         self._gait = subject.gait
-        self._lengths = (thigh_length, shank_length)
+        self._anthro = anthro
         self._rng = rng
         ref = reference_gait()
         self._ref = ref
@@ -121,7 +126,7 @@ class HumanModel:
         self._thigh, self._shank, self._foot = _Table(ref.thigh), _Table(ref.shank), _Table(ref.foot)
         self._swing_ankle = _Table(_Difference(ref.foot, ref.shank))
         self._thigh_mean = ref.thigh.a0
-        self._excursion_cache: dict[tuple[float, float, float], float] = {}
+        self._scaling_cache: dict[tuple[float, float, float], tuple[float, float]] = {}
         self.s = 0.0
         self.stride_index = 0
         self.reset(0.0, speed=1.0)
@@ -138,32 +143,51 @@ class HumanModel:
     def _new_stride(self, speed: float) -> None:
         nominal, stance = gait_timing(speed, self._gait.cadence_scale)
         self.speed = speed
-        self.stride_time = nominal * (1.0 + self._gait.stride_time_cv * self._rng.standard_normal())
+        # Normal stride-to-stride variability, clipped at 2 SD: a person's next stride is
+        # not a stumble (and 2 SD of the shipped subjects' 2-4 % stays within 10 %).
+        z = min(max(self._rng.standard_normal(), -2.0), 2.0)
+        self.stride_time = nominal * (1.0 + self._gait.stride_time_cv * z)
         self.stance_fraction = stance
         noise = 1.0 + self._gait.hip_amplitude_cv * self._rng.standard_normal()
-        self.excursion_scale = self._consistent_excursion(speed, self.stride_time, stance) * noise
+        scale, self.lean = self._consistent_scaling(speed, self.stride_time, stance)
+        self.excursion_scale = scale * noise
 
-    def _consistent_excursion(self, speed: float, stride_time: float, stance: float) -> float:
-        """The excursion factor whose flat-foot ankle travel matches the body's progression."""
+    def _consistent_scaling(self, speed: float, stride_time: float, stance: float) -> tuple[float, float]:
+        """The excursion factor and the lean [rad] that fit this stride (see the module docstring)."""
         key = (round(speed, 3), round(stride_time, 3), round(stance, 3))
-        cached = self._excursion_cache.get(key)
+        cached = self._scaling_cache.get(key)
         if cached is not None:
             return cached
-        ref, (thigh_length, shank_length) = self._ref, self._lengths
+        ref, body, mean = self._ref, self._anthro, self._thigh_mean
+        thigh_length, shank_length = body.sound_thigh.length, body.sound_shank.length
         # Foot-flat part of the clip's stance: from 10 % to 45 % of its cycle.
-        c = np.array([0.10, 0.45])
-        s = c * stance / ref.toe_off
-        progression = speed * stride_time * (s[1] - s[0])
+        flat = np.array([0.10, 0.45])
+        progression = speed * stride_time * (flat[1] - flat[0]) * stance / ref.toe_off
+        # Heel strike: the leading leg at clip phase 0, the trailing one at gait fraction 0.5.
+        strike = np.array([0.0, 0.5 * ref.toe_off / stance])
 
-        def ankle_travel(a: float) -> float:
-            thigh = ref.thigh.a0 + a * (ref.thigh.value(c) - ref.thigh.a0)
-            shank = ref.thigh.a0 + a * (ref.shank.value(c) - ref.thigh.a0)
-            x = thigh_length * np.sin(thigh) + shank_length * np.sin(shank)
-            return float(x[0] - x[1])
+        def legs(a: float, lean: float, c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            """Hip to ankle forward, hip to the lowest point of the sole down [m], at clip phases ``c``."""
+            thigh = mean + a * (ref.thigh.value(c) - mean) + lean
+            shank = mean + a * (ref.shank.value(c) - mean) + lean
+            foot = a * ref.foot.value(c)  # sole angle, toe up positive
+            heel = body.ankle_height * np.cos(foot) + body.heel_offset * np.sin(foot)
+            sole = np.maximum(heel, heel - body.foot_length * np.sin(foot))
+            return (thigh_length * np.sin(thigh) + shank_length * np.sin(shank),
+                    thigh_length * np.cos(thigh) + shank_length * np.cos(shank) + sole)
 
-        a = float(brentq(lambda a: ankle_travel(a) - progression, 0.1, 2.0))
-        self._excursion_cache[key] = a
-        return a
+        def mismatch(x: np.ndarray) -> list[float]:
+            a, lean = x
+            forward, _ = legs(a, lean, flat)
+            _, down = legs(a, lean, strike)
+            return [forward[0] - forward[1] - progression, down[0] - down[1]]
+
+        solution, _, converged, message = fsolve(mismatch, [1.0, 0.0], full_output=True)
+        if converged != 1:
+            raise RuntimeError(f"no consistent stride scaling at {speed} m/s: {message}")
+        scaling = (float(solution[0]), float(solution[1]))
+        self._scaling_cache[key] = scaling
+        return scaling
 
     def advance(self, dt: float, speed: float) -> bool:
         """Move the clock by ``dt`` [s]; True when a new prosthetic stride begins."""
@@ -215,8 +239,8 @@ class HumanModel:
         thigh, thigh_rate = self._thigh.at(c)
         shank, shank_rate = self._shank.at(c)
         foot, foot_rate = self._foot.at(c)
-        thigh = self._thigh_mean + a * (thigh - self._thigh_mean)
-        shank = self._thigh_mean + a * (shank - self._thigh_mean)
+        thigh = self._thigh_mean + a * (thigh - self._thigh_mean) + self.lean
+        shank = self._thigh_mean + a * (shank - self._thigh_mean) + self.lean
         foot *= a
         k = a * per_second
         thigh_rate, shank_rate, foot_rate = thigh_rate * k, shank_rate * k, foot_rate * k

@@ -28,7 +28,7 @@ DEFAULT_DT_S = 0.001
 FALL_HEIGHT_FRACTION = 0.6  # pelvis below 60 % of leg length counts as a fall
 CONTACT_ON_N, CONTACT_OFF_N = 30.0, 10.0  # hysteresis of ground-truth stance [N]
 _NOISE_BLOCK = 4096
-START_S, START_KNEE_DEG = 0.78, 40.0  # initial gait fraction and prosthetic knee angle
+START_S, START_KNEE_DEG = 0.72, 55.0  # initial gait fraction and prosthetic knee angle (near the swing peak)
 SOLE_STIFFNESS_N_PER_M, SOLE_DAMPING_NS_PER_M = 1e5, 6e3
 # Pre-swing of the prosthetic leg, as a transfemoral user walks it. The hip is not a stiff
 # position servo there: its PD gain dips to HIP_PRE_SWING_GAIN around toe-off and a hip-flexor
@@ -44,6 +44,7 @@ HIP_PRE_SWING_GAIN = 0.3
 # of body weight inside the swing window: the person lifts the unloading foot (in place of
 # the hip hiking a planar model cannot do) rather than waiting for it to come off by itself.
 LIFT_OFF_FRACTION = 0.4
+LAST_CALL_FOR_GROUND = 0.97  # gait fraction: a swing foot's ground returns by then, see below
 
 
 def _pull_off_profile(s: float) -> float:
@@ -166,8 +167,7 @@ class Plant:
         self._rng = np.random.default_rng(self.seed)
         self._noise_rng = np.random.default_rng([self.seed, 1])
         self._noise_index = _NOISE_BLOCK
-        self.human = HumanModel(self.subject, self.anthro.sound_thigh.length,
-                                self.anthro.sound_shank.length, self._rng)
+        self.human = HumanModel(self.subject, self.anthro, self._rng)
         self.t = 0.0
         self.steps = 0
         self.speed = self.task.speed_m_s
@@ -279,13 +279,14 @@ class Plant:
             if in_window and not self._clearing[k] and lifted:
                 self._reset_base(self._ground[foot], (0, 0, -1.0), (0, 0, 0, 1))
                 self._clearing[k] = True
-            elif not in_window and self._clearing[k] and self._above_ground(foot):
-                self._reset_base(self._ground[foot], (0, 0, 0), (0, 0, 0, 1))
-                self._clearing[k] = False
-
-    def _above_ground(self, foot: int) -> bool:
-        """True when the foot's collision box is clear of the ground plane (z > 0)."""
-        return self._get_aabb(self._body, foot)[0][2] > 0.0
+            elif not in_window and self._clearing[k]:
+                # The ground comes back once the foot is above it. A foot still below floor
+                # level late in the cycle (a sunken pelvis) gets its ground just under it and
+                # lands a little low this once, instead of falling through the world.
+                bottom = self._get_aabb(self._body, foot)[0][2]
+                if bottom > 0.0 or s > LAST_CALL_FOR_GROUND:
+                    self._reset_base(self._ground[foot], (0, 0, min(0.0, bottom)), (0, 0, 0, 1))
+                    self._clearing[k] = False
 
     def _apply_torques(self) -> None:
         q, qd = self._q, self._qd

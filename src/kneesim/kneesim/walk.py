@@ -34,7 +34,7 @@ from kneesim.plots import save_figure
 # but for a softer STE, because the FSM stays in STE until toe-off while the reference enters
 # SWF at unloading (the comments there say why).
 DEFAULT_IMPEDANCE = np.array(
-    [[4.5, 0.0, 0.05], [1.0, 10.0, 0.03], [0.6, 30.0, 0.02], [2.0, 0.0, 0.03]]
+    [[4.5, 0.0, 0.05], [1.0, 10.0, 0.03], [0.6, 40.0, 0.02], [2.0, 0.0, 0.03]]
 )
 DETECTORS = ("ds", "threshold", "reference")
 

@@ -28,7 +28,7 @@ impedance_bounds:
 # Initial impedance: K [Nm/deg], theta_e [deg], C [Nms/deg], found by hand against the plant
 # (gait_sim) with this FSM; every shipped subject walks on both tasks with it
 # (tests/test_fsm_closed_loop.py), and on AB1's treadmill walk its four peak features lie
-# within 1.5 deg of the treadmill targets (8.0, 1.2, 50.0, -0.4 deg against 8, 1, 50, 1).
+# within 1.5 deg of the treadmill targets (9.2, -0.1, 50.4, -0.3 deg against 8, 1, 50, 1).
 # STF, SWF and SWE are those of kneesim.walk.DEFAULT_IMPEDANCE. STE differs because the FSM's
 # STE lasts until toe-off: in pre-swing the knee flexes to about 40 deg while the toe is still
 # down (the weight has passed to the sound leg), so STE must let it flex; the reference
@@ -38,7 +38,7 @@ impedance_bounds:
 impedance:
   stf: {stiffness_nm_per_deg: 4.5, equilibrium_deg: 0.0, damping_nms_per_deg: 0.05}
   ste: {stiffness_nm_per_deg: 0.3, equilibrium_deg: 30.0, damping_nms_per_deg: 0.01}
-  swf: {stiffness_nm_per_deg: 0.6, equilibrium_deg: 30.0, damping_nms_per_deg: 0.02}
+  swf: {stiffness_nm_per_deg: 0.6, equilibrium_deg: 40.0, damping_nms_per_deg: 0.02}
   swe: {stiffness_nm_per_deg: 2.0, equilibrium_deg: 0.0, damping_nms_per_deg: 0.03}
 
 # Safe mode (after a timeout): a stance-like support that holds the knee near
