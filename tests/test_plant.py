@@ -11,6 +11,7 @@ from gait_sim.plant import Plant
 from gait_sim.subject import load_subject, load_task, subject_names
 from knee_fsm_ic.features import average_features, load_targets
 from knee_fsm_ic.impedance import ImpedanceSet
+from kneesim.tuning import random_feasible_impedance
 from kneesim.walk import DEFAULT_IMPEDANCE, stride_table, walk
 
 SUBJECTS = ["AB1", "AB2", "TF1", "TF2"]
@@ -65,6 +66,19 @@ def test_default_impedance_reaches_the_targets(default_features) -> None:
     targets = load_targets("treadmill")
     print("P", P, "targets", targets.peak_angle_deg)
     assert np.all(np.abs(P - targets.peak_angle_deg) <= 1.5), P - targets.peak_angle_deg
+
+
+def test_random_initial_impedances_start_a_few_degrees_up_to_the_safety_bound() -> None:
+    """The documented initial range (kneesim.tuning.INITIAL_RANGES): as in the seed's trials,
+    starts a few degrees off target, the worst up to near the +-8 deg safety bound."""
+    worst = []
+    for seed in range(4):
+        _, checks = random_feasible_impedance("AB1", "treadmill", seed)
+        peak_errors = checks[-1].errors[:, 0]
+        print(seed, f"{len(checks)} draws, peak errors {np.round(peak_errors, 1)}")
+        assert np.all(np.abs(peak_errors) <= 8.0)
+        worst.append(np.abs(peak_errors).max())
+    assert np.median(worst) >= 2.0 and max(worst) >= 4.0, worst
 
 
 def test_stance_flexion_responds_to_stf_stiffness(default_features) -> None:
