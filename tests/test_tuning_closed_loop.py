@@ -13,10 +13,11 @@ Issue test 4 itself (online PICE from random and from pre-trained policies,
 5 seeds x 2 trials of up to 135 updates, about 25 minutes on two cores) does not
 pass against this plant and is run by ``benchmarks/pice_closed_loop.py
 --detector ds``, which prints the seed's Table I and exits non-zero while it
-fails. The measured cause: the plant's stance flexion peak comes at 7-8 % of
-the gait cycle instead of the target's 14 %, and STE lasts about 10 % of a cycle
-too long, for every impedance the tuner visits, so the STF and STE duration
-errors never enter the +-3 % target set (see the issue note).
+fails. The measured cause: the plant's knee rests on its extension stop from
+~44 % to ~62 % of the cycle and after ~86 %, so the STE and SWE minima (and the
+duration features measured to them) wander with the sensor noise, and the late
+prosthetic toe-off puts the swing peak near 79 % of the cycle; the STF duration
+and all four peaks do reach the target set (see the issue notes).
 """
 
 from __future__ import annotations
