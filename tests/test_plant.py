@@ -142,3 +142,18 @@ def test_malformed_subject_names_the_field(tmp_path) -> None:
         from gait_sim.subject import Task
 
         validate_mapping(Task, {"kind": "treadmill", "speed_m_s": 0.6, "speed_drift_sd_m_s": 0.1})
+
+
+def test_latency_histogram_percentiles_within_one_bin_in_constant_memory() -> None:
+    from gait_sim.plant_node import LatencyHistogram
+
+    histogram = LatencyHistogram(bin_s=1e-5, bins=20000)
+    assert math.isnan(histogram.percentile_s(50)) and math.isnan(histogram.max_s)
+    latencies = np.random.default_rng(0).gamma(4.0, 1.5e-4, 50_000)  # ~0.6 ms, a 1 kHz loop's
+    latencies[:3] = [0.5, -1e-6, 0.25]  # beyond the last bin (counted there), a clock step back
+    for latency in latencies:
+        histogram.add(float(latency))
+    for q in (50, 99):
+        assert 0 <= histogram.percentile_s(q) - np.percentile(latencies, q) <= 1e-5 + 1e-12, q
+    assert histogram.max_s == 0.5 and histogram.count == latencies.size
+    assert len(histogram._counts) == 20000  # no growth with the number of samples

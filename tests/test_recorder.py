@@ -196,6 +196,14 @@ def test_sigterm_bag_is_complete(tmp_path: Path, ros_env, procs) -> None:
         assert seqs[topic] == list(range(n)), topic
     assert seqs[c.GAIT_EVENT.name] == list(range(0, n, 10))
 
+    # The recorder's own health on /diagnostics (recorded with the rest): its written count grows.
+    health = [{kv.key: kv.value for kv in msg.status[0].values}
+              for _, _, msg in read_messages(bag, [c.DIAGNOSTICS.name]) if msg.status[0].name == "recorder"]
+    assert health, "no /diagnostics from the recorder"
+    written = [int(h["messages_written"]) for h in health]
+    assert written == sorted(written) and health[-1]["bag"] == str(bag)
+    assert len(c.TOPICS) <= int(health[-1]["topics"]) <= len(counts)  # the contract's at once, then found
+
     meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
     assert meta["version"] == 9 and meta["storage_identifier"] == "mcap"
     assert meta["message_count"] == sum(counts.values())

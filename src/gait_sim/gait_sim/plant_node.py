@@ -114,6 +114,43 @@ FAULT_PARAMS = ("fault_kind", "fault_magnitude", "fault_duration_s", "fault_dela
 EXIT_FELL = 3
 
 
+class LatencyHistogram:
+    """Sensor-to-command latencies [s] counted in fixed bins: constant memory for any run.
+
+    Keeping every latency cost 8 bytes a sample, 29 MiB an hour at 1 kHz (the soak run's
+    growth of the plant). Percentiles from 10 us bins are exact to the bin width; a latency
+    beyond the last bin (0.2 s) counts in it, and the maximum is kept exactly.
+
+    Parameters
+    ----------
+    bin_s : float
+        Bin width [s].
+    bins : int
+        Number of bins.
+    """
+
+    def __init__(self, bin_s: float = 1e-5, bins: int = 20000) -> None:
+        self._bin_s = bin_s
+        self._counts = [0] * bins
+        self._last = bins - 1
+        self.count = 0
+        self.max_s = math.nan
+
+    def add(self, latency_s: float) -> None:
+        self._counts[min(max(int(latency_s / self._bin_s), 0), self._last)] += 1
+        self.count += 1
+        if not latency_s <= self.max_s:  # also the first (max_s is nan)
+            self.max_s = latency_s
+
+    def percentile_s(self, q: float) -> float:
+        """The ``q``-th percentile [s] (upper edge of its bin); nan before any latency."""
+        if self.count == 0:
+            return math.nan
+        cumulative = np.cumsum(self._counts)
+        index = int(np.searchsorted(cumulative, q / 100.0 * self.count))
+        return min((index + 1) * self._bin_s, self.max_s)
+
+
 class PlantNode(GraphNode):
     """Publishes the plant's sensors per sample and applies the torque commands."""
 
@@ -147,7 +184,8 @@ class PlantNode(GraphNode):
         self._command_ns = -1  # stamp [ns] of the sample the last command answered
         self._sample_ns = -1
         self._published_at = 0.0
-        self._latencies = array("d")  # [s], one per answered sample: 8 bytes each, not a list's 32
+        self._latency = LatencyHistogram()  # the whole run's, for statistics()
+        self._period_latencies = array("d")  # [s] since the last /diagnostics, then cleared
         self.rejected_commands = 0
         self.late_commands = 0
         self.command_timeouts = 0
@@ -165,7 +203,6 @@ class PlantNode(GraphNode):
         self.refused_faults = 0
         self.add_on_set_parameters_callback(self._check_fault_request)
         self.add_post_set_parameters_callback(self._inject_requested)
-        self._latency_mark = 0
         self.diagnostics = Diagnostics(self, self._health, p["diagnostics_period_s"])
 
     # -- commands -------------------------------------------------------------------------
@@ -196,7 +233,9 @@ class PlantNode(GraphNode):
         self._command = value
         self._command_ns = ns
         if ns == self._sample_ns:
-            self._latencies.append(self._last_command_at - self._published_at)
+            latency = self._last_command_at - self._published_at
+            self._latency.add(latency)
+            self._period_latencies.append(latency)
 
     # -- publishing -----------------------------------------------------------------------
 
@@ -293,8 +332,8 @@ class PlantNode(GraphNode):
                                    f"for {fault.duration_s:g} s, magnitude {fault.magnitude:g}")
 
     def _health(self) -> tuple[bytes, str, dict]:
-        latency = np.asarray(self._latencies[self._latency_mark:]) * 1e3
-        self._latency_mark = len(self._latencies)
+        latency = np.asarray(self._period_latencies) * 1e3
+        del self._period_latencies[:]
         active = self.faults.active(self.plant.t)
         if self._controller_lost or self._fell:
             level, message = DiagnosticStatus.ERROR, "controller lost" if self._controller_lost else "fallen"
@@ -430,7 +469,7 @@ class PlantNode(GraphNode):
 
     def statistics(self) -> dict[str, float]:
         wall = time.perf_counter() - getattr(self, "_started", time.perf_counter())
-        latency = np.asarray(self._latencies) * 1e3
+        latency = self._latency
         return {
             "mode": self.params["mode"],
             "samples": self.plant.steps,
@@ -438,9 +477,9 @@ class PlantNode(GraphNode):
             "wall_s": wall,
             "rtf": self.plant.t / wall if wall > 0 else math.nan,
             "rate_hz": self.plant.steps / wall if wall > 0 else math.nan,
-            "latency_p50_ms": float(np.percentile(latency, 50)) if latency.size else math.nan,
-            "latency_p99_ms": float(np.percentile(latency, 99)) if latency.size else math.nan,
-            "latency_max_ms": float(latency.max()) if latency.size else math.nan,
+            "latency_p50_ms": latency.percentile_s(50) * 1e3,
+            "latency_p99_ms": latency.percentile_s(99) * 1e3,
+            "latency_max_ms": latency.max_s * 1e3,
             "missed_deadlines": self.missed_deadlines,
             "command_timeouts": self.command_timeouts,
             "late_commands": self.late_commands,

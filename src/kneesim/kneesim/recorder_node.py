@@ -34,7 +34,9 @@ from pathlib import Path
 from typing import Any
 
 import rclpy
+from diagnostic_msgs.msg import DiagnosticStatus
 from gait_sim.contract import DISCOVERY_RANGE, RECORDER_NODE, TOPICS, msg_type, qos_profile
+from gait_sim.node_support import Diagnostics
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -111,15 +113,20 @@ class Recorder(Node):
         Period [s] of re-reading the graph for new topics.
     queue_depth : int
         Keep-last depth of each subscription.
+    diagnostics_period_s : float
+        Period [s of wall time] of the recorder's status on ``/diagnostics`` (messages
+        written and their rate, bytes, chunks, what is buffered; WARN while a publisher's
+        QoS keeps its messages out of the bag).
     """
 
     def __init__(self, bag_path: Path, topics: list[str] | None = None, exclude: str | None = None,
                  flush_interval_s: float = 0.5, max_chunk_bytes: int = 1 << 20,
-                 discovery_period_s: float = 1.0, queue_depth: int = 10000) -> None:
+                 discovery_period_s: float = 1.0, queue_depth: int = 10000,
+                 diagnostics_period_s: float = 1.0) -> None:
         super().__init__(RECORDER_NODE)
-        if flush_interval_s <= 0 or discovery_period_s <= 0 or max_chunk_bytes <= 0 or queue_depth <= 0:
-            raise ValueError("flush_interval_s, discovery_period_s, max_chunk_bytes and queue_depth "
-                             "must be > 0")
+        if min(flush_interval_s, discovery_period_s, max_chunk_bytes, queue_depth, diagnostics_period_s) <= 0:
+            raise ValueError("flush_interval_s, discovery_period_s, max_chunk_bytes, queue_depth and "
+                             "diagnostics_period_s must be > 0")
         self.bag_path = Path(bag_path)
         self._wanted = None if topics is None else set(topics)
         self._exclude = re.compile(exclude) if exclude else None
@@ -146,7 +153,19 @@ class Recorder(Node):
         self._discover()
         self.create_timer(discovery_period_s, self._discover)
         self.create_timer(flush_interval_s, self.flush)
+        self.diagnostics = Diagnostics(self, self._health, diagnostics_period_s)
         self.get_logger().info(f"recording to {self.bag_path} (flush every {flush_interval_s} s)")
+
+    def _health(self) -> tuple[bytes, str, dict[str, Any]]:
+        written = sum(self.counts.values())
+        values = {"bag": str(self.bag_path), "topics": len(self._recorded), "messages_written": written,
+                  "message_rate_hz": self.diagnostics.rate("written", written),
+                  "messages_buffered": len(self._buffer), "bytes_written": self.bytes_written,
+                  "chunks_flushed": self.chunks_flushed}
+        if self._warned:
+            return (DiagnosticStatus.WARN, "recording; not recording incompatible publishers of "
+                    + ", ".join(sorted(self._warned)), values)
+        return DiagnosticStatus.OK, f"recording {len(self._recorded)} topics", values
 
     def _selected(self, name: str) -> bool:
         return (self._wanted is None or name in self._wanted) and not (
