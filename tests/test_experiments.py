@@ -17,7 +17,8 @@ import csv
 from pathlib import Path
 
 import pytest
-from kneesim.experiment import PHASES, QUICK, run_experiment
+from knee_fsm_ic.impedance import PHASE_NAMES
+from kneesim.experiment import QUICK, run_experiment
 from kneesim.experiment_runner import LocalBackend, run_task, trial_seed
 
 from kneesim import cli
@@ -71,7 +72,7 @@ def test_offline_convergence_via_cli(tmp_path):
     rows = read_csv(out / "trials.csv")
     assert list(rows[0]) == ["trial", "seed", "phase", "samples", "iterations", "converged",
                              "final_distance", "error"]
-    assert [r["phase"] for r in rows] == list(PHASES)
+    assert [r["phase"] for r in rows] == list(PHASE_NAMES)
     iterations = read_csv(out / "iterations.csv")
     for r in rows:
         assert r["error"] == ""
@@ -100,7 +101,8 @@ def test_data_size_frozen_policies_are_consistent(data_size_one_worker):
         mine = [u for u in updates if u["samples"] == r["samples"] and u["seed"] == r["seed"]]
         assert len(mine) == int(r["n_updates"])
         assert int(r["resets"]) == sum(int(u["reset"]) for u in mine)
-        assert all(u[f"learning_{p}"] == "0" and u[f"policy_update_{p}"] == "0" for u in mine for p in PHASES)
+        assert all(u[f"learning_{p}"] == "0" and u[f"policy_update_{p}"] == "0"
+                   for u in mine for p in PHASE_NAMES)
     assert (out / "fig4b_data_size.png").exists()
 
 
@@ -133,7 +135,7 @@ def test_online_vs_pretrained_table_and_failed_rows(tmp_path):
         n = int(r["n_updates"])
         assert 1 <= n <= QUICK.max_updates
         assert 0 <= int(r["n_phases_updated"]) <= 4
-        updated = [i + 1 for i, p in enumerate(PHASES) if int(r[f"policy_updates_{p}"]) > 0]
+        updated = [i + 1 for i, p in enumerate(PHASE_NAMES) if int(r[f"policy_updates_{p}"]) > 0]
         assert r["phases_updated"] == ",".join(map(str, updated))
         assert r["success"] in ("0", "1")
         assert len([u for u in updates if u["block"] == r["block"] and u["condition"] == r["condition"]]) == n
@@ -154,7 +156,7 @@ def test_robustness_rows_and_events(tmp_path):
             continue
         mine = [u for u in updates if u["condition"] == r["condition"]]
         assert len(mine) == int(r["n_updates"]) <= QUICK.max_updates
-        for p in PHASES:
+        for p in PHASE_NAMES:
             assert int(r[f"policy_updates_{p}"]) == sum(int(u[f"policy_update_{p}"]) for u in mine)
     assert "## What matched and what did not" in (tmp_path / "report.md").read_text()
 

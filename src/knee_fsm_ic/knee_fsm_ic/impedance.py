@@ -29,6 +29,10 @@ class Phase(IntEnum):
         return Phase((self + 1) % 4)
 
 
+# "STF", "STE", "SWF", "SWE": the phases' names in order, for tables, plots and CSV columns.
+PHASE_NAMES = tuple(phase.name for phase in Phase)
+
+
 @dataclass(frozen=True, slots=True)
 class PhaseImpedance:
     """Impedance of one phase: K [Nm/deg], theta_e [deg], C [Nms/deg]."""

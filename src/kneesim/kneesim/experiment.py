@@ -51,11 +51,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from knee_fsm_ic.impedance import PHASE_NAMES
 
 from kneesim.experiment_report import Comparison, Outcome, write_outcome, write_summary
 from kneesim.experiment_runner import Backend, make_backend, trial_seed
-
-PHASES = ("STF", "STE", "SWF", "SWE")
 
 
 @dataclass(frozen=True)
@@ -251,7 +250,7 @@ def tune_task(spec: dict[str, Any]) -> dict[str, Any]:
         updated = {p for p, e in events if e.kind == "update"}
         learning = bank.learning if isinstance(bank, PolicyBank) else np.zeros(4, bool)
         row: dict[str, Any] = {"update": result.index, "t_s": result.t, "reset": int(result.reset)}
-        for p, name in enumerate(PHASES):
+        for p, name in enumerate(PHASE_NAMES):
             row[f"peak_error_deg_{name}"] = result.errors[p, 0]
             row[f"duration_error_{name}"] = result.errors[p, 1]
             row[f"cost_{name}"] = result.cost[p]
@@ -273,10 +272,10 @@ def tune_task(spec: dict[str, Any]) -> dict[str, Any]:
            "phases_succeeded": int(np.sum(succeeded)),
            "phases_updated": ",".join(str(p + 1) for p in trial.updated_phases),
            "n_phases_updated": len(trial.updated_phases),
-           **{f"policy_updates_{n}": c for n, c in zip(PHASES, counts, strict=True)}}
+           **{f"policy_updates_{n}": c for n, c in zip(PHASE_NAMES, counts, strict=True)}}
     if trial.updates:
         first, last = trial.updates[0], trial.updates[-1]
-        for p, name in enumerate(PHASES):
+        for p, name in enumerate(PHASE_NAMES):
             row[f"first_P_deg_{name}"] = first.P[p]
             row[f"last_P_deg_{name}"] = last.P[p]
             row[f"last_peak_error_deg_{name}"] = last.errors[p, 0]
@@ -373,7 +372,7 @@ def offline_convergence(ctx: Context) -> Outcome:
     results = ctx.backend.map(tasks, desc="offline-convergence")
     rows, iterations, timing = [], [], []
     for i, ((_, spec), res) in enumerate(zip(tasks, results, strict=True)):
-        for p, name in enumerate(PHASES):
+        for p, name in enumerate(PHASE_NAMES):
             ok = "iterations" in res
             rows.append({"trial": i, "seed": spec["seed"], "phase": name, "samples": n,
                          "iterations": res["iterations"][p] if ok else None,
@@ -598,8 +597,8 @@ def robustness(ctx: Context) -> Outcome:
         series += [{**base, **s} for s in res.get("series", [])]
     lg = [r for r in rows if r["condition"] == "AB2 level_ground" and not r["error"]]
     tf = [r for r in rows if r["condition"] == "TF2 treadmill" and not r["error"]]
-    lg_updates = sum(sum(r[f"policy_updates_{n}"] for n in PHASES) for r in lg)
-    tf_other = sum(sum(r[f"policy_updates_{n}"] for n in PHASES[1:]) for r in tf)
+    lg_updates = sum(sum(r[f"policy_updates_{n}"] for n in PHASE_NAMES) for r in lg)
+    tf_other = sum(sum(r[f"policy_updates_{n}"] for n in PHASE_NAMES[1:]) for r in tf)
     tf_stf = [r["policy_updates_STF"] for r in tf]
     comparisons = [
         Comparison("AB2 level ground: policy updates needed", "0 (success after 46 updates)",

@@ -26,10 +26,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from knee_fsm_ic.impedance import PHASE_NAMES
 
 from kneesim.plots import save_figure
 
-PHASES = ("STF", "STE", "SWF", "SWE")
 COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:red")
 
 
@@ -181,9 +181,9 @@ def _diagnostics(rows: list[dict[str, Any]]) -> list[str]:
     lines = [f"- Tuning trials: {len(tuned)} ran, {len(tuned) - len(unsuccessful)} reached success, "
              f"{falls} fell; safety resets {sum(r['resets'] for r in tuned)} in all."]
     if unsuccessful:
-        missing = {p: sum(not r.get(f"succeeded_{p}", 0) for r in unsuccessful) for p in PHASES}
+        missing = {p: sum(not r.get(f"succeeded_{p}", 0) for r in unsuccessful) for p in PHASE_NAMES}
         last = {p: np.nanmean([abs(r.get(f"last_peak_error_deg_{p}", np.nan)) for r in unsuccessful])
-                for p in PHASES}
+                for p in PHASE_NAMES}
         lines.append("- Phases that had not succeeded when a trial ended without success: "
                      + ", ".join(f"{p} {n}/{len(unsuccessful)}" for p, n in missing.items())
                      + "; mean |peak error| at their last update: "
@@ -228,7 +228,7 @@ def _fig_convergence(outcome: Outcome, out: Path) -> list[Path | None]:
     if not rows:
         return []
     fig, ax = plt.subplots(figsize=(6, 4))
-    for p, name in enumerate(PHASES):
+    for p, name in enumerate(PHASE_NAMES):
         for k, trial in enumerate(sorted({r["trial"] for r in rows})):
             sel = [r for r in rows if r["trial"] == trial and r["phase"] == name]
             ax.semilogy([r["iteration"] for r in sel], [max(r["distance"], 1e-12) for r in sel], "o-",
@@ -305,7 +305,7 @@ def _fig_online(outcome: Outcome, out: Path) -> list[Path | None]:
     for ax, key, scale, label, tol in ((axes[0], "peak_error_deg", 1.0, "Peak Error (deg)", 1.5),
                                        (axes[1], "duration_error", 100.0, "Duration Error (% cycle)", 3.0)):
         ax.axhspan(-tol, tol, color="0.88", label="Tolerated Errors")
-        for p, name in enumerate(PHASES):
+        for p, name in enumerate(PHASE_NAMES):
             ax.plot(k, _floats(series, f"{key}_{name}") * scale, color=COLORS[p], label=name)
         ax.set_ylabel(label)
     axes[0].legend(fontsize=7, ncol=5)
@@ -313,7 +313,7 @@ def _fig_online(outcome: Outcome, out: Path) -> list[Path | None]:
     fig.suptitle(f"Fig. 6: errors, {first['block']} {first['condition']}")
     paths.append(_save(fig, out / "fig6_errors.png"))
     fig, axes = plt.subplots(3, 4, figsize=(11, 6), sharex=True)
-    for p, name in enumerate(PHASES):
+    for p, name in enumerate(PHASE_NAMES):
         for j, (par, unit) in enumerate((("K", "Stiffness (Nm/deg)"), ("theta_e", "Equilibrium (deg)"),
                                          ("C", "Damping (Nms/deg)"))):
             axes[j, p].plot(k, _floats(series, f"{par}_{name}"), color=COLORS[p])
@@ -336,7 +336,7 @@ def _fig_robustness(outcome: Outcome, out: Path) -> list[Path | None]:
         series = _trial_series(outcome, condition=r["condition"], trial=r["trial"])
         k = np.array([s["update"] for s in series])
         fig, axes = plt.subplots(2, 2, figsize=(9, 5), sharex=True)
-        for ax, name in zip(axes.ravel(), PHASES, strict=True):
+        for ax, name in zip(axes.ravel(), PHASE_NAMES, strict=True):
             cost = _floats(series, f"cost_{name}")
             peak = np.nanmax(cost) if np.isfinite(cost).any() and np.nanmax(cost) > 0 else 1.0
             learning = _floats(series, f"learning_{name}") > 0

@@ -10,10 +10,9 @@ import sys
 from pathlib import Path
 
 import numpy as np
+from knee_fsm_ic.impedance import PHASE_NAMES
 
 from kneesim.plots import save_figure
-
-PHASES = ("STF", "STE", "SWF", "SWE")
 
 
 def _load_common(args: argparse.Namespace):
@@ -44,7 +43,7 @@ def _initial(args: argparse.Namespace, config) -> np.ndarray:
 
 def _format_update(r, events) -> str:
     e = r.errors
-    marks = " ".join(f"{PHASES[p]}:{ev.kind}" for p, ev in events)
+    marks = " ".join(f"{PHASE_NAMES[p]}:{ev.kind}" for p, ev in events)
     imp = " ".join(f"{k:.3g}/{th:.3g}/{c:.3g}" for k, th, c in r.impedance)
     return (f"{r.index:4d} {r.t:7.1f}  eP " + " ".join(f"{v:+6.1f}" for v in e[:, 0])
             + "  eD% " + " ".join(f"{100 * v:+5.1f}" for v in e[:, 1])
@@ -74,7 +73,7 @@ def _tune(args: argparse.Namespace) -> int:
                       max_updates=args.max_updates, detector=args.detector,
                       progress=lambda r, ev: print(_format_update(r, ev), flush=True),
                       config=config, targets=targets)
-    updated = [PHASES[p] for p in trial.updated_phases]
+    updated = [PHASE_NAMES[p] for p in trial.updated_phases]
     print(f"summary: {'SUCCESS' if trial.success else 'no success'} after {trial.n_updates} "
           f"updates; phases with online policy updates: {', '.join(updated) or 'none'}; "
           f"safety resets: {trial.resets}; falls: {trial.fell_at or 'none'}; "
@@ -148,7 +147,7 @@ def _train_offline(args: argparse.Namespace) -> int:
     results = bank.pretrain(data)
     for p, result in enumerate(results):
         distances = " ".join(f"{d:.3g}" for d in result.distances)
-        print(f"{PHASES[p]}: {len(data.for_phase(p))} samples, {result.iterations} iterations, "
+        print(f"{PHASE_NAMES[p]}: {len(data.for_phase(p))} samples, {result.iterations} iterations, "
               f"converged {result.converged}, ||r_i - r_(i-1)||: {distances}")
     bank.save(args.output)
     print(f"policies -> {args.output}")
@@ -175,7 +174,7 @@ def plot_trial(trial, targets, config, out: Path, stem: str) -> list[Path]:
             ("peak error (deg)", "duration error (% cycle)"), strict=True)):
         ax.axhspan(-tol * scale, tol * scale, color="0.85", label="tolerated errors")
         for p in range(4):
-            ax.plot(k, errors[:, p, j] * scale, label=PHASES[p])
+            ax.plot(k, errors[:, p, j] * scale, label=PHASE_NAMES[p])
         ax.set_ylabel(unit)
     axes[0].legend(fontsize=8, ncol=5)
     axes[1].set_xlabel("impedance update")
@@ -187,7 +186,7 @@ def plot_trial(trial, targets, config, out: Path, stem: str) -> list[Path]:
         for j, name in enumerate(("K (Nm/deg)", "theta_e (deg)", "C (Nms/deg)")):
             axes[j, p].plot(k, impedance[:, p, j])
             axes[j, p].set_ylabel(name) if p == 0 else None
-        axes[0, p].set_title(PHASES[p])
+        axes[0, p].set_title(PHASE_NAMES[p])
         axes[2, p].set_xlabel("impedance update")
     fig.suptitle(f"{stem}: impedance per phase")
     paths.append(_save(fig, out / f"tune_impedance_{stem}.png"))
@@ -201,7 +200,7 @@ def plot_trial(trial, targets, config, out: Path, stem: str) -> list[Path]:
         for index, phase, event in trial.events:
             if phase == p and event.kind == "update":
                 axes[p].axvline(index, color="r", lw=0.8)
-        axes[p].set_ylabel(f"{PHASES[p]}")
+        axes[p].set_ylabel(f"{PHASE_NAMES[p]}")
     axes[0].set_title("normalised stage cost (red: policy updates)")
     axes[-1].set_xlabel("impedance update")
     paths.append(_save(fig, out / f"tune_cost_{stem}.png"))
