@@ -6,6 +6,7 @@ import csv
 
 import numpy as np
 import pytest
+import yaml
 
 torch = pytest.importorskip("torch", reason="needs the drl extra: pip install -e '.[drl]'")
 gym = pytest.importorskip("gymnasium", reason="needs the drl extra: pip install -e '.[drl]'")
@@ -21,6 +22,7 @@ from drl_agents.ppo_cma import (  # noqa: E402
     variance_loss,
 )
 from drl_agents.train import load_ppo_config, make_ppo  # noqa: E402
+from stable_baselines3.common.vec_env import DummyVecEnv  # noqa: E402
 
 torch.set_num_threads(1)
 
@@ -123,7 +125,7 @@ def test_a_negative_sample_pushes_the_mean_away() -> None:
 
 
 def test_history_holds_the_last_h_iterations() -> None:
-    env = QuadraticBandit()
+    env = DummyVecEnv([QuadraticBandit])
     config = PpoCmaConfig(steps_per_iteration=32, minibatch_size=32, minibatches_per_update=2, history=3)
     agent = PpoCma(1, env.action_space.low, env.action_space.high, config, seed=0, device="cpu")
     state = {"seed": 0}
@@ -138,7 +140,8 @@ def test_history_holds_the_last_h_iterations() -> None:
 def test_ppo_cma_grows_variance_along_progress_and_converges() -> None:
     """The CMA behaviour on a quadratic bandit: starting narrow and far from the optimum, the sd
     grows along the direction of progress (x) but not across it (y), then shrinks at the optimum."""
-    env = QuadraticBandit(target=(0.7, -0.2))
+    bandit = QuadraticBandit(target=(0.7, -0.2))
+    env = DummyVecEnv([lambda: bandit])
     config = PpoCmaConfig(steps_per_iteration=64, minibatch_size=64, minibatches_per_update=20,
                           init_sigma_fraction=0.05)
     agent = PpoCma(1, env.action_space.low, env.action_space.high, config, seed=0, device="cpu")
@@ -154,7 +157,7 @@ def test_ppo_cma_grows_variance_along_progress_and_converges() -> None:
     assert sigmas[:, 0].max() > 2.5 * initial  # grew along x
     assert sigmas[:, 1].max() < 1.5 * initial  # not along y
     mean = agent.mean_sigma(np.ones((1, 1)))[0][0]
-    np.testing.assert_allclose(mean, env.target, atol=0.05)
+    np.testing.assert_allclose(mean, bandit.target, atol=0.05)
     assert sigmas[-1, 0] < 0.3 * sigmas[:, 0].max()
     assert np.mean(rewards[-5:]) > 0.1 * rewards[0]  # -0.56 -> better than -0.056
 
@@ -184,15 +187,72 @@ def test_sb3_ppo_with_table_ii_settings_improves_on_a_bandit() -> None:
     assert np.mean(rewards[-256:]) > 0.5 * np.mean(rewards[:256])
 
 
-def test_train_command_writes_learning_curve_and_model(tmp_path) -> None:
+def test_train_command_writes_learning_curve_checkpoints_and_model(tmp_path) -> None:
+    """Two environments in subprocesses; one PPO-CMA iteration of 300 steps each."""
     from kneesim.cli import main
 
     out = tmp_path / "run"
-    assert main(["train", "--agent", "ppo-cma", "--steps", "300", "--seed", "3", "--out", str(out)]) == 0
+    assert main(["drl", "train", "--algo", "ppo-cma", "--steps", "600", "--seed", "3", "--envs", "2",
+                 "--checkpoint-every", "500", "--out", str(out)]) == 0
     rows = list(csv.DictReader((out / "progress.csv").open()))
-    assert len(rows) == 1 and int(rows[0]["env_steps"]) == 300
-    assert int(rows[0]["episodes"]) >= 1 and float(rows[0]["mean_duration_s"]) > 0.0
+    assert len(rows) == 1 and int(rows[0]["env_steps"]) == 600
+    assert int(rows[0]["episodes"]) >= 2 and float(rows[0]["mean_duration_s"]) > 0.0
     assert 0.0 < float(rows[0]["angle_rmse_deg"]) < 90.0
     assert float(rows[0]["actuator_sum_nm"]) > 0.0
     assert (out / "model.pt").stat().st_size > 10_000
-    assert main(["train", "--agent", "ppo", "--steps", "0", "--out", str(out)]) == 2
+    assert [p.name for p in (out / "checkpoints").iterdir()] == ["model_600_steps.pt"]
+    assert yaml.safe_load((out / "run.yaml").read_text()) == {"algo": "ppo-cma", "steps": 600, "seed": 3,
+                                                              "n_envs": 2}
+    assert main(["drl", "train", "--algo", "ppo", "--steps", "0", "--out", str(out)]) == 2
+    assert main(["drl", "train", "--algo", "ppo", "--steps", "10", "--envs", "0", "--out", str(out)]) == 2
+
+
+class CountdownEnv(gym.Env):
+    """Episodes of ``length`` steps whose observation is the step index; reward = that index."""
+
+    def __init__(self, length: int) -> None:
+        self.length = length
+        self.observation_space = gym.spaces.Box(0.0, 100.0, (1,), np.float32)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (1,), np.float32)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.k = 0
+        return np.zeros(1, np.float32), {}
+
+    def step(self, action):
+        self.k += 1
+        return np.full(1, self.k, np.float32), float(self.k), self.k == self.length, False, {}
+
+
+def test_vectorised_rollout_is_env_major_and_keeps_terminal_observations() -> None:
+    """Two environments with episodes of 3 and 4 steps, 5 steps each: each environment's
+    trajectory in one piece, the real last observation of an episode (not SB3's reset one),
+    the step index restarting after each end and the rollout's end cutting open episodes."""
+    envs = DummyVecEnv([lambda: CountdownEnv(3), lambda: CountdownEnv(4)])
+    agent = PpoCma(1, -np.ones(1), np.ones(1), PpoCmaConfig(), seed=0, device="cpu")
+    batch = collect(envs, agent, 5, {"seed": 0})
+    np.testing.assert_array_equal(batch.obs[:, 0], [0, 1, 2, 0, 1, 0, 1, 2, 3, 0])
+    np.testing.assert_array_equal(batch.next_obs[:, 0], [1, 2, 3, 1, 2, 1, 2, 3, 4, 1])
+    np.testing.assert_array_equal(batch.rewards, batch.next_obs[:, 0])
+    np.testing.assert_array_equal(batch.time_steps, batch.obs[:, 0])
+    np.testing.assert_array_equal(batch.terminated, [0, 0, 1, 0, 0, 0, 0, 0, 1, 0])
+    np.testing.assert_array_equal(batch.truncated, [0, 0, 0, 0, 1, 0, 0, 0, 0, 1])
+    assert sorted(batch.episode_lengths) == [3, 4] and sorted(batch.episode_returns) == [6.0, 10.0]
+
+
+@pytest.mark.parametrize("algo", ["ppo", "ppo-cma"])
+def test_short_training_outlasts_a_random_policy(algo, tmp_path) -> None:
+    """Issue test 3: 100k steps (8 simulated minutes; about 2 min of CI each) of training keep
+    the model up 15 % longer than a random policy, over the same 20 start states.
+
+    Measured (mean-action episodes, training seeds 0 and 1): PPO+IL 0.96 and 1.00 s, PPO-CMA+IL
+    1.05 and 1.18 s, against 0.76 s for the random policy: ratios 1.27-1.56.
+    """
+    from drl_agents.evaluate import evaluate, random_policy, run_episodes
+    from drl_agents.train import train
+
+    train(algo, 100_000, 0, tmp_path, echo=None)
+    trained = evaluate(tmp_path, episodes=20, seed=500).durations_s.mean()
+    random = np.mean([e.duration_s for e in run_episodes(random_policy(0), 20, seed=500)])
+    assert trained > 1.15 * random, (trained, random)

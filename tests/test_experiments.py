@@ -168,6 +168,9 @@ def test_drl_compare_quick(tmp_path):
     for r in rows:
         assert r["error"] == ""
         assert int(r["env_steps"]) >= QUICK.drl_steps
+        # Tables V-VII of the trained agent's evaluation episodes.
+        assert 0.005 <= float(r["duration_mean_s"]) <= 10.0 and float(r["reward_mean"]) > 0.0
+        assert 0.0 < float(r["angle_sum_deg"]) < 6 * 180.0 and float(r["actuator_sum_nm"]) > 0.0
     curves = read_csv(tmp_path / "iterations.csv")
     assert {c["agent"] for c in curves} == {"ppo", "ppo-cma"}
     assert (tmp_path / "drl_learning_curves.png").exists()

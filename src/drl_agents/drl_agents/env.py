@@ -70,6 +70,9 @@ from drl_agents.reward import RewardTerms, imitation_reward
 CONTROL_DT_S = 0.005
 MAX_EPISODE_S = 10.0
 OBS_SIZE = 42
+# Slices of the observation that evaluations read back (module docstring).
+OBS_JOINT_ANGLES = slice(6, 12)
+OBS_GROUND_FORCE = slice(18, 22)
 VELOCITY_SCALE = 0.1
 TRUNK_FALL_DEG = 60.0
 _J = {name: i for i, name in enumerate(DRL_JOINTS)}

@@ -39,11 +39,11 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-import gymnasium as gym
 import numpy as np
 import torch
 from gait_sim.config import StrictModel
 from pydantic import Field
+from stable_baselines3.common.vec_env import VecEnv
 from torch import nn
 
 
@@ -205,10 +205,10 @@ class PpoCma:
 
     @torch.no_grad()
     def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
-        """An action for one observation (obs_dim,), clipped to the bounds."""
-        mean, log_var = self.policy(self._tensor(self.scaler(obs[None])))
+        """Actions (N, action_dim) for observations (N, obs_dim), clipped to the bounds."""
+        mean, log_var = self.policy(self._tensor(self.scaler(obs)))
         action = mean if deterministic else mean + (0.5 * log_var).exp() * torch.randn_like(mean)
-        return np.clip(action[0].cpu().numpy().astype(np.float64), self.low, self.high)
+        return np.clip(action.cpu().numpy().astype(np.float64), self.low, self.high)
 
     def mean_sigma(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Policy mean and sd for a batch of raw observations (N, obs_dim)."""
@@ -301,40 +301,53 @@ class PpoCma:
         self.scaler.n, self.scaler.mean, self.scaler.m2 = state["scaler"]
 
 
-def collect(env: gym.Env, agent: PpoCma, steps: int, state: dict,
-            on_step: Callable[[float, bool, dict], None] | None = None) -> Rollout:
-    """Run ``agent`` in ``env`` for ``steps`` steps; ``state`` carries the open episode across calls.
+def collect(envs: VecEnv, agent: PpoCma, steps_per_env: int, state: dict,
+            on_step: Callable[[bool, dict], None] | None = None) -> Rollout:
+    """Run ``agent`` in the n environments of ``envs`` for ``steps_per_env`` steps each.
 
-    ``on_step(reward, episode_done, info)`` is called after every step (for logging).
+    The rollout holds the n trajectories one after another (env-major), each ending in a
+    cut unless its last step ended an episode, so that returns and GAE run over it as over
+    one environment's. ``state`` carries the open episodes across calls; ``state["seed"]``
+    seeds the first reset (environment i gets seed + i, SB3's convention).
+    ``on_step(episode_done, info)`` is called after every step of every environment
+    (for logging).
     """
+    n = envs.num_envs
     if "obs" not in state:
-        state["obs"], _ = env.reset(seed=state.get("seed"))
-        state["t"], state["return"] = 0, 0.0
-    obs_l, act_l, rew_l, term_l, trunc_l, next_l, time_l = [], [], [], [], [], [], []
+        envs.seed(state.get("seed"))
+        state["obs"] = envs.reset()
+        state["t"], state["return"] = np.zeros(n, dtype=np.int64), np.zeros(n)
+    shape = (steps_per_env, n)
+    obs_a, next_a = np.zeros(shape + state["obs"].shape[1:]), np.zeros(shape + state["obs"].shape[1:])
+    act_a = np.zeros(shape + agent.low.shape)
+    rew_a, time_a = np.zeros(shape), np.zeros(shape)
+    term_a, trunc_a = np.zeros(shape, dtype=bool), np.zeros(shape, dtype=bool)
     returns, lengths = [], []
-    for k in range(steps):
+    for k in range(steps_per_env):
         obs = state["obs"]
-        action = agent.act(obs)
-        next_obs, reward, terminated, truncated, info = env.step(action.astype(np.float32))
-        if on_step is not None:
-            on_step(float(reward), terminated or truncated, info)
-        cut = truncated or (k == steps - 1 and not terminated)
-        obs_l.append(obs)
-        act_l.append(action)
-        rew_l.append(float(reward))
-        term_l.append(terminated)
-        trunc_l.append(cut)
-        next_l.append(next_obs)
-        time_l.append(state["t"])
-        state["return"] += float(reward)
-        state["t"] += 1
-        if terminated or truncated:
-            returns.append(state["return"])
-            lengths.append(state["t"])
-            state["obs"], _ = env.reset()
-            state["t"], state["return"] = 0, 0.0
-        else:
-            state["obs"] = next_obs
-    return Rollout(np.array(obs_l, dtype=np.float64), np.array(act_l), np.array(rew_l), np.array(term_l),
-                   np.array(trunc_l), np.array(next_l, dtype=np.float64), np.array(time_l, dtype=np.float64),
-                   returns, lengths)
+        actions = agent.act(obs)
+        next_obs, rewards, dones, infos = envs.step(actions.astype(np.float32))
+        for i, (reward, done, info) in enumerate(zip(rewards, dones, infos, strict=True)):
+            if on_step is not None:
+                on_step(bool(done), info)
+            truncated = bool(done) and info.get("TimeLimit.truncated", False)
+            term_a[k, i] = bool(done) and not truncated
+            trunc_a[k, i] = truncated
+            # On done SB3 has already reset: the step's real successor is in the info.
+            next_a[k, i] = info["terminal_observation"] if done else next_obs[i]
+            state["return"][i] += float(reward)
+            time_a[k, i] = state["t"][i]
+            state["t"][i] += 1
+            if done:
+                returns.append(float(state["return"][i]))
+                lengths.append(int(state["t"][i]))
+                state["t"][i], state["return"][i] = 0, 0.0
+        obs_a[k], act_a[k], rew_a[k] = obs, actions, rewards
+        state["obs"] = next_obs
+    trunc_a[-1] |= ~term_a[-1]  # the rollout's end cuts every open episode
+
+    def env_major(x: np.ndarray) -> np.ndarray:
+        return np.swapaxes(x, 0, 1).reshape((-1,) + x.shape[2:])
+
+    return Rollout(env_major(obs_a), env_major(act_a), env_major(rew_a), env_major(term_a),
+                   env_major(trunc_a), env_major(next_a), env_major(time_a), returns, lengths)

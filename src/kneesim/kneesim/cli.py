@@ -60,29 +60,6 @@ def _walk(args: argparse.Namespace) -> int:
     return 0 if log.fell_at is None else 1
 
 
-def _train(args: argparse.Namespace) -> int:
-    from gait_sim.config import ConfigError
-
-    try:
-        import torch
-        from drl_agents.env import load_env_config
-        from drl_agents.train import train
-    except ModuleNotFoundError as error:
-        print(f"kneesim train: {error.name} is missing; install the drl extra: pip install -e '.[drl]'",
-              file=sys.stderr)
-        return 2
-
-    torch.set_num_threads(args.threads)
-    try:
-        env_config = load_env_config(args.env_config)
-        model = train(args.agent, args.steps, args.seed, args.out, env_config)
-    except (ConfigError, ValueError) as error:
-        print(f"kneesim train: {error}", file=sys.stderr)
-        return 2
-    print(f"model: {model}\nlearning curve: {Path(args.out) / 'progress.csv'}")
-    return 0
-
-
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="kneesim",
@@ -109,25 +86,12 @@ def build_parser() -> argparse.ArgumentParser:
                       "(the lab's hard rules); reference: phases from the simulator's ground truth")
     walk.add_argument("--out", default="out/walk", help="folder for the plots")
     walk.set_defaults(run=_walk)
-    train = commands.add_parser(
-        "train", help="train PPO+IL or PPO-CMA+IL to walk with the prosthesis (needs the drl extra)",
-        description="Train a deep-RL agent on the planar transfemoral walking environment "
-        "(drl_agents/TransfemoralWalk-v0) with the thesis's imitation reward; writes "
-        "progress.csv (per iteration: return, episode duration, angle RMSE, actuator torques) "
-        "and the model to --out.",
-    )
-    train.add_argument("--agent", required=True, choices=["ppo", "ppo-cma"])
-    train.add_argument("--steps", type=int, default=100_000, help="environment steps (0.005 s each)")
-    train.add_argument("--seed", type=int, default=0)
-    train.add_argument("--out", default="out/train", help="folder for progress.csv and the model")
-    train.add_argument("--env-config", default=None, help="environment YAML (default: the packaged one)")
-    train.add_argument("--threads", type=int, default=1, help="torch CPU threads")
-    train.set_defaults(run=_train)
-    from kneesim import bag, launch, topic
+    from kneesim import bag, drl_commands, launch, topic
 
     topic.add_cli(commands)
     bag.add_cli(commands)
     launch.add_cli(commands)
+    drl_commands.add_cli(commands)
     from kneesim.tuning_commands import add_tuning_commands
 
     add_tuning_commands(commands)

@@ -23,7 +23,8 @@
     learning on, in ``--trials`` trials each on AB2 level ground and TF2 treadmill.
 ``drl-compare`` (thesis Tables V-VII)
     PPO+IL and PPO-CMA+IL (``drl_agents.train``) under the same step budget,
-    ``--trials`` seeds each.
+    ``--trials`` seeds each, each trained agent then evaluated with
+    ``drl_agents.evaluate`` (mean action, the same start states for every agent).
 
 Every trial is seeded from (``--seed``, trial index) by
 :func:`kneesim.experiment_runner.trial_seed`, so the CSVs do not depend on
@@ -75,6 +76,8 @@ class Budget:
         Candidates drawn for a random feasible initial impedance.
     drl_steps : int
         Environment steps per DRL agent and seed.
+    drl_eval_episodes : int
+        Evaluation episodes per trained DRL agent (the thesis: 50).
     """
 
     max_updates: int = 135
@@ -84,10 +87,11 @@ class Budget:
     collect_max_trials: int = 20
     feasible_tries: int = 30
     drl_steps: int = 200_000
+    drl_eval_episodes: int = 50
 
 
 QUICK = Budget(max_updates=3, offline_samples=4, data_sizes=(2, 4), collect_updates=6,
-               collect_max_trials=2, feasible_tries=12, drl_steps=600)
+               collect_max_trials=2, feasible_tries=12, drl_steps=600, drl_eval_episodes=2)
 
 
 @dataclass(frozen=True)
@@ -314,11 +318,16 @@ def _profiles(spec: dict[str, Any], impedances: dict[str, np.ndarray], seconds: 
     return rows
 
 
+DRL_TABLE_KEYS = ("reward_mean", "reward_sd", "duration_mean_s", "duration_sd_s", "angle_sum_deg",
+                  "actuator_sum_nm")
+
+
 def drl_task(spec: dict[str, Any]) -> dict[str, Any]:
-    """Train one DRL agent for ``steps``; the last iteration's row of ``progress.csv``."""
+    """Train one DRL agent for ``steps`` and evaluate it: Tables V-VII and the learning curve."""
     import csv
 
     import torch
+    from drl_agents.evaluate import evaluate
     from drl_agents.train import train
 
     torch.set_num_threads(1)
@@ -326,10 +335,11 @@ def drl_task(spec: dict[str, Any]) -> dict[str, Any]:
         train(spec["agent"], spec["steps"], spec["seed"], folder, echo=None)
         with open(Path(folder) / "progress.csv", newline="") as f:
             rows = list(csv.DictReader(f))
+        tables = evaluate(folder, spec["eval_episodes"]).summary()
     if not rows:
         raise RuntimeError("training wrote no iteration")
     # Per-iteration wall times are not deterministic: dropped; the task total goes to timing.csv.
-    return {"row": {k: v for k, v in rows[-1].items() if k != "wall_s"},
+    return {"row": {"env_steps": rows[-1]["env_steps"], **{k: tables[k] for k in DRL_TABLE_KEYS}},
             "series": [{k: v for k, v in r.items() if k != "wall_s"} for r in rows]}
 
 
@@ -624,7 +634,8 @@ def drl_compare(ctx: Context) -> Outcome:
     steps = ctx.budget.drl_steps
     bases = [{"agent": a, "trial": k, "seed": ctx.seed_of(k), "steps": steps}
              for a in ("ppo", "ppo-cma") for k in range(ctx.trials)]
-    results = ctx.backend.map([(drl_task, dict(b)) for b in bases], desc="drl-compare")
+    results = ctx.backend.map([(drl_task, {**b, "eval_episodes": ctx.budget.drl_eval_episodes}) for b in bases],
+                              desc="drl-compare")
     rows, series, timing = [], [], []
     for base, res in zip(bases, results, strict=True):
         rows.append(_trial_row(base, res))
@@ -632,28 +643,29 @@ def drl_compare(ctx: Context) -> Outcome:
         timing.append({**base, "wall_s": res.get("wall_s")})
     ok = {a: [r for r in rows if r["agent"] == a and not r["error"]] for a in ("ppo", "ppo-cma")}
     m = {key: {a: _mean(r.get(key) for r in ok[a]) for a in ok}
-         for key in ("mean_return", "mean_duration_s", "angle_rmse_deg", "actuator_sum_nm")}
+         for key in ("reward_mean", "duration_mean_s", "angle_sum_deg", "actuator_sum_nm")}
 
     def pair(key: str, digits: int = 2) -> str:
         return f"PPO-CMA+IL {_num(m[key]['ppo-cma'], digits)} vs PPO+IL {_num(m[key]['ppo'], digits)}"
 
-    rmse = m["angle_rmse_deg"]
+    angles = m["angle_sum_deg"]
     comparisons = [
-        Comparison("mean episode return (Table V)", "PPO-CMA+IL 240.7 vs PPO+IL 51.8", pair("mean_return"),
-                   bool(m["mean_return"]["ppo-cma"] > m["mean_return"]["ppo"]), "PPO-CMA+IL higher"),
+        Comparison("mean episode reward (Table V)", "PPO-CMA+IL 240.7 vs PPO+IL 51.8", pair("reward_mean"),
+                   bool(m["reward_mean"]["ppo-cma"] > m["reward_mean"]["ppo"]), "PPO-CMA+IL higher"),
         Comparison("mean episode duration [s] (Table V)", "PPO-CMA+IL 2.03 vs PPO+IL 0.72",
-                   pair("mean_duration_s"),
-                   bool(m["mean_duration_s"]["ppo-cma"] > m["mean_duration_s"]["ppo"]), "PPO-CMA+IL longer"),
-        Comparison("joint-angle error (Table VI; ours: angle RMSE [deg])",
-                   "similar: sum of mean differences 126.7 vs 126.0 deg", pair("angle_rmse_deg"),
-                   bool(abs(rmse["ppo-cma"] - rmse["ppo"]) <= 0.1 * max(rmse["ppo-cma"], rmse["ppo"])),
+                   pair("duration_mean_s"),
+                   bool(m["duration_mean_s"]["ppo-cma"] > m["duration_mean_s"]["ppo"]), "PPO-CMA+IL longer"),
+        Comparison("sum of mean joint-angle differences [deg] (Table VI; ours: 6 planar joints)",
+                   "similar: 126.7 vs 126.0 deg", pair("angle_sum_deg", 1),
+                   bool(abs(angles["ppo-cma"] - angles["ppo"]) <= 0.1 * max(angles["ppo-cma"], angles["ppo"])),
                    "within 10 % of each other"),
-        Comparison("actuator usage (Table VII; ours: actuators only [Nm])",
-                   "PPO+IL 12.7 % larger (muscles and actuators)", pair("actuator_sum_nm"),
+        Comparison("sum of mean actuator usage (Table VII; ours: joint torques [Nm])",
+                   "PPO+IL 12.7 % larger (fibre forces)", pair("actuator_sum_nm", 1),
                    bool(m["actuator_sum_nm"]["ppo"] > m["actuator_sum_nm"]["ppo-cma"]), "PPO+IL larger"),
     ]
     return Outcome("drl-compare", "Thesis Tables V-VII: PPO+IL vs PPO-CMA+IL", rows, {"iterations": series},
-                   timing, comparisons, setup={"steps per agent and seed": steps, "seeds": ctx.trials})
+                   timing, comparisons, setup={"steps per agent and seed": steps, "seeds": ctx.trials,
+                                               "evaluation episodes": ctx.budget.drl_eval_episodes})
 
 
 @dataclass(frozen=True)

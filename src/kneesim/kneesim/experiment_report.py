@@ -119,7 +119,8 @@ TABLE_COLUMNS = {
                              "resets", "fell_at_s", "error"],
     "robustness": ["condition", "trial", "success", "n_updates", "policy_updates_STF", "policy_updates_STE",
                    "policy_updates_SWF", "policy_updates_SWE", "resets", "error"],
-    "drl-compare": ["agent", "trial", "env_steps", "mean_return", "angle_rmse_deg", "actuator_sum_nm", "error"],
+    "drl-compare": ["agent", "trial", "env_steps", "reward_mean", "duration_mean_s", "angle_sum_deg",
+                    "actuator_sum_nm", "error"],
 }
 
 

@@ -1,0 +1,262 @@
+"""Train the deep-RL agents and report them as the thesis does (``kneesim drl train|eval``).
+
+``train`` runs :func:`drl_agents.train.train`. ``eval`` runs
+:func:`drl_agents.evaluate.evaluate` on one or more runs (and a random policy as the
+baseline), prints Tables V-VII and writes, to ``--out``:
+
+* ``tables.md`` and ``evaluation.json`` (the same numbers);
+* ``fig4_learning_curves.png``: mean episode reward and duration per training
+  iteration against the episodes trained (``progress.csv``);
+* ``fig5_kinematics.png``: the six leg joint angles against the gait phase, each run's
+  mean over all evaluated steps, on the reference and its +-25 deg band (the imitation
+  bonus's interval, the thesis's grey area), and the ground reaction forces (the clip
+  has none to compare with);
+* ``fig6_actuators.png``: each actuator's torque against time in the episode, the mean
+  over the episodes still running.
+
+The drl extra (torch, stable-baselines3) must be installed: ``pip install -e '.[drl]'``
+(``make`` installs it).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import sys
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from kneesim.plots import save_figure
+
+if TYPE_CHECKING:
+    from drl_agents.evaluate import Evaluation
+
+BAND_DEG = 25.0
+COLOURS = ("tab:red", "tab:blue", "tab:green", "tab:purple", "tab:orange")
+RANDOM_COLOUR = "tab:olive"
+
+
+def _missing_extra(command: str, error: ModuleNotFoundError) -> int:
+    print(f"kneesim drl {command}: {error.name} is missing; install the drl extra: pip install -e '.[drl]'",
+          file=sys.stderr)
+    return 2
+
+
+def _train(args: argparse.Namespace) -> int:
+    from gait_sim.config import ConfigError
+
+    try:
+        import torch
+        from drl_agents.env import load_env_config
+        from drl_agents.train import train
+    except ModuleNotFoundError as error:
+        return _missing_extra("train", error)
+
+    torch.set_num_threads(args.threads)
+    try:
+        env_config = load_env_config(args.env_config)
+        model = train(args.algo, args.steps, args.seed, args.out, env_config, n_envs=args.envs,
+                      checkpoint_every=args.checkpoint_every)
+    except (ConfigError, ValueError) as error:
+        print(f"kneesim drl train: {error}", file=sys.stderr)
+        return 2
+    print(f"model: {model}\nlearning curve: {Path(args.out) / 'progress.csv'}\n"
+          f"evaluate: kneesim drl eval {args.out}")
+    return 0
+
+
+def _eval(args: argparse.Namespace) -> int:
+    from gait_sim.config import ConfigError
+
+    try:
+        import torch
+        from drl_agents.evaluate import (
+            Evaluation,
+            evaluate,
+            format_tables,
+            load_env_config_of,
+            random_policy,
+            resolve_run,
+            run_episodes,
+        )
+    except ModuleNotFoundError as error:
+        return _missing_extra("eval", error)
+
+    torch.set_num_threads(args.threads)
+    try:
+        evaluations = [evaluate(run, args.episodes, args.seed, deterministic=not args.stochastic)
+                       for run in args.runs]
+        env_config = load_env_config_of(resolve_run(args.runs[0])[0])
+    except (FileNotFoundError, ConfigError, ValueError, KeyError) as error:
+        print(f"kneesim drl eval: {error}", file=sys.stderr)
+        return 2
+    baseline = Evaluation("random policy", run_episodes(random_policy(args.seed, env_config), args.episodes,
+                                                        args.seed, env_config))
+    everything = [*evaluations, baseline]
+    tables = format_tables(everything)
+    print(tables)
+    out = Path(args.out) if args.out else Path(args.runs[0]) / "eval"
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "tables.md").write_text(tables)
+    summary = {ev.name: ev.summary() for ev in everything}
+    (out / "evaluation.json").write_text(json.dumps({"runs": [str(r) for r in args.runs],
+                                                     "episodes": args.episodes, "seed": args.seed,
+                                                     "deterministic": not args.stochastic,
+                                                     "results": summary}, indent=2))
+    names = [ev.name for ev in evaluations]
+    figures = [plot_learning_curves(args.runs, names, out / "fig4_learning_curves.png"),
+               plot_kinematics(everything, out / "fig5_kinematics.png"),
+               plot_actuators(everything, out / "fig6_actuators.png")]
+    print("wrote " + " ".join(str(p) for p in [out / "tables.md", out / "evaluation.json", *figures]))
+    return 0
+
+
+def _colour(k: int, ev: Evaluation) -> str:
+    return RANDOM_COLOUR if ev.name == "random policy" else COLOURS[k % len(COLOURS)]
+
+
+def _progress_rows(run: str | Path) -> list[dict[str, float]]:
+    from drl_agents.evaluate import resolve_run
+
+    path = resolve_run(run)[0] / "progress.csv"
+    with path.open() as file:
+        return [{key: float(value) for key, value in row.items()} for row in csv.DictReader(file)]
+
+
+def plot_learning_curves(runs: list[str | Path], names: list[str], path: Path) -> Path:
+    """Fig. 4: mean episode reward and duration per iteration against the episodes trained."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (ax_reward, ax_duration) = plt.subplots(1, 2, figsize=(11, 4))
+    for k, (run, name) in enumerate(zip(runs, names, strict=True)):
+        rows = [r for r in _progress_rows(run) if not math.isnan(r["mean_return"])]
+        episodes = np.cumsum([r["episodes"] for r in rows])
+        style = {"color": COLOURS[k % len(COLOURS)], "label": name, "marker": "." if len(rows) < 30 else None}
+        ax_reward.plot(episodes, [r["mean_return"] for r in rows], **style)
+        ax_duration.plot(episodes, [r["mean_duration_s"] for r in rows], **style)
+    ax_reward.set(xlabel="episodes trained", ylabel="mean episode reward", title="reward per episode")
+    ax_duration.set(xlabel="episodes trained", ylabel="mean episode duration [s]",
+                    title="episode duration")
+    for ax in (ax_reward, ax_duration):
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    return save_figure(fig, path)
+
+
+def plot_kinematics(evaluations: list[Evaluation], path: Path) -> Path:
+    """Fig. 5: leg joint angles over the gait phase on the reference +-25 deg band; ground forces."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from drl_agents.body import LEG_JOINTS
+    from drl_agents.evaluate import phase_profile
+
+    fig, axes = plt.subplots(2, 4, figsize=(15, 6.5))
+    angle_axes = [axes[0, 0], axes[0, 1], axes[0, 2], axes[1, 0], axes[1, 1], axes[1, 2]]
+    reference_phase = np.concatenate([e.phase for e in evaluations[0].episodes])
+    reference = np.concatenate([e.angles - e.angle_errors for e in evaluations[0].episodes])
+    centres, reference_mean = phase_profile(np.degrees(reference), reference_phase)
+    percent = 100.0 * centres
+    for j, (ax, joint) in enumerate(zip(angle_axes, LEG_JOINTS, strict=True)):
+        ax.fill_between(percent, reference_mean[:, j] - BAND_DEG, reference_mean[:, j] + BAND_DEG,
+                        color="0.85", label="reference +-25 deg")
+        ax.plot(percent, reference_mean[:, j], color="black", lw=1, label="reference")
+        for k, ev in enumerate(evaluations):
+            phase = np.concatenate([e.phase for e in ev.episodes])
+            _, mean = phase_profile(np.degrees(np.concatenate([e.angles for e in ev.episodes])), phase)
+            ax.plot(percent, mean[:, j], color=_colour(k, ev), lw=1.5, label=ev.name)
+        ax.set(title=joint.replace("_", " "), xlabel="gait cycle [%]", ylabel="angle [deg]")
+        ax.grid(alpha=0.3)
+    angle_axes[0].legend(fontsize=7)
+    for ax, component, label in ((axes[0, 3], 0, "fore-aft"), (axes[1, 3], 1, "vertical")):
+        for k, ev in enumerate(evaluations):
+            phase = np.concatenate([e.phase for e in ev.episodes])
+            force = np.concatenate([e.ground_force for e in ev.episodes])
+            _, mean = phase_profile(force, phase)
+            colour = _colour(k, ev)
+            ax.plot(percent, mean[:, component], color=colour, lw=1.5, label=f"{ev.name}, sound")
+            ax.plot(percent, mean[:, 2 + component], color=colour, lw=1.5, ls="--", label="prosthetic")
+        ax.set(title=f"{label} ground reaction force", xlabel="gait cycle [%]", ylabel="force [body weights]")
+        ax.grid(alpha=0.3)
+    axes[1, 3].legend(fontsize=7)
+    fig.suptitle("Kinematics against the imitation reference (mean over all evaluated steps, by gait phase)")
+    return save_figure(fig, path)
+
+
+def plot_actuators(evaluations: list[Evaluation], path: Path) -> Path:
+    """Fig. 6: each actuator's torque against time in the episode, mean over running episodes."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from drl_agents.env import ACTUATOR_NAMES, CONTROL_DT_S
+
+    fig, axes = plt.subplots(2, 5, figsize=(17, 6), sharex=True)
+    for k, ev in enumerate(evaluations):
+        longest = max(len(e.torque) for e in ev.episodes)
+        total = np.zeros((longest, len(ACTUATOR_NAMES)))
+        running = np.zeros(longest)
+        for e in ev.episodes:
+            total[: len(e.torque)] += e.torque
+            running[: len(e.torque)] += 1
+        mean = total / running[:, None]
+        time = CONTROL_DT_S * np.arange(1, longest + 1)
+        for a, ax in enumerate(axes.flat):
+            ax.plot(time, mean[:, a], color=_colour(k, ev), lw=1, label=ev.name)
+    for a, ax in enumerate(axes.flat):
+        ax.set(title=ACTUATOR_NAMES[a].replace("_", " "), ylabel="|torque| [Nm]")
+        ax.grid(alpha=0.3)
+    for ax in axes[1]:
+        ax.set_xlabel("time in episode [s]")
+    axes[0, 0].legend(fontsize=7)
+    fig.suptitle("Actuator torques, mean over the episodes still running")
+    return save_figure(fig, path)
+
+
+def add_cli(commands: Any) -> None:
+    """Add ``kneesim drl train|eval`` to the CLI's subcommands."""
+    parser = commands.add_parser("drl", help="deep-RL agents learning to walk with the prosthesis "
+                                 "(train, eval; needs the drl extra)", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="drl_command", required=True, metavar="ACTION")
+    train = sub.add_parser(
+        "train", help="train PPO+IL or PPO-CMA+IL",
+        description="Train a deep-RL agent on the planar transfemoral walking environment "
+        "(drl_agents/TransfemoralWalk-v0) with the thesis's imitation reward. Writes to --out: "
+        "run.yaml, progress.csv (per iteration: episodes, return, duration, angle RMSE, actuator "
+        "torques), checkpoints/ and the final model.",
+    )
+    train.add_argument("--algo", required=True, choices=["ppo", "ppo-cma"],
+                       help="ppo: PPO+IL (stable-baselines3); ppo-cma: PPO-CMA+IL")
+    train.add_argument("--steps", type=int, default=1_000_000, help="environment steps (0.005 s each)")
+    train.add_argument("--seed", type=int, default=0)
+    train.add_argument("--out", default="out/drl/run", help="folder of the run")
+    train.add_argument("--envs", type=int, default=1,
+                       help="environments side by side, each in its own process when more than one")
+    train.add_argument("--checkpoint-every", type=int, default=100_000, metavar="STEPS",
+                       help="environment steps between checkpoints")
+    train.add_argument("--env-config", default=None, help="environment YAML (default: the packaged one)")
+    train.add_argument("--threads", type=int, default=1, help="torch CPU threads")
+    train.set_defaults(run=_train)
+    ev = sub.add_parser(
+        "eval", help="Tables V-VII and Figs. 4-6 of one or more runs, against a random policy",
+        description="Evaluate trained runs (a run folder, or a checkpoint file in its checkpoints/) "
+        "for --episodes episodes each from the same start states, print the thesis's Tables V "
+        "(reward, duration), VI (angle difference to the reference per joint) and VII (actuator "
+        "torque) with a random policy as the baseline, and write tables.md, evaluation.json and "
+        "the three figures to --out.",
+    )
+    ev.add_argument("runs", nargs="+", help="run folders or checkpoint files")
+    ev.add_argument("--episodes", type=int, default=50)
+    ev.add_argument("--seed", type=int, default=1000, help="episode k starts from reset(seed=SEED + k)")
+    ev.add_argument("--stochastic", action="store_true", help="sample actions instead of the policy's mean")
+    ev.add_argument("--out", default=None, help="output folder (default: FIRST_RUN/eval)")
+    ev.add_argument("--threads", type=int, default=1, help="torch CPU threads")
+    ev.set_defaults(run=_eval)
