@@ -54,7 +54,11 @@ def test_features_of_the_normative_cycle() -> None:
     assert features.valid, features.reason
     P, D = features.arrays()
     np.testing.assert_allclose(P, WINTER_P, atol=0.5)
-    np.testing.assert_allclose(D, WINTER_D, atol=0.01)
+    # Feature times are first arrivals within 0.2 deg of the extremum: on this smooth curve
+    # [0.128, 0.251, 0.319, 0.266], against [0.137, 0.256, 0.315, 0.263] for the extremal samples.
+    np.testing.assert_allclose(D, WINTER_D, atol=0.015)
+    np.testing.assert_allclose(extract_features(t, angle, labels, plateau_tolerance_deg=0.0).arrays()[1],
+                               WINTER_D, atol=0.007)
     assert features.duration_s == pytest.approx(1.0)
     # t_end defaults to one sample interval after the last sample.
     assert extract_features(t, angle, labels).duration_s == pytest.approx(1.0)
@@ -121,7 +125,46 @@ def test_streaming_tracker_matches_the_batch_function() -> None:
     P, D, n_valid = average_features(streamed)
     assert n_valid == 8
     np.testing.assert_allclose(P, WINTER_P, atol=0.5)
-    np.testing.assert_allclose(D, WINTER_D, atol=0.01)
+    np.testing.assert_allclose(D, WINTER_D, atol=0.015)
+
+
+def _plateau_cycle(noise_deg: float, seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A 1 s cycle whose STE extends the knee onto its stop at 0.42 and rests there until 0.62,
+    with the potentiometer's noise; the other phases as Winter's curve."""
+    t, angle, labels = one_normative_cycle(bounds_percent=(25.0, 62.0, 80.0))
+    ste = labels == Phase.STE
+    approach = np.clip((0.42 - t) / (0.42 - 0.25), 0.0, 1.0)  # 1 at the STF/STE boundary, 0 from 0.42 on
+    angle = np.where(ste, angle[np.argmax(ste)] * approach, angle)
+    return t, angle + np.random.default_rng(seed).normal(0.0, noise_deg, t.size), labels
+
+
+def test_a_flat_extremum_is_timed_where_the_knee_reaches_it() -> None:
+    """On the stop the lowest sample is the noise's choice; the first within 0.2 deg is not."""
+    arrivals, lowest = [], []
+    for seed in range(20):
+        t, angle, labels = _plateau_cycle(noise_deg=0.05, seed=seed)
+        arrivals.append(extract_features(t, angle, labels, t_end=1.0).peak_time_s[Phase.STE])
+        lowest.append(extract_features(t, angle, labels, t_end=1.0, plateau_tolerance_deg=0.0)
+                      .peak_time_s[Phase.STE])
+    assert np.all(np.abs(np.array(arrivals) - 0.42) < 0.01), arrivals
+    assert np.std(lowest) > 0.04  # spread over the 0.42-0.62 plateau
+    # The feature angle stays the extremum itself.
+    t, angle, labels = _plateau_cycle(noise_deg=0.05)
+    assert extract_features(t, angle, labels).peak_angle_deg[Phase.STE] == angle[labels == Phase.STE].min()
+
+
+@pytest.mark.parametrize("tolerance", [0.0, 0.1, 2.0])
+def test_streaming_first_arrival_matches_the_batch_rule_on_noisy_plateaus(tolerance: float) -> None:
+    t, angle, labels = _plateau_cycle(noise_deg=0.3, seed=4)
+    t, angle, labels = np.r_[t, 1.0], np.r_[angle, 0.0], np.r_[labels, Phase.STF]  # closing heel strike
+    tracker = StrideFeatureTracker(plateau_tolerance_deg=tolerance)
+    tracker.update(-0.001, 0.0, Phase.SWE)
+    streamed = [f for ti, ai, li in zip(t.tolist(), angle.tolist(), labels.tolist(), strict=True)
+                if (f := tracker.update(ti, ai, Phase(li))) is not None]
+    batch = extract_features(t[:-1], angle[:-1], labels[:-1], t_end=1.0, plateau_tolerance_deg=tolerance)
+    assert len(streamed) == 1
+    np.testing.assert_equal(astuple(streamed[0]), astuple(batch))
+    assert max(len(e.records) for e in tracker._extrema) < 60
 
 
 def test_streaming_tracker_memory_is_bounded_by_design() -> None:

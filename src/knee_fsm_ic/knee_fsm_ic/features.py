@@ -3,11 +3,23 @@
 A gait cycle runs from a heel strike of the prosthetic foot to the next. In
 each FSM phase the feature point is the local extremum of the knee angle in
 that phase: STF maximum (stance flexion peak), STE minimum, SWF maximum
-(swing flexion peak), SWE minimum. ``P_i`` is the angle at the feature point
-[deg]; ``D_i`` is the interval from the previous feature point (from heel
-strike for ``D_1``) as a fraction of the gait cycle (Li et al. 2022, the
+(swing flexion peak), SWE minimum. ``P_i`` is the extremal angle [deg];
+``D_i`` is the interval from the previous feature point (from heel strike for
+``D_1``) to this one as a fraction of the gait cycle (Li et al. 2022, the
 lab's code). On Winter's normative curve this gives P = [16.3, 5.2, 66.6,
 -3.0] deg and D = [0.14, 0.25, 0.32, 0.26].
+
+The feature point's time is the first sample within ``plateau_tolerance_deg``
+of the extremum, not the extremal sample itself. A knee resting on its
+extension stop has a flat minimum; the extremal sample of a flat stretch is
+wherever the sensor noise puts its lowest value, so its time jumps across the
+whole plateau from one cycle to the next (measured on the plant, AB1 treadmill,
+the STE minimum at 0.49 +- 0.07 of the cycle), while the knee reaching the
+stop is a repeatable event (0.42 +- 0.02 with 0.2 deg). The default, four
+potentiometer noise SDs (at two the first arrival on a flat stretch can still
+wait tens of samples for a low enough noise value), moves the feature points of
+Winter's smooth curve by at most 0.012 of the cycle, earlier; 0 gives the
+extremal sample (the first of equal values).
 
 A cycle whose phases are missing, out of order or unlabelled (safe mode), or
 whose duration is implausible, is marked invalid with a reason and is never
@@ -17,6 +29,7 @@ averaged in. Angles here are in degrees, like the impedance.
 from __future__ import annotations
 
 import math
+from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from functools import lru_cache
@@ -32,6 +45,7 @@ from knee_fsm_ic.impedance import Phase
 DEFAULT_TARGETS_PATH = Path(__file__).parent / "config" / "targets.yaml"
 DEFAULT_MIN_CYCLE_S = 0.4  # faster than any walking stride
 DEFAULT_MAX_CYCLE_S = 4.0  # slower than the slowest treadmill walking (~1.5 s strides)
+DEFAULT_PLATEAU_TOLERANCE_DEG = 0.2  # 4 SDs of the plant's potentiometer noise (module docstring)
 
 _PHASE_ORDER = (Phase.STF, Phase.STE, Phase.SWF, Phase.SWE)
 _IS_MAXIMUM = (True, False, True, False)  # STF max, STE min, SWF max, SWE min
@@ -51,7 +65,8 @@ class StrideFeatures:
         P: knee angle at the feature point of STF, STE, SWF, SWE [deg]
         (NaN where a phase is missing).
     peak_time_s : tuple of 4 float
-        Time of each feature point [s] (NaN where a phase is missing).
+        Time of each feature point [s]: the first sample within the plateau
+        tolerance of the extremum (NaN where a phase is missing).
     duration_fraction : tuple of 4 float
         D: interval from the previous feature point (heel strike for D_1) as a
         fraction of the cycle.
@@ -119,6 +134,7 @@ def extract_features(
     *,
     min_cycle_s: float = DEFAULT_MIN_CYCLE_S,
     max_cycle_s: float = DEFAULT_MAX_CYCLE_S,
+    plateau_tolerance_deg: float = DEFAULT_PLATEAU_TOLERANCE_DEG,
 ) -> StrideFeatures:
     """Features of one gait cycle given as arrays.
 
@@ -137,6 +153,8 @@ def extract_features(
         ``t[-1]`` if omitted.
     min_cycle_s, max_cycle_s : float
         Plausible cycle durations [s].
+    plateau_tolerance_deg : float
+        A feature point's time is the first sample within this of the extremum [deg].
 
     Returns
     -------
@@ -162,9 +180,11 @@ def extract_features(
     for phase, is_max in zip(_PHASE_ORDER, _IS_MAXIMUM, strict=True):
         index = np.flatnonzero(labels == phase)
         if index.size:
-            # argmax/argmin take the first of equal values, as the streaming tracker does.
-            best = index[np.argmax(angle_deg[index]) if is_max else np.argmin(angle_deg[index])]
-            times[phase], angles[phase] = float(t[best]), float(angle_deg[best])
+            # Minima of the sign-flipped angle, so that one comparison serves both kinds.
+            depth = -angle_deg[index] if is_max else angle_deg[index]
+            extremum = depth.min()
+            first = index[np.argmax(depth <= extremum + plateau_tolerance_deg)]
+            times[phase], angles[phase] = float(t[first]), float(-extremum if is_max else extremum)
     if reason is None and not np.all(np.isfinite(angle_deg)):
         reason = "non-finite knee angle in the cycle"
     t_start = float(t[0])
@@ -185,17 +205,22 @@ class StrideFeatureTracker:
     ----------
     min_cycle_s, max_cycle_s : float
         Plausible cycle durations [s].
+    plateau_tolerance_deg : float
+        A feature point's time is the first sample within this of the extremum [deg].
     """
 
     min_cycle_s: float = DEFAULT_MIN_CYCLE_S
     max_cycle_s: float = DEFAULT_MAX_CYCLE_S
+    plateau_tolerance_deg: float = DEFAULT_PLATEAU_TOLERANCE_DEG
     _t_start: float | None = field(default=None, init=False)
     _last_phase: Phase | None = field(default=None, init=False)
     _started: bool = field(default=False, init=False)
     _runs: list[Phase | None] = field(default_factory=list, init=False)
-    _times: list[float] = field(default_factory=lambda: [math.nan] * 4, init=False)
-    _angles: list[float] = field(default_factory=lambda: [math.nan] * 4, init=False)
+    _extrema: list[_FirstArrival] = field(init=False)
     _finite: bool = field(default=True, init=False)
+
+    def __post_init__(self) -> None:
+        self._extrema = [_FirstArrival(self.plateau_tolerance_deg, is_max) for is_max in _IS_MAXIMUM]
 
     def update(self, t: float, angle_deg: float, phase: Phase | None) -> StrideFeatures | None:
         """Feed one sample (time [s], knee angle [deg], phase or None in safe mode).
@@ -213,7 +238,8 @@ class StrideFeatureTracker:
                 result = self._close(t)
             self._t_start = t
             self._runs.clear()
-            self._times[:] = self._angles[:] = [math.nan] * 4
+            for extremum in self._extrema:
+                extremum.clear()
             self._finite = True
         self._started = True
         if self._t_start is not None:
@@ -223,10 +249,7 @@ class StrideFeatureTracker:
             if not math.isfinite(angle_deg):
                 self._finite = False
             elif phase is not None:
-                best = self._angles[phase]
-                better = angle_deg > best if _IS_MAXIMUM[phase] else angle_deg < best
-                if better or math.isnan(best):
-                    self._times[phase], self._angles[phase] = t, angle_deg
+                self._extrema[phase].update(t, angle_deg)
         self._last_phase = phase
         return result
 
@@ -238,12 +261,51 @@ class StrideFeatureTracker:
         return _stride(
             self._t_start,
             duration,
-            list(self._times),
-            list(self._angles),
+            [e.time for e in self._extrema],
+            [e.angle for e in self._extrema],
             reason,
             self.min_cycle_s,
             self.max_cycle_s,
         )
+
+
+class _FirstArrival:
+    """Streaming extremum of one phase and the first sample within a tolerance of it.
+
+    Exact, like the batch rule of :func:`extract_features`, in little memory: the first
+    sample within ``tolerance`` of the final extremum beats every sample before it, so
+    it is one of the running records (samples beyond all before them). Only the records
+    still within ``tolerance`` of the extremum so far are kept: on a noisy plateau a
+    handful, on a monotone approach the last ``tolerance`` worth of samples.
+    """
+
+    __slots__ = ("tolerance", "sign", "best", "records")
+
+    def __init__(self, tolerance: float, is_max: bool) -> None:
+        self.tolerance = tolerance
+        self.sign = -1.0 if is_max else 1.0  # minima of sign * angle
+        self.best = math.nan
+        self.records: deque[tuple[float, float]] = deque()
+
+    def clear(self) -> None:
+        self.best = math.nan
+        self.records.clear()
+
+    def update(self, t: float, angle_deg: float) -> None:
+        depth = self.sign * angle_deg
+        if not depth >= self.best:  # also the first sample, against NaN
+            self.best = depth
+            self.records.append((t, depth))
+        while self.records[0][1] > self.best + self.tolerance:
+            self.records.popleft()
+
+    @property
+    def time(self) -> float:
+        return self.records[0][0] if self.records else math.nan
+
+    @property
+    def angle(self) -> float:
+        return self.sign * self.best
 
 
 def average_features(strides: Sequence[StrideFeatures]) -> tuple[np.ndarray, np.ndarray, int]:
