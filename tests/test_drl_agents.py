@@ -21,7 +21,7 @@ from drl_agents.ppo_cma import (  # noqa: E402
     mirror,
     variance_loss,
 )
-from drl_agents.train import load_ppo_config, make_ppo  # noqa: E402
+from drl_agents.train import load_ppo_cma_config, load_ppo_config, make_ppo  # noqa: E402
 from stable_baselines3.common.vec_env import DummyVecEnv  # noqa: E402
 
 torch.set_num_threads(1)
@@ -256,3 +256,32 @@ def test_short_training_outlasts_a_random_policy(algo, tmp_path) -> None:
     trained = evaluate(tmp_path, episodes=20, seed=500).durations_s.mean()
     random = np.mean([e.duration_s for e in run_episodes(random_policy(0), 20, seed=500)])
     assert trained > 1.15 * random, (trained, random)
+
+
+@pytest.mark.parametrize("algo", ["ppo-cma", "ppo"])
+def test_a_resumed_run_goes_on_where_it_stopped(algo, tmp_path) -> None:
+    """Resuming from the newest model carries on the step count, the learning curve and the
+    agent's training state (PPO-CMA: its history and its optimisers' step counts)."""
+    from drl_agents.train import resume, train
+
+    short = 4096 if algo == "ppo-cma" else 2048  # one iteration
+    train(algo, short, 1, tmp_path, echo=None)
+    resume(tmp_path, 2 * short, echo=None)
+    rows = list(csv.DictReader((tmp_path / "progress.csv").open()))
+    assert [int(r["iteration"]) for r in rows] == [0, 1]
+    assert [int(r["env_steps"]) for r in rows] == [short, 2 * short]
+    run = yaml.safe_load((tmp_path / "run.yaml").read_text())
+    model = "model.pt" if algo == "ppo-cma" else "model.zip"
+    assert run["steps"] == 2 * short and run["resumed"] == [{"from": model, "env_steps": short}]
+    if algo == "ppo-cma":
+        state = torch.load(tmp_path / model, weights_only=False)
+        assert state["env_steps"] == 2 * short and len(state["history"]) == 2
+        minibatches = load_ppo_cma_config().minibatches_per_update
+        for optimizer in state["optimizers"]:
+            assert all(s["step"] == 2 * minibatches for s in optimizer["state"].values())
+    else:
+        from stable_baselines3 import PPO
+
+        assert PPO.load(tmp_path / model, device="cpu").num_timesteps == 2 * short
+    with pytest.raises(ValueError, match=f"trained {2 * short} steps already"):
+        resume(tmp_path, 2 * short, echo=None)

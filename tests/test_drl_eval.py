@@ -94,8 +94,7 @@ def test_eval_refuses_what_is_not_a_finished_run(runs, tmp_path, capsys) -> None
 def test_ppo_evaluation_replays_the_training_stack(runs) -> None:
     """The loaded PPO policy, in the evaluation's environment, does what SB3 does on the training's
     wrappers (action rescaling, observation normalisation) from the same start."""
-    from drl_agents.evaluate import load_env_config_of
-    from drl_agents.train import make_vec_envs
+    from drl_agents.train import load_env_config_of, make_vec_envs
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import VecNormalize
 

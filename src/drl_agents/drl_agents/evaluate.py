@@ -27,7 +27,6 @@ from pathlib import Path
 
 import numpy as np
 import yaml
-from gait_sim.config import validate_mapping
 
 from drl_agents.body import LEG_JOINTS
 from drl_agents.env import (
@@ -37,7 +36,7 @@ from drl_agents.env import (
     OBS_JOINT_ANGLES,
     EnvConfig,
 )
-from drl_agents.train import CHECKPOINTS, make_env
+from drl_agents.train import CHECKPOINTS, load_env_config_of, make_env, vecnormalize_of
 
 Policy = Callable[[np.ndarray], np.ndarray]
 
@@ -134,11 +133,6 @@ def resolve_run(path: str | Path) -> tuple[Path, Path]:
                             f"evaluate one of {path / CHECKPOINTS} instead")
 
 
-def load_env_config_of(run: Path) -> EnvConfig:
-    """The environment settings a run was trained with."""
-    return validate_mapping(EnvConfig, yaml.safe_load((run / "env.yaml").read_text()), str(run / "env.yaml"))
-
-
 def load_policy(path: str | Path, deterministic: bool = True) -> tuple[Policy, str, EnvConfig]:
     """The policy of a run or checkpoint: ``policy(obs) -> action`` for one observation (42,).
 
@@ -153,7 +147,7 @@ def load_policy(path: str | Path, deterministic: bool = True) -> tuple[Policy, s
         from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
         agent = PPO.load(model, device="cpu")
-        scaling = _vecnormalize_of(model)
+        scaling = vecnormalize_of(model)
         if scaling is None:
             def normalize(obs: np.ndarray) -> np.ndarray:
                 return obs
@@ -179,15 +173,6 @@ def load_policy(path: str | Path, deterministic: bool = True) -> tuple[Policy, s
         def policy(obs: np.ndarray) -> np.ndarray:
             return cma.act(obs[None], deterministic=deterministic)[0]
     return policy, algo, env_config
-
-
-def _vecnormalize_of(model: Path) -> Path | None:
-    """The observation scaling saved beside a PPO model or checkpoint, if it used one."""
-    if model.parent.name == CHECKPOINTS:
-        candidate = model.with_name(model.name.replace("model_", "model_vecnormalize_")).with_suffix(".pkl")
-    else:
-        candidate = model.parent / "vecnormalize.pkl"
-    return candidate if candidate.is_file() else None
 
 
 def random_policy(seed: int = 0, env_config: EnvConfig | None = None) -> Policy:

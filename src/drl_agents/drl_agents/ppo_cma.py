@@ -289,16 +289,36 @@ class PpoCma:
         sigma = self.mean_sigma(batch.obs[: min(256, len(batch.obs))])[1]
         return {"mean_sigma": float(sigma.mean()), "critic_l1": float(critic_loss.detach())}
 
-    def save(self, path: str | Path) -> None:
+    def save(self, path: str | Path, env_steps: int | None = None) -> None:
+        """Write everything training needs to go on: networks, scaler, optimisers, history,
+        random states and the environment steps trained so far."""
         torch.save({"policy": self.policy.state_dict(), "critic": self.critic.state_dict(),
                     "scaler": (self.scaler.n, self.scaler.mean, self.scaler.m2),
-                    "config": self.config.model_dump()}, path)
+                    "config": self.config.model_dump(), "env_steps": env_steps,
+                    "optimizers": [o.state_dict() for o in self._optimizers()],
+                    "history": list(self.history), "rng": self.rng.bit_generator.state,
+                    "torch_rng": torch.get_rng_state()}, path)
 
-    def load(self, path: str | Path) -> None:
+    def load(self, path: str | Path) -> int | None:
+        """Load a saved agent; returns its environment steps (None if not recorded).
+
+        A file without the training state (networks and scaler only) loads too: its
+        optimisers start afresh and its history empty.
+        """
         state = torch.load(path, map_location=self.device, weights_only=False)
         self.policy.load_state_dict(state["policy"])
         self.critic.load_state_dict(state["critic"])
         self.scaler.n, self.scaler.mean, self.scaler.m2 = state["scaler"]
+        if "optimizers" in state:
+            for optimizer, saved in zip(self._optimizers(), state["optimizers"], strict=True):
+                optimizer.load_state_dict(saved)
+            self.history.extend(state["history"])
+            self.rng.bit_generator.state = state["rng"]
+            torch.set_rng_state(state["torch_rng"])
+        return state.get("env_steps")
+
+    def _optimizers(self) -> tuple[torch.optim.Adam, ...]:
+        return self.mean_optimizer, self.variance_optimizer, self.critic_optimizer
 
 
 def collect(envs: VecEnv, agent: PpoCma, steps_per_env: int, state: dict,

@@ -36,7 +36,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 import yaml
-from gait_sim.config import StrictModel, load_model
+from gait_sim.config import StrictModel, load_model, validate_mapping
 from pydantic import Field
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
@@ -118,19 +118,24 @@ class IterationLog:
     """Accumulates the per-step infos of one iteration, of all environments, and writes CSV rows.
 
     Finished episodes are read from SB3's ``Monitor`` (``info["episode"]``: return and
-    length), so they are counted in the iteration they end in, from raw rewards.
+    length), so they are counted in the iteration they end in, from raw rewards. A
+    resumed run appends to its ``progress.csv`` from ``iteration`` and ``env_steps`` on;
+    ``wall_s`` counts from the start of this process.
     """
 
     FIELDS = (["iteration", "env_steps", "wall_s", "episodes", "mean_return", "mean_duration_s",
                "angle_rmse_deg"] + [f"{name}_nm" for name in ACTUATOR_NAMES] + ["actuator_sum_nm"])
 
-    def __init__(self, path: Path, echo: Callable[[str], None] | None = print) -> None:
-        self.file = path.open("w", newline="")
+    def __init__(self, path: Path, echo: Callable[[str], None] | None = print, iteration: int = 0,
+                 env_steps: int = 0) -> None:
+        append = iteration > 0 and path.is_file()
+        self.file = path.open("a" if append else "w", newline="")
         self.writer = csv.DictWriter(self.file, fieldnames=self.FIELDS)
-        self.writer.writeheader()
+        if not append:
+            self.writer.writeheader()
         self.echo = echo
         self.start = time.perf_counter()
-        self.iteration, self.env_steps = 0, 0
+        self.iteration, self.env_steps, self._first_steps = iteration, env_steps, env_steps
         self._reset()
 
     def _reset(self) -> None:
@@ -164,7 +169,7 @@ class IterationLog:
         self.writer.writerow(row)
         self.file.flush()
         if self.echo:
-            rate = self.env_steps / max(row["wall_s"], 1e-9)
+            rate = (self.env_steps - self._first_steps) / max(row["wall_s"], 1e-9)
             self.echo(f"iter {row['iteration']:4d}  steps {row['env_steps']:8d}  "
                       f"episodes {row['episodes']:4d}  "
                       f"return {row['mean_return']:8.2f}  duration {row['mean_duration_s']:6.3f} s  "
@@ -177,14 +182,15 @@ class IterationLog:
         self.file.close()
 
 
-def _train_ppo(envs: VecEnv, steps: int, seed: int, out: Path, log: IterationLog,
-               checkpoint_every: int) -> Path:
+def _train_ppo(envs: VecEnv, steps: int, seed: int, out: Path, log: IterationLog, checkpoint_every: int,
+               config: PpoConfig, start: Path | None) -> Path:
+    from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback
     from stable_baselines3.common.vec_env import VecNormalize
 
-    config = load_ppo_config()
-    (out / "ppo.yaml").write_text(yaml.safe_dump(config.model_dump()))
-    if config.normalize_observations or config.normalize_rewards:
+    if start is not None and (scaling := vecnormalize_of(start)) is not None:
+        envs = VecNormalize.load(str(scaling), envs)
+    elif config.normalize_observations or config.normalize_rewards:
         envs = VecNormalize(envs, norm_obs=config.normalize_observations,
                             norm_reward=config.normalize_rewards, gamma=config.gamma)
 
@@ -199,8 +205,9 @@ def _train_ppo(envs: VecEnv, steps: int, seed: int, out: Path, log: IterationLog
 
     checkpoints = CheckpointCallback(max(checkpoint_every // envs.num_envs, 1), str(out / CHECKPOINTS),
                                      name_prefix="model", save_vecnormalize=True)
-    agent = make_ppo(envs, config, seed)
-    agent.learn(total_timesteps=steps, callback=[Logger(), checkpoints])
+    agent = make_ppo(envs, config, seed) if start is None else PPO.load(start, env=envs)
+    agent.learn(total_timesteps=steps - agent.num_timesteps, callback=[Logger(), checkpoints],
+                reset_num_timesteps=False)
     path = out / "model.zip"
     agent.save(path)
     if isinstance(envs, VecNormalize):
@@ -208,15 +215,25 @@ def _train_ppo(envs: VecEnv, steps: int, seed: int, out: Path, log: IterationLog
     return path
 
 
-def _train_ppo_cma(envs: VecEnv, steps: int, seed: int, out: Path, log: IterationLog,
-                   checkpoint_every: int) -> Path:
-    config = load_ppo_cma_config()
-    (out / "ppo_cma.yaml").write_text(yaml.safe_dump(config.model_dump()))
+def vecnormalize_of(model: Path) -> Path | None:
+    """The observation and return scaling saved beside a PPO model or checkpoint, if it used one."""
+    if model.parent.name == CHECKPOINTS:
+        candidate = model.with_name(model.name.replace("model_", "model_vecnormalize_")).with_suffix(".pkl")
+    else:
+        candidate = model.parent / "vecnormalize.pkl"
+    return candidate if candidate.is_file() else None
+
+
+def _train_ppo_cma(envs: VecEnv, steps: int, seed: int, out: Path, log: IterationLog, checkpoint_every: int,
+                   config: PpoCmaConfig, start: Path | None) -> Path:
     agent = PpoCma(envs.observation_space.shape[0], envs.action_space.low, envs.action_space.high, config, seed)
+    if start is not None:
+        agent.load(start)
+    done = log.env_steps
     n_envs = envs.num_envs
     per_env = max(config.steps_per_iteration // n_envs, 1)
-    state: dict[str, Any] = {"seed": seed}
-    done = next_checkpoint = 0
+    state: dict[str, Any] = {"seed": seed + done}  # a resumed run's episodes are new ones
+    next_checkpoint = done - done % checkpoint_every
     (out / CHECKPOINTS).mkdir(exist_ok=True)
     while done < steps:
         n = min(per_env, math.ceil((steps - done) / n_envs))
@@ -226,10 +243,27 @@ def _train_ppo_cma(envs: VecEnv, steps: int, seed: int, out: Path, log: Iteratio
         done += n * n_envs
         if done >= next_checkpoint + checkpoint_every:
             next_checkpoint = done - done % checkpoint_every
-            agent.save(out / CHECKPOINTS / f"model_{done}_steps.pt")
+            agent.save(out / CHECKPOINTS / f"model_{done}_steps.pt", done)
     path = out / "model.pt"
-    agent.save(path)
+    agent.save(path, done)
     return path
+
+
+def latest_model(run: Path) -> Path:
+    """The newest model of a run: its final one if written, else its latest checkpoint."""
+    for name in ("model.zip", "model.pt"):
+        if (run / name).is_file():
+            return run / name
+    checkpoints = sorted((run / CHECKPOINTS).glob("model_*_steps.*"), key=_checkpoint_steps)
+    checkpoints = [c for c in checkpoints if c.suffix in (".zip", ".pt")]
+    if not checkpoints:
+        raise FileNotFoundError(f"{run} holds no model and no checkpoint to resume from")
+    return checkpoints[-1]
+
+
+def _checkpoint_steps(path: Path) -> int:
+    digits = path.stem.split("_")[-2]
+    return int(digits) if digits.isdigit() else -1
 
 
 def train(algo: str, steps: int, seed: int, out: str | Path, env_config: EnvConfig | None = None,
@@ -262,16 +296,76 @@ def train(algo: str, steps: int, seed: int, out: str | Path, env_config: EnvConf
             raise ValueError(f"{name} must be positive, got {value}")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    torch.manual_seed(seed)
     env_config = env_config or EnvConfig()
     (out / "env.yaml").write_text(yaml.safe_dump(env_config.model_dump()))
-    (out / "run.yaml").write_text(yaml.safe_dump({"algo": algo, "steps": steps, "seed": seed,
-                                                  "n_envs": n_envs}))
-    envs = make_vec_envs(env_config, n_envs, seed, rescale_actions=algo == "ppo")
+    run = {"algo": algo, "steps": steps, "seed": seed, "n_envs": n_envs}
+    (out / "run.yaml").write_text(yaml.safe_dump(run))
+    if algo == "ppo":
+        config: PpoConfig | PpoCmaConfig = load_ppo_config()
+        (out / "ppo.yaml").write_text(yaml.safe_dump(config.model_dump()))
+    else:
+        config = load_ppo_cma_config()
+        (out / "ppo_cma.yaml").write_text(yaml.safe_dump(config.model_dump()))
     log = IterationLog(out / "progress.csv", echo)
+    return _run(run, out, env_config, config, checkpoint_every, start=None, log=log)
+
+
+def resume(out: str | Path, steps: int, checkpoint_every: int = 100_000,
+           echo: Callable[[str], None] | None = print) -> Path:
+    """Go on training the run in ``out`` from its newest model until ``steps`` environment steps in all.
+
+    The run's own settings (``run.yaml``, ``env.yaml``, the agent's YAML) are used;
+    ``run.yaml`` records the new total and where the run was resumed. PPO-CMA models
+    written before their training state was saved resume with fresh optimisers and an
+    empty history.
+    """
+    out = Path(out)
+    if not (out / "run.yaml").is_file():
+        raise FileNotFoundError(f"{out} is not a training run: no run.yaml (written by kneesim drl train)")
+    run = yaml.safe_load((out / "run.yaml").read_text())
+    start = latest_model(out)
+    done = _steps_of(start, run)
+    if steps <= done:
+        raise ValueError(f"{out} has trained {done} steps already; ask for more than that, got {steps}")
+    env_config = load_env_config_of(out)
+    if run["algo"] == "ppo":
+        config: PpoConfig | PpoCmaConfig = load_ppo_config(out / "ppo.yaml")
+    else:
+        config = load_ppo_cma_config(out / "ppo_cma.yaml")
+    iterations = max(sum(1 for _ in (out / "progress.csv").open()) - 1, 0)
+    run["resumed"] = [*run.get("resumed", []), {"from": str(start.relative_to(out)), "env_steps": done}]
+    run["steps"] = steps
+    (out / "run.yaml").write_text(yaml.safe_dump(run))
+    if echo:
+        echo(f"resuming {out} from {start.name} at {done} steps")
+    log = IterationLog(out / "progress.csv", echo, iteration=iterations, env_steps=done)
+    return _run(run, out, env_config, config, checkpoint_every, start=start, log=log)
+
+
+def load_env_config_of(run: Path) -> EnvConfig:
+    """The environment settings a run was trained with (its ``env.yaml``)."""
+    return validate_mapping(EnvConfig, yaml.safe_load((run / "env.yaml").read_text()), str(run / "env.yaml"))
+
+
+def _steps_of(model: Path, run: dict[str, Any]) -> int:
+    """Environment steps a model was trained for."""
+    if model.parent.name == CHECKPOINTS:
+        return _checkpoint_steps(model)
+    if model.suffix == ".zip":
+        from stable_baselines3 import PPO
+
+        return int(PPO.load(model, device="cpu").num_timesteps)
+    return int(torch.load(model, map_location="cpu", weights_only=False).get("env_steps") or run["steps"])
+
+
+def _run(run: dict[str, Any], out: Path, env_config: EnvConfig, config: PpoConfig | PpoCmaConfig,
+         checkpoint_every: int, start: Path | None, log: IterationLog) -> Path:
+    algo, seed, n_envs = run["algo"], run["seed"], run["n_envs"]
+    torch.manual_seed(seed)
+    envs = make_vec_envs(env_config, n_envs, seed + log.env_steps, rescale_actions=algo == "ppo")
     try:
         runner = _train_ppo if algo == "ppo" else _train_ppo_cma
-        return runner(envs, steps, seed, out, log, checkpoint_every)
+        return runner(envs, run["steps"], seed, out, log, checkpoint_every, config, start)
     finally:
         log.close()
         envs.close()

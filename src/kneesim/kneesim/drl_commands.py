@@ -52,16 +52,21 @@ def _train(args: argparse.Namespace) -> int:
     try:
         import torch
         from drl_agents.env import load_env_config
-        from drl_agents.train import train
+        from drl_agents.train import resume, train
     except ModuleNotFoundError as error:
         return _missing_extra("train", error)
 
     torch.set_num_threads(args.threads)
     try:
-        env_config = load_env_config(args.env_config)
-        model = train(args.algo, args.steps, args.seed, args.out, env_config, n_envs=args.envs,
-                      checkpoint_every=args.checkpoint_every)
-    except (ConfigError, ValueError) as error:
+        if args.resume:
+            model = resume(args.out, args.steps, checkpoint_every=args.checkpoint_every)
+        elif args.algo is None:
+            raise ValueError("--algo is required for a new run (ppo or ppo-cma)")
+        else:
+            env_config = load_env_config(args.env_config)
+            model = train(args.algo, args.steps, args.seed, args.out, env_config, n_envs=args.envs,
+                          checkpoint_every=args.checkpoint_every)
+    except (ConfigError, ValueError, FileNotFoundError) as error:
         print(f"kneesim drl train: {error}", file=sys.stderr)
         return 2
     print(f"model: {model}\nlearning curve: {Path(args.out) / 'progress.csv'}\n"
@@ -231,11 +236,15 @@ def add_cli(commands: Any) -> None:
         description="Train a deep-RL agent on the planar transfemoral walking environment "
         "(drl_agents/TransfemoralWalk-v0) with the thesis's imitation reward. Writes to --out: "
         "run.yaml, progress.csv (per iteration: episodes, return, duration, angle RMSE, actuator "
-        "torques), checkpoints/ and the final model.",
+        "torques), checkpoints/ and the final model. --resume continues a run (stopped or "
+        "finished) from its newest model.",
     )
-    train.add_argument("--algo", required=True, choices=["ppo", "ppo-cma"],
-                       help="ppo: PPO+IL (stable-baselines3); ppo-cma: PPO-CMA+IL")
-    train.add_argument("--steps", type=int, default=1_000_000, help="environment steps (0.005 s each)")
+    train.add_argument("--algo", choices=["ppo", "ppo-cma"],
+                       help="ppo: PPO+IL (stable-baselines3); ppo-cma: PPO-CMA+IL (not with --resume)")
+    train.add_argument("--steps", type=int, default=1_000_000,
+                       help="environment steps (0.005 s each); with --resume the new total")
+    train.add_argument("--resume", action="store_true",
+                       help="go on training the run in --out from its newest model, with its own settings")
     train.add_argument("--seed", type=int, default=0)
     train.add_argument("--out", default="out/drl/run", help="folder of the run")
     train.add_argument("--envs", type=int, default=1,
