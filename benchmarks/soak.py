@@ -5,8 +5,11 @@ realtime`` (every node its own process; the recorder on), lets the plant run
 ``--minutes`` of wall-clock time and reports:
 
 - dropped messages: per per-sample topic, the messages the bag holds against
-  the samples the plant published (goal 0; torque commands net of the one
-  damping command per watchdog trip);
+  the samples the plant published (goal 0); for torque commands, by stamp:
+  samples in the bag without a command of their stamp, and commands at no
+  sample's stamp (the damping command a watchdog trip on a silence sends,
+  stamped 1 ns after the last sample; a trip seen when a late sample arrives
+  sends none);
 - missed control deadlines (a command not back before the next 1 ms step),
   command timeouts, late commands, the loop rate and p50 / p99 / max
   sensor-to-command latency, from the plant's statistics;
@@ -84,6 +87,24 @@ class MemorySampler(threading.Thread):
         return out
 
 
+def command_coverage(bag: Path) -> dict[str, int]:
+    """Torque commands against samples, matched by header stamp, from the bag.
+
+    ``unanswered``: samples (joint_state stamps) without a command of the same stamp;
+    ``extra``: commands at no sample's stamp (watchdog damping commands);
+    ``repeated``: commands beyond the first at one stamp.
+    """
+    stamps: dict[str, list[int]] = {c.JOINT_STATE.name: [], c.TORQUE_COMMAND.name: []}
+    for topic, _, msg in read_messages(bag, list(stamps)):
+        stamps[topic].append(msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec)
+    sample_ns = np.unique(np.array(stamps[c.JOINT_STATE.name], dtype=np.int64))
+    command_all = np.array(stamps[c.TORQUE_COMMAND.name], dtype=np.int64)
+    command_ns = np.unique(command_all)
+    return {"unanswered": int(np.setdiff1d(sample_ns, command_ns, assume_unique=True).size),
+            "extra": int(np.setdiff1d(command_ns, sample_ns, assume_unique=True).size),
+            "repeated": int(command_all.size - command_ns.size)}
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--minutes", type=float, default=30.0, help="wall-clock minutes of real time")
@@ -114,23 +135,24 @@ def main() -> int:
     stats = json.loads(stats_path.read_text())
     summary = info(bag)
     counts = {name: t.count for name, t in summary.topics.items()}
-    trips = 0
+    trips = {"timer": 0, "sample": 0}
     for _, _, msg in read_messages(bag, [c.FAULT.name]):
         status = msg.status[0]
         values = {kv.key: kv.value for kv in status.values}
-        trips += status.name == f"{c.FSM_NODE}/watchdog" and values.get("state") == "tripped"
+        if status.name == f"{c.FSM_NODE}/watchdog" and values.get("state") == "tripped":
+            trips[values.get("detected_by", "timer")] += 1
+    coverage = command_coverage(bag)
     samples = stats["samples"]
     report = {
         "minutes": stats["wall_s"] / 60.0, "exit": code, "bag_complete": summary.complete,
         "plant": stats,
-        # Per topic: samples the plant published minus messages the bag holds. fsm_ic answers each complete
-        # sample once, plus one damping command per watchdog trip.
+        # Per topic: samples the plant published minus messages the bag holds.
         "dropped": {
             c.JOINT_STATE.name: samples - counts.get(c.JOINT_STATE.name, 0),
             c.PYLON_WRENCH.name: samples - counts.get(c.PYLON_WRENCH.name, 0),
-            c.TORQUE_COMMAND.name: samples - (counts.get(c.TORQUE_COMMAND.name, 0) - trips),
             c.FSM_STATE.name: samples - counts.get(c.FSM_STATE.name, 0),
         },
+        "torque_commands": coverage,
         "watchdog_trips": trips,
         "memory": sampler.growth(),
         "bag_counts": counts,
@@ -142,8 +164,10 @@ def main() -> int:
     print(f"soak {stats['wall_s'] / 60.0:.2f} min realtime: {samples} samples, rate {stats['rate_hz']:.1f} Hz, "
           f"missed deadlines {missed} ({100.0 * missed / max(samples, 1):.2f} %), "
           f"latency p50 {stats['latency_p50_ms']:.3f} / p99 {stats['latency_p99_ms']:.3f} / max "
-          f"{stats['latency_max_ms']:.2f} ms, watchdog trips {trips}")
+          f"{stats['latency_max_ms']:.2f} ms, watchdog trips {trips['timer']} on a silence, "
+          f"{trips['sample']} on a late sample")
     print("dropped: " + ", ".join(f"{k} {v}" for k, v in report["dropped"].items()))
+    print("torque commands: " + ", ".join(f"{k} {v}" for k, v in coverage.items()))
     for name, m in report["memory"].items():
         print(f"memory {name:20s} {m['start_mib']:7.1f} -> {m['end_mib']:7.1f} MiB "
               f"({m['growth_mib']:+.1f} MiB, {m['slope_mib_per_h']:+.1f} MiB/h)")

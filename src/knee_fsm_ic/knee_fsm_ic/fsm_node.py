@@ -230,7 +230,7 @@ class FsmNode(GraphNode):
         self.samples += 1
         self._last_stamp, self._last_velocity = stamp, velocity
         if watch is not None:
-            self._watchdog_event(watch, stamp)
+            self._watchdog_event(watch, stamp, "sample")
 
         command = self._command
         command.header.stamp = stamp
@@ -283,20 +283,23 @@ class FsmNode(GraphNode):
         self.clipped_torques += 1
         return min(limit, max(-limit, torque)) if math.isfinite(torque) else 0.0
 
-    def _watchdog_event(self, event: WatchdogEvent, stamp) -> None:
+    def _watchdog_event(self, event: WatchdogEvent, stamp, detected_by: str) -> None:
+        """Log and publish a trip or recovery; ``detected_by`` is "timer" for a trip on a silence
+        (which also sent a damping command of its own, stamped 1 ns after the last sample) or
+        "sample" for one seen when a late sample arrived (answered like any sample)."""
         if event.kind == TRIPPED:
             message = (f"no sensor sample for {event.gap_s * 1e3:.1f} ms ({event.clock} clock) after "
                        f"t={event.stamp_s:.3f} s, window {self.watchdog.window_s * 1e3:g} ms: "
                        "safe mode, damping-only torque")
             self.get_logger().error(message)
             self._publish_fault("watchdog", message, stamp, DiagnosticStatus.ERROR, state=TRIPPED,
-                                gap_ms=event.gap_s * 1e3, clock=event.clock)
+                                gap_ms=event.gap_s * 1e3, clock=event.clock, detected_by=detected_by)
         elif event.kind == RECOVERED:
             message = (f"sensor samples regular again at t={event.stamp_s:.3f} s after a gap of "
                        f"{event.gap_s * 1e3:.1f} ms: impedance control resumed in {self._phase_name()}")
             self.get_logger().info(message)
             self._publish_fault("watchdog", message, stamp, DiagnosticStatus.OK, state=RECOVERED,
-                                gap_ms=event.gap_s * 1e3, clock=event.clock)
+                                gap_ms=event.gap_s * 1e3, clock=event.clock, detected_by=detected_by)
 
     def _watchdog_poll(self) -> None:
         """Real time: trip on a wall-clock silence and command damping-only torque at once."""
@@ -312,7 +315,7 @@ class FsmNode(GraphNode):
         self._command.header.stamp = after
         self._command.effort = array("d", (torque,))
         self._pub_command.publish(self._command)
-        self._watchdog_event(event, after)
+        self._watchdog_event(event, after, "timer")
 
     def _phase_name(self) -> str:
         phase = self.controller.phase
