@@ -61,6 +61,10 @@ def test_evaluation_is_reproducible_and_its_tables_match_the_traces(runs) -> Non
         steps = len(trace.phase)
         assert trace.duration_s == pytest.approx(0.005 * steps)
         assert (trace.fall_reason is None) == (steps == 2000)
+        # Started at the reference speed (about 1 m/s), a body falling within seconds moves little.
+        assert abs(trace.distance_m) < 2.0 * trace.duration_s + 0.2
+    summary = first.summary()
+    assert summary["speed_mean_m_s"] == pytest.approx(np.mean(first.distances_m / first.durations_s))
     errors = np.concatenate([t.angle_errors for t in first.episodes])
     np.testing.assert_allclose(first.angle_difference_deg, np.degrees(np.abs(errors).mean(axis=0)))
     assert "| PPO-CMA+IL (cma) | 3 |" in format_tables([first])

@@ -330,7 +330,8 @@ class TransfemoralWalkEnv(gym.Env):
         ref = self.reference.at(self.t, self.phase0)
         q = self._q
         info: dict[str, Any] = {
-            "t": self.t, "phase": ref.phase, "pelvis_height": float(q[_J["slide_z"]]),
+            "t": self.t, "phase": ref.phase, "pelvis_x": float(q[_J["slide_x"]]),
+            "pelvis_height": float(q[_J["slide_z"]]),
             "angle_error_rad": q[_LEG] - ref.angles, "actuator_torque_nm": self.torque.copy(),
             "rejected_actions": self.rejected_actions, "fall_reason": reason,
         }

@@ -5,7 +5,8 @@
 environment and returns an :class:`Evaluation`:
 
 * Table V: mean and SD of the episode reward (the sum of the imitation rewards) and of
-  the episode duration [s];
+  the episode duration [s]; beyond the thesis, the distance the pelvis travelled [m]
+  and its mean speed [m/s] (against the reference's), which tell walking from standing;
 * Table VI: mean absolute difference between each leg joint's angle and the reference
   angle [deg], over every step of every episode, and their sum;
 * Table VII: mean absolute torque of each actuator [Nm] (the planar model's muscle
@@ -53,6 +54,8 @@ class EpisodeTrace:
         Simulated time until the fall or the time limit [s].
     fall_reason : str or None
         Why it ended (``TransfemoralWalkEnv.fall_reason``), None at the time limit.
+    distance_m : float
+        Fore-aft distance the pelvis travelled [m], forward positive.
     phase : numpy.ndarray, shape (T,)
         Reference gait phase (prosthetic heel strike at 0) after each step.
     angles, angle_errors : numpy.ndarray, shape (T, 6)
@@ -69,6 +72,7 @@ class EpisodeTrace:
     reward: float
     duration_s: float
     fall_reason: str | None
+    distance_m: float
     phase: np.ndarray
     angles: np.ndarray
     angle_errors: np.ndarray
@@ -92,6 +96,10 @@ class Evaluation:
         return np.array([e.duration_s for e in self.episodes])
 
     @property
+    def distances_m(self) -> np.ndarray:
+        return np.array([e.distance_m for e in self.episodes])
+
+    @property
     def angle_difference_deg(self) -> np.ndarray:
         """Table VI: mean |angle - reference| per leg joint over all steps [deg], shape (6,)."""
         return np.degrees(np.abs(np.concatenate([e.angle_errors for e in self.episodes])).mean(axis=0))
@@ -107,7 +115,9 @@ class Evaluation:
                "reward_mean": float(self.rewards.mean()), "reward_sd": float(self.rewards.std()),
                "duration_mean_s": float(self.durations_s.mean()),
                "duration_sd_s": float(self.durations_s.std()),
-               "falls": sum(e.fall_reason is not None for e in self.episodes)}
+               "falls": sum(e.fall_reason is not None for e in self.episodes),
+               "distance_mean_m": float(self.distances_m.mean()),
+               "speed_mean_m_s": float((self.distances_m / self.durations_s).mean())}
         row.update({f"{joint}_deg": float(v) for joint, v in zip(LEG_JOINTS, self.angle_difference_deg,
                                                                  strict=True)})
         row["angle_sum_deg"] = float(self.angle_difference_deg.sum())
@@ -196,8 +206,8 @@ def run_episodes(policy: Policy, episodes: int, seed: int = 1000, env_config: En
     traces = []
     try:
         for k in range(episodes):
-            obs, _ = env.reset(seed=seed + k)
-            total, reason = 0.0, None
+            obs, info = env.reset(seed=seed + k)
+            start_x, total, reason = info["pelvis_x"], 0.0, None
             phase, angles, errors, force, torque = [], [], [], [], []
             while True:
                 obs, reward, terminated, truncated, info = env.step(policy(obs))
@@ -210,7 +220,8 @@ def run_episodes(policy: Policy, episodes: int, seed: int = 1000, env_config: En
                 if terminated or truncated:
                     reason = info["fall_reason"]
                     break
-            traces.append(EpisodeTrace(total, len(phase) * CONTROL_DT_S, reason, np.array(phase),
+            traces.append(EpisodeTrace(total, len(phase) * CONTROL_DT_S, reason, info["pelvis_x"] - start_x,
+                                       np.array(phase),
                                        np.array(angles, dtype=np.float64), np.array(errors),
                                        np.array(force, dtype=np.float64), np.array(torque)))
     finally:
@@ -226,15 +237,18 @@ def evaluate(path: str | Path, episodes: int = 50, seed: int = 1000, determinist
     return Evaluation(label, run_episodes(policy, episodes, seed, env_config, rescale_actions=algo == "ppo"))
 
 
-def format_tables(evaluations: list[Evaluation]) -> str:
+def format_tables(evaluations: list[Evaluation], reference_speed_m_s: float | None = None) -> str:
     """Tables V, VI and VII as Markdown, one row per evaluation."""
-    lines = ["Table V: episode reward and duration (mean and SD)", "",
-             "| agent | episodes | reward | reward SD | duration [s] | duration SD [s] | falls |",
-             "|---|---|---|---|---|---|---|"]
+    speed = f" (reference {reference_speed_m_s:.2f})" if reference_speed_m_s else ""
+    lines = ["Table V: episode reward and duration (mean and SD), falls, distance and speed", "",
+             "| agent | episodes | reward | reward SD | duration [s] | duration SD [s] | falls | "
+             f"distance [m] | speed [m/s]{speed} |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for ev in evaluations:
         s = ev.summary()
         lines.append(f"| {ev.name} | {s['episodes']} | {s['reward_mean']:.2f} | {s['reward_sd']:.2f} | "
-                     f"{s['duration_mean_s']:.3f} | {s['duration_sd_s']:.3f} | {s['falls']} |")
+                     f"{s['duration_mean_s']:.3f} | {s['duration_sd_s']:.3f} | {s['falls']} | "
+                     f"{s['distance_mean_m']:.2f} | {s['speed_mean_m_s']:.2f} |")
     joints = [j.replace("_", " ") for j in LEG_JOINTS]
     lines += ["", "Table VI: mean absolute difference to the reference angle [deg]", "",
               "| agent | " + " | ".join(joints) + " | sum |", "|---" * (len(joints) + 2) + "|"]

@@ -29,6 +29,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from gait_sim.subject import anthropometry, load_subject
 
 from kneesim.plots import save_figure
 
@@ -88,6 +89,7 @@ def _eval(args: argparse.Namespace) -> int:
             resolve_run,
             run_episodes,
         )
+        from drl_agents.reference import ImitationReference
     except ModuleNotFoundError as error:
         return _missing_extra("eval", error)
 
@@ -102,7 +104,8 @@ def _eval(args: argparse.Namespace) -> int:
     baseline = Evaluation("random policy", run_episodes(random_policy(args.seed, env_config), args.episodes,
                                                         args.seed, env_config))
     everything = [*evaluations, baseline]
-    tables = format_tables(everything)
+    reference_speed = ImitationReference(anthropometry(load_subject(env_config.subject))).speed
+    tables = format_tables(everything, reference_speed)
     print(tables)
     out = Path(args.out) if args.out else Path(args.runs[0]) / "eval"
     out.mkdir(parents=True, exist_ok=True)
@@ -110,6 +113,7 @@ def _eval(args: argparse.Namespace) -> int:
     summary = {ev.name: ev.summary() for ev in everything}
     (out / "evaluation.json").write_text(json.dumps({"runs": [str(r) for r in args.runs],
                                                      "episodes": args.episodes, "seed": args.seed,
+                                                     "reference_speed_m_s": reference_speed,
                                                      "deterministic": not args.stochastic,
                                                      "results": summary}, indent=2))
     names = [ev.name for ev in evaluations]
