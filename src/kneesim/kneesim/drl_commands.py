@@ -39,6 +39,7 @@ if TYPE_CHECKING:
 BAND_DEG = 25.0
 COLOURS = ("tab:red", "tab:blue", "tab:green", "tab:purple", "tab:orange")
 RANDOM_COLOUR = "tab:olive"
+SMOOTHING = 20  # iterations in the learning curves' running mean
 
 
 def _missing_extra(command: str, error: ModuleNotFoundError) -> int:
@@ -147,9 +148,17 @@ def plot_learning_curves(runs: list[str | Path], names: list[str], path: Path) -
     for k, (run, name) in enumerate(zip(runs, names, strict=True)):
         rows = [r for r in _progress_rows(run) if not math.isnan(r["mean_return"])]
         episodes = np.cumsum([r["episodes"] for r in rows])
-        style = {"color": COLOURS[k % len(COLOURS)], "label": name, "marker": "." if len(rows) < 30 else None}
-        ax_reward.plot(episodes, [r["mean_return"] for r in rows], **style)
-        ax_duration.plot(episodes, [r["mean_duration_s"] for r in rows], **style)
+        colour = COLOURS[k % len(COLOURS)]
+        for ax, key in ((ax_reward, "mean_return"), (ax_duration, "mean_duration_s")):
+            values = np.array([r[key] for r in rows])
+            # Per-iteration means are noisy (a few long episodes an iteration): faint, with a
+            # running mean over SMOOTHING iterations on top.
+            ax.plot(episodes, values, color=colour, alpha=0.3, lw=0.8, marker="." if len(rows) < 30 else None)
+            if len(rows) >= SMOOTHING:
+                smooth = np.convolve(values, np.ones(SMOOTHING) / SMOOTHING, mode="valid")
+                ax.plot(episodes[SMOOTHING - 1:], smooth, color=colour, lw=1.8, label=name)
+            else:
+                ax.plot([], [], color=colour, label=name)
     ax_reward.set(xlabel="episodes trained", ylabel="mean episode reward", title="reward per episode")
     ax_duration.set(xlabel="episodes trained", ylabel="mean episode duration [s]",
                     title="episode duration")
