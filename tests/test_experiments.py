@@ -174,6 +174,14 @@ def test_drl_compare_quick(tmp_path):
     curves = read_csv(tmp_path / "iterations.csv")
     assert {c["agent"] for c in curves} == {"ppo", "ppo-cma"}
     assert (tmp_path / "drl_learning_curves.png").exists()
+    # Fig. 5's data: per agent, the six joints in the same gait-phase bins, angles within the joints' ranges.
+    kinematics = read_csv(tmp_path / "kinematics.csv")
+    for agent in ("ppo", "ppo-cma"):
+        mine = [k for k in kinematics if k["agent"] == agent]
+        bins = {k["percent"] for k in mine}
+        assert 0 < len(bins) <= 50 and len(mine) == 6 * len(bins)
+        assert all(-100.0 < float(k["angle_deg"]) < 150.0 for k in mine)
+    assert (tmp_path / "drl_kinematics.png").exists()
 
 
 def test_bad_arguments_are_refused(tmp_path):

@@ -327,7 +327,8 @@ def drl_task(spec: dict[str, Any]) -> dict[str, Any]:
     import csv
 
     import torch
-    from drl_agents.evaluate import evaluate
+    from drl_agents.body import LEG_JOINTS
+    from drl_agents.evaluate import evaluate, phase_profile
     from drl_agents.train import train
 
     torch.set_num_threads(1)
@@ -335,12 +336,24 @@ def drl_task(spec: dict[str, Any]) -> dict[str, Any]:
         train(spec["agent"], spec["steps"], spec["seed"], folder, echo=None)
         with open(Path(folder) / "progress.csv", newline="") as f:
             rows = list(csv.DictReader(f))
-        tables = evaluate(folder, spec["eval_episodes"]).summary()
+        evaluation = evaluate(folder, spec["eval_episodes"])
     if not rows:
         raise RuntimeError("training wrote no iteration")
+    tables = evaluation.summary()
+    # Fig. 5: the evaluated joint angles and the reference, by gait phase (empty bins left out).
+    phase = np.concatenate([e.phase for e in evaluation.episodes])
+    angles = np.concatenate([e.angles for e in evaluation.episodes])
+    centres, mean = phase_profile(np.degrees(angles), phase)
+    _, reference = phase_profile(np.degrees(angles - np.concatenate([e.angle_errors
+                                                                     for e in evaluation.episodes])), phase)
+    kinematics = [{"percent": round(100.0 * c, 1), "joint": joint, "angle_deg": float(m[j]),
+                   "reference_deg": float(r[j])}
+                  for c, m, r in zip(centres, mean, reference, strict=True) if not np.isnan(m[0])
+                  for j, joint in enumerate(LEG_JOINTS)]
     # Per-iteration wall times are not deterministic: dropped; the task total goes to timing.csv.
     return {"row": {"env_steps": rows[-1]["env_steps"], **{k: tables[k] for k in DRL_TABLE_KEYS}},
-            "series": [{k: v for k, v in r.items() if k != "wall_s"} for r in rows]}
+            "series": [{k: v for k, v in r.items() if k != "wall_s"} for r in rows],
+            "kinematics": kinematics}
 
 
 # ---------------------------------------------------------------------------
@@ -636,10 +649,11 @@ def drl_compare(ctx: Context) -> Outcome:
              for a in ("ppo", "ppo-cma") for k in range(ctx.trials)]
     results = ctx.backend.map([(drl_task, {**b, "eval_episodes": ctx.budget.drl_eval_episodes}) for b in bases],
                               desc="drl-compare")
-    rows, series, timing = [], [], []
+    rows, series, kinematics, timing = [], [], [], []
     for base, res in zip(bases, results, strict=True):
         rows.append(_trial_row(base, res))
         series += [{**base, **s} for s in res.get("series", [])]
+        kinematics += [{**base, **k} for k in res.get("kinematics", [])]
         timing.append({**base, "wall_s": res.get("wall_s")})
     ok = {a: [r for r in rows if r["agent"] == a and not r["error"]] for a in ("ppo", "ppo-cma")}
     m = {key: {a: _mean(r.get(key) for r in ok[a]) for a in ok}
@@ -663,7 +677,8 @@ def drl_compare(ctx: Context) -> Outcome:
                    "PPO+IL 12.7 % larger (fibre forces)", pair("actuator_sum_nm", 1),
                    bool(m["actuator_sum_nm"]["ppo"] > m["actuator_sum_nm"]["ppo-cma"]), "PPO+IL larger"),
     ]
-    return Outcome("drl-compare", "Thesis Tables V-VII: PPO+IL vs PPO-CMA+IL", rows, {"iterations": series},
+    return Outcome("drl-compare", "Thesis Tables V-VII: PPO+IL vs PPO-CMA+IL", rows,
+                   {"iterations": series, "kinematics": kinematics},
                    timing, comparisons, setup={"steps per agent and seed": steps, "seeds": ctx.trials,
                                                "evaluation episodes": ctx.budget.drl_eval_episodes})
 

@@ -5,7 +5,8 @@
 * ``trials.csv``: one row per trial (per phase for ``offline-convergence``), the
   columns of :attr:`Outcome.rows`, failed trials with their ``error``;
 * one CSV per series (``updates.csv``: one row per impedance update;
-  ``iterations.csv``: one row per offline or DRL iteration);
+  ``iterations.csv``: one row per offline or DRL iteration; ``kinematics.csv``: the
+  DRL agents' evaluated joint angles per gait-phase bin);
 * ``timing.csv``: wall-clock times, kept apart so that the other CSVs are
   identical whatever the number of workers;
 * the figures (:data:`FIGURES`) and ``report.md``: the setup, each point of the
@@ -384,7 +385,32 @@ def _fig_drl(outcome: Outcome, out: Path) -> list[Path | None]:
     for ax in axes:
         ax.set_xlabel("environment steps")
         ax.legend(fontsize=8)
-    return [_save(fig, out / "drl_learning_curves.png")]
+    return [_save(fig, out / "drl_learning_curves.png"), _fig_drl_kinematics(outcome, out)]
+
+
+def _fig_drl_kinematics(outcome: Outcome, out: Path) -> Path | None:
+    """Thesis Fig. 5: evaluated joint angles over the gait phase on the reference +-25 deg band."""
+    import matplotlib.pyplot as plt
+
+    rows = outcome.series.get("kinematics", [])
+    if not rows:
+        return None
+    joints = list(dict.fromkeys(r["joint"] for r in rows))
+    fig, axes = plt.subplots(2, 3, figsize=(12, 6))
+    for ax, joint in zip(axes.flat, joints, strict=False):
+        first = [r for r in rows if r["joint"] == joint and r["agent"] == rows[0]["agent"]
+                 and r["trial"] == rows[0]["trial"]]
+        x, ref = _floats(first, "percent"), _floats(first, "reference_deg")
+        ax.fill_between(x, ref - 25.0, ref + 25.0, color="0.85", label="reference +-25 deg")
+        ax.plot(x, ref, color="black", lw=1, label="reference")
+        for agent, color, label in (("ppo", "tab:red", "PPO+IL"), ("ppo-cma", "tab:blue", "PPO-CMA+IL")):
+            for k, trial in enumerate(sorted({r["trial"] for r in rows if r["agent"] == agent})):
+                sel = [r for r in rows if r["joint"] == joint and r["agent"] == agent and r["trial"] == trial]
+                ax.plot(_floats(sel, "percent"), _floats(sel, "angle_deg"), color=color, alpha=0.8,
+                        label=label if k == 0 else None)
+        ax.set(title=joint.replace("_", " "), xlabel="gait cycle (%)", ylabel="angle (deg)")
+    axes.flat[0].legend(fontsize=7)
+    return _save(fig, out / "drl_kinematics.png")
 
 
 FIGURES: dict[str, Callable[[Outcome, Path], list[Path | None]]] = {
