@@ -109,6 +109,18 @@ class Evaluation:
         """Table VII: mean absolute torque per actuator over all steps [Nm], shape (10,)."""
         return np.concatenate([e.torque for e in self.episodes]).mean(axis=0)
 
+    def angle_profiles(self, bins: int = 50) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Leg joint angles and the reference by gait phase (Fig. 5), means over all steps.
+
+        Returns the bin centres (bins,) [gait fraction], the angles and the reference
+        angles (bins, 6) [deg]; NaN where a bin is empty.
+        """
+        phase = np.concatenate([e.phase for e in self.episodes])
+        angles = np.degrees(np.concatenate([e.angles for e in self.episodes]))
+        errors = np.degrees(np.concatenate([e.angle_errors for e in self.episodes]))
+        centres, mean = phase_profile(angles, phase, bins)
+        return centres, mean, phase_profile(angles - errors, phase, bins)[1]
+
     def summary(self) -> dict[str, float]:
         """The tables' numbers, flat (for JSON)."""
         row = {"episodes": len(self.episodes),

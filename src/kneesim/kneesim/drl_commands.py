@@ -179,17 +179,14 @@ def plot_kinematics(evaluations: list[Evaluation], path: Path) -> Path:
 
     fig, axes = plt.subplots(2, 4, figsize=(15, 6.5))
     angle_axes = [axes[0, 0], axes[0, 1], axes[0, 2], axes[1, 0], axes[1, 1], axes[1, 2]]
-    reference_phase = np.concatenate([e.phase for e in evaluations[0].episodes])
-    reference = np.concatenate([e.angles - e.angle_errors for e in evaluations[0].episodes])
-    centres, reference_mean = phase_profile(np.degrees(reference), reference_phase)
+    centres, _, reference_mean = evaluations[0].angle_profiles()
+    profiles = [ev.angle_profiles()[1] for ev in evaluations]
     percent = 100.0 * centres
     for j, (ax, joint) in enumerate(zip(angle_axes, LEG_JOINTS, strict=True)):
         ax.fill_between(percent, reference_mean[:, j] - BAND_DEG, reference_mean[:, j] + BAND_DEG,
                         color="0.85", label="reference +-25 deg")
         ax.plot(percent, reference_mean[:, j], color="black", lw=1, label="reference")
-        for k, ev in enumerate(evaluations):
-            phase = np.concatenate([e.phase for e in ev.episodes])
-            _, mean = phase_profile(np.degrees(np.concatenate([e.angles for e in ev.episodes])), phase)
+        for k, (ev, mean) in enumerate(zip(evaluations, profiles, strict=True)):
             ax.plot(percent, mean[:, j], color=_colour(k, ev), lw=1.5, label=ev.name)
         ax.set(title=joint.replace("_", " "), xlabel="gait cycle [%]", ylabel="angle [deg]")
         ax.grid(alpha=0.3)

@@ -328,7 +328,7 @@ def drl_task(spec: dict[str, Any]) -> dict[str, Any]:
 
     import torch
     from drl_agents.body import LEG_JOINTS
-    from drl_agents.evaluate import evaluate, phase_profile
+    from drl_agents.evaluate import evaluate
     from drl_agents.train import train
 
     torch.set_num_threads(1)
@@ -341,11 +341,7 @@ def drl_task(spec: dict[str, Any]) -> dict[str, Any]:
         raise RuntimeError("training wrote no iteration")
     tables = evaluation.summary()
     # Fig. 5: the evaluated joint angles and the reference, by gait phase (empty bins left out).
-    phase = np.concatenate([e.phase for e in evaluation.episodes])
-    angles = np.concatenate([e.angles for e in evaluation.episodes])
-    centres, mean = phase_profile(np.degrees(angles), phase)
-    _, reference = phase_profile(np.degrees(angles - np.concatenate([e.angle_errors
-                                                                     for e in evaluation.episodes])), phase)
+    centres, mean, reference = evaluation.angle_profiles()
     kinematics = [{"percent": round(100.0 * c, 1), "joint": joint, "angle_deg": float(m[j]),
                    "reference_deg": float(r[j])}
                   for c, m, r in zip(centres, mean, reference, strict=True) if not np.isnan(m[0])
