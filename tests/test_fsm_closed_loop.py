@@ -9,10 +9,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from gait_sim.subject import subject_names
+from gait_sim.plant import Plant
+from gait_sim.subject import gait_timing, subject_names
 from knee_fsm_ic.impedance import Phase
 from kneesim.cli import build_parser, main
-from kneesim.walk import WalkLog, detection_report, walk
+from kneesim.walk import WalkLog, detection_report, stride_table, walk
 
 SECONDS = 60.0
 TASKS = ("treadmill", "level_ground")
@@ -22,10 +23,14 @@ CASES = [(subject, task) for subject in subject_names() for task in TASKS]
 
 
 @pytest.fixture(scope="module", params=CASES, ids=[f"{s}-{t}" for s, t in CASES])
-def session(request: pytest.FixtureRequest) -> WalkLog:
+def walked(request: pytest.FixtureRequest) -> tuple[Plant, WalkLog]:
     subject, task = request.param
-    _, log = walk(subject, task, SECONDS, seed=0, detector="ds")
-    return log
+    return walk(subject, task, SECONDS, seed=0, detector="ds")
+
+
+@pytest.fixture
+def session(walked: tuple[Plant, WalkLog]) -> WalkLog:
+    return walked[1]
 
 
 def test_walks_sixty_seconds_without_faults(session: WalkLog) -> None:
@@ -64,6 +69,18 @@ def test_heel_strike_and_toe_off_match_the_ground_truth(session: WalkLog) -> Non
         assert match.errors_s.size >= 0.8 * SECONDS / 1.6  # strides last 1.0-1.6 s
         assert match.median_abs_error_s <= MAX_MEDIAN_ERROR_S, name
         assert np.abs(match.errors_s).max() <= MAX_ERROR_S, name
+
+
+def test_prosthetic_toe_off_at_the_stance_fraction_of_the_speed(walked: tuple[Plant, WalkLog]) -> None:
+    """The prosthetic foot leaves the ground where the speed's stance fraction says (Winter's
+    61 % at 1.43 m/s, 65-68 % at 0.6 m/s: gait_sim.subject.SPEED_TIMING), every stride."""
+    plant, log = walked
+    stance = np.array([r["stance_fraction"] for r in stride_table(log, plant.body_weight)[1:]])
+    expected = gait_timing(plant.task.speed_m_s, plant.subject.gait.cadence_scale)[1]
+    print(f"\nstance {stance.mean():.3f} +- {stance.std():.3f} ({stance.min():.3f}-{stance.max():.3f}), "
+          f"expected {expected:.3f}")
+    assert np.all(np.abs(stance - expected) < 0.06), (stance.min(), stance.max(), expected)
+    assert abs(stance.mean() - expected) < 0.03, (stance.mean(), expected)
 
 
 @pytest.mark.parametrize("detector", ["ds", "reference"])

@@ -43,7 +43,12 @@ HIP_PRE_SWING_GAIN = 0.3
 # The prosthetic foot's ground is dropped for swing once it carries less than this fraction
 # of body weight inside the swing window: the person lifts the unloading foot (in place of
 # the hip hiking a planar model cannot do) rather than waiting for it to come off by itself.
-LIFT_OFF_FRACTION = 0.4
+# The sagittal model has no lateral weight shift, so at the task's toe-off the trailing foot
+# still carries 0.5-0.6 BW at 0.6 m/s and 0.7-1.0 BW at 1.0 m/s (measured with the FSM's
+# default impedance). At 0.4 BW it waited: the prosthetic toe-off came at 74 % of the cycle
+# against 66.5 % on the treadmill, and at 67 % against 63 % on level ground. At 1 BW the foot
+# leaves on cue (66-67 % and 62 %); a foot that carries the whole body stays down.
+LIFT_OFF_FRACTION = 1.0
 LAST_CALL_FOR_GROUND = 0.97  # gait fraction: a swing foot's ground returns by then, see below
 
 

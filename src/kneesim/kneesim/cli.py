@@ -30,11 +30,11 @@ def _walk(args: argparse.Namespace) -> int:
         return 2
     rows = stride_table(log, plant.body_weight)
     print(f"{'stride':>6} {'start s':>8} {'time s':>7} {'P_STF':>6} {'P_STE':>6} {'P_SWF':>6} "
-          f"{'P_SWE':>6} {'load BW':>7} valid")
+          f"{'P_SWE':>6} {'load BW':>7} {'stance':>6} valid")
     for r in rows:
         print(f"{r['stride']:6d} {r['start_s']:8.2f} {r['duration_s']:7.3f} {r['P_STF_deg']:6.1f} "
               f"{r['P_STE_deg']:6.1f} {r['P_SWF_deg']:6.1f} {r['P_SWE_deg']:6.1f} "
-              f"{r['load_peak_bw']:7.2f} {'yes' if r['valid'] else 'no'}")
+              f"{r['load_peak_bw']:7.2f} {r['stance_fraction']:6.1%} {'yes' if r['valid'] else 'no'}")
     valid = [r for r in rows if r["valid"]]
     if valid:
         durations = np.array([r["duration_s"] for r in valid])

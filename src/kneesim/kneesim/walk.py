@@ -26,15 +26,14 @@ from knee_fsm_ic.settings import load_controller_config
 
 from kneesim.plots import save_figure
 
-# Default impedance of the reference controller, found by hand against the plant (issue 2):
-# K [Nm/deg], theta_e [deg], C [Nms/deg] for STF, STE, SWF, SWE. On AB1's treadmill walk it
-# puts all four peak features within 1.5 deg of the treadmill targets (config/targets.yaml of
-# knee_fsm_ic; tests/test_plant.py measures it), so it is also the documented reachable set.
-# The FSM's default is the `impedance` block of knee_fsm_ic's config/controller.yaml: the same
-# but for a softer STE, because the FSM stays in STE until toe-off while the reference enters
-# SWF at unloading (the comments there say why).
+# Default impedance of the reference controller (ground-truth phases), found by hand against
+# the plant (issue 2): K [Nm/deg], theta_e [deg], C [Nms/deg] for STF, STE, SWF, SWE. On AB1's
+# treadmill walk it puts all four peak features within 1.5 deg of the treadmill targets
+# (config/targets.yaml of knee_fsm_ic; tests/test_plant.py measures it). The FSM's default, the
+# `impedance` block of knee_fsm_ic's config/controller.yaml, is a different set: found by
+# search, it puts the durations in the target set too (the comments there say how and why).
 DEFAULT_IMPEDANCE = np.array(
-    [[4.5, 0.0, 0.05], [1.0, 10.0, 0.03], [0.6, 40.0, 0.02], [2.0, 0.0, 0.03]]
+    [[4.8, 0.0, 0.05], [1.0, 10.0, 0.03], [0.6, 39.0, 0.02], [2.0, 1.0, 0.03]]
 )
 DETECTORS = ("ds", "threshold", "reference")
 
@@ -236,12 +235,18 @@ def detection_report(log: WalkLog) -> dict[str, EventMatch]:
 
 
 def stride_table(log: WalkLog, body_weight: float) -> list[dict[str, float]]:
-    """One row per completed stride: duration [s], feature angles [deg], loading peak [BW]."""
+    """One row per completed stride: duration [s], feature angles [deg], loading peak [BW],
+    and stance fraction (the ground-truth toe-off's time in the stride / its duration; NaN
+    without exactly one toe-off in it)."""
     t = np.asarray(log.t)
     load = np.asarray(log.pylon_load)
+    toe_offs = np.asarray(log.toe_offs)
     rows = []
     for i, stride in enumerate(log.strides):
-        in_stride = (t >= stride.t_start) & (t < stride.t_start + stride.duration_s)
+        end = stride.t_start + stride.duration_s
+        in_stride = (t >= stride.t_start) & (t < end)
+        toe_off = toe_offs[(toe_offs >= stride.t_start) & (toe_offs < end)]
+        stance = (toe_off[0] - stride.t_start) / stride.duration_s if toe_off.size == 1 else math.nan
         rows.append({
             "stride": i + 1,
             "start_s": stride.t_start,
@@ -251,6 +256,7 @@ def stride_table(log: WalkLog, body_weight: float) -> list[dict[str, float]]:
             "P_SWF_deg": stride.peak_angle_deg[2],
             "P_SWE_deg": stride.peak_angle_deg[3],
             "load_peak_bw": float(load[in_stride].max() / body_weight),
+            "stance_fraction": float(stance),
             "valid": stride.valid,
         })
     return rows
