@@ -7,6 +7,7 @@ from dataclasses import astuple
 import numpy as np
 import pytest
 from gait_sim.config import ConfigError
+from gait_sim.subject import gait_timing, load_task
 from knee_fsm_ic.features import (
     StrideFeatureTracker,
     average_features,
@@ -180,13 +181,25 @@ def test_streaming_tracker_memory_is_bounded_by_design() -> None:
     assert len(tracker._runs) <= 5
 
 
+def warped_winter_durations(stance_fraction: float) -> np.ndarray:
+    """Winter's feature times (toe-off at 61 %) warped to a stance fraction, as the targets say."""
+    times = np.array([0.14, 0.39, 0.71, 0.97])
+    warped = np.where(times < 0.61, times * stance_fraction / 0.61,
+                      stance_fraction + (times - 0.61) * (1.0 - stance_fraction) / 0.39)
+    return np.diff(warped, prepend=0.0)
+
+
 def test_targets_per_task() -> None:
     treadmill = load_targets("treadmill")
     level = load_targets("level_ground")
     np.testing.assert_allclose(treadmill.peak_angle_deg, [8.0, 1.0, 50.0, 1.0])
-    for targets in (treadmill, level):
+    np.testing.assert_allclose(warped_winter_durations(0.61), WINTER_D)
+    for task, targets in (("treadmill", treadmill), ("level_ground", level)):
         assert targets.peak_angle_deg.shape == targets.duration_fraction.shape == (4,)
-        np.testing.assert_allclose(targets.duration_fraction, WINTER_D)
+        # Durations: Winter's, re-timed to the stance fraction of the task's speed.
+        stance = gait_timing(load_task(task).speed_m_s)[1]
+        np.testing.assert_allclose(targets.duration_fraction, warped_winter_durations(stance),
+                                   atol=6e-4)
         assert targets.peak_angle_deg[Phase.SWE] >= 0.0  # extension stop
     errors = treadmill.errors(WINTER_P, WINTER_D)
     assert errors.shape == (4, 2)
