@@ -54,12 +54,13 @@ from pice_tuner.update_loop import ImpedanceUpdateLoop, LoopCounters, UpdateResu
 Detector = Literal["ds", "threshold", "reference"]
 
 # Ranges of the random initial impedance per phase (STF, STE, SWF, SWE), columns
-# [K Nm/deg, theta_e deg, C Nms/deg], low and high: about +-40 % around the FSM's default
+# [K Nm/deg, theta_e deg, C Nms/deg], low and high: K and C +-40 % around the FSM's default
 # (the `impedance` block of knee_fsm_ic/config/controller.yaml, which reaches the treadmill
-# targets), theta_e kept inside the joint range. Every draw is still checked by walking it.
+# targets), theta_e +-6 to +-9 deg (the swing peak moves about 0.8 deg per deg of SWF
+# theta_e) and inside the joint range. Every draw is still checked by walking it.
 INITIAL_RANGES = np.array([
-    [[3.0, 0.0, 0.03], [0.2, 20.0, 0.005], [0.4, 25.0, 0.01], [1.4, 0.0, 0.02]],
-    [[6.0, 6.0, 0.07], [0.5, 40.0, 0.02], [0.8, 40.0, 0.03], [2.6, 4.0, 0.04]],
+    [[3.0, 0.0, 0.048], [0.16, 18.0, 0.004], [0.5, 34.0, 0.02], [0.8, 0.0, 0.086]],
+    [[7.0, 6.0, 0.112], [0.38, 36.0, 0.009], [1.15, 50.0, 0.048], [1.8, 4.0, 0.2]],
 ])
 
 

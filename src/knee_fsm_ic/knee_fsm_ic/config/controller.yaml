@@ -25,21 +25,23 @@ impedance_bounds:
   equilibrium_deg: [0.0, 120.0]      # extension stop to flexion stop
   damping_nms_per_deg: [0.0, 0.3]
 
-# Initial impedance: K [Nm/deg], theta_e [deg], C [Nms/deg], found by hand against the plant
-# (gait_sim) with this FSM; every shipped subject walks on both tasks with it
-# (tests/test_fsm_closed_loop.py), and on AB1's treadmill walk its four peak features lie
-# within 1.5 deg of the treadmill targets (9.2, -0.1, 50.4, -0.3 deg against 8, 1, 50, 1).
-# STF, SWF and SWE are those of kneesim.walk.DEFAULT_IMPEDANCE. STE differs because the FSM's
-# STE lasts until toe-off: in pre-swing the knee flexes to about 40 deg while the toe is still
-# down (the weight has passed to the sound leg), so STE must let it flex; the reference
-# controller, which enters SWF at unloading, keeps a stiffer STE (1.0, 10, 0.03). The SWE
-# stiffness holds the knee extended against gravity in late swing: a softer SWE lets the
-# shank sag back and the foot lands on a flexed knee.
+# Initial impedance: K [Nm/deg], theta_e [deg], C [Nms/deg]. Found by
+# benchmarks/impedance_search.py (CMA-ES over all twelve, walking each candidate through this
+# FSM on AB1's treadmill walk) and rounded. Measured on plant seeds 0, 3, 7 and 100 (10-20
+# strides): peak errors +0.4..+0.9, -1.1, -0.5..-0.7, +0.9..+1.1 deg; duration errors
+# -1.8..+0.4, +1.4..+1.8, +1.5..+2.5, -2.7..-3.0 % of the cycle. So all eight features lie in
+# the target set (1.5 deg, 3 %) but for the SWE duration, which sits on its edge.
+# Every shipped subject walks on both tasks with it (tests/test_fsm_closed_loop.py).
+# Why the phases look as they do: the FSM's STE lasts until toe-off, and in pre-swing the knee
+# flexes to about 40 deg while the toe is still down (the weight has passed to the sound leg),
+# so STE is a soft spring towards flexion; the stiff, strongly damped SWE slows the terminal
+# swing so that the knee reaches extension just before heel strike (97 % of the cycle) instead
+# of at 86 %.
 impedance:
-  stf: {stiffness_nm_per_deg: 4.5, equilibrium_deg: 0.0, damping_nms_per_deg: 0.05}
-  ste: {stiffness_nm_per_deg: 0.3, equilibrium_deg: 30.0, damping_nms_per_deg: 0.01}
-  swf: {stiffness_nm_per_deg: 0.6, equilibrium_deg: 40.0, damping_nms_per_deg: 0.02}
-  swe: {stiffness_nm_per_deg: 2.0, equilibrium_deg: 0.0, damping_nms_per_deg: 0.03}
+  stf: {stiffness_nm_per_deg: 5.0, equilibrium_deg: 0.0, damping_nms_per_deg: 0.08}
+  ste: {stiffness_nm_per_deg: 0.27, equilibrium_deg: 27.0, damping_nms_per_deg: 0.0065}
+  swf: {stiffness_nm_per_deg: 0.82, equilibrium_deg: 42.0, damping_nms_per_deg: 0.034}
+  swe: {stiffness_nm_per_deg: 1.3, equilibrium_deg: 1.4, damping_nms_per_deg: 0.144}
 
 # Safe mode (after a timeout): a stance-like support that holds the knee near
 # extension and damps motion, so a loaded knee does not buckle while the FSM
