@@ -10,14 +10,13 @@ packaged treadmill targets:
   inside the safety range, so tuning applies updates instead of resetting.
 
 Issue test 4 itself (online PICE from random and from pre-trained policies,
-5 seeds x 2 trials of up to 135 updates, about 25 minutes on two cores) does not
-pass against this plant and is run by ``benchmarks/pice_closed_loop.py
---detector ds``, which prints the seed's Table I and exits non-zero while it
-fails. The measured cause: the plant's knee rests on its extension stop from
-~44 % to ~62 % of the cycle and after ~86 %, so the STE and SWE minima (and the
-duration features measured to them) wander with the sensor noise, and the late
-prosthetic toe-off puts the swing peak near 79 % of the cycle; the STF duration
-and all four peaks do reach the target set (see the issue notes).
+5 seeds x 2 trials of up to 135 updates, about 25 minutes on two cores) is run
+by ``benchmarks/pice_closed_loop.py --detector ds``, which prints the seed's
+Table I and exits non-zero while it fails. Measured on 2026-12-17: the
+pre-trained start succeeds on 5 of 5 seeds (56-99 updates), the random start on
+none. Its phases stop learning by the seed's early-stop rule (mean stage cost
+below eps_b), and a duration error just outside its tolerance costs less than
+a fifth of eps_b, so they keep a random policy that drifts.
 """
 
 from __future__ import annotations

@@ -86,7 +86,7 @@ dempster_shafer:
     unloaded_fraction: {threshold: 0.2, width: 0.1, max_belief: 0.9, max_disbelief: 0.0}
     time_fraction: {threshold: 0.7, width: 0.6, max_belief: 0.3, max_disbelief: 0.6}
   ste_to_swf:                      # toe-off
-    # The plant's foot leaves the ground still carrying 0.5-0.8 BW (gait_sim.plant.
+    # The plant's foot leaves the ground still carrying 0.5-1.0 BW (gait_sim.plant.
     # LIFT_OFF_FRACTION), so the filtered load falls from there: at 0.2 of the stance load
     # toe-offs were detected 18-21 ms late, at 0.3 they are 14-16 ms late.
     confirm_s: 0.003
