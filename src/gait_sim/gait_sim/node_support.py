@@ -154,22 +154,32 @@ class HotTopics:
     """
 
     def __init__(self, node: Node, subscriptions: Sequence[Any]) -> None:
-        self._subs = [(sub.handle, sub.msg_type, sub.callback) for sub in subscriptions]
+        self._subs = [(sub.handle, sub.msg_type, sub.callback, sub.topic_name) for sub in subscriptions]
         self._wait_set = rclpy_implementation.WaitSet(len(self._subs), 0, 0, 0, 0, 0, node.context.handle)
+        self._logger = node.get_logger()
+        self.undecodable = 0  # messages rclpy could not convert to Python (malformed on the wire)
 
     def spin_once(self, timeout_s: float) -> bool:
         """Wait up to ``timeout_s`` [s]; call the callback of every message taken. True if any was."""
         wait_set = self._wait_set
         wait_set.clear_entities()
-        for handle, _, _ in self._subs:
+        for handle, _, _, _ in self._subs:
             wait_set.add_subscription(handle)
         wait_set.wait(int(timeout_s * 1e9))
         ready = wait_set.get_ready_entities("subscription")
         if not ready:
             return False
-        for handle, kind, callback in self._subs:
+        for handle, kind, callback, topic in self._subs:
             if handle.pointer in ready:
-                taken = handle.take_message(kind, False)
+                try:
+                    taken = handle.take_message(kind, False)
+                except RuntimeError as error:
+                    # Found by the fuzz test: a message whose fields rclpy cannot convert
+                    # (e.g. a string that is not UTF-8) raises here. Drop it, count it, go on.
+                    self.undecodable += 1
+                    self._logger.warn(f"dropped an undecodable message on {topic} ({error}; "
+                                      f"{self.undecodable} so far)", throttle_duration_sec=1.0)
+                    continue
                 if taken is not None:
                     callback(taken[0])
         return True
