@@ -174,8 +174,9 @@ class HotTopics:
                 try:
                     taken = handle.take_message(kind, False)
                 except RuntimeError as error:
-                    # Found by the fuzz test: a message whose fields rclpy cannot convert
-                    # (e.g. a string that is not UTF-8) raises here. Drop it, count it, go on.
+                    # Found by the fuzz test: a message rclpy cannot convert to Python raises
+                    # here ("Unable to convert call argument"); which malformation triggers it
+                    # is not known (non-UTF-8 strings and truncated CDR do not). Drop, count, go on.
                     self.undecodable += 1
                     self._logger.warn(f"dropped an undecodable message on {topic} ({error}; "
                                       f"{self.undecodable} so far)", throttle_duration_sec=1.0)
