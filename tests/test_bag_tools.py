@@ -62,6 +62,7 @@ RATE_PUBLISHER = textwrap.dedent("""
     js_pub, fa_pub, ph_pub = (node.create_publisher(c.msg_type(t.type), t.name, c.qos_profile(t.qos))
                               for t in (c.JOINT_STATE, c.FSM_STATE, c.PHASE))
     ph_pub.publish(c.msg_type(c.PHASE.type)(data="STE"))
+    print("ready", flush=True)
     JS, FA = c.msg_type(c.JOINT_STATE.type), c.msg_type(c.FSM_STATE.type)
     t0, k, j = time.monotonic(), 0, 0
     while time.monotonic() - t0 < seconds:
@@ -178,8 +179,11 @@ def test_play_as_fast_as_possible(tmp_path: Path, ros_env) -> None:
 
 
 def test_topic_list_echo_hz(tmp_path: Path, ros_env) -> None:
-    pub = subprocess.Popen([sys.executable, "-c", RATE_PUBLISHER, "200", "50", "40"], env=ros_env)
+    pub = subprocess.Popen([sys.executable, "-c", RATE_PUBLISHER, "200", "50", "40"], env=ros_env,
+                           stdout=subprocess.PIPE, text=True)
     try:
+        # On a loaded CI machine the publisher's imports alone can outlast `--wait`.
+        assert pub.stdout.readline().strip() == "ready"
         listing = kneesim(["topic", "list", "--wait", "5"], ros_env)
         assert listing.returncode == 0, listing.stderr
         for topic in (c.JOINT_STATE, c.FSM_STATE, c.PHASE):

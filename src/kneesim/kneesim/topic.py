@@ -124,19 +124,20 @@ class _Session:
             self.spin_for(0.1)
 
 
-def list_topics(wait_s: float = 1.5, domain_id: int | None = None) -> list[tuple[str, str, int, int]]:
-    """``(name, type, publishers, subscribers)`` of every topic seen within ``wait_s`` of discovery."""
+def list_topics(wait_s: float = 3.0, domain_id: int | None = None) -> list[tuple[str, str, int, int]]:
+    """``(name, type, publishers, subscribers)`` of every topic discovered within ``wait_s``.
+
+    It spins for the whole of ``wait_s`` (ros2cli's ``--spin-time`` without a
+    daemon): there is no sign that discovery is complete, and a list that has
+    stopped changing is not one (on a loaded machine a remote topic took 1.8 s
+    to appear). A participant that misses Fast DDS's initial announcements is
+    found at its next periodic one, up to 3 s later: hence the default.
+    """
     with _Session(domain_id) as session:
-        # Discovery is gradual: wait until the list is stable for a few polls, up to wait_s.
-        end, seen, stable = time.monotonic() + wait_s, None, 0
-        while time.monotonic() < end and stable < 5:
-            session.spin_for(0.1)
-            names = session.node.get_topic_names_and_types()
-            stable = stable + 1 if names == seen else 0
-            seen = names
+        session.spin_for(wait_s)
         node = session.node
         return [(name, ",".join(types), node.count_publishers(name), node.count_subscribers(name))
-                for name, types in seen or []]
+                for name, types in node.get_topic_names_and_types()]
 
 
 def echo(topic: str, count: int | None = None, wait_s: float = 5.0, domain_id: int | None = None,
@@ -222,7 +223,7 @@ def add_cli(commands: Any) -> None:
     sub = parser.add_subparsers(dest="topic_command", required=True, metavar="ACTION")
     common = {"--domain-id": {"type": int, "help": "ROS domain id (default: ROS_DOMAIN_ID)"}}
     lst = sub.add_parser("list", help="names and types of the graph's topics")
-    lst.add_argument("--wait", type=float, default=2.0, help="most time [s] given to discovery")
+    lst.add_argument("--wait", type=float, default=3.0, help="time [s] given to discovery")
     lst.add_argument("-v", "--verbose", action="store_true", help="also publisher and subscriber counts")
     ech = sub.add_parser("echo", help="print messages of a topic as YAML-like text")
     ech.add_argument("topic")
