@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import csv
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -241,19 +244,38 @@ def test_vectorised_rollout_is_env_major_and_keeps_terminal_observations() -> No
     assert sorted(batch.episode_lengths) == [3, 4] and sorted(batch.episode_returns) == [6.0, 10.0]
 
 
+SHORT_TRAINING_STEPS = 100_000
+
+
+@pytest.fixture(scope="module")
+def short_trainings(tmp_path_factory) -> dict[str, Path]:
+    """Both agents' 100k-step runs, trained side by side by ``kneesim drl train`` (one torch
+    thread each): on CI's two cores that halves the suite's longest wait."""
+    out = tmp_path_factory.mktemp("short_training")
+    runs = {algo: out / algo for algo in ("ppo", "ppo-cma")}
+    procs = {algo: subprocess.Popen(
+        [sys.executable, "-m", "kneesim.cli", "drl", "train", "--algo", algo, "--steps",
+         str(SHORT_TRAINING_STEPS), "--seed", "0", "--out", str(run), "--threads", "1"],
+        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True) for algo, run in runs.items()}
+    for algo, proc in procs.items():
+        _, err = proc.communicate(timeout=3600)
+        assert proc.returncode == 0, f"{algo}: {err[-2000:]}"
+    return runs
+
+
 @pytest.mark.parametrize("algo", ["ppo", "ppo-cma"])
-def test_short_training_outlasts_a_random_policy(algo, tmp_path) -> None:
-    """Issue test 3: 100k steps (8 simulated minutes; about 2 min of CI each) of training keep
-    the model up 15 % longer than a random policy, over the same 20 start states.
+def test_short_training_outlasts_a_random_policy(algo, short_trainings) -> None:
+    """Issue test 3: 100k steps (8 simulated minutes; about 2 min of CI each, both at once) of
+    training keep the model up 15 % longer than a random policy, over the same 20 start states.
 
     Measured (mean-action episodes, training seeds 0 and 1): PPO+IL 0.96 and 1.00 s, PPO-CMA+IL
-    1.05 and 1.18 s, against 0.76 s for the random policy: ratios 1.27-1.56.
+    1.05 and 1.18 s, against 0.76 s for the random policy: ratios 1.27-1.56. On 2026-12-17,
+    20k-step checkpoints of seed 0 gave PPO+IL 1.00, 1.03, 1.08, 1.24, 1.25 and PPO-CMA+IL
+    1.01, 1.15, 1.22, 1.17, 1.27: fewer steps would not clear the margin.
     """
     from drl_agents.evaluate import evaluate, random_policy, run_episodes
-    from drl_agents.train import train
 
-    train(algo, 100_000, 0, tmp_path, echo=None)
-    trained = evaluate(tmp_path, episodes=20, seed=500).durations_s.mean()
+    trained = evaluate(short_trainings[algo], episodes=20, seed=500).durations_s.mean()
     random = np.mean([e.duration_s for e in run_episodes(random_policy(0), 20, seed=500)])
     assert trained > 1.15 * random, (trained, random)
 
