@@ -493,6 +493,46 @@ def test_online_pice_keeps_policy_when_stopped_and_reactivates_on_high_cost():
     assert all(e is None for e in later[:-1]) and later[-1].kind == "update"
 
 
+def test_online_pice_reactivates_a_cheap_phase_parked_off_target_and_updates_first():
+    # A duration error of 3.5 % of the cycle (0.146 scaled) is outside the 3 % target
+    # (0.125) but costs 0.011, a quarter of eps_b: the cost rules alone stop and stay stopped.
+    box = (1.5 / 8.0, 0.03 / 0.24)
+    parked = np.array([0.0, 0.035 / 0.24])
+    for target_box, expect_reactivation in ((None, False), (box, True)):
+        learner = OnlinePice(PiceConfig(), OnlineConfig(exploration_sd=0.0, target_box=target_box))
+        events = [learner.record(parked, np.zeros(3), parked) for _ in range(15)]
+        assert events[-1].kind == "stop" and not learner.learning
+        events = [learner.record(parked, np.zeros(3), parked) for _ in range(30)]
+        kinds = [e.kind for e in events if e is not None]
+        if not expect_reactivation:
+            assert kinds == [] and not learner.learning
+            continue
+        # Ten off-target updates after the stop resume learning ...
+        assert events[9] is not None and events[9].kind == "reactivate"
+        assert all(e is None for e in events[:9])
+        # ... and the next batch updates the policy although its cost would stop it.
+        assert events[24].kind == "update" and events[24].decision.stop
+        assert learner.learning
+
+
+def test_online_pice_stays_stopped_while_enough_updates_are_on_target():
+    box = (1.5 / 8.0, 0.03 / 0.24)
+    learner = OnlinePice(PiceConfig(), OnlineConfig(exploration_sd=0.0, target_box=box))
+    inside, outside = np.array([0.05, 0.05]), np.array([0.0, 0.2])
+    for _ in range(15):
+        learner.record(inside, np.zeros(3), inside)
+    assert not learner.learning
+    # Two of every ten off target: 8 of 10 still holds, as in the success rule.
+    for k in range(40):
+        state = outside if k % 5 == 0 else inside
+        assert learner.record(inside, np.zeros(3), state) is None
+    assert not learner.learning
+    # A third one in the window resumes learning.
+    learner.record(inside, np.zeros(3), outside)
+    learner.record(inside, np.zeros(3), outside)
+    assert learner.learning and learner.events[-1].kind == "reactivate"
+
+
 def test_online_nan_sample_is_logged_but_not_used():
     learner = OnlinePice(PiceConfig(), OnlineConfig(exploration_sd=0.0))
     rng = np.random.default_rng(3)

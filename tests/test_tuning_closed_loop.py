@@ -12,11 +12,10 @@ packaged treadmill targets:
 Issue test 4 itself (online PICE from random and from pre-trained policies,
 5 seeds x 2 trials of up to 135 updates, about 25 minutes on two cores) is run
 by ``benchmarks/pice_closed_loop.py --detector ds``, which prints the seed's
-Table I and exits non-zero while it fails. Measured on 2026-12-17: the
-pre-trained start succeeds on 5 of 5 seeds (56-99 updates), the random start on
-none. Its phases stop learning by the seed's early-stop rule (mean stage cost
-below eps_b), and a duration error just outside its tolerance costs less than
-a fifth of eps_b, so they keep a random policy that drifts.
+Table I and exits non-zero while it fails. Measured on 2026-12-17 with the
+off-target re-activation rule and exploration SD 0.3 (tuner.yaml ``online``):
+the pre-trained start succeeds on 5 of 5 seeds (81-120 updates, mean 100), the
+random start on 2 of 5 (64 and 88).
 """
 
 from __future__ import annotations

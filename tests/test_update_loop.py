@@ -312,9 +312,21 @@ def test_malformed_tuner_config_is_refused_naming_the_field(tmp_path):
     text.write_text(source.replace("success_required: 8", "success_required: 12"))
     with pytest.raises(ConfigError, match="loop: .*success_required must not exceed"):
         load_tuner_config(CONFIG_PATH)
+    text.write_text(source.replace("reactivation_required: 8", "reactivation_required: 11"))
+    with pytest.raises(ConfigError, match="online: .*reactivation_required must not exceed"):
+        load_tuner_config(CONFIG_PATH)
     text.write_text(source.replace("alpha: 0.9", "alpha: 1.5"))
     with pytest.raises(ConfigError, match="pice.alpha"):
         load_tuner_config(CONFIG_PATH)
     text.write_text(source + "\nextra: 1\n")
     with pytest.raises(ConfigError, match="extra"):
         load_tuner_config(CONFIG_PATH)
+
+
+def test_reactivation_box_is_the_loops_target_set_in_scaled_states():
+    loop, scale = CONFIG.loop, CONFIG.state_scale
+    box = CONFIG.online_config().target_box
+    np.testing.assert_allclose(box, [loop.tolerance_peak_deg, loop.tolerance_duration_fraction] / scale)
+    cost_only = CONFIG.online.model_copy(update={"reactivate_off_target": False})
+    off = CONFIG.model_copy(update={"online": cost_only})
+    assert off.online_config().target_box is None

@@ -47,6 +47,15 @@ class OnlineSettings(StrictModel):
     confidence: float = Field(gt=0.0, lt=1.0, description="level of the slope interval")
     exploration_sd: float = Field(ge=0.0, description="SD of the exploration noise")
     reactivation_threshold: PositiveFloat = Field(description="mean cost that resumes learning")
+    reactivate_off_target: bool = Field(description="also resume when the phase stays off target")
+    reactivation_window: PositiveInt = Field(description="updates the off-target rule looks at")
+    reactivation_required: PositiveInt = Field(description="of which this many must be on target")
+
+    @model_validator(mode="after")
+    def _window(self) -> OnlineSettings:
+        if self.reactivation_required > self.reactivation_window:
+            raise ValueError("reactivation_required must not exceed reactivation_window")
+        return self
 
 
 class ScalingSettings(StrictModel):
@@ -107,11 +116,15 @@ class TunerConfig(StrictModel):
         )
 
     def online_config(self) -> OnlineConfig:
-        """The core's :class:`OnlineConfig`."""
-        o = self.online
+        """The core's :class:`OnlineConfig`; its target box is the loop's target set, scaled."""
+        o, loop = self.online, self.loop
+        box = (loop.tolerance_peak_deg / self.scaling.peak_error_deg,
+               loop.tolerance_duration_fraction / self.scaling.duration_error_fraction)
         return OnlineConfig(
             batch_size=o.batch_size, eps_b=o.eps_b, confidence=o.confidence,
             exploration_sd=o.exploration_sd, reactivation_threshold=o.reactivation_threshold,
+            target_box=box if o.reactivate_off_target else None,
+            reactivation_window=o.reactivation_window, reactivation_required=o.reactivation_required,
         )
 
     @property

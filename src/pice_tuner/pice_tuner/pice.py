@@ -848,25 +848,41 @@ class OnlineConfig:
         Level of the slope interval of the early-stop test (0.95; lab's code).
     exploration_sd : float
         SD of the Gaussian noise added to the greedy normalised action while
-        learning (0.1; **inferred**, not in the seed: Algorithm 2 applies
-        u = pi_i(x) itself, i.e. SD 0, relying on the gait's own variability).
+        learning (0.3; **inferred**, not in the seed: Algorithm 2 applies
+        u = pi_i(x) itself, i.e. SD 0, relying on the gait's own variability; a
+        unit action moves theta_e by only 0.5 deg, and 0.1 gave fewer trial
+        successes on the plant, see tuner.yaml).
     reactivation_threshold : float
         After a stop, learning resumes when the mean stage cost of the last
         ``batch_size`` samples exceeds this (4 eps_b; **inferred**, the seed
         says only "until policy update is triggered again").
+    target_box : (float, float) or None
+        Half-widths of the target set in scaled states, (peak, duration). With
+        it, learning also resumes when fewer than ``reactivation_required`` of
+        the last ``reactivation_window`` states reached after the stop lie in
+        the box (**inferred**, the success rule turned round). None: cost rule only.
+    reactivation_window, reactivation_required : int
+        That window and count (10 and 8, the seed's success rule).
     """
 
     batch_size: int = 15
     eps_b: float = EPS_B
     confidence: float = 0.95
-    exploration_sd: float = 0.1
+    exploration_sd: float = 0.3
     reactivation_threshold: float = 4 * EPS_B
+    target_box: tuple[float, float] | None = None
+    reactivation_window: int = 10
+    reactivation_required: int = 8
 
     def __post_init__(self) -> None:
         if self.batch_size < 3:
             raise ValueError("batch_size must be >= 3 for the slope test")
         if not 0.0 < self.confidence < 1.0 or self.exploration_sd < 0.0:
             raise ValueError("confidence must lie in (0, 1) and exploration_sd be >= 0")
+        if not 0 < self.reactivation_required <= self.reactivation_window:
+            raise ValueError("reactivation_required must lie in [1, reactivation_window]")
+        if self.target_box is not None and min(self.target_box) <= 0.0:
+            raise ValueError("target_box half-widths must be positive")
 
 
 @dataclass(frozen=True)
@@ -919,9 +935,18 @@ class OnlinePice:
        offline set plus every online sample; Algorithm 2 reloads only the last
        batch, which gives 15 equations for 15 unknowns) and improved once.
 
-    Re-activation (inferred rule): while stopped, after each new sample, if the
-    last ``batch_size`` samples recorded since the stop have a mean stage cost
-    above ``reactivation_threshold``, learning resumes with a fresh batch.
+    Re-activation (inferred rules): while stopped, after each new sample,
+    learning resumes with a fresh batch if the last ``batch_size`` samples
+    recorded since the stop have a mean stage cost above
+    ``reactivation_threshold``, or (with ``target_box``) if fewer than
+    ``reactivation_required`` of the last ``reactivation_window`` next states
+    since the stop lie in the target set. The second rule exists because the
+    cost test alone misses a phase parked just outside the target set: a
+    duration error of 3.5 % of the cycle costs 0.011, a quarter of eps_b, so
+    the first batch stops and the policy that parked it there is kept. The
+    first batch after a re-activation always ends in a policy update: the
+    evidence that resumed learning is evidence against the kept policy, and
+    re-testing it on a cheap batch would stop again at once.
 
     Parameters
     ----------
@@ -959,6 +984,7 @@ class OnlinePice:
         self._records: list[Sample] = []
         self._resets: list[bool] = []
         self._batch_start = 0
+        self._must_update = False  # the first batch after a re-activation updates
         self._R_s, self._R_a = self.config.cost_matrices()
 
     @property
@@ -1012,10 +1038,11 @@ class OnlinePice:
             g = float(stage_cost(x, u, self._R_s, self._R_a))
         self._records.append(Sample(self.phase, x, u, float(g), x_next))
         self._resets.append(bool(reset))
-        n_new = len(self._records) - self._batch_start
-        if n_new < self.online.batch_size:
-            return None
-        event = self._end_of_batch() if self.learning else self._check_reactivation()
+        if self.learning:
+            n_new = len(self._records) - self._batch_start
+            event = self._end_of_batch() if n_new >= self.online.batch_size else None
+        else:
+            event = self._check_reactivation()
         if event is not None:
             self.events.append(event)
         return event
@@ -1032,7 +1059,7 @@ class OnlinePice:
             reset_in_window=any(self._resets[self._batch_start:]),
         )
         self._batch_start = len(self._records)
-        if decision.stop:
+        if decision.stop and not self._must_update:
             self.learning = False
             return OnlineEvent("stop", len(self._records), decision, None, float("nan"),
                                time.perf_counter() - t0)
@@ -1042,15 +1069,29 @@ class OnlinePice:
         r_old = matrix_to_weights(self.H)
         self.H, info = evaluate_policy(data, self._policy, self.config, warm_start=r_old)
         self._policy = make_policy(self.H, self.config)
+        self._must_update = False
         distance = float(np.linalg.norm(matrix_to_weights(self.H) - r_old))
         return OnlineEvent("update", len(self._records), decision, info, distance,
                            time.perf_counter() - t0)
 
     def _check_reactivation(self) -> OnlineEvent | None:
-        costs = self._window_costs()
+        since_stop = self._records[self._batch_start:]
+        costs = np.array([s.g for s in since_stop[-self.online.batch_size:]])
         costs = costs[np.isfinite(costs)]
-        if costs.size == 0 or costs.mean() <= self.online.reactivation_threshold:
+        costly = (len(since_stop) >= self.online.batch_size and costs.size > 0
+                  and costs.mean() > self.online.reactivation_threshold)
+        if not (costly or self._off_target(since_stop)):
             return None
         self.learning = True
+        self._must_update = True
         self._batch_start = len(self._records)
         return OnlineEvent("reactivate", len(self._records), None, None, float("nan"), 0.0)
+
+    def _off_target(self, since_stop: list[Sample]) -> bool:
+        """Whether too few of the last states since the stop lie in the target set."""
+        box, window = self.online.target_box, self.online.reactivation_window
+        if box is None or len(since_stop) < window:
+            return False
+        # A non-finite state (a lost feature) counts as outside.
+        inside = sum(bool(np.all(np.abs(s.x_next) <= box)) for s in since_stop[-window:])
+        return inside < self.online.reactivation_required

@@ -15,8 +15,12 @@ online:
   batch_size: 15                   # N_b (printed in the seed)
   eps_b: 0.043                     # early stop on mean stage cost (pinned by arithmetic)
   confidence: 0.95                 # slope interval level (lab's code)
-  exploration_sd: 0.1              # Gaussian noise on normalised actions while learning (inferred)
+  exploration_sd: 0.3              # Gaussian noise on normalised actions while learning (inferred;
+                                   # 0.1 gave Table I 4/5 pre-trained, 1/5 random; 0.3 5/5 and 2/5)
   reactivation_threshold: 0.172    # resume learning above this mean cost, 4 eps_b (inferred)
+  reactivate_off_target: true      # also resume when fewer than reactivation_required of the
+  reactivation_window: 10          # last reactivation_window updates since the stop reach the
+  reactivation_required: 8         # loop's target set (inferred; the success rule turned round)
 
 scaling:
   # x = [peak error / peak_error_deg, duration error / duration_error_fraction]
