@@ -159,6 +159,24 @@ def test_play_count_and_timing(tmp_path: Path, ros_env, rate: float) -> None:
     assert [v for _, v in got[c.PHASE.name]] == ["STF"]
 
 
+def test_play_a_window_starts_in_the_latched_state(tmp_path: Path, ros_env) -> None:
+    """--start-offset / --playback-duration play the log-time window [0.25 s, 0.75 s] of the bag,
+    ends included, and the latched /knee/phase recorded before it is published at its start."""
+    n, period_ns = 200, 5_000_000
+    times = _timed_bag(tmp_path / "bag", n, period_ns)
+    window = [k for k, t in enumerate(times) if 250_000_000 <= t - times[0] <= 750_000_000]
+    play, got = _play_into_subscriber(
+        tmp_path / "bag", ["--rate", "2", "--start-offset", "0.25", "--playback-duration", "0.5",
+                           "--topics", c.JOINT_STATE.name, c.PHASE.name],
+        ros_env, len(window) + 1, [c.JOINT_STATE.name, c.PHASE.name])
+    assert [v for _, v in got[c.JOINT_STATE.name]] == window == list(range(50, 151))
+    assert [v for _, v in got[c.PHASE.name]] == ["STF"]
+    assert f"played {len(window) + 1} messages on 2 topics" in play.stdout
+    assert "(bag span 0.500 s)" in play.stdout
+    bad = kneesim(["bag", "play", str(tmp_path / "bag"), "--playback-duration", "0"], ros_env)
+    assert bad.returncode == 2 and "duration" in bad.stderr and "Traceback" not in bad.stderr
+
+
 def test_play_as_fast_as_possible(tmp_path: Path, ros_env) -> None:
     # No more than the queue depths (player 1000, subscriber 1000): nothing paces a subscriber
     # against a player at full speed, so a longer burst would overwrite samples not yet taken.

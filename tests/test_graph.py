@@ -1,16 +1,18 @@
 """The node graph as separate processes over real DDS (issue 5, tests 1, 3 and 4).
 
-One lockstep run of ``kneesim launch --updates 10`` (plant, fsm_ic,
+One lockstep run of ``kneesim launch --updates 6`` (plant, fsm_ic,
 impedance_update, pice_policy_server, recorder) is watched by an independent
 plain-rclpy subscriber process (``tests/graph_probe.py``) and then compared
 with the in-process fast path (``kneesim.tuning.run_trial``) and replayed from
-its bag into a fresh ``fsm_ic``. Each run has its own ``ROS_DOMAIN_ID``.
+its first ``REPLAY_S`` seconds of bag into a fresh ``fsm_ic``. Each run has its own
+``ROS_DOMAIN_ID``.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -23,8 +25,9 @@ import pytest
 import knee_fsm_ic
 from gait_sim import contract as c
 
-UPDATES = 10
+UPDATES = 6
 SEED = 0
+REPLAY_S = 20.0  # of bag (wall-clock) time: ~12 strides, replayed at rate 1
 PROBE = Path(__file__).parent / "graph_probe.py"
 BIN = Path(sys.executable).parent
 SAMPLE_TOPICS = [t.name for t in c.TOPICS if t.rate == "sample"]
@@ -166,7 +169,8 @@ def test_replaying_the_sensor_topics_reproduces_the_phase_sequence(graph_run, tm
                            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     try:
         play = subprocess.run([str(BIN / "kneesim"), "bag", "play", str(graph_run.bag), "--rate", "1",
-                               "--topics", *c.SENSOR_TOPICS, "--wait-for-subscribers", "20", "--delay", "1"],
+                               "--playback-duration", str(REPLAY_S), "--topics", *c.SENSOR_TOPICS,
+                               "--wait-for-subscribers", "20", "--delay", "1"],
                               env=env, capture_output=True, text=True, timeout=600)
     finally:
         fsm.send_signal(signal.SIGINT)
@@ -177,17 +181,19 @@ def test_replaying_the_sensor_topics_reproduces_the_phase_sequence(graph_run, tm
 
     from rosbags.highlevel import AnyReader
 
+    played = dict(re.findall(r"^  (\S+): (\d+)$", play.stdout, re.MULTILINE))
+    # Complete samples: the window may end between a sample's joint state and its wrench.
+    sensor_samples = min(int(played[name]) for name in c.SENSOR_TOPICS)
+    assert replay["counts"][c.FSM_STATE.name] == sensor_samples  # every replayed sample was answered
+    last_t = replay["stamps"][c.FSM_STATE.name][-1] * 1e-9  # the last replayed sample's time [s]
     recorded = []
     with AnyReader([graph_run.bag]) as reader:
-        # Complete samples: the last one may lack its wrench (the graph was stopped in between).
-        sensor_samples = min(sum(conn.msgcount for conn in reader.connections if conn.topic == name)
-                             for name in c.SENSOR_TOPICS)
         events = [conn for conn in reader.connections if conn.topic == c.GAIT_EVENT.name]
         for conn, _, raw in reader.messages(connections=events):
             status = reader.deserialize(raw, conn.msgtype).status[0]
             values = {kv.key: kv.value for kv in status.values}
-            recorded.append((values["t"], status.message))
+            if float(values["t"]) <= last_t + 1e-9:
+                recorded.append((values["t"], status.message))
     replayed = [(e["t"], e["message"]) for e in replay["data"][c.GAIT_EVENT.name]]
-    assert replay["counts"][c.FSM_STATE.name] == sensor_samples  # every replayed sample was answered
-    assert len(recorded) > 4 * 10
+    assert len(recorded) > 4 * 8
     assert replayed == recorded

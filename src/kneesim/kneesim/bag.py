@@ -403,7 +403,8 @@ class PlayResult:
 
 
 def play(bag: str | Path, rate: float = 1.0, topics: Iterable[str] | None = None, clock: bool = False,
-         wait_for_subscribers_s: float = 0.0, delay_s: float = 0.0, node: Any = None) -> PlayResult:
+         wait_for_subscribers_s: float = 0.0, delay_s: float = 0.0, start_offset_s: float = 0.0,
+         duration_s: float | None = None, node: Any = None) -> PlayResult:
     """Republish a bag's messages with their recorded timing, scaled by ``rate``.
 
     Parameters
@@ -428,6 +429,14 @@ def play(bag: str | Path, rate: float = 1.0, topics: Iterable[str] | None = None
         starts sending at once loses the first messages).
     delay_s : float
         Extra wait [s] before the first message.
+    start_offset_s : float
+        Start this far [s] after the bag's first message (``ros2 bag play
+        --start-offset``). The latest message before that point on each latched
+        topic (``/knee/phase``) is published first, so the graph starts in the
+        state the bag was in.
+    duration_s : float, optional
+        Play only this much [s] of bag time from the start point
+        (``--playback-duration``); default: to the end.
     node : rclpy Node, optional
         Publish from this node (default: a new ``kneesim_bag_player`` node in an
         rclpy context initialised here).
@@ -435,10 +444,13 @@ def play(bag: str | Path, rate: float = 1.0, topics: Iterable[str] | None = None
     import rclpy
     from gait_sim.contract import msg_type
     from rclpy.duration import Duration
+    from rclpy.qos import DurabilityPolicy
     from rclpy.signals import SignalHandlerOptions
 
     if rate < 0:
         raise ValueError(f"rate must be >= 0, got {rate}")
+    if start_offset_s < 0 or (duration_s is not None and duration_s <= 0):
+        raise ValueError(f"start offset must be >= 0 and duration > 0, got {start_offset_s}, {duration_s}")
     summary = info(bag)
     selected = set(summary.topics) - set(NOT_REPLAYED) if topics is None else set(topics)
     unknown = selected - set(summary.topics)
@@ -466,10 +478,24 @@ def play(bag: str | Path, rate: float = 1.0, topics: Iterable[str] | None = None
         counts = dict.fromkeys(publishers, 0)
         problems: list[str] = []
         first = last_clock = None
+        window_start = summary.start_ns + round(start_offset_s * 1e9)
+        window_end = None if duration_s is None else window_start + round(duration_s * 1e9)
+        latched = {name for name, p in publishers.items()
+                   if p.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL}
+        state_before: dict[str, RawMessage] = {}  # latest latched message before the window
         wall0 = time.monotonic()
         for message in read_raw(bag, publishers, problems):
+            if message.log_time_ns < window_start:
+                if message.topic in latched:
+                    state_before[message.topic] = message
+                continue
+            if window_end is not None and message.log_time_ns > window_end:
+                break
             if first is None:
                 first = message.log_time_ns
+                for held in state_before.values():
+                    publishers[held.topic].publish(held.data)
+                    counts[held.topic] += 1
             if rate > 0:
                 wait = wall0 + (message.log_time_ns - first) * 1e-9 / rate - time.monotonic()
                 if wait > 0:
@@ -485,7 +511,8 @@ def play(bag: str | Path, rate: float = 1.0, topics: Iterable[str] | None = None
         # Reliable samples still in flight are lost if the process exits now.
         for publisher in publishers.values():
             publisher.wait_for_all_acked(Duration(seconds=5))
-        bag_s = 0.0 if first is None else (summary.end_ns - first) * 1e-9
+        last = summary.end_ns if window_end is None else min(summary.end_ns, window_end)
+        bag_s = 0.0 if first is None else (last - first) * 1e-9
         return PlayResult(counts, wall, bag_s, problems)
     finally:
         if own:
@@ -505,10 +532,10 @@ def main_info(bag: str) -> int:
 
 
 def main_play(bag: str, rate: float, topics: list[str] | None, clock: bool, wait_s: float,
-              delay_s: float) -> int:
+              delay_s: float, start_offset_s: float = 0.0, duration_s: float | None = None) -> int:
     """``kneesim bag play BAG``."""
     try:
-        result = play(bag, rate, topics, clock, wait_s, delay_s)
+        result = play(bag, rate, topics, clock, wait_s, delay_s, start_offset_s, duration_s)
     except (BagError, ValueError) as error:
         print(f"kneesim bag play: {error}", file=sys.stderr)
         return 2
@@ -533,7 +560,8 @@ def _cli(args: Any) -> int:
 
         os.environ["ROS_DOMAIN_ID"] = str(args.domain_id)
     rate = 0.0 if args.as_fast_as_possible else args.rate
-    return main_play(args.bag, rate, args.topics, args.clock, args.wait_for_subscribers, args.delay)
+    return main_play(args.bag, rate, args.topics, args.clock, args.wait_for_subscribers, args.delay,
+                     args.start_offset, args.playback_duration)
 
 
 def add_cli(commands: Any) -> None:
@@ -555,5 +583,10 @@ def add_cli(commands: Any) -> None:
     ply.add_argument("--wait-for-subscribers", type=float, default=0.0, metavar="S",
                      help="wait up to S seconds until every played topic has a subscriber")
     ply.add_argument("--delay", type=float, default=0.0, help="wait [s] before the first message")
+    ply.add_argument("--start-offset", type=float, default=0.0, metavar="S",
+                     help="start S seconds after the bag's first message (latched topics start in "
+                          "the state they were in then)")
+    ply.add_argument("--playback-duration", type=float, metavar="S",
+                     help="play only S seconds of bag time from the start point")
     ply.add_argument("--domain-id", type=int, help="ROS domain id (default: ROS_DOMAIN_ID)")
     parser.set_defaults(run=_cli)
