@@ -2,7 +2,8 @@
 
 Run as a process (``python tests/graph_probe.py --out FILE``): it subscribes
 each topic of :data:`gait_sim.contract.TOPICS` with the contract's type and
-QoS, prints ``ready`` once subscribed, and on SIGINT/SIGTERM writes JSON with,
+QoS, prints ``ready`` once subscribed, with ``--progress FILE`` rewrites FILE with
+its message counts twice a second, and on SIGINT/SIGTERM writes JSON with,
 per topic: the message count, the types the graph reports for the topic, the
 header stamps [ns] of stamped messages, and the data of Float64MultiArray
 and String messages that are not per-sample (updates, impedance, phases), and
@@ -28,7 +29,7 @@ from gait_sim import contract as c
 
 
 class Probe(Node):
-    def __init__(self, topics: list[c.Topic]) -> None:
+    def __init__(self, topics: list[c.Topic], progress: Path | None = None) -> None:
         super().__init__("graph_probe")
         self.counts = {t.name: 0 for t in topics}
         self.stamps: dict[str, list[int]] = {t.name: [] for t in topics}
@@ -39,6 +40,14 @@ class Probe(Node):
                                      lambda msg, t=topic: self._on(t, msg), c.qos_profile(topic.qos))
         # The graph's view of the types, while the publishers are alive.
         self.create_timer(1.0, self._look, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        if progress is not None:
+            self.create_timer(0.5, lambda: self._write_counts(progress),
+                              clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def _write_counts(self, path: Path) -> None:
+        partial = path.with_suffix(".partial")
+        partial.write_text(json.dumps(self.counts))
+        partial.replace(path)  # atomic: a reader never sees half a file
 
     def _look(self) -> None:
         for name, types in self.get_topic_names_and_types():
@@ -67,13 +76,14 @@ def main() -> int:
     parser = argparse.ArgumentParser()
     parser.add_argument("--out", required=True)
     parser.add_argument("--topics", nargs="*", help="only these contract topics")
+    parser.add_argument("--progress", type=Path, help="rewrite this file with the counts every 0.5 s")
     args = parser.parse_args()
     topics = [t for t in c.TOPICS if not args.topics or t.name in args.topics]
     stop = []
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda signum, frame: stop.append(signum))
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
-    probe = Probe(topics)
+    probe = Probe(topics, args.progress)
     executor = SingleThreadedExecutor()
     executor.add_node(probe)
     print("ready", flush=True)

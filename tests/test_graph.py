@@ -1,6 +1,6 @@
 """The node graph as separate processes over real DDS (issue 5, tests 1, 3 and 4).
 
-One lockstep run of ``kneesim launch --updates 6`` (plant, fsm_ic,
+One lockstep run of ``kneesim launch --updates 10`` (plant, fsm_ic,
 impedance_update, pice_policy_server, recorder) is watched by an independent
 plain-rclpy subscriber process (``tests/graph_probe.py``) and then compared
 with the in-process fast path (``kneesim.tuning.run_trial``) and replayed from
@@ -16,6 +16,7 @@ import re
 import signal
 import subprocess
 import sys
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -25,7 +26,7 @@ import pytest
 import knee_fsm_ic
 from gait_sim import contract as c
 
-UPDATES = 6
+UPDATES = 10
 SEED = 0
 REPLAY_S = 20.0  # of bag (wall-clock) time: ~12 strides, replayed at rate 1
 PROBE = Path(__file__).parent / "graph_probe.py"
@@ -44,11 +45,23 @@ def ros_env(domain: int) -> dict[str, str]:
             "PYTHONUNBUFFERED": "1"}
 
 
-def start_probe(out: Path, env: dict[str, str], topics: list[str] | None = None) -> subprocess.Popen:
+def start_probe(out: Path, env: dict[str, str], topics: list[str] | None = None,
+                progress: Path | None = None) -> subprocess.Popen:
     argv = [sys.executable, str(PROBE), "--out", str(out)] + (["--topics", *topics] if topics else [])
+    argv += ["--progress", str(progress)] if progress else []
     probe = subprocess.Popen(argv, env=env, stdout=subprocess.PIPE, text=True)
     assert probe.stdout.readline().strip() == "ready"
     return probe
+
+
+def wait_for_count(progress: Path, topic: str, count: int, stall_s: float = 20.0) -> None:
+    """Until the probe has ``count`` messages of ``topic``, or its count stood still ``stall_s``."""
+    seen, since = -1, time.monotonic()
+    while seen < count and time.monotonic() - since < stall_s:
+        now = json.loads(progress.read_text())[topic] if progress.exists() else 0
+        if now != seen:
+            seen, since = now, time.monotonic()
+        time.sleep(0.25)
 
 
 def stop_probe(probe: subprocess.Popen, out: Path) -> dict:
@@ -95,7 +108,9 @@ def test_launch_runs_updates_and_every_topic_is_seen_at_its_rate(graph_run):
     # The probe is one more subscriber competing for 2 cores; reliable keep-last drops what it
     # has not taken 10 s of samples later, which it may miss on a loaded machine: up to 2 % of a
     # topic may be missing at the probe (exact counts are the recorder's test, issue 5 test 2).
-    n = stamps[c.JOINT_STATE.name][-1] // 1_000_000  # samples the plant published
+    # Samples the plant published: the latest stamp of any per-sample topic (any one topic's
+    # last samples may be among those the probe lost).
+    n = max(stamps[name][-1] for name in SAMPLE_TOPICS) // 1_000_000
     assert stamps[c.JOINT_STATE.name][0] == 1_000_000  # the plant's first sample, t = 1 ms
     assert n > UPDATES * 4 * 1000  # at least 4 strides (> 1 s each) per update
     for name in SAMPLE_TOPICS:
@@ -104,8 +119,9 @@ def test_launch_runs_updates_and_every_topic_is_seen_at_its_rate(graph_run):
         assert (steps >= 1_000_000).all() and (steps % 1_000_000 == 0).all(), name
         assert 0.98 * n <= counts[name] <= n, (name, counts[name], n)
         # Every topic runs to the end of the run. The last samples are the ones a lagging probe
-        # is most likely to lose (the writers exit at shutdown), so allow 0.1 s of tail.
-        assert seen[-1] >= (n - 100) * 1_000_000, (name, seen[-1], n)
+        # is most likely to lose: SIGINT shuts a writer's context down with samples not yet
+        # acknowledged (seen: 0.29 s of /knee/joint_state), so allow 1 s of tail.
+        assert seen[-1] >= (n - 1000) * 1_000_000, (name, seen[-1], n)
     sim_s = n * 1e-3
     # /clock at rate_hz / clock_decimation = 100 Hz of sim time. Keep-last 100: only the latest
     # time matters, so a subscriber that stalls for over 100 ticks may miss some, never samples.
@@ -163,7 +179,8 @@ def test_graph_and_in_process_trial_make_the_same_updates(graph_run):
 def test_replaying_the_sensor_topics_reproduces_the_phase_sequence(graph_run, tmp_path):
     assert graph_run.bag is not None and graph_run.bag.exists(), graph_run.output[-2000:]
     env = ros_env(domain_id(1))
-    probe = start_probe(tmp_path / "replay.json", env, [c.GAIT_EVENT.name, c.FSM_STATE.name])
+    progress = tmp_path / "replay_counts.json"
+    probe = start_probe(tmp_path / "replay.json", env, [c.GAIT_EVENT.name, c.FSM_STATE.name], progress)
     fsm = subprocess.Popen([str(BIN / "kneesim-fsm-ic"), "--ros-args", "--params-file",
                             str(Path(knee_fsm_ic.__file__).parent / "config" / "fsm_node.yaml")],
                            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
@@ -172,6 +189,12 @@ def test_replaying_the_sensor_topics_reproduces_the_phase_sequence(graph_run, tm
                                "--playback-duration", str(REPLAY_S), "--topics", *c.SENSOR_TOPICS,
                                "--wait-for-subscribers", "20", "--delay", "1"],
                               env=env, capture_output=True, text=True, timeout=600)
+        played = dict(re.findall(r"^  (\S+): (\d+)$", play.stdout, re.MULTILINE))
+        # Complete samples: the window may end between a sample's joint state and its wrench.
+        sensor_samples = min(int(played.get(name, 0)) for name in c.SENSOR_TOPICS)
+        # fsm_ic may still be working through its queue when the player is done: stopping it
+        # then would lose the answers, not test them.
+        wait_for_count(progress, c.FSM_STATE.name, sensor_samples)
     finally:
         fsm.send_signal(signal.SIGINT)
         fsm_rc = fsm.wait(timeout=30)
@@ -181,9 +204,6 @@ def test_replaying_the_sensor_topics_reproduces_the_phase_sequence(graph_run, tm
 
     from rosbags.highlevel import AnyReader
 
-    played = dict(re.findall(r"^  (\S+): (\d+)$", play.stdout, re.MULTILINE))
-    # Complete samples: the window may end between a sample's joint state and its wrench.
-    sensor_samples = min(int(played[name]) for name in c.SENSOR_TOPICS)
     assert replay["counts"][c.FSM_STATE.name] == sensor_samples  # every replayed sample was answered
     last_t = replay["stamps"][c.FSM_STATE.name][-1] * 1e-9  # the last replayed sample's time [s]
     recorded = []
