@@ -122,9 +122,8 @@ def main() -> int:
             n.argv += ["-p", f"duration_s:={args.minutes * 60.0}", "-p", f"stats_path:={stats_path}",
                        "-p", "stop_on_fall:=false"]
         elif n.name == c.UPDATE_NODE:
-            # No trial cap within the soak (a tuning success still ends the trial and, with it, the soak:
-            # the report gives the minutes actually run).
-            n.argv += ["-p", "max_updates:=100000"]
+            # The soak outlasts a tuning trial: no cap, and the node stays up after a success.
+            n.argv += ["-p", "max_updates:=100000", "-p", "exit_at_trial_end:=false"]
     sampler = MemorySampler(nodes, args.sample_s)
     sampler.start()
     code = Supervisor(nodes, graph_env(args.domain_id)).run(finisher=c.PLANT_NODE)

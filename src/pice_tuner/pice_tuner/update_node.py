@@ -13,7 +13,8 @@ The trial's initial impedance (restored at a safety reset) is the one
 ``fsm_ic`` reports in force at start (latched ``/knee/impedance``); samples
 before it has arrived are not used. With ``stop_after_updates`` > 0 the node
 ends after that many updates, or at the trial's end (success or cap), and
-prints a summary: ``kneesim launch --updates N`` waits for that exit.
+prints a summary: ``kneesim launch --updates N`` waits for that exit. With
+``exit_at_trial_end`` false it prints the summary at the trial's end and stays up.
 
 Without the policy server: the node holds the latest latched ``/pice/policy``.
 A request that cannot reach the server (no subscriber matched when it is sent)
@@ -73,6 +74,8 @@ PARAMS = (
     Param("max_updates", 135, "trial cap on impedance updates", range=(1, 100000)),
     Param("stop_after_updates", 0, "exit after this many updates (0 = at the trial's end only)",
           range=(0, 100000)),
+    Param("exit_at_trial_end", True, "exit when the trial ends (success or cap); false: stay up without "
+          "updating, for runs that outlast the trial (benchmarks/soak.py)"),
     Param("action_timeout_s", 5.0, "act locally with the last policy when the policy server has not "
           "answered a request for this long (wall clock) [s]", range=(0.1, 600.0), read_only=False),
 )
@@ -255,8 +258,10 @@ class UpdateNode(GraphNode):
             f"cost {result.cost.sum():.4f}{', safety reset' if result.reset else ''}"
             f"{', success' if result.success else ''}")
         stop = self.params["stop_after_updates"]
-        if result.finished or (stop and len(self.results) >= stop):
+        if (result.finished and self.params["exit_at_trial_end"]) or (stop and len(self.results) >= stop):
             self.done = True
+        elif result.finished:
+            print(summary_text(self.results, self.loop), flush=True)
 
     def _check_action(self) -> None:
         undelivered = self._request is not None and not self._server_matched

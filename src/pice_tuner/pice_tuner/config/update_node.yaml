@@ -6,4 +6,5 @@ impedance_update:
     controller_config: ""         # impedance bounds; "" = the packaged controller.yaml
     max_updates: 135              # trial cap (the seed)
     stop_after_updates: 0         # 0 = run to the trial's end; kneesim launch --updates N sets it
+    exit_at_trial_end: true       # false: stay up after the trial (the soak benchmark)
     action_timeout_s: 5.0
