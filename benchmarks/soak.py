@@ -12,7 +12,9 @@ realtime`` (every node its own process; the recorder on), lets the plant run
   sends none);
 - missed control deadlines (a command not back before the next 1 ms step),
   command timeouts, late commands, the loop rate and p50 / p99 / max
-  sensor-to-command latency, from the plant's statistics;
+  sensor-to-command latency, and how long after its scheduled tick a sample
+  is published (the plant's step and publish: the controller has the rest of
+  the period), from the plant's statistics;
 - memory: resident set size of every node process, sampled every
   ``--sample-s``; growth = last sample - the sample one minute in (after
   start-up), and the fitted slope [MiB/h];
@@ -163,7 +165,9 @@ def main() -> int:
     print(f"soak {stats['wall_s'] / 60.0:.2f} min realtime: {samples} samples, rate {stats['rate_hz']:.1f} Hz, "
           f"missed deadlines {missed} ({100.0 * missed / max(samples, 1):.2f} %), "
           f"latency p50 {stats['latency_p50_ms']:.3f} / p99 {stats['latency_p99_ms']:.3f} / max "
-          f"{stats['latency_max_ms']:.2f} ms, watchdog trips {trips['timer']} on a silence, "
+          f"{stats['latency_max_ms']:.2f} ms, sample published p50 {stats['publish_offset_p50_ms']:.3f} / "
+          f"p99 {stats['publish_offset_p99_ms']:.3f} ms after its tick, "
+          f"watchdog trips {trips['timer']} on a silence, "
           f"{trips['sample']} on a late sample")
     print("dropped: " + ", ".join(f"{k} {v}" for k, v in report["dropped"].items()))
     print("torque commands: " + ", ".join(f"{k} {v}" for k, v in coverage.items()))

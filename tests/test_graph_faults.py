@@ -93,7 +93,8 @@ def run_graph(tmp_path: Path, mode: str, faults: str, duration_s: float) -> dict
     plant = subprocess.Popen([str(BIN / "kneesim-plant"), "--ros-args", "-p", f"mode:={mode}",
                               "-p", f"duration_s:={duration_s}", "-p", f"faults_file:={fault_file}",
                               "-p", "stop_on_fall:=false", "-p", "wait_for_nodes:=fsm_ic,recorder",
-                              "-p", "settle_s:=1.0"], env=env, stdout=logs["plant"], stderr=subprocess.STDOUT)
+                              "-p", "settle_s:=1.0", "-p", f"stats_path:={tmp_path / 'plant.json'}"],
+                             env=env, stdout=logs["plant"], stderr=subprocess.STDOUT)
     try:
         plant_rc = plant.wait(timeout=240)
         time.sleep(0.5)  # the last commands and faults reach the recorder
@@ -110,7 +111,8 @@ def run_graph(tmp_path: Path, mode: str, faults: str, duration_s: float) -> dict
             log.close()
     assert plant_rc == 0, (tmp_path / "plant.log").read_text()
     out: dict = {"joint": {}, "command": {}, "state": [], "faults": [], "events": [], "diagnostics": [],
-                 "log_ns": {}, "fsm_log": (tmp_path / "fsm.log").read_text()}
+                 "log_ns": {}, "fsm_log": (tmp_path / "fsm.log").read_text(),
+                 "plant_stats": json.loads((tmp_path / "plant.json").read_text())}
     wanted = [c.JOINT_STATE.name, c.TORQUE_COMMAND.name, c.FSM_STATE.name, c.FAULT.name, c.GAIT_EVENT.name,
               c.DIAGNOSTICS.name]
     for topic, log_ns, msg in read_messages(bag, wanted):
@@ -231,6 +233,12 @@ def test_realtime_dropout_and_latency_trip_the_watchdog_within_the_window(tmp_pa
         assert any(r["stamp_ns"] > trip["stamp_ns"] for r in recoveries)
     assert len(recoveries) >= 2 and not bag["fsm_log"].count("Traceback")
     assert_phases_in_order(bag["events"])
+    # The plant reports how much of each 1 ms period its own step and publish took, which is
+    # the part of the period the controller cannot use (the soak explains missed deadlines by it).
+    stats = bag["plant_stats"]
+    assert 0.0 < stats["publish_offset_p50_ms"] <= stats["publish_offset_p99_ms"], stats
+    assert stats["publish_offset_p50_ms"] < 1.0, stats
+    assert 0 <= stats["missed_deadlines"] < stats["samples"], stats
 
 
 # -- issue 8 test 2: the policy server killed mid-trial and restarted --------------------------------

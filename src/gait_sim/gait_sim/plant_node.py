@@ -185,6 +185,9 @@ class PlantNode(GraphNode):
         self._sample_ns = -1
         self._published_at = 0.0
         self._latency = LatencyHistogram()  # the whole run's, for statistics()
+        # Realtime: from a step's scheduled time to its sample being published (stepping and
+        # publishing). The controller's answer must come within the rest of the period.
+        self._publish_offset = LatencyHistogram()
         self._period_latencies = array("d")  # [s] since the last /diagnostics, then cleared
         self.rejected_commands = 0
         self.late_commands = 0
@@ -431,6 +434,7 @@ class PlantNode(GraphNode):
         torque = 0.0
         while rclpy.ok() and (steps is None or self.plant.steps < steps) and not self._stop_now():
             self._publish(self.plant.step(self.faults.actuate(torque, self.plant.t)))
+            self._publish_offset.add(time.perf_counter() - next_step)
             answered = self._sample_ns
             next_step += period
             while (remaining := next_step - time.perf_counter()) > 0.0:
@@ -480,6 +484,9 @@ class PlantNode(GraphNode):
             "latency_p50_ms": latency.percentile_s(50) * 1e3,
             "latency_p99_ms": latency.percentile_s(99) * 1e3,
             "latency_max_ms": latency.max_s * 1e3,
+            # realtime only (nan in lockstep): the period less this is the controller's budget
+            "publish_offset_p50_ms": self._publish_offset.percentile_s(50) * 1e3,
+            "publish_offset_p99_ms": self._publish_offset.percentile_s(99) * 1e3,
             "missed_deadlines": self.missed_deadlines,
             "command_timeouts": self.command_timeouts,
             "late_commands": self.late_commands,
