@@ -136,8 +136,21 @@ def test_actions_are_clipped_scaled_per_phase_and_bounded():
                                [[0, 0, 0], [0, 0, 0], [0, 0, -1.0], [0, 0, 0]])
     assert result.impedance[2, 2] == 0.0
     assert loop.counters.bound_clips >= 1
+    # On the bound the step took no effect: the result and the next sample say u = 0 there,
+    # and the step that reached the bound reports the fraction of a unit it applied.
+    assert result.u[2, 2] == 0.0 and result.cost[2] == pytest.approx(
+        result.x[2] @ np.diag([1.0, 0.5]) @ result.x[2])
+    following = loop.complete(window(loop, peak_error=(2.0, 0, 0, 0)), np.zeros((4, 3)))
+    assert dict(following.samples)[2].u.tolist() == [0.0, 0.0, 0.0]
     assert ImpedanceSet.from_array(result.impedance).violation(BOUNDS) is None
     assert loop.impedance.as_array().tolist() == result.impedance.tolist()
+    loop = make_loop()
+    loop.complete(window(loop, peak_error=(2.0, 0, 0, 0)), [[0, 0, 0], [0, 0, 0], [0, 0, 0.3], [0, 0, 0]])
+    before = loop.impedance.as_array()[2, 2]  # 8.3 unit steps above the bound
+    steps = [loop.complete(window(loop, peak_error=(2.0, 0, 0, 0)),
+                           [[0, 0, 0], [0, 0, 0], [0, 0, -1.0], [0, 0, 0]]).u[2, 2] for _ in range(10)]
+    partial = [u for u in steps if -1.0 < u < 0.0]
+    assert partial == [pytest.approx(-0.3)] and sum(steps) == pytest.approx(-before / step[2, 2])
 
 
 def test_safety_reset_restores_initial_impedance_and_is_logged(caplog):

@@ -35,6 +35,10 @@ Update k measures x_k and applies u_k. The sample of phase p
 travels in request k (and result k). At a safety reset the action of that
 update is not applied (u is reported as 0), so the transition that starts
 there is no consequence of any action and no sample is made from it.
+The sample's u, and its stage cost, are the action that took effect: a step
+into a bound (STF theta_e sits on its 0 deg bound at the default impedance)
+changes nothing, and a sample that recorded the asked-for action would teach
+the Q function that this action does nothing.
 
 Order of one update (:func:`serve_update`, mirrored by the ROS policy server)
 -----------------------------------------------------------------------------
@@ -121,7 +125,9 @@ class UpdateResult:
     index, t, P, D, x
         As in the :class:`UpdateRequest`.
     u : ndarray, shape (4, 3)
-        Clipped normalised actions [dK, d theta_e, dC] applied (zeros at a reset).
+        Normalised actions [dK, d theta_e, dC] that took effect: clipped to U,
+        and where the controller's bounds clipped an increment, the part that
+        was applied (zeros at a reset).
     cost : ndarray, shape (4,)
         Stage costs g(x, u) per phase.
     impedance : ndarray, shape (4, 3)
@@ -341,7 +347,7 @@ class ImpedanceUpdateLoop:
             self.reset_log.append((request.index, request.t, why))
             logger.warning("update %d: safety reset to the initial impedance: %s", request.index, why)
         else:
-            impedance, clips = self._increment(u)
+            impedance, u, clips = self._increment(u)
         cost = stage_cost(request.x, u, self._R_s, self._R_a)
         self._previous = None if request.reset else (request.x, u, cost)
         loop = self.config.loop
@@ -368,15 +374,22 @@ class ImpedanceUpdateLoop:
             phase_succeeded=self._succeeded.copy(), bound_clips=clips,
         )
 
-    def _increment(self, u: np.ndarray) -> tuple[np.ndarray, int]:
-        """Current impedance plus the physical increments, clipped to the bounds."""
+    def _increment(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
+        """Current impedance plus the physical increments, clipped to the bounds.
+
+        Returns the new impedance, the normalised action that took effect (``u``
+        where nothing was clipped, the part of it the bound allowed where
+        something was) and the number of clipped components.
+        """
         raw = self._impedance + u * self._step
         clipped = np.array([
             self.bounds.clip(PhaseImpedance(*map(float, row))).as_array() for row in raw
         ])
-        clips = int(np.count_nonzero(clipped != raw))
+        hit = clipped != raw
+        applied = np.where(hit, (clipped - self._impedance) / self._step, u)
+        clips = int(np.count_nonzero(hit))
         self.counters.bound_clips += clips
-        return clipped, clips
+        return clipped, applied, clips
 
 
 class ActionSource(Protocol):
