@@ -2,8 +2,10 @@
 
 One sample is one impedance update of one FSM phase: the scaled state x
 (peak error / 8 deg, duration error / 0.24 of a gait cycle), the normalised
-action u (dK, d theta_e, dC in [-1, 1]), the measured stage cost g and the
-state x' observed after the update (features averaged over 4 gait cycles).
+action u (dK, d theta_e, dC in [-1, 1]) that took effect (a step clipped by
+the controller's impedance bounds counts only as far as it went), the
+measured stage cost g and the state x' observed after the update (features
+averaged over 4 gait cycles).
 
 File format (``.npz``, written by :meth:`SampleSet.save`, loaded without pickle)
 -----------------------------------------------------------------------------
