@@ -23,6 +23,7 @@ import numpy as np
 from kneesim.tuning import collect_samples, compare_initial_policies, comparison_table
 from pice_tuner.config import load_tuner_config
 from pice_tuner.policy_bank import PolicyBank
+from pice_tuner.samples import SampleSet
 
 
 def main() -> int:
@@ -35,16 +36,22 @@ def main() -> int:
     parser.add_argument("--max-updates", type=int, default=135)
     parser.add_argument("--offline-samples", type=int, default=105, help="per phase")
     parser.add_argument("--save-data", default=None, help="write the offline samples (.npz)")
+    parser.add_argument("--offline-data", default=None,
+                        help="pre-train on this samples file (.npz) instead of collecting")
     args = parser.parse_args()
     config = load_tuner_config()
     t0 = time.perf_counter()
-    data, trials = collect_samples(args.subject, args.task, args.offline_samples, seed=100,
-                                   detector=args.detector, config=config,
-                                   targets_path=args.targets)
+    if args.offline_data:
+        data, source = SampleSet.load(args.offline_data), args.offline_data
+    else:
+        data, trials = collect_samples(args.subject, args.task, args.offline_samples, seed=100,
+                                       detector=args.detector, config=config,
+                                       targets_path=args.targets)
+        source = f"{len(trials)} trials"
     if args.save_data:
         data.save(args.save_data)
     counts = [len(data.for_phase(p)) for p in range(4)]
-    print(f"offline data: {counts} samples per phase from {len(trials)} trials "
+    print(f"offline data: {counts} samples per phase from {source} "
           f"({time.perf_counter() - t0:.0f} s wall)", flush=True)
     bank = PolicyBank(config, seed=0, meta={"subject": args.subject, "task": args.task})
     for p, r in enumerate(bank.pretrain(data)):
