@@ -27,12 +27,20 @@ scaling:
   peak_error_deg: 8.0
   duration_error_fraction: 0.24
   # Physical step per unit normalised action, per phase (STF, STE, SWF, SWE):
-  # [dK Nm/deg, d theta_e deg, dC Nms/deg] (lab's code; 1.0 deg theta_e in SWF).
+  # [dK Nm/deg, d theta_e deg, dC Nms/deg]. The lab's code: [0.05, 0.5, 0.0005] in every
+  # phase, 1.0 deg theta_e in SWF. Here (inferred, for this plant) each step is the lab's
+  # times clip(1 / r, 1, 4), where r is the largest effect of one lab step on its own phase's
+  # features in units of the noise of one update's 4-stride mean, as measured by
+  # benchmarks/pice_identifiability.py: STF K 0.18 (its phase's only lever once theta_e sits
+  # on its 0 deg bound) and C 0.01, STE theta_e 0.13 and C 0.02: 4x; SWE C 0.33: 3x; every
+  # other r is above 1. Table I (benchmarks/pice_closed_loop.py --detector ds, 5 seeds)
+  # reached success from random / pre-trained policies on 2/5 / 5/5 seeds with the lab's
+  # steps (before samples recorded the applied action), 4/5 / 4/5 with these.
   action_step:
-    - [0.05, 0.5, 0.0005]
-    - [0.05, 0.5, 0.0005]
+    - [0.2, 0.5, 0.002]
+    - [0.05, 2.0, 0.002]
     - [0.05, 1.0, 0.0005]
-    - [0.05, 0.5, 0.0005]
+    - [0.05, 0.5, 0.0015]
 
 loop:
   window_strides: 4                # gait cycles per impedance update (printed in the seed)
