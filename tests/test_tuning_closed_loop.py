@@ -7,22 +7,23 @@ packaged treadmill targets:
   queued impedance) on AB1: cadence, linked samples, resets and determinism,
   measured on a short trial;
 - that the controller configuration's impedance starts with every peak error
-  inside the safety range, so tuning applies updates instead of resetting.
+  inside the safety range, so tuning applies updates instead of resetting;
+- one whole trial of Table I: online PICE from random policies reaches trial
+  success (seed 1, about 40 s).
 
 Issue test 4 itself (online PICE from random and from pre-trained policies,
-5 seeds x 2 trials of up to 135 updates, about 25 minutes on two cores) is run
+5 seeds x 2 trials of up to 135 updates, about 13 minutes on two cores) is run
 by ``benchmarks/pice_closed_loop.py --detector ds``, which prints the seed's
-Table I and exits non-zero while it fails. Measured on 2026-12-17 with the
-off-target re-activation rule and exploration SD 0.3 (tuner.yaml ``online``):
-the pre-trained start succeeds on 5 of 5 seeds (81-120 updates, mean 100), the
-random start on 2 of 5 (64 and 88).
+Table I and exits non-zero while it fails. Measured on 2026-12-18: success from
+pre-trained policies on 4 of 5 seeds (64, 66, 63, 78 updates), from random ones
+on 4 of 5 (82, 56, 114, 87); mean updates 81.2 against 94.8 (failures at 135).
 """
 
 from __future__ import annotations
 
 import numpy as np
 from knee_fsm_ic.settings import load_controller_config
-from kneesim.tuning import run_trial
+from kneesim.tuning import random_feasible_impedance, run_trial
 from pice_tuner.config import load_tuner_config
 from pice_tuner.policy_bank import PolicyBank
 
@@ -73,3 +74,17 @@ def test_the_fsm_default_starts_inside_the_safety_range_and_updates_apply():
     assert not any(r.reset for r in trial.updates)
     assert not np.allclose(trial.updates[-1].impedance, INITIAL)  # the tuner moved it
     assert len(trial.samples()) == 4 * 3  # every phase, every transition after the first
+
+
+def test_online_pice_from_random_policies_reaches_trial_success():
+    """Seed 1 of Table I, the random start: all four phases reach 8 of 10 updates in the target set."""
+    initial, _ = random_feasible_impedance("AB1", "treadmill", 1, detector="ds", config=CONFIG)
+    trial = run_trial("AB1", "treadmill", 1, PolicyBank(CONFIG, 1), initial, max_updates=135,
+                      detector="ds", config=CONFIG)
+    print(f"\nseed 1 random: {trial.n_updates} updates, {trial.resets} resets, "
+          f"phases updated online {trial.updated_phases}, {trial.wall_time_s:.0f} s wall")
+    assert trial.fell_at is None and trial.success and trial.n_updates < 135
+    # Learning happened: at least one phase's policy was updated online before success.
+    assert trial.updated_phases
+    last = trial.updates[-1]
+    assert last.phase_succeeded.all()
