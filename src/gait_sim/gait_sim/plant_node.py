@@ -14,9 +14,11 @@ Two modes:
   once commands have been missing for ``controller_lost_s`` the plant steps
   with 0 Nm and reports the controller lost, so a dead controller never
   deadlocks the plant.
-- ``realtime``: steps on a wall-clock schedule at ``rate_hz`` with the latest
-  command; a command that has not answered the previous sample by the next
-  step is a missed deadline.
+- ``realtime``: publishes on a wall-clock schedule at ``rate_hz``. The step
+  to the next sample is taken as soon as the command answering the last one
+  arrives (the motor holds it over the period); a command that has not
+  arrived by the next tick is a missed deadline, and that step holds the
+  latest command.
 
 Before the first step it waits until the nodes named in ``wait_for_nodes``
 are in the graph and its sensor publishers are matched, so that nobody misses
@@ -182,6 +184,7 @@ class PlantNode(GraphNode):
 
         self._command = 0.0
         self._command_ns = -1  # stamp [ns] of the sample the last command answered
+        self._ahead = None  # realtime: the next sample, stepped before its tick
         self._sample_ns = -1
         self._published_at = 0.0
         self._latency = LatencyHistogram()  # the whole run's, for statistics()
@@ -429,28 +432,49 @@ class PlantNode(GraphNode):
         return self._command
 
     def _run_realtime(self, executor: Executor, steps: int | None) -> None:
+        """Publish a sample every period; step the physics as soon as its command is in.
+
+        The step from sample k to k+1 holds the command that answers sample k
+        over the period, as the motor does. Computing it when that command
+        arrives, instead of at the next tick, leaves the controller the whole
+        period less the publishing: stepping first took 0.39 ms of each 1 ms
+        (p50, two shared cores), and most missed deadlines came from that. A
+        command still missing at the tick is a missed deadline; the step then
+        holds the last command, as before.
+        """
         period = self.period_s
         next_step = time.perf_counter()
-        torque = 0.0
-        while rclpy.ok() and (steps is None or self.plant.steps < steps) and not self._stop_now():
-            self._publish(self.plant.step(self.faults.actuate(torque, self.plant.t)))
+        self._ahead = None  # sample k+1, stepped before its tick with the answer to sample k
+        while rclpy.ok() and (steps is None or self.plant.steps < steps or self._ahead is not None) \
+                and not self._stop_now():
+            sample = self._ahead if self._ahead is not None else self.plant.step(self.faults.actuate(
+                self._held_torque(), self.plant.t))
+            self._ahead = None
+            self._publish(sample)
             self._publish_offset.add(time.perf_counter() - next_step)
             answered = self._sample_ns
             next_step += period
+            more = (steps is None or self.plant.steps < steps) and not self._stop_now()
             while (remaining := next_step - time.perf_counter()) > 0.0:
+                if self._ahead is None and more and self._command_ns == answered:
+                    self._ahead = self.plant.step(self.faults.actuate(self._held_torque(), self.plant.t))
+                    continue
                 self._hot.spin_once(remaining)
             self._service(executor)
             if self._command_ns != answered:
                 self.missed_deadlines += 1
-            silent = time.perf_counter() - self._last_command_at
-            if silent >= self.get_parameter("controller_lost_s").value:
-                self._missing_since = self._missing_since or self._last_command_at
-                self._command_missing(0.0)  # reports once, then 0 Nm
-            elif self._missing_since is not None:
-                self._missing_since, self._controller_lost = None, False
-            torque = self._command
             if -remaining > period:
                 next_step = time.perf_counter()  # overran by a whole period: do not try to catch up
+
+    def _held_torque(self) -> float:
+        """Realtime: the latest command (the answer, or at a tick without it the last one); 0 Nm once lost."""
+        silent = time.perf_counter() - self._last_command_at
+        if silent >= self.get_parameter("controller_lost_s").value:
+            self._missing_since = self._missing_since or self._last_command_at
+            return self._command_missing(0.0)  # reports once, then 0 Nm
+        if self._missing_since is not None:
+            self._missing_since, self._controller_lost = None, False
+        return self._command
 
     def _wait_for_graph(self, executor: Executor) -> bool:
         wanted = {name.strip() for name in self.params["wait_for_nodes"].split(",") if name.strip()}
@@ -474,13 +498,16 @@ class PlantNode(GraphNode):
     def statistics(self) -> dict[str, float]:
         wall = time.perf_counter() - getattr(self, "_started", time.perf_counter())
         latency = self._latency
+        # A realtime run stopped between a step and its tick has stepped one sample it never published.
+        samples = self.plant.steps - (self._ahead is not None)
+        sim_s = samples * self.plant.dt
         return {
             "mode": self.params["mode"],
-            "samples": self.plant.steps,
-            "sim_s": self.plant.t,
+            "samples": samples,
+            "sim_s": sim_s,
             "wall_s": wall,
-            "rtf": self.plant.t / wall if wall > 0 else math.nan,
-            "rate_hz": self.plant.steps / wall if wall > 0 else math.nan,
+            "rtf": sim_s / wall if wall > 0 else math.nan,
+            "rate_hz": samples / wall if wall > 0 else math.nan,
             "latency_p50_ms": latency.percentile_s(50) * 1e3,
             "latency_p99_ms": latency.percentile_s(99) * 1e3,
             "latency_max_ms": latency.max_s * 1e3,
