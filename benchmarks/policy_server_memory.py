@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import argparse
 import gc
-import resource
+import os
 import sys
 import tempfile
 import time
@@ -36,13 +36,8 @@ from pathlib import Path
 import numpy as np
 import rclpy
 from pice_tuner.policy_server_node import PolicyServerNode
+from soak import rss_mib  # the soak's per-process RSS, a sibling script
 from std_msgs.msg import Float64MultiArray
-
-
-def rss_mib() -> float:
-    """Resident set size of this process [MiB] (Linux /proc)."""
-    pages = int(Path("/proc/self/statm").read_text().split()[1])
-    return pages * resource.getpagesize() / 2**20
 
 
 def feed(node: PolicyServerNode, requests: int, every: int, seed: int, trace: bool
@@ -67,7 +62,7 @@ def feed(node: PolicyServerNode, requests: int, every: int, seed: int, trace: bo
         if index % every == 0:
             gc.collect()
             heap = tracemalloc.get_traced_memory()[0] / 2**20 if trace else float("nan")
-            rows.append((index, heap, rss_mib()))
+            rows.append((index, heap, rss_mib(os.getpid())))
             if trace and index == every:
                 first = tracemalloc.take_snapshot()
         if index == requests:

@@ -13,8 +13,9 @@ realtime`` (every node its own process; the recorder on), lets the plant run
 - missed control deadlines (a command not back before the next 1 ms step),
   command timeouts, late commands, the loop rate and p50 / p99 / max
   sensor-to-command latency, and how long after its scheduled tick a sample
-  is published (the plant's step and publish: the controller has the rest of
-  the period), from the plant's statistics;
+  is published (publishing, plus the step when the answer came too late to
+  step ahead: the controller has the rest of the period), from the plant's
+  statistics;
 - memory: resident set size of every node process, sampled every
   ``--sample-s``; growth = last sample - the sample one minute in (after
   start-up), and the fitted slope [MiB/h];

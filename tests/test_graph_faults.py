@@ -233,8 +233,8 @@ def test_realtime_dropout_and_latency_trip_the_watchdog_within_the_window(tmp_pa
         assert any(r["stamp_ns"] > trip["stamp_ns"] for r in recoveries)
     assert len(recoveries) >= 2 and not bag["fsm_log"].count("Traceback")
     assert_phases_in_order(bag["events"])
-    # The plant reports how much of each 1 ms period its own step and publish took, which is
-    # the part of the period the controller cannot use (the soak explains missed deadlines by it).
+    # The plant reports how long after each tick its sample went out: the part of the 1 ms
+    # period the controller cannot use (the soak explains missed deadlines by it).
     stats = bag["plant_stats"]
     assert 0.0 < stats["publish_offset_p50_ms"] <= stats["publish_offset_p99_ms"], stats
     assert stats["publish_offset_p50_ms"] < 1.0, stats

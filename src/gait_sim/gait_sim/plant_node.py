@@ -184,12 +184,13 @@ class PlantNode(GraphNode):
 
         self._command = 0.0
         self._command_ns = -1  # stamp [ns] of the sample the last command answered
-        self._ahead = None  # realtime: the next sample, stepped before its tick
+        self._ahead = None  # realtime: sample k+1, stepped before its tick with the answer to k
         self._sample_ns = -1
         self._published_at = 0.0
         self._latency = LatencyHistogram()  # the whole run's, for statistics()
-        # Realtime: from a step's scheduled time to its sample being published (stepping and
-        # publishing). The controller's answer must come within the rest of the period.
+        # Realtime: from a sample's tick to its publication (publishing, plus the step when the
+        # answer to the previous sample came too late to step ahead). The controller's answer
+        # must come within the rest of the period.
         self._publish_offset = LatencyHistogram()
         self._period_latencies = array("d")  # [s] since the last /diagnostics, then cleared
         self.rejected_commands = 0
@@ -444,7 +445,6 @@ class PlantNode(GraphNode):
         """
         period = self.period_s
         next_step = time.perf_counter()
-        self._ahead = None  # sample k+1, stepped before its tick with the answer to sample k
         while rclpy.ok() and (steps is None or self.plant.steps < steps or self._ahead is not None) \
                 and not self._stop_now():
             sample = self._ahead if self._ahead is not None else self.plant.step(self.faults.actuate(
