@@ -40,9 +40,11 @@ def test_walks_sixty_seconds(subject: str, task: str) -> None:
     assert np.std(durations) / expected < 1.5 * cv + 0.01, (np.std(durations) / expected, cv)
     peaks = np.array([r["load_peak_bw"] for r in rows])
     # Every stride loads the prosthesis with a body-weight-sized peak. The issue asks
-    # for 0.6-1.3 BW; the foot-flat slap after heel strike (the prosthetic foot's ankle
-    # spring lets the forefoot fall onto the ground) reaches ~1.4 BW on the treadmill and up
-    # to ~1.6 BW on level ground at present (see the issue note), so the upper bound is 1.75.
+    # for 0.6-1.3 BW; the plant reaches ~1.4 BW on the treadmill and up to ~1.6 BW on
+    # level ground at present, so the upper bound is 1.75. benchmarks/load_peak.py
+    # measures why: at foot flat the box sole's toe corner enters contact already pressed
+    # in as deep as the heel (a 1-1.8 BW jump of the true force within one step), and on
+    # level ground the body also lands hard on the leading leg (both feet ~1.6 BW).
     assert np.all(peaks > 0.6) and np.all(peaks < 1.75), (peaks.min(), peaks.max())
 
 

@@ -52,6 +52,8 @@ class WalkLog:
     knee_angle: list[float] = field(default_factory=list)  # rad, sensor
     pylon_load: list[float] = field(default_factory=list)  # N, sensor
     torque: list[float] = field(default_factory=list)  # Nm, command
+    grf_prosthetic: list[float] = field(default_factory=list)  # N, vertical, ground truth
+    grf_sound: list[float] = field(default_factory=list)  # N, vertical, ground truth
     phase: list[int] = field(default_factory=list)  # controller phase, -1 if none
     heel_strikes: list[float] = field(default_factory=list)  # s, ground truth
     toe_offs: list[float] = field(default_factory=list)  # s, ground truth
@@ -62,7 +64,7 @@ class WalkLog:
 
     def arrays(self) -> dict[str, np.ndarray]:
         return {name: np.asarray(getattr(self, name))
-                for name in ("t", "knee_angle", "pylon_load", "torque", "phase")}
+                for name in ("t", "knee_angle", "pylon_load", "torque", "phase", "grf_prosthetic", "grf_sound")}
 
     def detected(self, phase: Phase) -> np.ndarray:
         """Times [s] of the detected transitions into ``phase``: STF heel strike, SWF toe-off.
@@ -148,6 +150,8 @@ def walk(
         log.knee_angle.append(sample.knee_angle)
         log.pylon_load.append(sample.pylon_load)
         log.torque.append(torque)
+        log.grf_prosthetic.append(truth.vertical_grf)
+        log.grf_sound.append(truth.sound_vertical_grf)
         log.phase.append(-1 if phase is None else int(phase))
         if truth.heel_strike:
             log.heel_strikes.append(truth.t)
