@@ -8,7 +8,8 @@ plant run a fixed simulated time and reads the plant's loop statistics:
   1 kHz (goal >= 1.5), and of the plant + fsm_ic pair alone; with
   ``--attribute`` also of the pair plus each listening node group (the
   recorder; impedance_update with the policy server), which tells what each
-  costs the sample loop;
+  costs the sample loop. Each lockstep RTF is also printed over the pair's of
+  the same invocation, which the machine's drift moves far less;
 - realtime: achieved loop rate, p50 / p99 / max sensor-to-command latency
   (plant publishes a sample -> its torque command is back) and missed
   deadlines (a command not back before the next 1 ms step) over
@@ -23,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import sys
 import tempfile
@@ -84,12 +86,16 @@ def main() -> int:
                 continue
             stats = run_graph(mode, seconds, name, others, not args.no_bag, args.domain_id, out)
             results[f"{mode}_{name}"] = stats
-    print(f"{'run':22s} {'sim s':>7s} {'RTF':>6s} {'rate Hz':>8s} {'p50 ms':>7s} {'p99 ms':>7s} "
+    # The machine's speed drifts between runs (a shared 2-core VM: the pair ran at 1.5-2.0x on
+    # one day); a lockstep run's RTF over the pair's in the same invocation drifts far less.
+    pair_rtf = results["lockstep_pair"]["rtf"] if "lockstep_pair" in results else math.nan
+    print(f"{'run':22s} {'sim s':>7s} {'RTF':>6s} {'/pair':>6s} {'rate Hz':>8s} {'p50 ms':>7s} {'p99 ms':>7s} "
           f"{'max ms':>7s} {'missed':>7s} {'timeouts':>8s}")
     for name, s in results.items():
-        print(f"{name:22s} {s['sim_s']:7.1f} {s['rtf']:6.2f} {s['rate_hz']:8.1f} {s['latency_p50_ms']:7.3f} "
-              f"{s['latency_p99_ms']:7.3f} {s['latency_max_ms']:7.2f} {s['missed_deadlines']:7d} "
-              f"{s['command_timeouts']:8d}")
+        ratio = s["rtf"] / pair_rtf if name.startswith("lockstep") else math.nan
+        print(f"{name:22s} {s['sim_s']:7.1f} {s['rtf']:6.2f} {ratio:6.2f} {s['rate_hz']:8.1f} "
+              f"{s['latency_p50_ms']:7.3f} {s['latency_p99_ms']:7.3f} {s['latency_max_ms']:7.2f} "
+              f"{s['missed_deadlines']:7d} {s['command_timeouts']:8d}")
     print(json.dumps(results, indent=2))
     return 0
 
