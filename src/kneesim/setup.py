@@ -15,4 +15,8 @@ setup(
         ("share/kneesim/config", glob("kneesim/config/*.yaml")),
     ],
     zip_safe=True,
+    entry_points={"console_scripts": [
+        "kneesim = kneesim.cli:main",
+        "kneesim-recorder = kneesim.recorder_node:main",
+    ]},
 )

@@ -15,7 +15,7 @@ from launch.actions import DeclareLaunchArgument, EmitEvent, RegisterEventHandle
 from launch.conditions import IfCondition
 from launch.event_handlers import OnProcessExit
 from launch.events import Shutdown
-from launch.substitutions import LaunchConfiguration
+from launch.substitutions import LaunchConfiguration, PythonExpression
 from launch_ros.actions import Node
 
 
@@ -27,10 +27,14 @@ def generate_launch_description() -> LaunchDescription:
     subject, task = LaunchConfiguration("subject"), LaunchConfiguration("task")
     seed, mode = LaunchConfiguration("seed"), LaunchConfiguration("mode")
     sim_time = {"use_sim_time": True}
+    # The plant's first step waits for every other node, the recorder too when it records,
+    # so that no node misses the start of the run.
+    waited = PythonExpression(["'fsm_ic,impedance_update,pice_policy_server' + (',recorder' if '",
+                               LaunchConfiguration("record"), "'.lower() == 'true' else '')"])
     plant = Node(
         package="gait_sim", executable="kneesim-plant", name="plant", output="screen",
         parameters=[_params("gait_sim", "plant_node.yaml"),
-                    {"subject": subject, "task": task, "seed": seed, "mode": mode}],
+                    {"subject": subject, "task": task, "seed": seed, "mode": mode, "wait_for_nodes": waited}],
     )
     fsm = Node(
         package="knee_fsm_ic", executable="kneesim-fsm-ic", name="fsm_ic", output="screen",
@@ -45,7 +49,7 @@ def generate_launch_description() -> LaunchDescription:
     policy = Node(
         package="pice_tuner", executable="kneesim-policy-server", name="pice_policy_server",
         output="screen",
-        parameters=[_params("pice_tuner", "policy_server_node.yaml"), {"seed": seed}, sim_time],
+        parameters=[_params("pice_tuner", "policy_server_node.yaml"), {"seed": seed}],
     )
     recorder = Node(
         package="kneesim", executable="kneesim-recorder", name="recorder", output="screen",
