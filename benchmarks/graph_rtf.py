@@ -30,13 +30,13 @@ import sys
 import tempfile
 from pathlib import Path
 
-from kneesim.launch import Supervisor, graph_commands, graph_env
+from kneesim.launch import NODE_NAMES, Supervisor, graph_commands, graph_env
 
 from gait_sim import contract as c
 
 # Node sets of the lockstep runs: name -> the nodes started besides the plant.
 PAIR = (c.FSM_NODE,)
-ALL = (c.FSM_NODE, c.UPDATE_NODE, c.POLICY_NODE, c.RECORDER_NODE)
+ALL = tuple(name for name in NODE_NAMES if name != c.PLANT_NODE)
 ATTRIBUTION = {"pair+recorder": (c.FSM_NODE, c.RECORDER_NODE),
                "pair+update": (c.FSM_NODE, c.UPDATE_NODE, c.POLICY_NODE)}
 

@@ -29,6 +29,7 @@ from gait_sim.subject import subject_names
 from kneesim.walk import walk
 
 TASKS = ("treadmill", "level_ground")
+LOAD_LIMIT_BW = 1.3  # the plant issue's upper bound on the loading peak
 JUMP_BW = 0.3  # a one-step rise of the true force above this is counted as a contact event
 
 
@@ -62,7 +63,8 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--strides", action="store_true", help="print every stride, not just the medians")
     args = parser.parse_args()
-    print(f"{'subject':8s} {'task':13s} {'strides':>7s} {'load BW':>8s} {'max':>5s} {'>1.3':>5s} {'ms':>5s} "
+    over = f">{LOAD_LIMIT_BW:g}"
+    print(f"{'subject':8s} {'task':13s} {'strides':>7s} {'load BW':>8s} {'max':>5s} {over:>5s} {'ms':>5s} "
           f"{'grf BW':>7s} {'jump BW':>8s} {'jumps':>6s} {'ms':>5s} {'both BW':>8s}")
     for subject in args.subjects:
         for task in args.tasks:
@@ -72,7 +74,7 @@ def main() -> None:
                     print("  " + " ".join(f"{v:7.2f}" for v in row))
             median = np.median(rows, axis=0)
             print(f"{subject:8s} {task:13s} {len(rows):7d} {median[0]:8.2f} {rows[:, 0].max():5.2f} "
-                  f"{np.sum(rows[:, 0] > 1.3):5d} {median[1]:5.0f} {median[2]:7.2f} {median[3]:8.2f} "
+                  f"{np.sum(rows[:, 0] > LOAD_LIMIT_BW):5d} {median[1]:5.0f} {median[2]:7.2f} {median[3]:8.2f} "
                   f"{np.sum(rows[:, 3] > JUMP_BW):6d} {median[4]:5.0f} {median[5]:8.2f}", flush=True)
 
 

@@ -14,13 +14,12 @@ import json
 import tomllib
 from pathlib import Path
 
-from kneesim.launch import graph_commands
+from kneesim.launch import NODE_NAMES, graph_commands
 
 from gait_sim import contract as c
 
 ROOT = Path(__file__).resolve().parents[1]
 LAUNCH_FILE = ROOT / "ros_ws/src/kneesim_bringup/launch/graph.launch.py"
-PACKAGES = ("gait_sim", "knee_fsm_ic", "pice_tuner", "drl_agents", "kneesim")
 
 
 def _console_scripts(setup_py: Path) -> dict[str, str]:
@@ -74,9 +73,10 @@ def _native_nodes(tmp_path: Path) -> dict[str, dict]:
 
 
 def test_colcon_packages_install_the_console_scripts_of_pyproject() -> None:
-    declared = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["scripts"]
+    pyproject = tomllib.loads((ROOT / "pyproject.toml").read_text())
+    declared = pyproject["project"]["scripts"]
     built = {}
-    for package in PACKAGES:
+    for package in pyproject["tool"]["setuptools"]["packages"]:
         for name, target in _console_scripts(ROOT / "src" / package / "setup.py").items():
             assert target.split(".")[0] == package, f"{package}/setup.py installs {name} from {target}"
             built[name] = target
@@ -85,8 +85,7 @@ def test_colcon_packages_install_the_console_scripts_of_pyproject() -> None:
 
 def test_ros2_launch_starts_the_native_nodes_with_their_parameter_files(tmp_path) -> None:
     launched, native = _launch_nodes(), _native_nodes(tmp_path)
-    assert set(launched) == set(native) == {c.PLANT_NODE, c.FSM_NODE, c.UPDATE_NODE, c.POLICY_NODE,
-                                            c.RECORDER_NODE}
+    assert set(launched) == set(native) == set(NODE_NAMES)
     for name, node in launched.items():
         assert node["executable"] == native[name]["executable"], name
         assert node["params_file"] == native[name]["params_file"], name
