@@ -13,6 +13,7 @@ process exits with :data:`EXIT_BAD_PARAMETERS`, before anything is published.
 
 from __future__ import annotations
 
+import struct
 import sys
 import time
 from array import array
@@ -29,10 +30,11 @@ from rclpy.exceptions import ParameterException, ParameterNotDeclaredException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message, serialize_message
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from gait_sim.config import ConfigError
-from gait_sim.contract import DIAGNOSTICS, Topic, msg_type, qos_profile
+from gait_sim.contract import DIAGNOSTICS, JOINT_NAME, JOINT_STATE, Topic, msg_type, qos_profile
 
 EXIT_OK, EXIT_ERROR, EXIT_BAD_PARAMETERS = 0, 1, 2
 
@@ -207,6 +209,97 @@ def spin_hot(node: Node, executor: Any, done: Callable[[], bool] = lambda: False
                 continue
         executor.spin_once(timeout_sec=0.0)
         turn = time.perf_counter()
+
+
+def _deserialises(data: bytes, cls: type) -> bool:
+    try:
+        deserialize_message(data, cls)
+    except RuntimeError:  # rclpy's RMWError: the buffer ends inside the message
+        return False
+    return True
+
+
+class CdrTemplate:
+    """A message's serialised (CDR) form, rebuilt per publish by rewriting a few numbers.
+
+    Publishing a message object makes rclpy convert it to C and serialise it,
+    every time: here that is about half of what publishing a JointState to one
+    reader costs (``benchmarks/publish_cost.py``). The 1 kHz loop's messages keep
+    their strings and sequence lengths; only their numbers change, so their CDR
+    layout is fixed. This serialises the message once, with rclpy, holding a
+    distinct sentinel in each changing field; where a sentinel's bytes sit is
+    that field's offset. :meth:`pack` writes new values there, and the result is
+    what a typed publish sends for the message holding them: the same bytes but
+    for CDR's alignment padding, which readers skip (and which the serialiser
+    leaves uninitialised).
+    ``publisher.publish(template.pack(...))`` sends it as a serialised message,
+    which every subscriber, typed or raw, receives as usual.
+
+    Parameters
+    ----------
+    message : ROS message
+        Holds the fixed content (frame_id, names, sequence lengths). ``fill`` sets
+        its changing fields, so it is left holding the sentinels.
+    fill : callable
+        ``fill(message, values)`` sets the changing fields from the tuple ``values``.
+    formats : str
+        One :mod:`struct` code per changing field, in ``fill``'s order: ``i``
+        (int32), ``I`` (uint32) or ``d`` (float64).
+
+    Raises
+    ------
+    ValueError
+        If a field's sentinel is not found exactly once in the serialised message
+        (``fill`` did not set it, or the format does not match the field's type).
+    """
+
+    _SENTINEL_INT, _SENTINEL_FLOAT = 0x5EED0000, 1.2345678901234567e-200
+
+    def __init__(self, message: Any, fill: Callable[[Any, tuple], None], formats: str) -> None:
+        sentinels = tuple(self._SENTINEL_INT + k if code in "iI" else self._SENTINEL_FLOAT * (k + 1)
+                          for k, code in enumerate(formats))
+        fill(message, sentinels)
+        data = serialize_message(message)
+        # serialize_message sizes its buffer by an upper bound: a JointState with empty
+        # position and velocity comes out 8 bytes longer than the message, which a strict
+        # reader (rosbags) refuses. The message ends where the shortest prefix that
+        # deserialises ends.
+        cls = type(message)
+        while len(data) > 4 and _deserialises(data[:-1], cls):
+            data = data[:-1]
+        order = "<" if data[1] == 1 else ">"  # encapsulation header: 0x0001 is little-endian CDR
+        self._fields = []
+        for code, sentinel in zip(formats, sentinels, strict=True):
+            field = struct.Struct(order + code)
+            pattern = field.pack(sentinel)
+            offset = data.find(pattern)
+            if offset < 0 or data.find(pattern, offset + 1) >= 0:
+                raise ValueError(f"{type(message).__name__}: field {len(self._fields)} ({code!r}) "
+                                 "is not set by fill, or set more than once")
+            self._fields.append((field.pack_into, offset))
+        self._buffer = bytearray(data)
+
+    def pack(self, *values: float) -> bytes:
+        """The serialised message holding ``values``, in ``fill``'s order."""
+        buffer = self._buffer
+        for (pack_into, offset), value in zip(self._fields, values, strict=True):
+            pack_into(buffer, offset, value)
+        return bytes(buffer)
+
+
+def joint_state_template(*fields: str) -> CdrTemplate:
+    """The contract's one-joint JointState as a :class:`CdrTemplate`: ``pack(sec, nanosec, *values)``.
+
+    ``fields`` name the sequences that carry a value, in ``values``' order
+    (``"position"``, ``"velocity"``, ``"effort"``); the others stay empty.
+    """
+
+    def fill(msg: Any, values: tuple) -> None:
+        msg.header.stamp.sec, msg.header.stamp.nanosec = values[:2]
+        for field, value in zip(fields, values[2:], strict=True):
+            setattr(msg, field, array("d", (value,)))
+
+    return CdrTemplate(msg_type(JOINT_STATE.type)(name=[JOINT_NAME]), fill, "iI" + "d" * len(fields))
 
 
 def multiarray(dims: Sequence[tuple[str, int]], extra: int = 0, leading: int = 0) -> Float64MultiArray:

@@ -64,12 +64,14 @@ from gait_sim.faults import FAULT_KINDS, FaultInjector, fault_from_mapping, load
 from gait_sim.node_support import (
     EXIT_ERROR,
     EXIT_OK,
+    CdrTemplate,
     Diagnostics,
     GraphNode,
     HotTopics,
     Param,
     declare,
     diagnostic,
+    joint_state_template,
     publisher,
     run_node,
     subscription,
@@ -153,6 +155,11 @@ class LatencyHistogram:
         return min((index + 1) * self._bin_s, self.max_s)
 
 
+def _fill_wrench(msg, values: tuple) -> None:
+    """Set a wrench's stamp and axial force from ``values`` (the template's fields)."""
+    msg.header.stamp.sec, msg.header.stamp.nanosec, msg.wrench.force.z = values
+
+
 class PlantNode(GraphNode):
     """Publishes the plant's sensors per sample and applies the torque commands."""
 
@@ -174,12 +181,13 @@ class PlantNode(GraphNode):
         self._command_sub = subscription(self, c.TORQUE_COMMAND, self._on_command)
         self._hot = HotTopics(self, [self._command_sub])
 
-        # Prebuilt messages: per sample only the stamp and the values change.
+        # Per sample only the stamp and the values change: the sensor messages are
+        # published from their serialised templates.
         self._stamp = Time()
-        self._joint = c.msg_type(c.JOINT_STATE.type)()
-        self._joint.name = [c.JOINT_NAME]
-        self._wrench = c.msg_type(c.PYLON_WRENCH.type)()
-        self._wrench.header.frame_id = c.WRENCH_FRAME
+        self._joint = joint_state_template("position", "velocity", "effort")
+        wrench = c.msg_type(c.PYLON_WRENCH.type)()
+        wrench.header.frame_id = c.WRENCH_FRAME
+        self._wrench = CdrTemplate(wrench, _fill_wrench, "iId")
         self._clock_msg = c.msg_type(c.CLOCK.type)()
 
         self._command = 0.0
@@ -270,20 +278,12 @@ class PlantNode(GraphNode):
 
     def _publish_sensors(self, sample, load_lost: bool) -> None:
         sec, nanosec = c.stamp_of(sample.t)
-        stamp = Time(sec=sec, nanosec=nanosec)
-        joint = self._joint
-        joint.header.stamp = stamp
-        joint.position = array("d", (sample.knee_angle,))
-        joint.velocity = array("d", (sample.knee_velocity,))
-        joint.effort = array("d", (sample.knee_torque,))
-        wrench = self._wrench
-        wrench.header.stamp = stamp
-        wrench.wrench.force.z = sample.pylon_load
+        joint = self._joint.pack(sec, nanosec, sample.knee_angle, sample.knee_velocity, sample.knee_torque)
         self._published_at = time.perf_counter()
         self._pub_joint.publish(joint)
         if load_lost:
             return
-        self._pub_wrench.publish(wrench)
+        self._pub_wrench.publish(self._wrench.pack(sec, nanosec, sample.pylon_load))
         self._sample_ns = sec * 1_000_000_000 + nanosec
         self._awaiting = True
 

@@ -57,6 +57,7 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticStatus
 from gait_sim.node_support import (
     EXIT_OK,
+    CdrTemplate,
     Diagnostics,
     GraphNode,
     HotTopics,
@@ -64,6 +65,7 @@ from gait_sim.node_support import (
     StartupError,
     declare,
     diagnostic,
+    joint_state_template,
     multiarray,
     publisher,
     run_node,
@@ -110,6 +112,10 @@ PARAMS = (
 )
 
 
+def _fill_data(msg, values: tuple) -> None:
+    msg.data = array("d", values)
+
+
 class FsmNode(GraphNode):
     """Runs the controller per sensor sample and publishes its command, state and events."""
 
@@ -152,9 +158,10 @@ class FsmNode(GraphNode):
         subscription(self, c.PYLON_WRENCH, self._on_wrench)
         subscription(self, c.IMPEDANCE_COMMAND, self._on_impedance_command)
 
-        self._command = c.msg_type(c.TORQUE_COMMAND.type)()
-        self._command.name = [c.JOINT_NAME]
-        self._state = multiarray((("field", len(c.FSM_STATE_FIELDS)),))
+        # The per-sample messages go out from serialised templates (see CdrTemplate).
+        self._command = joint_state_template("effort")
+        self._state = CdrTemplate(multiarray((("field", len(c.FSM_STATE_FIELDS)),)), _fill_data,
+                                  "d" * len(c.FSM_STATE_FIELDS))
         self._impedance = multiarray(c.IMPEDANCE_DIMS, extra=1)
         # Halves of samples waiting for their other half, by stamp [ns]: the joint state and
         # the wrench of one stamp pair up, in either order (a bag replayed fast can deliver
@@ -232,14 +239,10 @@ class FsmNode(GraphNode):
         if watch is not None:
             self._watchdog_event(watch, stamp, "sample")
 
-        command = self._command
-        command.header.stamp = stamp
-        command.effort = array("d", (torque,))
-        self._pub_command.publish(command)
+        self._pub_command.publish(self._command.pack(stamp.sec, stamp.nanosec, torque))
         phase = controller.phase
-        self._state.data = array("d", (t, angle, velocity, load, torque,
-                                       c.SAFE_PHASE_CODE if phase is None else float(phase)))
-        self._pub_state.publish(self._state)
+        self._pub_state.publish(self._state.pack(t, angle, velocity, load, torque,
+                                                 c.SAFE_PHASE_CODE if phase is None else float(phase)))
 
         if controller.rejected_samples != self._last_rejected:
             self._rejected(sample, stamp)
@@ -312,9 +315,7 @@ class FsmNode(GraphNode):
         torque = self._limited(damping_torque(self._last_velocity,
                                               self.get_parameter("safe_damping_nms_per_deg").value,
                                               self.controller.torque_limit_nm))
-        self._command.header.stamp = after
-        self._command.effort = array("d", (torque,))
-        self._pub_command.publish(self._command)
+        self._pub_command.publish(self._command.pack(after.sec, after.nanosec, torque))
         self._watchdog_event(event, after, "timer")
 
     def _phase_name(self) -> str:

@@ -1,0 +1,88 @@
+"""The node-side helpers that need no running graph: serialised message templates."""
+
+from __future__ import annotations
+
+import math
+from array import array
+
+import numpy as np
+import pytest
+from gait_sim.node_support import CdrTemplate, joint_state_template, multiarray
+from rclpy.serialization import deserialize_message
+from rosbags.typesys import Stores, get_typestore
+
+from gait_sim import contract as c
+
+TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
+STAMPS = [(0, 0), (12, 999_999_999), (2**31 - 1, 1), (1_800, 500_000_000)]
+
+
+def _values(rng: np.random.Generator, n: int) -> list[float]:
+    """Random doubles over many magnitudes, with the special values a faulty sensor can give."""
+    values = list(rng.normal(size=n) * 10.0 ** rng.integers(-12, 12, size=n))
+    for k, special in enumerate((math.nan, math.inf, -math.inf, -0.0)[:n]):
+        values[(k * 3) % n] = special if rng.random() < 0.5 else values[(k * 3) % n]
+    return [float(v) for v in values]
+
+
+@pytest.mark.parametrize("fields", [("position", "velocity", "effort"), ("effort",)])
+def test_joint_state_template_deserialises_to_the_message_rclpy_would_send(fields):
+    template = joint_state_template(*fields)
+    cls = c.msg_type(c.JOINT_STATE.type)
+    rng = np.random.default_rng(3)
+    for sec, nanosec in STAMPS:
+        values = _values(rng, len(fields))
+        packed = template.pack(sec, nanosec, *values)
+        msg = cls(name=[c.JOINT_NAME])
+        msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
+        for field, value in zip(fields, values, strict=True):
+            setattr(msg, field, array("d", (value,)))
+        # Bytes equal those of rclpy's serialiser only outside CDR alignment padding, which it
+        # leaves uninitialised; so check what readers get. rosbags refuses a message with more
+        # than 3 bytes after its end (rclpy's serialize_message gives the effort-only one 8).
+        TYPESTORE.deserialize_cdr(packed, c.JOINT_STATE.type)
+        back = deserialize_message(packed, cls)
+        assert (back.header.stamp.sec, back.header.stamp.nanosec) == (sec, nanosec)
+        assert list(back.name) == [c.JOINT_NAME]
+        for field in ("position", "velocity", "effort"):
+            expected = [values[fields.index(field)]] if field in fields else []
+            np.testing.assert_array_equal(np.asarray(getattr(back, field)), expected)
+
+
+def test_multiarray_template_keeps_the_layout_and_packs_the_data():
+    layout = multiarray((("field", len(c.FSM_STATE_FIELDS)),))
+
+    def fill(msg, values):
+        msg.data = array("d", values)
+
+    template = CdrTemplate(layout, fill, "d" * len(c.FSM_STATE_FIELDS))
+    rng = np.random.default_rng(4)
+    first_values = _values(rng, len(c.FSM_STATE_FIELDS))
+    first = template.pack(*first_values)
+    second_values = _values(rng, len(c.FSM_STATE_FIELDS))
+    second = template.pack(*second_values)
+    cls = type(layout)
+    for packed, values in ((first, first_values), (second, second_values)):  # each pack is its own bytes
+        back = deserialize_message(packed, cls)
+        np.testing.assert_array_equal(np.asarray(back.data), values)
+        assert [(d.label, d.size, d.stride) for d in back.layout.dim] == [("field", len(c.FSM_STATE_FIELDS),
+                                                                          len(c.FSM_STATE_FIELDS))]
+        np.testing.assert_array_equal(TYPESTORE.deserialize_cdr(packed, c.FSM_STATE.type).data, values)
+
+
+def test_a_field_the_fill_does_not_set_or_types_differently_is_refused():
+    cls = c.msg_type(c.PYLON_WRENCH.type)
+
+    def stamp_only(msg, values):
+        msg.header.stamp.sec, msg.header.stamp.nanosec = values[:2]
+
+    with pytest.raises(ValueError, match="field 2"):
+        CdrTemplate(cls(), stamp_only, "iId")
+
+    def force_as_float(msg, values):
+        msg.wrench.force.z = float(values[0])
+
+    with pytest.raises(ValueError, match="field 0"):
+        CdrTemplate(cls(), force_as_float, "i")  # an int code for a float64 field
+    with pytest.raises(ValueError):
+        joint_state_template("position").pack(1, 2)  # a value short
