@@ -1,4 +1,4 @@
-"""The node-side helpers that need no running graph: serialised message templates."""
+"""The node-side helpers that need no running graph: serialised message templates and their reading."""
 
 from __future__ import annotations
 
@@ -7,8 +7,8 @@ from array import array
 
 import numpy as np
 import pytest
-from gait_sim.node_support import CdrTemplate, joint_state_template, multiarray
-from rclpy.serialization import deserialize_message
+from gait_sim.node_support import CdrTemplate, Decoded, joint_state_template, multiarray, pylon_wrench_template
+from rclpy.serialization import deserialize_message, serialize_message
 from rosbags.typesys import Stores, get_typestore
 
 from gait_sim import contract as c
@@ -86,3 +86,53 @@ def test_a_field_the_fill_does_not_set_or_types_differently_is_refused():
         CdrTemplate(cls(), force_as_float, "i")  # an int code for a float64 field
     with pytest.raises(ValueError):
         joint_state_template("position").pack(1, 2)  # a value short
+
+
+def test_unpack_reads_back_what_pack_and_rclpy_serialised():
+    rng = np.random.default_rng(5)
+    cls = c.msg_type(c.JOINT_STATE.type)
+    template = joint_state_template("position", "velocity", "effort")
+    for sec, nanosec in STAMPS:
+        values = (sec, nanosec, *_values(rng, 3))
+        np.testing.assert_array_equal(template.unpack(template.pack(*values)), values)
+        # A typed publisher's message of the same layout: other padding bytes, same values.
+        msg = cls(name=[c.JOINT_NAME], position=[values[2]], velocity=[values[3]], effort=[values[4]])
+        msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
+        np.testing.assert_array_equal(template.unpack(serialize_message(msg)), values)
+    wrench = pylon_wrench_template()
+    assert wrench.unpack(wrench.pack(3, 4, 812.5)) == (3, 4, 812.5)
+
+
+def test_unpack_refuses_a_message_of_another_layout():
+    cls = c.msg_type(c.JOINT_STATE.type)
+    template = joint_state_template("position", "velocity", "effort")
+    others = [
+        cls(name=["knee_prosthetix"], position=[0.1], velocity=[0.2], effort=[0.3]),  # a name as long
+        cls(name=[c.JOINT_NAME], position=[0.1, 0.2], velocity=[0.2], effort=[0.3]),
+        cls(name=[c.JOINT_NAME], position=[0.1], velocity=[0.2], effort=[]),
+        cls(name=[c.JOINT_NAME, "ankle"], position=[0.1], velocity=[0.2], effort=[0.3]),
+    ]
+    for msg in others:
+        assert template.unpack(serialize_message(msg)) is None, msg
+    frame = c.msg_type(c.PYLON_WRENCH.type)()
+    frame.header.frame_id = "world"  # another frame: the load is not the pylon's
+    assert pylon_wrench_template().unpack(serialize_message(frame)) is None
+
+
+def test_decoded_reads_other_layouts_through_its_message_reader():
+    cls = c.msg_type(c.JOINT_STATE.type)
+    seen = []
+
+    def values_of(msg):
+        return (msg.header.stamp.sec, len(msg.position))
+
+    decoded = Decoded(joint_state_template("position", "velocity", "effort"), values_of, seen.append)
+    template_values = decoded.decode(decoded.template.pack(7, 0, 1.0, 2.0, 3.0), cls)
+    other = cls(name=[c.JOINT_NAME], position=[0.1, 0.2, 0.3])
+    other.header.stamp.sec = 9
+    assert template_values == (7, 0, 1.0, 2.0, 3.0)
+    assert decoded.decode(serialize_message(other), cls) == (9, 3)
+    decoded(other)  # as an executor calls it, with the message object
+    assert seen == [(9, 3)]
+    with pytest.raises(RuntimeError):
+        decoded.decode(serialize_message(other)[:20], cls)  # truncated: rclpy cannot read it

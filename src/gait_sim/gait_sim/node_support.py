@@ -13,6 +13,7 @@ process exits with :data:`EXIT_BAD_PARAMETERS`, before anything is published.
 
 from __future__ import annotations
 
+import functools
 import struct
 import sys
 import time
@@ -31,10 +32,21 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message, serialize_message
+from rosbags.serde import SerdeError
+from rosbags.typesys import Stores, get_typestore
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from gait_sim.config import ConfigError
-from gait_sim.contract import DIAGNOSTICS, JOINT_NAME, JOINT_STATE, Topic, msg_type, qos_profile
+from gait_sim.contract import (
+    DIAGNOSTICS,
+    JOINT_NAME,
+    JOINT_STATE,
+    PYLON_WRENCH,
+    WRENCH_FRAME,
+    Topic,
+    msg_type,
+    qos_profile,
+)
 
 EXIT_OK, EXIT_ERROR, EXIT_BAD_PARAMETERS = 0, 1, 2
 
@@ -152,7 +164,9 @@ class HotTopics:
     node : Node
         Owner of the subscriptions.
     subscriptions : sequence of Subscription
-        Created with :func:`subscription`; their callbacks are called here.
+        Created with :func:`subscription`; their callbacks are called here. A
+        :class:`Decoded` callback gets its messages' values, read from the
+        serialised message without building a message object.
     """
 
     def __init__(self, node: Node, subscriptions: Sequence[Any]) -> None:
@@ -174,7 +188,13 @@ class HotTopics:
         for handle, kind, callback, topic in self._subs:
             if handle.pointer in ready:
                 try:
-                    taken = handle.take_message(kind, False)
+                    if isinstance(callback, Decoded):
+                        taken = handle.take_message(kind, True)
+                        argument = None if taken is None else callback.decode(taken[0], kind)
+                        call = callback.on_values
+                    else:
+                        taken = handle.take_message(kind, False)
+                        argument, call = None if taken is None else taken[0], callback
                 except RuntimeError as error:
                     # Found by the fuzz test: a message rclpy cannot convert to Python raises
                     # here ("Unable to convert call argument"); which malformation triggers it
@@ -183,8 +203,8 @@ class HotTopics:
                     self._logger.warn(f"dropped an undecodable message on {topic} ({error}; "
                                       f"{self.undecodable} so far)", throttle_duration_sec=1.0)
                     continue
-                if taken is not None:
-                    callback(taken[0])
+                if argument is not None:
+                    call(argument)
         return True
 
 
@@ -219,6 +239,11 @@ def _deserialises(data: bytes, cls: type) -> bool:
     return True
 
 
+@functools.cache
+def _typestore() -> Any:
+    return get_typestore(Stores.ROS2_JAZZY)
+
+
 class CdrTemplate:
     """A message's serialised (CDR) form, rebuilt per publish by rewriting a few numbers.
 
@@ -231,7 +256,9 @@ class CdrTemplate:
     that field's offset. :meth:`pack` writes new values there, and the result is
     what a typed publish sends for the message holding them: the same bytes but
     for CDR's alignment padding, which readers skip (and which the serialiser
-    leaves uninitialised).
+    leaves uninitialised). :meth:`unpack` reads the fields back from a received
+    message of the same layout, in place of rclpy's deserialisation (about 10 us
+    a message here), and says when a message's layout differs.
     ``publisher.publish(template.pack(...))`` sends it as a serialised message,
     which every subscriber, typed or raw, receives as usual.
 
@@ -278,6 +305,46 @@ class CdrTemplate:
                                  "is not set by fill, or set more than once")
             self._fields.append((field.pack_into, offset))
         self._buffer = bytearray(data)
+        self._reader = self._make_reader(order, formats, message, data)
+
+    def _make_reader(self, order: str, formats: str, message: Any, data: bytes) -> tuple:
+        """What :meth:`unpack` needs: the fixed bytes it checks, and one struct for every field."""
+        spans = sorted((offset, offset + struct.calcsize(order + code), k)
+                       for k, (code, (_, offset)) in enumerate(zip(formats, self._fields, strict=True)))
+        in_field = set().union(*(range(start, end) for start, end, _ in spans))
+        # The bytes that carry the fixed content are those whose change changes the message;
+        # the others are alignment padding (and encapsulation options). rosbags judges that:
+        # it raises where rclpy's C deserialiser would print to stderr, and its serialiser
+        # writes the padding as zeros, so two messages are the same if its bytes are.
+        store = _typestore()
+        typename = f"{type(message).__module__.split('.')[0]}/msg/{type(message).__name__}"
+
+        def canonical(raw: bytes) -> bytes | None:
+            try:
+                return store.serialize_cdr(store.deserialize_cdr(raw, typename), typename)
+            except (SerdeError, ValueError, struct.error):  # a changed length, string or header
+                return None
+
+        reference = canonical(data)
+        carries = []
+        for i in range(len(data)):
+            changed = bytearray(data)
+            changed[i] ^= 0xFF
+            if i not in in_field and canonical(bytes(changed)) != reference:
+                carries.append(i)
+        runs: list[list[int]] = []
+        for i in carries:
+            if runs and runs[-1][1] == i:
+                runs[-1][1] = i + 1
+            else:
+                runs.append([i, i + 1])
+        fixed = tuple((start, end, data[start:end]) for start, end in runs)
+        layout, position = order, spans[0][0]
+        for start, end, k in spans:
+            layout += f"{start - position}x{formats[k]}" if start > position else formats[k]
+            position = end
+        order_of_fill = tuple(k for _, _, k in spans)
+        return len(data), fixed, struct.Struct(layout).unpack_from, spans[0][0], order_of_fill
 
     def pack(self, *values: float) -> bytes:
         """The serialised message holding ``values``, in ``fill``'s order."""
@@ -285,6 +352,49 @@ class CdrTemplate:
         for (pack_into, offset), value in zip(self._fields, values, strict=True):
             pack_into(buffer, offset, value)
         return bytes(buffer)
+
+    def unpack(self, data: bytes) -> tuple | None:
+        """The changing fields' values in ``data``, in ``fill``'s order; None if its layout differs.
+
+        A message has this template's layout if it has its length and its fixed
+        content (strings, sequence lengths; padding aside). Then its values are
+        what rclpy's deserialisation would give.
+        """
+        size, fixed, unpack_from, first, order_of_fill = self._reader
+        if len(data) != size:
+            return None
+        for start, end, content in fixed:
+            if data[start:end] != content:
+                return None
+        values = unpack_from(data, first)
+        if order_of_fill != tuple(range(len(values))):
+            values = tuple(v for _, v in sorted(zip(order_of_fill, values, strict=True)))
+        return values
+
+
+@dataclass(frozen=True, slots=True)
+class Decoded:
+    """A subscription callback that takes a tuple of the message's values, not the message.
+
+    Pass it as the callback of :func:`subscription`. :class:`HotTopics` then
+    takes that subscription's messages serialised and reads them with
+    ``template.unpack``; a message of another layout (another publisher's, a
+    malformed one) is deserialised by rclpy and read by ``values_of``, which
+    must give the same values (or mark the message as unusable, e.g. with NaN).
+    Called with a message object (by an executor), it reads it with ``values_of``.
+    """
+
+    template: CdrTemplate
+    values_of: Callable[[Any], tuple]
+    on_values: Callable[[tuple], None]
+
+    def __call__(self, msg: Any) -> None:
+        self.on_values(self.values_of(msg))
+
+    def decode(self, data: bytes, msg_class: type) -> tuple:
+        """The values of the serialised message ``data`` (RuntimeError if rclpy cannot read it)."""
+        values = self.template.unpack(data)
+        return self.values_of(deserialize_message(data, msg_class)) if values is None else values
 
 
 def joint_state_template(*fields: str) -> CdrTemplate:
@@ -300,6 +410,17 @@ def joint_state_template(*fields: str) -> CdrTemplate:
             setattr(msg, field, array("d", (value,)))
 
     return CdrTemplate(msg_type(JOINT_STATE.type)(name=[JOINT_NAME]), fill, "iI" + "d" * len(fields))
+
+
+def pylon_wrench_template() -> CdrTemplate:
+    """The contract's pylon wrench as a :class:`CdrTemplate`: ``pack(sec, nanosec, axial_load)``."""
+
+    def fill(msg: Any, values: tuple) -> None:
+        msg.header.stamp.sec, msg.header.stamp.nanosec, msg.wrench.force.z = values
+
+    wrench = msg_type(PYLON_WRENCH.type)()
+    wrench.header.frame_id = WRENCH_FRAME
+    return CdrTemplate(wrench, fill, "iId")
 
 
 def multiarray(dims: Sequence[tuple[str, int]], extra: int = 0, leading: int = 0) -> Float64MultiArray:

@@ -64,7 +64,7 @@ from gait_sim.faults import FAULT_KINDS, FaultInjector, fault_from_mapping, load
 from gait_sim.node_support import (
     EXIT_ERROR,
     EXIT_OK,
-    CdrTemplate,
+    Decoded,
     Diagnostics,
     GraphNode,
     HotTopics,
@@ -73,6 +73,7 @@ from gait_sim.node_support import (
     diagnostic,
     joint_state_template,
     publisher,
+    pylon_wrench_template,
     run_node,
     subscription,
 )
@@ -155,9 +156,10 @@ class LatencyHistogram:
         return min((index + 1) * self._bin_s, self.max_s)
 
 
-def _fill_wrench(msg, values: tuple) -> None:
-    """Set a wrench's stamp and axial force from ``values`` (the template's fields)."""
-    msg.header.stamp.sec, msg.header.stamp.nanosec, msg.wrench.force.z = values
+def _command_values(msg) -> tuple:
+    """(sec, nanosec, torque) of a torque command; NaN torque unless its effort holds one value."""
+    stamp, effort = msg.header.stamp, msg.effort
+    return stamp.sec, stamp.nanosec, effort[0] if len(effort) == 1 else math.nan
 
 
 class PlantNode(GraphNode):
@@ -178,16 +180,16 @@ class PlantNode(GraphNode):
         self._pub_clock = publisher(self, c.CLOCK)
         self._pub_truth = publisher(self, c.TRUTH_EVENT)
         self._pub_fault = publisher(self, c.FAULT)
-        self._command_sub = subscription(self, c.TORQUE_COMMAND, self._on_command)
+        # Commands are read from their serialised form where fsm_ic's layout allows (see Decoded).
+        on_command = Decoded(joint_state_template("effort"), _command_values, self._on_command)
+        self._command_sub = subscription(self, c.TORQUE_COMMAND, on_command)
         self._hot = HotTopics(self, [self._command_sub])
 
         # Per sample only the stamp and the values change: the sensor messages are
         # published from their serialised templates.
         self._stamp = Time()
         self._joint = joint_state_template("position", "velocity", "effort")
-        wrench = c.msg_type(c.PYLON_WRENCH.type)()
-        wrench.header.frame_id = c.WRENCH_FRAME
-        self._wrench = CdrTemplate(wrench, _fill_wrench, "iId")
+        self._wrench = pylon_wrench_template()
         self._clock_msg = c.msg_type(c.CLOCK.type)()
 
         self._command = 0.0
@@ -222,8 +224,9 @@ class PlantNode(GraphNode):
 
     # -- commands -------------------------------------------------------------------------
 
-    def _on_command(self, msg) -> None:
-        ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+    def _on_command(self, values: tuple) -> None:
+        sec, nanosec, value = values
+        ns = sec * 1_000_000_000 + nanosec
         if ns > self._sample_ns + self._half_period_ns:
             # Answers no sample yet published: in real time it would shadow every true command after it.
             self.rejected_commands += 1
@@ -237,13 +240,11 @@ class PlantNode(GraphNode):
             # latest command is what the motor gets.
             if self._lockstep or ns <= self._command_ns:
                 return
-        effort = msg.effort
-        value = effort[0] if len(effort) == 1 else math.nan
         if not math.isfinite(value):
             # Plant.step rejects it (0 Nm for the step); count and say so, throttled.
             self.rejected_commands += 1
             self.get_logger().warn(
-                f"rejected torque command for t={ns * 1e-9:.3f} s: effort {list(effort)} "
+                f"rejected torque command for t={ns * 1e-9:.3f} s: effort {value} "
                 f"({self.rejected_commands} so far)", throttle_duration_sec=1.0)
         self._command = value
         self._command_ns = ns

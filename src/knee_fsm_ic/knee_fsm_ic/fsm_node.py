@@ -54,10 +54,12 @@ from array import array
 
 import numpy as np
 import rclpy
+from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticStatus
 from gait_sim.node_support import (
     EXIT_OK,
     CdrTemplate,
+    Decoded,
     Diagnostics,
     GraphNode,
     HotTopics,
@@ -68,6 +70,7 @@ from gait_sim.node_support import (
     joint_state_template,
     multiarray,
     publisher,
+    pylon_wrench_template,
     run_node,
     subscription,
 )
@@ -116,6 +119,19 @@ def _fill_data(msg, values: tuple) -> None:
     msg.data = array("d", values)
 
 
+def _joint_state_values(msg) -> tuple:
+    """(sec, nanosec, angle, velocity, measured torque) of a joint state; NaN where it is malformed."""
+    stamp = msg.header.stamp
+    position, velocity, effort = msg.position, msg.velocity, msg.effort
+    if len(position) == 1 and len(velocity) == 1:
+        return stamp.sec, stamp.nanosec, position[0], velocity[0], effort[0] if len(effort) == 1 else math.nan
+    return stamp.sec, stamp.nanosec, math.nan, math.nan, math.nan  # rejected like a NaN sample
+
+
+def _wrench_values(msg) -> tuple:
+    return msg.header.stamp.sec, msg.header.stamp.nanosec, msg.wrench.force.z
+
+
 class FsmNode(GraphNode):
     """Runs the controller per sensor sample and publishes its command, state and events."""
 
@@ -154,8 +170,11 @@ class FsmNode(GraphNode):
         self._pub_event = publisher(self, c.GAIT_EVENT)
         self._pub_impedance = publisher(self, c.IMPEDANCE)
         self._pub_fault = publisher(self, c.FAULT)
-        subscription(self, c.JOINT_STATE, self._on_joint_state)
-        subscription(self, c.PYLON_WRENCH, self._on_wrench)
+        # The sensor samples are read from their serialised form where the plant's layout
+        # allows (see Decoded): deserialising a message object costs more than the controller.
+        subscription(self, c.JOINT_STATE, Decoded(joint_state_template("position", "velocity", "effort"),
+                                                  _joint_state_values, self._on_joint_state))
+        subscription(self, c.PYLON_WRENCH, Decoded(pylon_wrench_template(), _wrench_values, self._on_wrench))
         subscription(self, c.IMPEDANCE_COMMAND, self._on_impedance_command)
 
         # The per-sample messages go out from serialised templates (see CdrTemplate).
@@ -182,28 +201,23 @@ class FsmNode(GraphNode):
 
     # -- sensor samples -------------------------------------------------------------------
 
-    def _on_joint_state(self, msg) -> None:
-        stamp = msg.header.stamp
-        ns = stamp.sec * 1_000_000_000 + stamp.nanosec
-        position, velocity, effort = msg.position, msg.velocity, msg.effort
-        if len(position) == 1 and len(velocity) == 1:
-            values = (position[0], velocity[0], effort[0] if len(effort) == 1 else math.nan)
-        else:  # malformed: the controller rejects the sample like a NaN one
-            values = (math.nan, math.nan, math.nan)
+    def _on_joint_state(self, values: tuple) -> None:
+        sec, nanosec, *joint = values
+        ns = sec * 1_000_000_000 + nanosec
         load = self._loads.pop(ns, None)
         if load is None:
-            self._joints[ns] = values
+            self._joints[ns] = joint
         else:
-            self._step(stamp, ns, values, load)
+            self._step(Time(sec=sec, nanosec=nanosec), ns, joint, load)
 
-    def _on_wrench(self, msg) -> None:
-        stamp = msg.header.stamp
-        ns = stamp.sec * 1_000_000_000 + stamp.nanosec
-        values = self._joints.pop(ns, None)
-        if values is None:
-            self._loads[ns] = msg.wrench.force.z
+    def _on_wrench(self, values: tuple) -> None:
+        sec, nanosec, load = values
+        ns = sec * 1_000_000_000 + nanosec
+        joint = self._joints.pop(ns, None)
+        if joint is None:
+            self._loads[ns] = load
         else:
-            self._step(stamp, ns, values, msg.wrench.force.z)
+            self._step(Time(sec=sec, nanosec=nanosec), ns, joint, load)
 
     def _drop_unpaired(self, ns: int) -> None:
         """Forget halves older than the sample at ``ns``: their other half was lost."""
@@ -217,7 +231,7 @@ class FsmNode(GraphNode):
                                        f"t={ns * 1e-9:.3f} s ({self.unpaired} so far)",
                                        throttle_duration_sec=1.0)
 
-    def _step(self, stamp, ns: int, joint: tuple[float, float, float], load: float) -> None:
+    def _step(self, stamp, ns: int, joint: list[float], load: float) -> None:
         if self._joints or self._loads:
             self._drop_unpaired(ns)
         controller = self.controller
