@@ -7,7 +7,13 @@ from array import array
 
 import numpy as np
 import pytest
-from gait_sim.node_support import CdrTemplate, Decoded, joint_state_template, multiarray, pylon_wrench_template
+from gait_sim.node_support import (
+    CdrTemplate,
+    Decoded,
+    fsm_state_template,
+    joint_state_template,
+    pylon_wrench_template,
+)
 from rclpy.serialization import deserialize_message, serialize_message
 from rosbags.typesys import Stores, get_typestore
 
@@ -49,25 +55,22 @@ def test_joint_state_template_deserialises_to_the_message_rclpy_would_send(field
             np.testing.assert_array_equal(np.asarray(getattr(back, field)), expected)
 
 
-def test_multiarray_template_keeps_the_layout_and_packs_the_data():
-    layout = multiarray((("field", len(c.FSM_STATE_FIELDS)),))
-
-    def fill(msg, values):
-        msg.data = array("d", values)
-
-    template = CdrTemplate(layout, fill, "d" * len(c.FSM_STATE_FIELDS))
+def test_fsm_state_template_keeps_the_layout_and_packs_the_data():
+    template = fsm_state_template()
     rng = np.random.default_rng(4)
     first_values = _values(rng, len(c.FSM_STATE_FIELDS))
     first = template.pack(*first_values)
     second_values = _values(rng, len(c.FSM_STATE_FIELDS))
     second = template.pack(*second_values)
-    cls = type(layout)
+    cls = c.msg_type(c.FSM_STATE.type)
+    n = len(c.FSM_STATE_FIELDS)
     for packed, values in ((first, first_values), (second, second_values)):  # each pack is its own bytes
         back = deserialize_message(packed, cls)
         np.testing.assert_array_equal(np.asarray(back.data), values)
-        assert [(d.label, d.size, d.stride) for d in back.layout.dim] == [("field", len(c.FSM_STATE_FIELDS),
-                                                                          len(c.FSM_STATE_FIELDS))]
+        assert [(d.label, d.size, d.stride) for d in back.layout.dim] == [("field", n, n)]
         np.testing.assert_array_equal(TYPESTORE.deserialize_cdr(packed, c.FSM_STATE.type).data, values)
+        np.testing.assert_array_equal(template.unpack(packed), values)
+    assert template.unpack(serialize_message(cls(data=[0.0] * n))) is None  # no layout: another message
 
 
 def test_a_field_the_fill_does_not_set_or_types_differently_is_refused():

@@ -39,6 +39,7 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from gait_sim.config import ConfigError
 from gait_sim.contract import (
     DIAGNOSTICS,
+    FSM_STATE_FIELDS,
     JOINT_NAME,
     JOINT_STATE,
     PYLON_WRENCH,
@@ -421,6 +422,15 @@ def pylon_wrench_template() -> CdrTemplate:
     wrench = msg_type(PYLON_WRENCH.type)()
     wrench.header.frame_id = WRENCH_FRAME
     return CdrTemplate(wrench, fill, "iId")
+
+
+def fsm_state_template() -> CdrTemplate:
+    """The contract's /knee/fsm/state row as a :class:`CdrTemplate`: ``pack(*row)``, one value a field."""
+
+    def fill(msg: Any, values: tuple) -> None:
+        msg.data = array("d", values)
+
+    return CdrTemplate(multiarray((("field", len(FSM_STATE_FIELDS)),)), fill, "d" * len(FSM_STATE_FIELDS))
 
 
 def multiarray(dims: Sequence[tuple[str, int]], extra: int = 0, leading: int = 0) -> Float64MultiArray:

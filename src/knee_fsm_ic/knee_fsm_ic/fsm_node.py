@@ -58,7 +58,6 @@ from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticStatus
 from gait_sim.node_support import (
     EXIT_OK,
-    CdrTemplate,
     Decoded,
     Diagnostics,
     GraphNode,
@@ -67,6 +66,7 @@ from gait_sim.node_support import (
     StartupError,
     declare,
     diagnostic,
+    fsm_state_template,
     joint_state_template,
     multiarray,
     publisher,
@@ -113,10 +113,6 @@ PARAMS = (
           "largest change per update of [K Nm/deg, theta_e deg, C Nms/deg]; larger updates are refused"),
     Param("diagnostics_period_s", 1.0, "period of /diagnostics [s of wall time]", range=(0.05, 60.0)),
 )
-
-
-def _fill_data(msg, values: tuple) -> None:
-    msg.data = array("d", values)
 
 
 def _joint_state_values(msg) -> tuple:
@@ -179,8 +175,7 @@ class FsmNode(GraphNode):
 
         # The per-sample messages go out from serialised templates (see CdrTemplate).
         self._command = joint_state_template("effort")
-        self._state = CdrTemplate(multiarray((("field", len(c.FSM_STATE_FIELDS)),)), _fill_data,
-                                  "d" * len(c.FSM_STATE_FIELDS))
+        self._state = fsm_state_template()
         self._impedance = multiarray(c.IMPEDANCE_DIMS, extra=1)
         # Halves of samples waiting for their other half, by stamp [ns]: the joint state and
         # the wrench of one stamp pair up, in either order (a bag replayed fast can deliver

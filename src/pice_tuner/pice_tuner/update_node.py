@@ -45,11 +45,13 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticStatus
 from gait_sim.node_support import (
     EXIT_OK,
+    Decoded,
     Diagnostics,
     GraphNode,
     Param,
     declare,
     diagnostic,
+    fsm_state_template,
     multiarray,
     publisher,
     run_node,
@@ -83,6 +85,10 @@ CHECK_S = 0.25  # period of the action-timeout check [s of wall time]
 RESTART_GAP_S = 1.0  # sample time going back by more than this: the plant was restarted [s]
 RESEND_S = 1.0  # period of re-sending requests the server has not acknowledged [s of wall time]
 _PHASES = {float(p): p for p in Phase}
+
+
+def _row_of(msg) -> tuple:
+    return tuple(msg.data)
 
 
 class UpdateNode(GraphNode):
@@ -119,7 +125,8 @@ class UpdateNode(GraphNode):
         self._pub_command = publisher(self, c.IMPEDANCE_COMMAND)
         self._pub_update = publisher(self, c.TUNER_UPDATE)
         subscription(self, c.IMPEDANCE, self._on_impedance)
-        subscription(self, c.FSM_STATE, self._on_state)
+        # The 1 kHz rows are read from their serialised form where fsm_ic's layout allows (see Decoded).
+        subscription(self, c.FSM_STATE, Decoded(fsm_state_template(), _row_of, self._on_state))
         subscription(self, c.PICE_ACTION, self._on_action)
         subscription(self, c.PICE_POLICY, self._on_policy)
         self._command = multiarray(c.IMPEDANCE_DIMS, extra=1)
@@ -164,8 +171,7 @@ class UpdateNode(GraphNode):
         self.loop = ImpedanceUpdateLoop(self.config, self.targets, initial, self.bounds)
         self.get_logger().info(f"initial impedance from {c.FSM_NODE}: {initial.as_array().tolist()}")
 
-    def _on_state(self, msg) -> None:
-        data = msg.data
+    def _on_state(self, data: tuple) -> None:
         if self.loop is None or self.done:
             return
         if len(data) != len(c.FSM_STATE_FIELDS):
