@@ -105,6 +105,12 @@ def test_unpack_reads_back_what_pack_and_rclpy_serialised():
     wrench = pylon_wrench_template()
     assert wrench.unpack(wrench.pack(3, 4, 812.5)) == (3, 4, 812.5)
 
+    def load_first(msg, values):  # fields in another order than they lie in the message
+        msg.wrench.force.z, msg.header.stamp.nanosec, msg.header.stamp.sec = values
+
+    reordered = CdrTemplate(c.msg_type(c.PYLON_WRENCH.type)(), load_first, "dIi")
+    assert reordered.unpack(reordered.pack(-12.5, 6, 5)) == (-12.5, 6, 5)
+
 
 def test_unpack_refuses_a_message_of_another_layout():
     cls = c.msg_type(c.JOINT_STATE.type)

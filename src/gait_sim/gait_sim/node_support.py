@@ -246,7 +246,7 @@ def _typestore() -> Any:
 
 
 class CdrTemplate:
-    """A message's serialised (CDR) form, rebuilt per publish by rewriting a few numbers.
+    """A message's serialised (CDR) form, whose few changing numbers are written per publish and read per take.
 
     Publishing a message object makes rclpy convert it to C and serialise it,
     every time: here that is about half of what publishing a JointState to one
@@ -258,7 +258,7 @@ class CdrTemplate:
     what a typed publish sends for the message holding them: the same bytes but
     for CDR's alignment padding, which readers skip (and which the serialiser
     leaves uninitialised). :meth:`unpack` reads the fields back from a received
-    message of the same layout, in place of rclpy's deserialisation (about 10 us
+    message of the same layout, in place of rclpy's deserialisation (over 20 us
     a message here), and says when a message's layout differs.
     ``publisher.publish(template.pack(...))`` sends it as a serialised message,
     which every subscriber, typed or raw, receives as usual.
@@ -345,7 +345,8 @@ class CdrTemplate:
             layout += f"{start - position}x{formats[k]}" if start > position else formats[k]
             position = end
         order_of_fill = tuple(k for _, _, k in spans)
-        return len(data), fixed, struct.Struct(layout).unpack_from, spans[0][0], order_of_fill
+        reorder = None if order_of_fill == tuple(range(len(spans))) else order_of_fill
+        return len(data), fixed, struct.Struct(layout).unpack_from, spans[0][0], reorder
 
     def pack(self, *values: float) -> bytes:
         """The serialised message holding ``values``, in ``fill``'s order."""
@@ -361,15 +362,15 @@ class CdrTemplate:
         content (strings, sequence lengths; padding aside). Then its values are
         what rclpy's deserialisation would give.
         """
-        size, fixed, unpack_from, first, order_of_fill = self._reader
+        size, fixed, unpack_from, first, reorder = self._reader
         if len(data) != size:
             return None
         for start, end, content in fixed:
             if data[start:end] != content:
                 return None
         values = unpack_from(data, first)
-        if order_of_fill != tuple(range(len(values))):
-            values = tuple(v for _, v in sorted(zip(order_of_fill, values, strict=True)))
+        if reorder is not None:  # the fields lie in another order than fill's
+            values = tuple(v for _, v in sorted(zip(reorder, values, strict=True)))
         return values
 
 
