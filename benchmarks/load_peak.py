@@ -2,8 +2,10 @@
 
 The plant issue asks for a loading peak of 0.6-1.3 body weight per stride on
 the prosthetic side; the plant exceeds it. This walks each subject on each task
-with the FSM controller's default impedance (``--seconds`` each, seed
-``--seed``) and prints, per stride (first stride left out) and then as medians:
+with the FSM controller's default impedance, or with ``--detector reference``
+the reference controller on the ground-truth phases and its default impedance,
+which is what tests/test_plant.py checks (``--seconds`` each, seed ``--seed``),
+and prints, per stride (first stride left out) and then as medians:
 
 - ``load``: the load cell's peak [BW], the quantity the plant test checks;
 - ``ms``: when it comes, after the true heel strike [ms];
@@ -33,9 +35,9 @@ LOAD_LIMIT_BW = 1.3  # the plant issue's upper bound on the loading peak
 JUMP_BW = 0.3  # a one-step rise of the true force above this is counted as a contact event
 
 
-def stride_peaks(subject: str, task: str, seconds: float, seed: int) -> np.ndarray:
+def stride_peaks(subject: str, task: str, seconds: float, seed: int, detector: str = "ds") -> np.ndarray:
     """One row per stride: load [BW], its ms after heel strike, grf [BW], jump [BW], its ms, both [BW]."""
-    plant, log = walk(subject, task, seconds, seed)
+    plant, log = walk(subject, task, seconds, seed, detector=detector)
     if log.fell_at is not None:
         raise RuntimeError(f"{subject} fell on {task} at {log.fell_at:.2f} s")
     bw = plant.body_weight
@@ -61,6 +63,8 @@ def main() -> None:
     parser.add_argument("--tasks", nargs="+", default=list(TASKS))
     parser.add_argument("--seconds", type=float, default=30.0, help="walk per subject and task [s]")
     parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--detector", choices=("ds", "threshold", "reference"), default="ds",
+                        help="the FSM's detector, or reference: ground-truth phases (the plant test's)")
     parser.add_argument("--strides", action="store_true", help="print every stride, not just the medians")
     args = parser.parse_args()
     over = f">{LOAD_LIMIT_BW:g}"
@@ -68,7 +72,7 @@ def main() -> None:
           f"{'grf BW':>7s} {'jump BW':>8s} {'jumps':>6s} {'ms':>5s} {'both BW':>8s}")
     for subject in args.subjects:
         for task in args.tasks:
-            rows = stride_peaks(subject, task, args.seconds, args.seed)
+            rows = stride_peaks(subject, task, args.seconds, args.seed, args.detector)
             if args.strides:
                 for row in rows:
                     print("  " + " ".join(f"{v:7.2f}" for v in row))
