@@ -329,9 +329,11 @@ class CdrTemplate:
         reference = canonical(data)
         carries = []
         for i in range(len(data)):
+            if i in in_field:
+                continue
             changed = bytearray(data)
             changed[i] ^= 0xFF
-            if i not in in_field and canonical(bytes(changed)) != reference:
+            if canonical(bytes(changed)) != reference:
                 carries.append(i)
         runs: list[list[int]] = []
         for i in carries:
