@@ -25,7 +25,7 @@ import time
 from array import array
 
 import rclpy
-from gait_sim.node_support import CdrTemplate, joint_state_template, multiarray
+from gait_sim.node_support import fsm_state_template, joint_state_template, multiarray, pylon_wrench_template
 
 from gait_sim import contract as c
 
@@ -68,15 +68,8 @@ def _messages():
         state.data = array("d", (i, 0.1, 0.2, 700.0, 3.0, 1.0))
         return state
 
-    def fill_data(msg, values):
-        msg.data = array("d", values)
-
-    def fill_wrench(msg, values):
-        msg.header.stamp.sec, msg.header.stamp.nanosec, msg.wrench.force.z = values
-
     joint_template = joint_state_template("position", "velocity", "effort")
-    wrench_template = CdrTemplate(wrench, fill_wrench, "iId")
-    state_template = CdrTemplate(multiarray((("field", len(c.FSM_STATE_FIELDS)),)), fill_data, "dddddd")
+    wrench_template, state_template = pylon_wrench_template(), fsm_state_template()
     return (
         ("joint_state", c.JOINT_STATE, joint_msg, lambda i: joint_template.pack(i, i, 0.1, 0.2, float(i))),
         ("pylon_wrench", c.PYLON_WRENCH, wrench_msg, lambda i: wrench_template.pack(i, i, float(i))),

@@ -180,7 +180,7 @@ class FsmNode(GraphNode):
         # Halves of samples waiting for their other half, by stamp [ns]: the joint state and
         # the wrench of one stamp pair up, in either order (a bag replayed fast can deliver
         # several of one topic before the other's).
-        self._joints: dict[int, tuple[float, float, float]] = {}
+        self._joints: dict[int, list[float]] = {}  # angle, velocity, measured torque
         self._loads: dict[int, float] = {}
         self.unpaired = 0
         self.samples = 0
