@@ -265,6 +265,52 @@ def test_ground_truth_reference_switches_phase_at_the_true_events() -> None:
     assert not ok and "stiffness" in reason
 
 
+def reference_phases(knee_deg: np.ndarray, grf_n: np.ndarray, sound_grf_n: np.ndarray) -> list[Phase]:
+    """The reference's phase per 1-ms sample of a stance with these true signals."""
+    reference = GroundTruthPhaseController.from_config(load_controller_config())
+    knee = np.radians(knee_deg)
+    velocity = np.gradient(knee, 0.001)
+    phases = []
+    for k in range(len(knee)):
+        t = 0.001 * k
+        sample = SensorSample(t, float(knee[k]), float(velocity[k]), float(grf_n[k]), 0.0)
+        truth = GroundTruth(t, True, k == 0, False, float(knee[k]), float(velocity[k]),
+                            float(grf_n[k]), float(sound_grf_n[k]), 0.9, False)
+        reference.step(sample, truth)
+        phases.append(reference.phase)
+    return phases
+
+
+def test_reference_stance_peak_is_not_the_heel_strike_impact() -> None:
+    """A knee that lands on its extension stop is flexed a degree by the impact and springs
+    back within 20 ms (the plant's contact spheres do this); STF must last to the real peak."""
+    t = np.arange(0.0, 0.4, 0.001)
+    impact = 1.0 * np.exp(-(((t - 0.008) / 0.004) ** 2))  # up by 1 deg, back by 20 ms
+    flexion = 10.0 * np.sin(np.pi * np.clip((t - 0.03) / 0.3, 0.0, 1.0))  # peak at 180 ms
+    grf, sound = np.full_like(t, 600.0), np.where(t < 0.1, 300.0, 0.0)
+    phases = reference_phases(impact + flexion, grf, sound)
+    first_ste = phases.index(Phase.STE)
+    assert 0.200 < t[first_ste] < 0.220, t[first_ste]  # 0.5 deg below the peak: 30 ms after it
+    assert set(phases[:first_ste]) == {Phase.STF}
+
+
+def test_reference_unloading_needs_single_support_first() -> None:
+    """STE -> SWF on unloading only after the prosthesis has carried the body alone: the heel
+    strike's impact, which briefly loads the new foot more than the trailing one, does not
+    count, so weight acceptance that hands back to the sound foot stays in stance."""
+    t = np.arange(0.0, 0.4, 0.001)
+    knee = 10.0 * np.sin(np.pi * np.clip(t / 0.06, 0.0, 1.0))  # stance peak at 30 ms, then STE
+    impact = (t < 0.03).astype(float)
+    grf = np.where(impact > 0, 600.0, 250.0)  # the impact, then less than the sound foot
+    sound = np.where(impact > 0, 300.0, 400.0)
+    phases = reference_phases(knee, grf, sound)
+    assert Phase.STE in phases and Phase.SWF not in phases
+    # With single support first, the same hand-over is the unloading that starts swing.
+    sound_single = np.where((t > 0.1) & (t < 0.2), 0.0, sound)
+    phases = reference_phases(knee, grf, sound_single)
+    assert phases[-1] is Phase.SWF and phases[int(0.2 / 0.001)] is Phase.SWF
+
+
 def per_sample_cost(detector: str, samples: list[SensorSample]) -> float:
     step = make(detector).step
     return timeit.timeit(lambda: [step(s) for s in samples], number=1) / len(samples)

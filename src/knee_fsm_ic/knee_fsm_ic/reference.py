@@ -25,6 +25,7 @@ from knee_fsm_ic.impedance import DEFAULT_TORQUE_LIMIT_NM, ImpedanceBounds, Impe
 from knee_fsm_ic.settings import ControllerConfig
 
 PEAK_HYSTERESIS_DEG = 0.5
+FLEXION_ONSET_DEG = 2.0
 
 
 class GroundTruthPhaseController(ImpedanceControllerBase):
@@ -33,10 +34,13 @@ class GroundTruthPhaseController(ImpedanceControllerBase):
     Phase rule: heel strike (or the start of ground contact) enters STF;
     within stance STF lasts until the noise-free knee angle has fallen
     ``PEAK_HYSTERESIS_DEG`` below its in-phase maximum after the knee has
-    flexed (the stance flexion peak), then STE; unloading (see below) or toe-off
-    enters SWF, which ends the same way at the swing peak, then SWE. The
-    hysteresis keeps the velocity dip of the heel-strike impact, a few
-    milliseconds into loading, from being taken for the stance peak. The first sample starts in STF if the foot
+    flexed ``FLEXION_ONSET_DEG`` beyond its in-phase minimum (the stance
+    flexion peak), then STE; unloading (see below) or toe-off enters SWF, which
+    ends the same way at the swing peak, then SWE. The onset keeps the heel
+    strike's impact, which can flex a knee that lands on its extension stop by
+    a degree and let it spring back within 20 ms, from being taken for the
+    stance peak; the hysteresis does the same for the velocity dips of a
+    flexing knee. The first sample starts in STF if the foot
     is in contact, else in SWF. A stance without any flexion goes from STF
     straight to SWF at toe-off: the reference follows the truth, not the FSM's
     order.
@@ -67,9 +71,10 @@ class GroundTruthPhaseController(ImpedanceControllerBase):
     ) -> None:
         super().__init__(impedance, bounds, torque_limit_nm, hold_rejected_samples)
         self._phase: Phase | None = None
-        self._flexed = False  # the knee has flexed since the phase began
+        self._flexed = False  # the knee has flexed FLEXION_ONSET_DEG since the phase began
+        self._low = 0.0  # in-phase minimum of the true knee angle [rad]
         self._peak = 0.0  # in-phase maximum of the true knee angle [rad]
-        self._carried = False  # the prosthetic foot has carried most weight this stance
+        self._carried = False  # the prosthetic foot has carried the body alone this stance
 
     @classmethod
     def from_config(cls, config: ControllerConfig) -> GroundTruthPhaseController:
@@ -105,7 +110,7 @@ class GroundTruthPhaseController(ImpedanceControllerBase):
     def _update_phase(self, truth: GroundTruth) -> None:
         if truth.heel_strike:
             self._carried = False
-        elif truth.vertical_grf > truth.sound_vertical_grf + 1.0:
+        elif truth.vertical_grf > 0.0 and truth.sound_vertical_grf == 0.0:
             self._carried = True  # single support on the prosthesis reached
         phase = self._phase
         in_stance_phase = phase is Phase.STF or phase is Phase.STE
@@ -121,15 +126,17 @@ class GroundTruthPhaseController(ImpedanceControllerBase):
             # ground (pre-swing knee flexion), not at the last contact.
             self._enter(Phase.SWF)
         elif phase is Phase.STF or phase is Phase.SWF:
-            if truth.knee_velocity > 0.0:
-                self._flexed = True
+            self._low = min(self._low, truth.knee_angle)
             self._peak = max(self._peak, truth.knee_angle)
+            if truth.knee_angle > self._low + math.radians(FLEXION_ONSET_DEG):
+                self._flexed = True
             if self._flexed and truth.knee_angle < self._peak - math.radians(PEAK_HYSTERESIS_DEG):
                 self._enter(phase.next())
 
     def _enter(self, phase: Phase) -> None:
         self._phase = phase
         self._flexed = False
+        self._low = math.inf
         self._peak = -math.inf
         if phase is Phase.STF:
             self._apply_pending()
