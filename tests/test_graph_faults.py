@@ -540,3 +540,59 @@ def test_fuzzing_every_input_topic_and_parameter_kills_no_node_and_every_rejecti
     for topic in (c.IMPEDANCE, c.FSM_STATE, c.PICE_ACTION, c.PICE_POLICY):
         assert f"malformed {topic.name} message" in text[c.UPDATE_NODE], topic.name
     assert "malformed /pice/request" in text[c.POLICY_NODE]
+
+
+SIGINT_TRIALS = 8
+
+
+def test_sigint_while_a_node_converts_a_backlog_of_messages_exits_cleanly(tmp_path):
+    """SIGINT lands while rclpy builds Python messages: exit code 0, no traceback.
+
+    Python's default handler raised KeyboardInterrupt inside rclpy's message
+    conversion, which surfaced as an uncaught RuntimeError and exit code 1 (the
+    CI failure of stop 15). A request with a long layout makes each conversion
+    run long enough that, with that handler, the first trial failed in each of
+    three runs.
+    """
+    import rclpy
+    from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+
+    domain = 1 + (os.getpid() * 7 + 90 + next(_domains)) % 100
+    env = {**os.environ, "ROS_DOMAIN_ID": str(domain), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=domain)
+    node = rclpy.create_node("flooder", context=context)
+    request = Float64MultiArray(data=[0.0] * 27)  # one short of a request: logged as malformed
+    request.layout.dim = [MultiArrayDimension(label="x", size=1, stride=1) for _ in range(2000)]
+    try:
+        pub = node.create_publisher(Float64MultiArray, c.PICE_REQUEST.name, c.qos_profile(c.PICE_REQUEST.qos))
+        for trial in range(SIGINT_TRIALS):
+            log_path = tmp_path / f"server{trial}.log"
+            with open(log_path, "w") as log:
+                proc = subprocess.Popen([str(BIN / "kneesim-policy-server")], env=env, stdout=log,
+                                        stderr=subprocess.STDOUT)
+            try:
+                end = time.monotonic() + 60
+                while pub.get_subscription_count() == 0:
+                    assert time.monotonic() < end, "the policy server did not subscribe"
+                    time.sleep(0.02)
+                while "malformed /pice/request" not in log_path.read_text():  # it is converting them
+                    assert time.monotonic() < end, "the policy server took no request"
+                    pub.publish(request)
+                    time.sleep(0.005)
+                for _ in range(10):  # a backlog
+                    pub.publish(request)
+                proc.send_signal(signal.SIGINT)
+                end = time.monotonic() + 30
+                while proc.poll() is None and time.monotonic() < end:
+                    pub.publish(request)
+                rc = proc.wait(timeout=5)
+            finally:
+                if proc.poll() is None:
+                    proc.kill()
+            text = log_path.read_text()
+            assert rc == 0 and "Traceback" not in text, (trial, rc, text[-3000:])
+    finally:
+        node.destroy_node()
+        rclpy.shutdown(context=context)

@@ -14,6 +14,7 @@ process exits with :data:`EXIT_BAD_PARAMETERS`, before anything is published.
 from __future__ import annotations
 
 import functools
+import signal
 import struct
 import sys
 import time
@@ -171,39 +172,28 @@ class HotTopics:
     """
 
     def __init__(self, node: Node, subscriptions: Sequence[Any]) -> None:
-        self._subs = [(sub.handle, sub.msg_type, sub.callback, sub.topic_name) for sub in subscriptions]
+        self._subs = [(sub.handle, sub.msg_type, sub.callback) for sub in subscriptions]
         self._wait_set = rclpy_implementation.WaitSet(len(self._subs), 0, 0, 0, 0, 0, node.context.handle)
-        self._logger = node.get_logger()
-        self.undecodable = 0  # messages rclpy could not convert to Python (malformed on the wire)
 
     def spin_once(self, timeout_s: float) -> bool:
         """Wait up to ``timeout_s`` [s]; call the callback of every message taken. True if any was."""
         wait_set = self._wait_set
         wait_set.clear_entities()
-        for handle, _, _, _ in self._subs:
+        for handle, _, _ in self._subs:
             wait_set.add_subscription(handle)
         wait_set.wait(int(timeout_s * 1e9))
         ready = wait_set.get_ready_entities("subscription")
         if not ready:
             return False
-        for handle, kind, callback, topic in self._subs:
+        for handle, kind, callback in self._subs:
             if handle.pointer in ready:
-                try:
-                    if isinstance(callback, Decoded):
-                        taken = handle.take_message(kind, True)
-                        argument = None if taken is None else callback.decode(taken[0], kind)
-                        call = callback.on_values
-                    else:
-                        taken = handle.take_message(kind, False)
-                        argument, call = None if taken is None else taken[0], callback
-                except RuntimeError as error:
-                    # Found by the fuzz test: a message rclpy cannot convert to Python raises
-                    # here ("Unable to convert call argument"); which malformation triggers it
-                    # is not known (non-UTF-8 strings and truncated CDR do not). Drop, count, go on.
-                    self.undecodable += 1
-                    self._logger.warn(f"dropped an undecodable message on {topic} ({error}; "
-                                      f"{self.undecodable} so far)", throttle_duration_sec=1.0)
-                    continue
+                if isinstance(callback, Decoded):
+                    taken = handle.take_message(kind, True)
+                    argument = None if taken is None else callback.decode(taken[0], kind)
+                    call = callback.on_values
+                else:
+                    taken = handle.take_message(kind, False)
+                    argument, call = None if taken is None else taken[0], callback
                 if argument is not None:
                     call(argument)
         return True
@@ -519,6 +509,11 @@ def run_node(name: str, factory: Callable[[], Node], args: list[str] | None = No
     its parameters, :data:`EXIT_ERROR` when its ``run`` reports a failure.
     """
     args = sys.argv if args is None else args
+    # rclpy's signal handler shuts the context down, then calls Python's. Python's default
+    # would raise KeyboardInterrupt wherever the interpreter is, and inside rclpy's message
+    # conversion that surfaces as an uncaught RuntimeError ("Unable to convert call argument")
+    # and exit code 1. The shutdown alone ends the spin cleanly.
+    signal.signal(signal.SIGINT, lambda signum, frame: None)
     try:
         rclpy.init(args=args)
     except Exception as error:  # rcl reports a malformed --params-file as RCLError
@@ -539,7 +534,7 @@ def run_node(name: str, factory: Callable[[], Node], args: list[str] | None = No
     except (StartupError, ConfigError) as error:
         print(f"[{name}] cannot start: {error}", file=sys.stderr)
         code = EXIT_BAD_PARAMETERS
-    except (KeyboardInterrupt, ExternalShutdownException):
+    except ExternalShutdownException:
         code = EXIT_OK
     except rclpy_implementation.RCLError:
         if rclpy.ok():
