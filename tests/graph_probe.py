@@ -2,8 +2,9 @@
 
 Run as a process (``python tests/graph_probe.py --out FILE``): it subscribes
 each topic of :data:`gait_sim.contract.TOPICS` with the contract's type and
-QoS, prints ``ready`` once subscribed, with ``--progress FILE`` rewrites FILE with
-its message counts twice a second, and on SIGINT/SIGTERM writes JSON with,
+QoS, prints ``ready`` once subscribed, with ``--progress FILE`` rewrites FILE twice
+a second with its message counts and the number of publishers each subscription
+has matched, and on SIGINT/SIGTERM writes JSON with,
 per topic: the message count, the types the graph reports for the topic, the
 header stamps [ns] of stamped messages, and the data of Float64MultiArray
 and String messages that are not per-sample (updates, impedance, phases), and
@@ -35,9 +36,10 @@ class Probe(Node):
         self.stamps: dict[str, list[int]] = {t.name: [] for t in topics}
         self.data: dict[str, list] = {t.name: [] for t in topics}
         self.types: dict[str, list[str]] = {}
-        for topic in topics:
-            self.create_subscription(c.msg_type(topic.type), topic.name,
-                                     lambda msg, t=topic: self._on(t, msg), c.qos_profile(topic.qos))
+        self.subs = {topic.name: self.create_subscription(c.msg_type(topic.type), topic.name,
+                                                          lambda msg, t=topic: self._on(t, msg),
+                                                          c.qos_profile(topic.qos))
+                     for topic in topics}
         # The graph's view of the types, while the publishers are alive.
         self.create_timer(1.0, self._look, clock=Clock(clock_type=ClockType.STEADY_TIME))
         if progress is not None:
@@ -46,7 +48,8 @@ class Probe(Node):
 
     def _write_counts(self, path: Path) -> None:
         partial = path.with_suffix(".partial")
-        partial.write_text(json.dumps(self.counts))
+        publishers = {name: sub.get_publisher_count() for name, sub in self.subs.items()}
+        partial.write_text(json.dumps({"counts": self.counts, "publishers": publishers}))
         partial.replace(path)  # atomic: a reader never sees half a file
 
     def _look(self) -> None:

@@ -58,10 +58,21 @@ def wait_for_count(progress: Path, topic: str, count: int, stall_s: float = 20.0
     """Until the probe has ``count`` messages of ``topic``, or its count stood still ``stall_s``."""
     seen, since = -1, time.monotonic()
     while seen < count and time.monotonic() - since < stall_s:
-        now = json.loads(progress.read_text())[topic] if progress.exists() else 0
+        now = json.loads(progress.read_text())["counts"][topic] if progress.exists() else 0
         if now != seen:
             seen, since = now, time.monotonic()
         time.sleep(0.25)
+
+
+def wait_for_publishers(progress: Path, topics: list[str], timeout_s: float = 60.0) -> None:
+    """Until the probe's subscription of each of ``topics`` has matched a publisher."""
+    end = time.monotonic() + timeout_s
+    while True:
+        publishers = json.loads(progress.read_text())["publishers"] if progress.exists() else {}
+        if all(publishers.get(topic, 0) > 0 for topic in topics):
+            return
+        assert time.monotonic() < end, f"the probe matched no publisher of some of {topics}: {publishers}"
+        time.sleep(0.1)
 
 
 def stop_probe(probe: subprocess.Popen, out: Path) -> dict:
@@ -181,10 +192,15 @@ def test_replaying_the_sensor_topics_reproduces_the_phase_sequence(graph_run, tm
     env = ros_env(domain_id(1))
     progress = tmp_path / "replay_counts.json"
     probe = start_probe(tmp_path / "replay.json", env, [c.GAIT_EVENT.name, c.FSM_STATE.name], progress)
-    fsm = subprocess.Popen([str(BIN / "kneesim-fsm-ic"), "--ros-args", "--params-file",
-                            str(Path(knee_fsm_ic.__file__).parent / "config" / "fsm_node.yaml")],
-                           env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    fsm_log = tmp_path / "fsm_ic.log"  # a file: an unread pipe that fills up would block fsm_ic
+    with open(fsm_log, "w") as log:
+        fsm = subprocess.Popen([str(BIN / "kneesim-fsm-ic"), "--ros-args", "--params-file",
+                                str(Path(knee_fsm_ic.__file__).parent / "config" / "fsm_node.yaml")],
+                               env=env, stdout=subprocess.DEVNULL, stderr=log)
     try:
+        # The player waits for fsm_ic to subscribe, not for the probe to hear fsm_ic: on CI
+        # (stop 15) the probe missed fsm_ic's first 1.6 s of answers, as if it matched late.
+        wait_for_publishers(progress, [c.GAIT_EVENT.name, c.FSM_STATE.name])
         play = subprocess.run([str(BIN / "kneesim"), "bag", "play", str(graph_run.bag), "--rate", "1",
                                "--playback-duration", str(REPLAY_S), "--topics", *c.SENSOR_TOPICS,
                                "--wait-for-subscribers", "20", "--delay", "1"],
@@ -200,11 +216,15 @@ def test_replaying_the_sensor_topics_reproduces_the_phase_sequence(graph_run, tm
         fsm_rc = fsm.wait(timeout=30)
         replay = stop_probe(probe, tmp_path / "replay.json")
     assert play.returncode == 0, play.stdout + play.stderr
-    assert fsm_rc == 0, fsm.stderr.read()[-2000:]
+    assert fsm_rc == 0, fsm_log.read_text()[-2000:]
 
     from rosbags.highlevel import AnyReader
 
-    assert replay["counts"][c.FSM_STATE.name] == sensor_samples  # every replayed sample was answered
+    # Every replayed sample was answered.
+    answered = replay["stamps"][c.FSM_STATE.name]
+    assert replay["counts"][c.FSM_STATE.name] == sensor_samples, \
+        (f"first answer at {answered[0] * 1e-9 if answered else None} s; "
+         f"largest gap {max(np.diff(answered), default=0) * 1e-9} s", fsm_log.read_text()[-2000:])
     last_t = replay["stamps"][c.FSM_STATE.name][-1] * 1e-9  # the last replayed sample's time [s]
     recorded = []
     with AnyReader([graph_run.bag]) as reader:
