@@ -11,7 +11,8 @@ stride of :mod:`gait_sim.reference_gait`, re-timed and re-scaled for the task:
   lean by one angle, the two chosen so that, with this subject's segment lengths,
   (1) the ankle of the flat stance foot travels (relative to the hip) exactly as
   far as the body progresses while the foot is flat, and (2) at heel strike the
-  leading and the trailing leg put the hip at the same height: the legs'
+  leading leg's sole is level with the trailing leg's, pressed ``sole_sink_m``
+  into the ground: the legs'
   kinematics then agree with the walking speed instead of fighting it, and the
   swinging foot reaches the ground when the stride says it lands. (Without the
   lean, the shrunken strides of slow walking kept the stance leg tilted forward:
@@ -114,10 +115,15 @@ class HumanModel:
         The sound leg's segments (thigh, shank, foot), which the stride is fitted to.
     rng : numpy.random.Generator
         Source of the stride-to-stride variability.
+    sole_sink_m : float
+        How far the loaded trailing sole is pressed into the ground at heel
+        strike [m]; the stride is fitted so that the leading foot lands then.
     """
 
-    def __init__(self, subject: Subject, anthro: Anthropometry, rng: np.random.Generator) -> None:
+    def __init__(self, subject: Subject, anthro: Anthropometry, rng: np.random.Generator,
+                 sole_sink_m: float = 0.0) -> None:
         self._gait = subject.gait
+        self._sole_sink = sole_sink_m
         self._anthro = anthro
         self._rng = rng
         ref = reference_gait()
@@ -180,7 +186,7 @@ class HumanModel:
             a, lean = x
             forward, _ = legs(a, lean, flat)
             _, down = legs(a, lean, strike)
-            return [forward[0] - forward[1] - progression, down[0] - down[1]]
+            return [forward[0] - forward[1] - progression, down[0] - down[1] + self._sole_sink]
 
         solution, _, converged, message = fsolve(mismatch, [1.0, 0.0], full_output=True)
         if converged != 1:

@@ -13,7 +13,8 @@ Chain::
 
 The trunk's pitch is not a degree of freedom: a harness-like constraint holds
 the trunk upright (allowed by the plant issue), while the pelvis moves freely
-up-down and fore-aft under the foot-ground contact forces. Only the feet collide.
+up-down and fore-aft under the foot-ground contact forces. Only the feet collide,
+each through a heel and a ball sphere.
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ JOINTS = (
 )
 FOOT_WIDTH_M = 0.09
 HIP_HALF_WIDTH_M = 0.09
+SOLE_SPHERE_RADIUS_M = 0.01  # heel and ball contact spheres of the feet
 
 
 def _inertial(mass: float, com_z: float, izz: float, com_x: float = 0.0) -> str:
@@ -48,14 +50,26 @@ def _rod_link(name: str, segment: Segment) -> str:
 
 
 def _foot_link(name: str, segment: Segment, anthro: Anthropometry) -> str:
-    # Box from heel to toe, its sole at the ankle height below the ankle joint.
+    # Box from heel to toe, its sole at the ankle height below the ankle joint. It is only
+    # seen: the foot touches the ground through two spheres under its heel and its ball.
+    # A box sole pressed the ground through whichever of its corners and edges Bullet's
+    # box-plane manifold held, and at foot flat the toe edge entered contact already as deep
+    # as the heel: the ground force jumped by 1-1.8 BW within one step, and the load cell
+    # read 1.3-1.5 BW loading peaks (benchmarks/load_peak.py).
     cx = segment.length / 2 - anthro.heel_offset
     cz = -anthro.ankle_height / 2
     box = f'<box size="{segment.length:.5f} {FOOT_WIDTH_M} {anthro.ankle_height:.5f}"/>'
     shape = f'<origin xyz="{cx:.5f} 0 {cz:.5f}"/><geometry>{box}</geometry>'
+    r = SOLE_SPHERE_RADIUS_M
+    sphere_z = r - anthro.ankle_height
+    spheres = "".join(
+        f'<collision><origin xyz="{x:.5f} 0 {sphere_z:.5f}"/><geometry><sphere radius="{r:.5f}"/></geometry>'
+        "</collision>"
+        for x in (r - anthro.heel_offset, segment.length - anthro.heel_offset - r)
+    )
     return (
         f'<link name="{name}">{_inertial(segment.mass, cz, segment.inertia, cx)}'
-        f"<visual>{shape}</visual><collision>{shape}</collision></link>"
+        f"<visual>{shape}</visual>{spheres}</link>"
     )
 
 

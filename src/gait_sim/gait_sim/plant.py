@@ -29,7 +29,18 @@ FALL_HEIGHT_FRACTION = 0.6  # pelvis below 60 % of leg length counts as a fall
 CONTACT_ON_N, CONTACT_OFF_N = 30.0, 10.0  # hysteresis of ground-truth stance [N]
 _NOISE_BLOCK = 4096
 START_S, START_KNEE_DEG = 0.72, 55.0  # initial gait fraction and prosthetic knee angle (near the swing peak)
-SOLE_STIFFNESS_N_PER_M, SOLE_DAMPING_NS_PER_M = 1e5, 6e3
+# Per contact sphere (model.SOLE_SPHERE_RADIUS_M). Softer and less damped than the 1e5 N/m,
+# 6e3 Ns/m of the former box sole: the damping force C*v at touch-down is the landing's
+# impact: with 5e3 Ns/m on the spheres, a third of the level-ground strides loaded the
+# prosthesis above 1.3 BW.
+SOLE_STIFFNESS_N_PER_M, SOLE_DAMPING_NS_PER_M = 5e4, 3e3
+# The person fits the stride (gait_sim.human) to the hip height it walks at, and soles that give
+# under load lower it. Fitted to rigid ground, the swinging foot came down early: the prosthetic
+# heel struck at 95-96 % of the gait clock and the prosthetic stance lasted 69-70 % of the
+# treadmill stride against 66.5 %. Calibrated on the FSM's default walk (benchmarks/load_peak.py
+# prints the stance fractions): 0, 1.5, 3, 7.5 and 15 mm gave AB1 treadmill stances of 0.699,
+# 0.692, 0.678, 0.624 and 0.599, level ground 0.622 to 0.603 (expected 0.630).
+SOLE_SINK_M = 0.003
 # Pre-swing of the prosthetic leg, as a transfemoral user walks it. The hip is not a stiff
 # position servo there: its PD gain dips to HIP_PRE_SWING_GAIN around toe-off and a hip-flexor
 # pull-off torque (Winter's H3 burst) drives the thigh instead. With a stiff hip servo the
@@ -172,7 +183,7 @@ class Plant:
         self._rng = np.random.default_rng(self.seed)
         self._noise_rng = np.random.default_rng([self.seed, 1])
         self._noise_index = _NOISE_BLOCK
-        self.human = HumanModel(self.subject, self.anthro, self._rng)
+        self.human = HumanModel(self.subject, self.anthro, self._rng, sole_sink_m=SOLE_SINK_M)
         self.t = 0.0
         self.steps = 0
         self.speed = self.task.speed_m_s
@@ -304,7 +315,10 @@ class Plant:
         pull_off = self._pull_off_gain * _pull_off_profile(self.human.s)
         forces[_I["hip_prosthetic"]] += pull_off
         # The trailing sound leg relaxes in pre-swing: its knee folds as it unloads
-        # instead of vaulting the body over a stiff leg.
+        # instead of vaulting the body over a stiff leg. Its ankle relaxes less, so that it
+        # still pushes off and hands the body over to the prosthetic leg gently: with the
+        # ankle's gain at relax**2, as the knee's squared, the body fell onto the prosthesis
+        # and the level-ground loading peak rose by 0.02-0.05 BW (benchmarks/load_peak.py).
         relax = self.human.pre_swing_relaxation((self.human.s + 0.5) % 1.0)
         hip_relax = self.human.pre_swing_relaxation(self.human.s, HIP_PRE_SWING_GAIN)  # see above
         for k, (name, (ref, ref_rate)) in enumerate(
@@ -312,7 +326,7 @@ class Plant:
              ("knee_sound", targets.knee_sound), ("ankle_sound", targets.ankle_sound))
         ):
             j = _I[name]
-            gain = (hip_relax, 1.0, relax, relax**2)[k]
+            gain = (hip_relax, 1.0, relax, math.sqrt(relax))[k]
             forces[j] += gain * (kp[k] * (ref - q[j]) + kd[k] * (ref_rate - qd[j]))
         pros = self.subject.prosthesis
         j = _I["knee_prosthetic"]

@@ -56,11 +56,12 @@ Detector = Literal["ds", "threshold", "reference"]
 # Ranges of the random initial impedance per phase (STF, STE, SWF, SWE), columns
 # [K Nm/deg, theta_e deg, C Nms/deg], low and high: K and C +-40 % around the FSM's default
 # (the `impedance` block of knee_fsm_ic/config/controller.yaml, which reaches the treadmill
-# targets), theta_e +-6 to +-9 deg (the swing peak moves about 0.8 deg per deg of SWF
-# theta_e) and inside the joint range. Every draw is still checked by walking it.
+# targets; STE's C, 0 there, from 0 to 0.005), theta_e +-6 to +-9 deg (the swing peak moves
+# about 0.8 deg per deg of SWF theta_e) and inside the joint range. Every draw is still
+# checked by walking it.
 INITIAL_RANGES = np.array([
-    [[3.0, 0.0, 0.048], [0.16, 18.0, 0.004], [0.5, 34.0, 0.02], [0.8, 0.0, 0.086]],
-    [[7.0, 6.0, 0.112], [0.38, 36.0, 0.009], [1.15, 50.0, 0.048], [1.8, 4.0, 0.2]],
+    [[2.16, 0.0, 0.12], [0.19, 13.0, 0.0], [0.47, 35.0, 0.02], [0.82, 0.0, 0.094]],
+    [[5.04, 6.0, 0.28], [0.45, 31.0, 0.005], [1.11, 51.0, 0.046], [1.9, 4.0, 0.22]],
 ])
 
 

@@ -32,8 +32,12 @@ from kneesim.plots import save_figure
 # (config/targets.yaml of knee_fsm_ic; tests/test_plant.py measures it). The FSM's default, the
 # `impedance` block of knee_fsm_ic's config/controller.yaml, is a different set: found by
 # search, it puts the durations in the target set too (the comments there say how and why).
+# STE keeps STF's stiffness, and its equilibrium near STF's, so that the knee torque does not
+# drop at the stance-flexion peak: an STE of 1 Nm/deg towards 10 deg let a knee held at -50 Nm
+# go at once, the knee yielded, and the body it dropped loaded TF2's prosthesis with 1.3-1.4 BW
+# in mid-stance on level ground (benchmarks/load_peak.py --detector reference).
 DEFAULT_IMPEDANCE = np.array(
-    [[4.8, 0.0, 0.05], [1.0, 10.0, 0.03], [0.6, 39.0, 0.02], [2.0, 1.0, 0.03]]
+    [[3.6, 0.0, 0.05], [3.6, 4.0, 0.05], [0.6, 41.0, 0.02], [2.0, 8.0, 0.08]]
 )
 DETECTORS = ("ds", "threshold", "reference")
 

@@ -27,21 +27,24 @@ impedance_bounds:
 
 # Initial impedance: K [Nm/deg], theta_e [deg], C [Nms/deg]. Found by
 # benchmarks/impedance_search.py (CMA-ES over all twelve, walking each candidate through this
-# FSM on AB1's treadmill walk) and rounded. Measured on plant seeds 0, 3, 7 and 100 (10-20
-# strides): peak errors +0.4..+0.9, -1.1, -0.5..-0.7, +0.9..+1.1 deg; duration errors
-# -1.8..+0.4, +1.4..+1.8, +1.5..+2.5, -2.7..-3.0 % of the cycle. So all eight features lie in
-# the target set (1.5 deg, 3 %) but for the SWE duration, which sits on its edge.
+# FSM on AB1's treadmill walk; 15 generations from STF {3.5, 0, 0.2} and the former STE..SWE)
+# and rounded. Measured on plant seeds 0, 3 and 7 (15 strides): peak errors -0.0..+0.2, -1.1,
+# -0.2..+0.2, +0.8..+1.0 deg; duration errors -3.2..-0.5, +2.3..+3.3, +1.5..+3.4, -2.7..-2.6 %
+# of the cycle. So the peaks lie well inside the target set (1.5 deg) and the durations near
+# its edge (3 %), one seed's STF, STE or SWF just outside.
 # Every shipped subject walks on both tasks with it (tests/test_fsm_closed_loop.py).
-# Why the phases look as they do: the FSM's STE lasts until toe-off, and in pre-swing the knee
-# flexes to about 40 deg while the toe is still down (the weight has passed to the sound leg),
-# so STE is a soft spring towards flexion; the stiff, strongly damped SWE slows the terminal
-# swing so that the knee reaches extension just before heel strike (97 % of the cycle) instead
-# of at 86 %.
+# Why the phases look as they do: STF is damped hard (0.2 Nms/deg) because the sphere-footed
+# plant's knee otherwise stops flexing at 5-7 deg about 120 ms after heel strike, and the FSM
+# takes that plateau for the stance-flexion peak: STE then began at 11 % of the cycle instead of
+# 15 % and its soft spring flexed the knee a second time. The FSM's STE lasts until toe-off, and
+# in pre-swing the knee flexes while the toe is still down (the weight has passed to the sound
+# leg), so STE is a soft spring towards flexion; the stiff, strongly damped SWE slows the
+# terminal swing so that the knee reaches extension just before heel strike.
 impedance:
-  stf: {stiffness_nm_per_deg: 5.0, equilibrium_deg: 0.0, damping_nms_per_deg: 0.08}
-  ste: {stiffness_nm_per_deg: 0.27, equilibrium_deg: 27.0, damping_nms_per_deg: 0.0065}
-  swf: {stiffness_nm_per_deg: 0.82, equilibrium_deg: 42.0, damping_nms_per_deg: 0.034}
-  swe: {stiffness_nm_per_deg: 1.3, equilibrium_deg: 1.4, damping_nms_per_deg: 0.144}
+  stf: {stiffness_nm_per_deg: 3.6, equilibrium_deg: 0.0, damping_nms_per_deg: 0.2}
+  ste: {stiffness_nm_per_deg: 0.32, equilibrium_deg: 22.0, damping_nms_per_deg: 0.0}
+  swf: {stiffness_nm_per_deg: 0.79, equilibrium_deg: 43.0, damping_nms_per_deg: 0.033}
+  swe: {stiffness_nm_per_deg: 1.36, equilibrium_deg: 0.0, damping_nms_per_deg: 0.157}
 
 # Safe mode (after a timeout): a stance-like support that holds the knee near
 # extension and damps motion, so a loaded knee does not buckle while the FSM
