@@ -73,14 +73,19 @@ faults:
 """
 
 
+def own_domain(offset: int) -> tuple[int, dict[str, str]]:
+    """A ROS_DOMAIN_ID of this test's own (1..100) and the environment of its processes."""
+    domain = 1 + (os.getpid() * 7 + offset + next(_domains)) % 100
+    return domain, {**os.environ, "ROS_DOMAIN_ID": str(domain), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+
+
 def ns(stamp) -> int:
     return stamp.sec * 1_000_000_000 + stamp.nanosec
 
 
 def run_graph(tmp_path: Path, mode: str, faults: str, duration_s: float) -> dict:
     """Plant + fsm_ic + recorder until the plant's duration; the bag's contents by topic."""
-    domain = 1 + (os.getpid() * 7 + 20 + next(_domains)) % 100
-    env = {**os.environ, "ROS_DOMAIN_ID": str(domain), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+    domain, env = own_domain(20)
     fault_file = tmp_path / "faults.yaml"
     fault_file.write_text(faults)
     bag = tmp_path / "bag"
@@ -257,9 +262,8 @@ def wait_for(path: Path, text: str, count: int = 1, timeout: float = 180.0, proc
 
 def test_tuning_survives_the_policy_server_being_killed_and_resumes_with_it(tmp_path):
     updates = 7
-    domain = 1 + (os.getpid() * 7 + 60 + next(_domains)) % 100
-    env = {**os.environ, "ROS_DOMAIN_ID": str(domain), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
-           "PYTHONUNBUFFERED": "1"}
+    domain, env = own_domain(60)
+    env["PYTHONUNBUFFERED"] = "1"
     bag, save = tmp_path / "bag", tmp_path / "policies.npz"
     procs: dict[str, subprocess.Popen] = {}
     logs = {}
@@ -351,7 +355,7 @@ def child_pid(parent: int, script: str, timeout: float = 30.0) -> int:
 
 
 def test_launch_restarts_a_crashed_controller_and_plant_and_they_rejoin(tmp_path):
-    domain = 1 + (os.getpid() * 7 + 80 + next(_domains)) % 100
+    domain, _ = own_domain(80)
     log_path = tmp_path / "launch.log"
     with open(log_path, "w") as log:
         launch = subprocess.Popen([str(BIN / "kneesim"), "launch", "--updates", "3", "--no-bag",
@@ -450,8 +454,7 @@ def test_fuzzing_every_input_topic_and_parameter_kills_no_node_and_every_rejecti
     from knee_fsm_ic import fsm_node
     from pice_tuner import policy_server_node, update_node
 
-    domain = 1 + (os.getpid() * 7 + 90 + next(_domains)) % 100
-    env = {**os.environ, "ROS_DOMAIN_ID": str(domain), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+    domain, env = own_domain(90)
     commands = {
         c.PLANT_NODE: [str(BIN / "kneesim-plant"), "--ros-args", "-p", "mode:=realtime", "-p", "rate_hz:=200.0",
                        "-p", "wait_for_nodes:=''", "-p", "stop_on_fall:=false", "-p", "settle_s:=0.0"],
@@ -557,8 +560,7 @@ def test_sigint_while_a_node_converts_a_backlog_of_messages_exits_cleanly(tmp_pa
     import rclpy
     from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
-    domain = 1 + (os.getpid() * 7 + 90 + next(_domains)) % 100
-    env = {**os.environ, "ROS_DOMAIN_ID": str(domain), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+    domain, env = own_domain(90)
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=domain)

@@ -40,8 +40,8 @@ def test_walks_sixty_seconds(subject: str, task: str) -> None:
     cv = plant.subject.gait.stride_time_cv
     assert np.std(durations) / expected < 1.5 * cv + 0.01, (np.std(durations) / expected, cv)
     # Every stride of steady walking loads the prosthesis with a loading peak of 0.6-1.3 BW.
-    # The second stride still carries the start from rest (on level ground the first two
-    # landings read 1.4-1.6 BW), so, as a gait lab drops the steps of gait initiation, the
+    # The first two strides still carry the start from rest (on level ground they read
+    # 1.45-1.6 and 1.3-1.45 BW), so, as a gait lab drops the steps of gait initiation, the
     # load is judged from the third stride on.
     peaks = np.array([r["load_peak_bw"] for r in rows[1:]])
     assert np.all(peaks > 0.6) and np.all(peaks < LOAD_PEAK_LIMIT_BW), (peaks.min(), peaks.max())

@@ -54,9 +54,9 @@ from pice_tuner.update_loop import ImpedanceUpdateLoop, LoopCounters, UpdateResu
 Detector = Literal["ds", "threshold", "reference"]
 
 # Ranges of the random initial impedance per phase (STF, STE, SWF, SWE), columns
-# [K Nm/deg, theta_e deg, C Nms/deg], low and high: K and C +-40 % around the FSM's default
+# [K Nm/deg, theta_e deg, C Nms/deg], low and high: K and C +-40 % (rounded) around the FSM's default
 # (the `impedance` block of knee_fsm_ic/config/controller.yaml, which reaches the treadmill
-# targets; STE's C, 0 there, from 0 to 0.005), theta_e +-6 to +-9 deg (the swing peak moves
+# targets; STE's C, 0 there, from 0 to 0.005), theta_e +-4 to +-9 deg (the swing peak moves
 # about 0.8 deg per deg of SWF theta_e) and inside the joint range. Every draw is still
 # checked by walking it.
 INITIAL_RANGES = np.array([
