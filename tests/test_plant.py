@@ -7,8 +7,10 @@ import math
 import numpy as np
 import pytest
 from gait_sim.config import ConfigError
+from gait_sim.human import HIP_PRE_SWING_GAIN, PRE_SWING_GAIN, HumanModel
 from gait_sim.plant import Plant
-from gait_sim.subject import load_subject, load_task, subject_names
+from gait_sim.reference_gait import reference_gait
+from gait_sim.subject import anthropometry, load_subject, load_task, subject_names
 from knee_fsm_ic.features import average_features, load_targets
 from knee_fsm_ic.impedance import ImpedanceSet
 from kneesim.tuning import random_feasible_impedance
@@ -111,6 +113,42 @@ def test_same_seed_same_trace_bit_for_bit() -> None:
         assert np.array_equal(traces[0][name], traces[1][name]), name
     _, other = walk("TF1", "level_ground", seconds=5.0, seed=8, detector="reference")
     assert not np.array_equal(traces[0]["knee_angle"], other.arrays()["knee_angle"])
+
+
+def test_the_tabulated_drive_follows_the_reference_stride() -> None:
+    """The per-stride table the 1 kHz loop reads is the re-timed, re-scaled reference."""
+    subject = load_subject("AB1")
+    human = HumanModel(subject, anthropometry(subject), np.random.default_rng(0))
+    human.reset(0.0, speed=0.6)
+    ref, stance, period = reference_gait(), human.stance_fraction, human.stride_time
+    a, mean = human.excursion_scale, ref.thigh.a0
+    for s in np.linspace(0.003, 0.997, 41):
+        c = s * ref.toe_off / stance if s < stance else (
+            ref.toe_off + (s - stance) * (1 - ref.toe_off) / (1 - stance))
+        human.s = s
+        prosthetic, sound = human.drive()
+        thigh = mean + a * (ref.thigh.value(c) - mean) + human.lean
+        shank = mean + a * (ref.shank.value(c) - mean) + human.lean
+        assert prosthetic.hip == pytest.approx(thigh, abs=1e-4), s
+        assert prosthetic.knee == pytest.approx(thigh - shank, abs=1e-4), s
+        # Rates are per second: the angle's change as the clock runs, away from the warp's kink.
+        if abs(s - stance) > 0.01:
+            human.s = s + 1e-4
+            ahead, _ = human.drive()
+            assert prosthetic.hip_rate == pytest.approx((ahead.hip - prosthetic.hip) / (1e-4 * period),
+                                                         rel=0.02, abs=0.01), s
+        # The sound leg runs half a cycle ahead.
+        human.s = (s + 0.5) % 1.0
+        assert human.drive()[0] == pytest.approx(sound, abs=1e-12)
+    gains = []
+    for s in np.linspace(0.0, 1.0, 1001, endpoint=False):
+        human.s = s
+        gains.append(human.drive()[0])
+    assert min(g.pre_swing_gain for g in gains) == pytest.approx(PRE_SWING_GAIN, abs=1e-3)
+    assert min(g.hip_pre_swing_gain for g in gains) == pytest.approx(HIP_PRE_SWING_GAIN, abs=1e-3)
+    assert max(g.pull_off for g in gains) == pytest.approx(1.0, abs=1e-3)
+    early_stance = gains[100]
+    assert (early_stance.pre_swing_gain, early_stance.pull_off) == (1.0, 0.0)
 
 
 def test_non_finite_torque_is_rejected_and_counted() -> None:

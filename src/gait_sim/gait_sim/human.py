@@ -33,14 +33,15 @@ The gait clock ``s`` in [0, 1) is the prosthetic leg's gait-cycle fraction
 (heel strike at 0); the sound leg runs half a cycle ahead. The prosthetic knee
 and ankle are not driven by the person.
 
-The reference is tabulated at :data:`TABLE_SIZE` points so that the 1 kHz loop
-evaluates it with two look-ups and a linear interpolation, not a Fourier sum.
+Each stride tabulates what the person does with a leg (:class:`LegDrive`: the
+reference above, and the pre-swing gains and pull-off below) against gait
+fraction at :data:`TABLE_SIZE` points, so that the 1 kHz loop reads it with one
+look-up and a linear interpolation per leg, not a Fourier sum.
 """
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from scipy.optimize import fsolve
@@ -49,63 +50,65 @@ from gait_sim.reference_gait import reference_gait
 from gait_sim.subject import Anthropometry, Subject, gait_timing
 
 TABLE_SIZE = 2000
-PRE_SWING_GAIN = 0.3
 SWING_CLEARANCE_END = 0.90  # gait fraction at which a swing foot can touch the ground again
+# The trailing sound leg relaxes in pre-swing: the PD gain of its knee dips to PRE_SWING_GAIN
+# around toe-off, so that the knee folds as it unloads instead of vaulting the body over a
+# stiff leg. Its ankle relaxes less (the square root of the knee's factor), so that it still
+# pushes off and hands the body over to the prosthetic leg gently: with the ankle's gain at
+# the knee's factor squared, the body fell onto the prosthesis and the level-ground loading
+# peak rose by 0.02-0.05 BW (benchmarks/load_peak.py).
+PRE_SWING_GAIN = 0.3
+# Pre-swing of the prosthetic leg, as a transfemoral user walks it. The hip is not a stiff
+# position servo there: its PD gain dips to HIP_PRE_SWING_GAIN around toe-off and a hip-flexor
+# pull-off torque (Winter's H3 burst) drives the thigh instead. With a stiff hip servo the
+# planted foot, the tethered pelvis and the prescribed thigh angle fix the knee angle by
+# geometry, so the knee reached ~52 deg before toe-off whatever its torque, and the swing peak
+# followed 40 ms later, insensitive to the swing impedance. With this pre-swing the knee
+# leaves the ground at ~43 deg near 66 % of the cycle and the swing peak is the swing's own.
+PULL_OFF_NM_PER_KG = 0.6
+PULL_OFF_START, PULL_OFF_END = 0.45, 0.72
+HIP_PRE_SWING_GAIN = 0.3
 
 
-@dataclass(frozen=True, slots=True)
-class JointTargets:
-    """Reference (angle [rad], velocity [rad/s]) of each joint the person drives."""
+class LegDrive(NamedTuple):
+    """What the person does with one leg at one gait fraction.
 
-    hip_prosthetic: tuple[float, float]
-    hip_sound: tuple[float, float]
-    knee_sound: tuple[float, float]
-    ankle_sound: tuple[float, float]
+    Angles [rad] and rates [rad/s] of the reference the joints are driven to, and
+    the gain factors of the pre-swing (1 outside it).
+    """
 
-
-class _Table:
-    """A periodic function of the clip phase, tabulated with its derivative."""
-
-    def __init__(self, series) -> None:
-        grid = np.arange(TABLE_SIZE + 1) / TABLE_SIZE
-        self.value = series.value(grid).tolist()
-        self.rate = series.derivative(grid).tolist()
-
-    def at(self, c: float) -> tuple[float, float]:
-        x = c * TABLE_SIZE
-        i = int(x)
-        f = x - i
-        v, r = self.value, self.rate
-        return v[i] + f * (v[i + 1] - v[i]), r[i] + f * (r[i + 1] - r[i])
+    hip: float
+    hip_rate: float
+    knee: float
+    knee_rate: float
+    ankle: float
+    ankle_rate: float
+    pre_swing_gain: float  # of the sound knee's PD; its ankle's is the square root
+    hip_pre_swing_gain: float  # of the prosthetic side's hip PD
+    pull_off: float  # the prosthetic hip's pull-off burst, 0 to 1
 
 
-class _Difference:
-    """The difference of two Fourier series, with the same value/derivative interface."""
-
-    def __init__(self, a, b) -> None:
-        self._a, self._b = a, b
-
-    def value(self, s):
-        return self._a.value(s) - self._b.value(s)
-
-    def derivative(self, s):
-        return self._a.derivative(s) - self._b.derivative(s)
-
-
-def _swing_weight(c: float, toe_off: float, before: float = 0.05, back: float = 0.05) -> float:
+def _swing_weight(c: np.ndarray, toe_off: float, before: float = 0.05,
+                  back: float = 0.05) -> np.ndarray:
     """0 in early stance, 1 from toe-off, cosine ramps from ``toe_off - before`` to toe-off
     and back to 0 over the last ``back`` of the cycle, ahead of heel strike."""
-    if c < toe_off - before:
-        return 0.0
-    if c < toe_off:
-        return 0.5 - 0.5 * math.cos(math.pi * (c - toe_off + before) / before)
-    if c > 1.0 - back:
-        return 0.5 + 0.5 * math.cos(math.pi * (c - 1.0 + back) / back)
-    return 1.0
+    rising = 0.5 - 0.5 * np.cos(np.pi * (c - toe_off + before) / before)
+    falling = 0.5 + 0.5 * np.cos(np.pi * (c - 1.0 + back) / back)
+    return np.select([c < toe_off - before, c < toe_off, c > 1.0 - back], [0.0, rising, falling], 1.0)
+
+
+def _bump(s: np.ndarray, start: float, end: float) -> np.ndarray:
+    """A half sine from ``start`` to ``end``, 0 elsewhere."""
+    inside = (s > start) & (s < end)
+    return np.where(inside, np.sin(np.pi * (s - start) / (end - start)), 0.0)
 
 
 class HumanModel:
-    """Gait clock with stride-to-stride variability, and the reference joint targets.
+    """Gait clock with stride-to-stride variability, and what the person drives the joints to.
+
+    Each stride tabulates both legs' drive (:class:`LegDrive`) against gait
+    fraction at :data:`TABLE_SIZE` points, so that the 1 kHz loop reads it with
+    one look-up and a linear interpolation per leg (:meth:`drive`).
 
     Parameters
     ----------
@@ -129,8 +132,12 @@ class HumanModel:
         ref = reference_gait()
         self._ref = ref
         self._toe_off = ref.toe_off
-        self._thigh, self._shank, self._foot = _Table(ref.thigh), _Table(ref.shank), _Table(ref.foot)
-        self._swing_ankle = _Table(_Difference(ref.foot, ref.shank))
+        # Fractions 0, 1/N, ..., 1 of a cycle: of the clip's for the reference, of the
+        # stride's for the drive table.
+        self._grid = np.arange(TABLE_SIZE + 1) / TABLE_SIZE
+        self._clip = {name: (series.value(self._grid), series.derivative(self._grid))
+                      for name, series in (("thigh", ref.thigh), ("shank", ref.shank),
+                                           ("foot", ref.foot))}
         self._thigh_mean = ref.thigh.a0
         self._scaling_cache: dict[tuple[float, float, float], tuple[float, float]] = {}
         self.s = 0.0
@@ -157,6 +164,7 @@ class HumanModel:
         noise = 1.0 + self._gait.hip_amplitude_cv * self._rng.standard_normal()
         scale, self.lean = self._consistent_scaling(speed, self.stride_time, stance)
         self.excursion_scale = scale * noise
+        self._table = self._tabulate_drive()
 
     def _consistent_scaling(self, speed: float, stride_time: float, stance: float) -> tuple[float, float]:
         """The excursion factor and the lean [rad] that fit this stride (see the module docstring)."""
@@ -215,51 +223,50 @@ class HumanModel:
         error = (heel_strike_s - self.s + 0.5) % 1.0 - 0.5
         self.s = (self.s + self._gait.phase_reset_gain * error) % 1.0
 
-    def pre_swing_relaxation(self, s: float, floor: float = PRE_SWING_GAIN) -> float:
-        """Gain factor of a leg's PD at gait fraction ``s``: dips to ``floor`` around
-        toe-off, 1 elsewhere (the sound knee and ankle use :data:`PRE_SWING_GAIN`; the
-        prosthetic-side hip its own, see :mod:`gait_sim.plant`)."""
-        start, end = self.stance_fraction - 0.12, self.stance_fraction + 0.04
-        if start < s < end:
-            bump = math.sin(math.pi * (s - start) / (end - start))
-            return 1.0 - (1.0 - floor) * bump
-        return 1.0
-
     def in_swing_clearance_window(self, s: float) -> bool:
         """True in swing of a leg at gait fraction ``s``: from its toe-off to 90 % of the cycle."""
         return self.stance_fraction < s < SWING_CLEARANCE_END
 
-    def _clip_phase(self, s: float) -> tuple[float, float]:
-        """The clip's phase for gait fraction ``s``, and its rate d(clip phase)/ds."""
+    def drive(self) -> tuple[LegDrive, LegDrive]:
+        """What the person does now with the prosthetic leg and with the sound leg."""
+        return self._drive_at(self.s), self._drive_at((self.s + 0.5) % 1.0)
+
+    def _drive_at(self, s: float) -> LegDrive:
+        x = s * TABLE_SIZE
+        i = int(x)
+        f = x - i
+        table = self._table
+        return LegDrive._make([u + f * (v - u) for u, v in zip(table[i], table[i + 1], strict=False)])
+
+    def _tabulate_drive(self) -> list[list[float]]:
+        """One leg's :class:`LegDrive` for this stride at gait fractions 0, 1/N, ..., 1."""
+        s = self._grid
         toe_off, stance = self._toe_off, self.stance_fraction
-        if s < stance:
-            rate = toe_off / stance
-            return s * rate, rate
-        rate = (1.0 - toe_off) / (1.0 - stance)
-        return toe_off + (s - stance) * rate, rate
+        # The stride is warped piecewise-linearly onto the clip so that the clip's toe-off
+        # lands at the task's stance fraction.
+        in_stance = s < stance
+        c = np.where(in_stance, s * toe_off / stance, toe_off + (s - stance) * (1.0 - toe_off) / (1.0 - stance))
+        per_second = np.where(in_stance, toe_off / stance, (1.0 - toe_off) / (1.0 - stance)) / self.stride_time
 
-    def _leg(self, s: float) -> tuple[tuple[float, float], ...]:
-        c, rate = self._clip_phase(s % 1.0)
-        per_second = rate / self.stride_time
-        a = self.excursion_scale
-        thigh, thigh_rate = self._thigh.at(c)
-        shank, shank_rate = self._shank.at(c)
-        foot, foot_rate = self._foot.at(c)
-        thigh = self._thigh_mean + a * (thigh - self._thigh_mean) + self.lean
-        shank = self._thigh_mean + a * (shank - self._thigh_mean) + self.lean
-        foot *= a
-        k = a * per_second
-        thigh_rate, shank_rate, foot_rate = thigh_rate * k, shank_rate * k, foot_rate * k
-        ankle, ankle_rate = foot - shank, foot_rate - shank_rate
-        w = _swing_weight(c, self._toe_off)
-        if w > 0.0:
-            swing, swing_rate = self._swing_ankle.at(c)
-            ankle += w * (swing - ankle)
-            ankle_rate += w * (swing_rate * per_second - ankle_rate)
-        return ((thigh, thigh_rate), (thigh - shank, thigh_rate - shank_rate),
-                (ankle, ankle_rate))
+        def clip(name: str) -> tuple[np.ndarray, np.ndarray]:
+            value, rate = self._clip[name]
+            return np.interp(c, self._grid, value), np.interp(c, self._grid, rate) * per_second
 
-    def targets(self) -> JointTargets:
-        hip_p = self._leg(self.s)[0]
-        hip_s, knee_s, ankle_s = self._leg(self.s + 0.5)
-        return JointTargets(hip_p, hip_s, knee_s, ankle_s)
+        (thigh, thigh_rate), (shank, shank_rate), (foot, foot_rate) = clip("thigh"), clip("shank"), clip("foot")
+        # From terminal stance through swing the ankle follows the clip's own ankle angle,
+        # unscaled; before, the flat foot's.
+        swing_ankle, swing_ankle_rate = foot - shank, foot_rate - shank_rate
+        a, mean = self.excursion_scale, self._thigh_mean
+        thigh, thigh_rate = mean + a * (thigh - mean) + self.lean, a * thigh_rate
+        shank, shank_rate = mean + a * (shank - mean) + self.lean, a * shank_rate
+        ankle, ankle_rate = a * foot - shank, a * foot_rate - shank_rate
+        w = _swing_weight(c, toe_off)
+        ankle, ankle_rate = ankle + w * (swing_ankle - ankle), ankle_rate + w * (swing_ankle_rate - ankle_rate)
+
+        pre_swing = _bump(s, stance - 0.12, stance + 0.04)
+        columns = (
+            thigh, thigh_rate, thigh - shank, thigh_rate - shank_rate, ankle, ankle_rate,
+            1.0 - (1.0 - PRE_SWING_GAIN) * pre_swing, 1.0 - (1.0 - HIP_PRE_SWING_GAIN) * pre_swing,
+            _bump(s, PULL_OFF_START, PULL_OFF_END),
+        )
+        return np.column_stack(columns).tolist()

@@ -19,15 +19,17 @@ import numpy as np
 import pybullet
 from pybullet_utils.bullet_client import BulletClient
 
-from gait_sim.human import HumanModel
+from gait_sim.human import PULL_OFF_NM_PER_KG, HumanModel
 from gait_sim.model import JOINTS, build_urdf
 from gait_sim.sample import GroundTruth, SensorSample
 from gait_sim.subject import Subject, Task, anthropometry
 
 DEFAULT_DT_S = 0.001
+SOLVER_ITERATIONS = 50  # of Bullet's contact solver per step
 FALL_HEIGHT_FRACTION = 0.6  # pelvis below 60 % of leg length counts as a fall
 CONTACT_ON_N, CONTACT_OFF_N = 30.0, 10.0  # hysteresis of ground-truth stance [N]
-_NOISE_BLOCK = 4096
+_NOISE_BLOCK = 4096  # steps of noise drawn at once
+_ANGLE_NOISE, _LOAD_NOISE, _SPEED_NOISE = 1, 2, 3  # columns of a step's draws (0 is unused)
 START_S, START_KNEE_DEG = 0.72, 55.0  # initial gait fraction and prosthetic knee angle (near the swing peak)
 # Per contact sphere (model.SOLE_SPHERE_RADIUS_M). Softer and less damped than the 1e5 N/m,
 # 6e3 Ns/m of the former box sole: the damping force C*v at touch-down is the landing's
@@ -41,16 +43,6 @@ SOLE_STIFFNESS_N_PER_M, SOLE_DAMPING_NS_PER_M = 5e4, 3e3
 # prints the stance fractions): 0, 1.5, 3, 7.5 and 15 mm gave AB1 treadmill stances of 0.699,
 # 0.692, 0.678, 0.624 and 0.599, level ground 0.622 to 0.603 (expected 0.630).
 SOLE_SINK_M = 0.003
-# Pre-swing of the prosthetic leg, as a transfemoral user walks it. The hip is not a stiff
-# position servo there: its PD gain dips to HIP_PRE_SWING_GAIN around toe-off and a hip-flexor
-# pull-off torque (Winter's H3 burst) drives the thigh instead. With a stiff hip servo the
-# planted foot, the tethered pelvis and the prescribed thigh angle fix the knee angle by
-# geometry, so the knee reached ~52 deg before toe-off whatever its torque, and the swing peak
-# followed 40 ms later, insensitive to the swing impedance. With this pre-swing the knee
-# leaves the ground at ~43 deg near 66 % of the cycle and the swing peak is the swing's own.
-PULL_OFF_NM_PER_KG = 0.6
-PULL_OFF_START, PULL_OFF_END = 0.45, 0.72
-HIP_PRE_SWING_GAIN = 0.3
 # The prosthetic foot's ground is dropped for swing once it carries less than this fraction
 # of body weight inside the swing window: the person lifts the unloading foot (in place of
 # the hip hiking a planar model cannot do) rather than waiting for it to come off by itself.
@@ -63,12 +55,10 @@ LIFT_OFF_FRACTION = 1.0
 LAST_CALL_FOR_GROUND = 0.97  # gait fraction: a swing foot's ground returns by then, see below
 
 
-def _pull_off_profile(s: float) -> float:
-    """A half-sine bump over the pre-swing part of the prosthetic gait cycle."""
-    if PULL_OFF_START < s < PULL_OFF_END:
-        return math.sin(math.pi * (s - PULL_OFF_START) / (PULL_OFF_END - PULL_OFF_START))
-    return 0.0
 _I = {name: i for i, name in enumerate(JOINTS)}
+_SLIDE_X, _SLIDE_Z = _I["slide_x"], _I["slide_z"]
+_HIP_S, _KNEE_S, _ANKLE_S = _I["hip_sound"], _I["knee_sound"], _I["ankle_sound"]
+_HIP_P, _KNEE_P, _ANKLE_P = _I["hip_prosthetic"], _I["knee_prosthetic"], _I["ankle_prosthetic"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -99,10 +89,16 @@ class Plant:
         gives the same trace, bit for bit.
     dt : float
         Physics and sensor period [s] (1 kHz by default).
+    solver_iterations : int
+        Iterations of Bullet's contact solver per step (see :data:`SOLVER_ITERATIONS`).
     """
 
-    def __init__(self, subject: Subject, task: Task, seed: int = 0, dt: float = DEFAULT_DT_S):
+    def __init__(self, subject: Subject, task: Task, seed: int = 0, dt: float = DEFAULT_DT_S,
+                 solver_iterations: int = SOLVER_ITERATIONS):
         self.subject, self.task, self.seed, self.dt = subject, task, seed, dt
+        if dt <= 0.0 or solver_iterations < 1:
+            raise ValueError(f"dt must be > 0 s and solver_iterations >= 1, got {dt} s and {solver_iterations}")
+        self.solver_iterations = solver_iterations
         self.anthro = anthropometry(subject)
         mass = subject.body.mass_kg
         gains = PdGains(hip=subject.gait.hip_stiffness_nm_per_rad_per_kg, knee=8.0, ankle=10.0)
@@ -114,6 +110,13 @@ class Plant:
         self._fall_height = FALL_HEIGHT_FRACTION * self.anthro.leg_length
         self._pull_off_gain = PULL_OFF_NM_PER_KG * mass
         self._lift_off_n = LIFT_OFF_FRACTION * mass * 9.81
+        sensors = pros.sensors
+        self._angle_noise_rad = math.radians(sensors.angle_noise_deg)
+        self._angle_resolution_rad = math.radians(sensors.angle_resolution_deg)
+        self._load_noise_n = sensors.load_noise_n
+        # First-order low-pass filters of the velocity estimate and of the load cell.
+        self._velocity_alpha = 1.0 - math.exp(-2.0 * math.pi * sensors.velocity_cutoff_hz * dt)
+        self._load_beta = 1.0 - math.exp(-2.0 * math.pi * sensors.load_cutoff_hz * dt)
 
         self._p = BulletClient(connection_mode=pybullet.DIRECT)
         # The calls of every step, bound once: BulletClient looks an attribute up and wraps it
@@ -132,7 +135,7 @@ class Plant:
         p = self._p
         p.resetSimulation()
         p.setGravity(0, 0, -9.81)
-        p.setPhysicsEngineParameter(fixedTimeStep=self.dt, numSolverIterations=50,
+        p.setPhysicsEngineParameter(fixedTimeStep=self.dt, numSolverIterations=self.solver_iterations,
                                     deterministicOverlappingPairs=1)
         # One ground plane per foot, at the same height, so that a foot's swing clearance
         # (below) can lower its own plane without touching the other foot's contact.
@@ -190,14 +193,14 @@ class Plant:
         self._progress_x = 0.0
         self.human.reset(s=START_S, speed=self.speed)
 
-        targets = self.human.targets()
+        prosthetic, sound = self.human.drive()
         q0 = {
-            "hip_sound": targets.hip_sound[0], "knee_sound": targets.knee_sound[0],
-            "ankle_sound": targets.ankle_sound[0], "hip_prosthetic": targets.hip_prosthetic[0],
+            "hip_sound": sound.hip, "knee_sound": sound.knee, "ankle_sound": sound.ankle,
+            "hip_prosthetic": prosthetic.hip,
             "knee_prosthetic": math.radians(START_KNEE_DEG), "ankle_prosthetic": 0.0,
         }
-        qd0 = {"hip_sound": targets.hip_sound[1], "knee_sound": targets.knee_sound[1],
-               "ankle_sound": targets.ankle_sound[1], "hip_prosthetic": targets.hip_prosthetic[1]}
+        qd0 = {"hip_sound": sound.hip_rate, "knee_sound": sound.knee_rate,
+               "ankle_sound": sound.ankle_rate, "hip_prosthetic": prosthetic.hip_rate}
         for name, value in q0.items():
             self._p.resetJointState(self._body, _I[name], value, qd0.get(name, 0.0))
         # Start with the sound foot's sole on the ground.
@@ -209,7 +212,6 @@ class Plant:
         self._pylon_axial = 0.0
         self._load_filtered = 0.0
         self._clearing = [False, False]
-        self._last_grf = [0.0, 0.0]
         for foot in (self._prosthetic_foot, self._sound_foot):
             self._p.resetBasePositionAndOrientation(self._ground[foot], (0, 0, 0), (0, 0, 0, 1))
         self._stance = False
@@ -218,8 +220,10 @@ class Plant:
         self._velocity_estimate = 0.0
         self._last_measured_angle = None
         self._read_state()
-        self._truth = self._make_truth(False, False)
-        return self._make_sample()
+        _, grf, sound_grf = self._ground_forces()
+        self._last_grf = [grf, sound_grf]
+        self._truth = self._make_truth(False, False, grf)
+        return self._make_sample(self._next_noise())
 
     def step(self, knee_torque: float) -> SensorSample:
         """Apply ``knee_torque`` [Nm, flexion positive] for one period and return the sensors.
@@ -233,16 +237,17 @@ class Plant:
         limit = self.torque_limit
         self._torque = min(max(knee_torque, -limit), limit)
 
-        self._advance_speed()
+        noise = self._next_noise()
+        self._advance_speed(noise)
         self.human.advance(self.dt, self.speed)
         self._update_swing_clearance()
         self._apply_torques()
         self._step_simulation()
-        self.t = (self.steps + 1) * self.dt
         self.steps += 1
+        self.t = self.steps * self.dt
         self._read_state()
         self._update_truth()
-        return self._make_sample()
+        return self._make_sample(noise)
 
     @property
     def truth(self) -> GroundTruth:
@@ -269,13 +274,13 @@ class Plant:
         toe = heel - a.foot_length * math.sin(foot)
         return max(heel, toe)
 
-    def _advance_speed(self) -> None:
+    def _advance_speed(self, noise: list[float]) -> None:
         task = self.task
         if task.speed_drift_sd_m_s > 0.0:
             # Ornstein-Uhlenbeck drift of the self-selected speed around its mean.
             theta = self.dt / task.speed_drift_time_constant_s
             sigma = task.speed_drift_sd_m_s * math.sqrt(2.0 * theta)
-            self.speed += theta * (task.speed_m_s - self.speed) + sigma * self._noise(3)
+            self.speed += theta * (task.speed_m_s - self.speed) + sigma * noise[_SPEED_NOISE]
         self._progress_x += self.speed * self.dt
 
     def _update_swing_clearance(self) -> None:
@@ -306,109 +311,95 @@ class Plant:
 
     def _apply_torques(self) -> None:
         q, qd = self._q, self._qd
-        targets = self.human.targets()
+        prosthetic, sound = self.human.drive()
         kp, kd = self._kp, self._kd
         task = self.task
         forces = [0.0] * len(JOINTS)
-        forces[_I["slide_x"]] = (task.harness_stiffness_n_per_m * (self._progress_x - q[0])
-                                 + task.harness_damping_ns_per_m * (self.speed - qd[0]))
-        pull_off = self._pull_off_gain * _pull_off_profile(self.human.s)
-        forces[_I["hip_prosthetic"]] += pull_off
-        # The trailing sound leg relaxes in pre-swing: its knee folds as it unloads
-        # instead of vaulting the body over a stiff leg. Its ankle relaxes less, so that it
-        # still pushes off and hands the body over to the prosthetic leg gently: with the
-        # ankle's gain at relax**2, as the knee's squared, the body fell onto the prosthesis
-        # and the level-ground loading peak rose by 0.02-0.05 BW (benchmarks/load_peak.py).
-        relax = self.human.pre_swing_relaxation((self.human.s + 0.5) % 1.0)
-        hip_relax = self.human.pre_swing_relaxation(self.human.s, HIP_PRE_SWING_GAIN)  # see above
-        for k, (name, (ref, ref_rate)) in enumerate(
-            (("hip_prosthetic", targets.hip_prosthetic), ("hip_sound", targets.hip_sound),
-             ("knee_sound", targets.knee_sound), ("ankle_sound", targets.ankle_sound))
-        ):
-            j = _I[name]
-            gain = (hip_relax, 1.0, relax, math.sqrt(relax))[k]
-            forces[j] += gain * (kp[k] * (ref - q[j]) + kd[k] * (ref_rate - qd[j]))
+        forces[_SLIDE_X] = (task.harness_stiffness_n_per_m * (self._progress_x - q[_SLIDE_X])
+                            + task.harness_damping_ns_per_m * (self.speed - qd[_SLIDE_X]))
+        # The person's pre-swing (gait_sim.human): the prosthetic-side hip servo gives way to a
+        # pull-off torque, and the trailing sound knee and ankle relax.
+        forces[_HIP_P] = (self._pull_off_gain * prosthetic.pull_off + prosthetic.hip_pre_swing_gain
+                          * (kp[0] * (prosthetic.hip - q[_HIP_P])
+                             + kd[0] * (prosthetic.hip_rate - qd[_HIP_P])))
+        forces[_HIP_S] = kp[1] * (sound.hip - q[_HIP_S]) + kd[1] * (sound.hip_rate - qd[_HIP_S])
+        relax = sound.pre_swing_gain
+        forces[_KNEE_S] = relax * (kp[2] * (sound.knee - q[_KNEE_S])
+                                   + kd[2] * (sound.knee_rate - qd[_KNEE_S]))
+        forces[_ANKLE_S] = math.sqrt(relax) * (kp[3] * (sound.ankle - q[_ANKLE_S])
+                                               + kd[3] * (sound.ankle_rate - qd[_ANKLE_S]))
         pros = self.subject.prosthesis
-        j = _I["knee_prosthetic"]
-        friction = (pros.knee_coulomb_friction_nm * math.tanh(qd[j] / 0.05)
-                    + pros.knee_viscous_friction_nms_per_rad * qd[j])
-        forces[j] = self._torque - friction
-        j = _I["ankle_prosthetic"]
-        forces[j] = -pros.ankle_stiffness_nm_per_rad * q[j] - pros.ankle_damping_nms_per_rad * qd[j]
-        self._set_motors(self._body, self._joints, pybullet.TORQUE_CONTROL,
-                         forces=forces)
+        knee_rate = qd[_KNEE_P]
+        friction = (pros.knee_coulomb_friction_nm * math.tanh(knee_rate / 0.05)
+                    + pros.knee_viscous_friction_nms_per_rad * knee_rate)
+        forces[_KNEE_P] = self._torque - friction
+        forces[_ANKLE_P] = (-pros.ankle_stiffness_nm_per_rad * q[_ANKLE_P]
+                            - pros.ankle_damping_nms_per_rad * qd[_ANKLE_P])
+        self._set_motors(self._body, self._joints, pybullet.TORQUE_CONTROL, forces=forces)
 
     def _read_state(self) -> None:
-        states = self._get_joint_states(self._body, self._joints)
-        self._q = [s[0] for s in states]
-        self._qd = [s[1] for s in states]
+        self._q, self._qd, _, _ = zip(*self._get_joint_states(self._body, self._joints), strict=False)
 
-    def _ground_force(self, foot: int) -> tuple[float, float]:
-        """Ground reaction force on a foot [N]: (fore-aft, vertical), world frame."""
-        fx = fz = 0.0
-        for c in self._get_contact_points(self._body, self._ground[foot], foot, -1):
+    def _ground_forces(self) -> tuple[float, float, float]:
+        """Ground reaction forces [N], world frame: the prosthetic foot's fore-aft and
+        vertical, the sound foot's vertical."""
+        fx = fz_prosthetic = fz_sound = 0.0
+        # One query for both feet: only the feet collide, each with its own ground.
+        for c in self._get_contact_points(self._body):
             # Normal along the plane's +z; friction directions as reported by Bullet.
-            fz += c[9] + c[10] * c[11][2] + c[12] * c[13][2]
-            fx += c[10] * c[11][0] + c[12] * c[13][0]
-        return fx, fz
+            fz = c[9] + c[10] * c[11][2] + c[12] * c[13][2]
+            if c[3] == self._prosthetic_foot:
+                fz_prosthetic += fz
+                fx += c[10] * c[11][0] + c[12] * c[13][0]
+            else:
+                fz_sound += fz
+        return fx, fz_prosthetic, fz_sound
 
     def _update_truth(self) -> None:
-        fx, grf = self._ground_force(self._prosthetic_foot)
-        self._last_grf[0] = grf
+        fx, grf, sound_grf = self._ground_forces()
+        self._last_grf = [grf, sound_grf]
         # The load cell in the pylon reads the ground force along the pylon's axis
         # (the foot's own weight and inertia are small against body weight).
-        shank = self._q[_I["hip_prosthetic"]] - self._q[_I["knee_prosthetic"]]
+        shank = self._q[_HIP_P] - self._q[_KNEE_P]
         self._pylon_axial = grf * math.cos(shank) + fx * math.sin(shank)
-        threshold = CONTACT_OFF_N if self._stance else CONTACT_ON_N
-        stance = grf > threshold
+        stance = grf > (CONTACT_OFF_N if self._stance else CONTACT_ON_N)
         heel_strike = stance and not self._stance
         toe_off = self._stance and not stance
         self._stance = stance
         self._truth = self._make_truth(heel_strike, toe_off, grf)
         if heel_strike:
             self.human.entrain(0.0)
-        sound_stance = self._last_grf[1] > (CONTACT_OFF_N if self._sound_stance else CONTACT_ON_N)
+        sound_stance = sound_grf > (CONTACT_OFF_N if self._sound_stance else CONTACT_ON_N)
         if sound_stance and not self._sound_stance:
             self.human.entrain(0.5)
         self._sound_stance = sound_stance
 
-    def _make_truth(self, heel_strike: bool, toe_off: bool, grf: float = 0.0) -> GroundTruth:
-        self._last_grf[1] = self._ground_force(self._sound_foot)[1]
-        height = self._q[_I["slide_z"]]
+    def _make_truth(self, heel_strike: bool, toe_off: bool, grf: float) -> GroundTruth:
+        height = self._q[_SLIDE_Z]
         if height < self._fall_height:
             self._fallen = True
-        return GroundTruth(
-            t=self.t, stance=self._stance, heel_strike=heel_strike, toe_off=toe_off,
-            knee_angle=self._q[_I["knee_prosthetic"]],
-            knee_velocity=self._qd[_I["knee_prosthetic"]],
-            vertical_grf=grf, sound_vertical_grf=self._last_grf[1],
-            pelvis_height=height, fallen=self._fallen,
-        )
+        return GroundTruth(self.t, self._stance, heel_strike, toe_off, self._q[_KNEE_P],
+                           self._qd[_KNEE_P], grf, self._last_grf[1], height, self._fallen)
 
-    def _noise(self, channel: int) -> float:
+    def _next_noise(self) -> list[float]:
+        """This step's standard normal draws, one per noise channel (the _*_NOISE indices)."""
         if self._noise_index >= _NOISE_BLOCK:
             self._noise_block = self._noise_rng.standard_normal((_NOISE_BLOCK, 4)).tolist()
             self._noise_index = 0
-        value = self._noise_block[self._noise_index][channel]
-        if channel == 0:
-            self._noise_index += 1
-        return value
+        row = self._noise_block[self._noise_index]
+        self._noise_index += 1
+        return row
 
-    def _make_sample(self) -> SensorSample:
-        sensors = self.subject.prosthesis.sensors
-        true_angle = self._q[_I["knee_prosthetic"]]
-        angle = true_angle + math.radians(sensors.angle_noise_deg) * self._noise(1)
-        resolution = math.radians(sensors.angle_resolution_deg)
+    def _make_sample(self, noise: list[float]) -> SensorSample:
+        angle = self._q[_KNEE_P] + self._angle_noise_rad * noise[_ANGLE_NOISE]
+        resolution = self._angle_resolution_rad
         if resolution > 0:
             angle = round(angle / resolution) * resolution
         # The velocity is the low-passed derivative of the measured angle, as on the device.
         if self._last_measured_angle is not None:
-            alpha = 1.0 - math.exp(-2.0 * math.pi * sensors.velocity_cutoff_hz * self.dt)
             raw = (angle - self._last_measured_angle) / self.dt
-            self._velocity_estimate += alpha * (raw - self._velocity_estimate)
+            self._velocity_estimate += self._velocity_alpha * (raw - self._velocity_estimate)
         self._last_measured_angle = angle
-        beta = 1.0 - math.exp(-2.0 * math.pi * sensors.load_cutoff_hz * self.dt)
-        self._load_filtered += beta * (self._pylon_axial - self._load_filtered)
-        load = self._load_filtered + sensors.load_noise_n * self._noise(2)
-        self._noise(0)
+        self._load_filtered += self._load_beta * (self._pylon_axial - self._load_filtered)
+        load = self._load_filtered + self._load_noise_n * noise[_LOAD_NOISE]
         return SensorSample(self.t, angle, self._velocity_estimate, load, self._torque)

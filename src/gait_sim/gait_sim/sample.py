@@ -1,12 +1,15 @@
-"""What the plant reports each step: device sensors, and ground truth for evaluation only."""
+"""What the plant reports each step: device sensors, and ground truth for evaluation only.
+
+Both are named tuples, not dataclasses: the plant makes one of each per 1 ms step,
+and a frozen dataclass took 3-5 times as long to construct.
+"""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from typing import NamedTuple
 
 
-@dataclass(frozen=True, slots=True)
-class SensorSample:
+class SensorSample(NamedTuple):
     """One sample of the prosthesis's own sensors (what a real device measures).
 
     Attributes
@@ -31,8 +34,7 @@ class SensorSample:
     knee_torque: float
 
 
-@dataclass(frozen=True, slots=True)
-class GroundTruth:
+class GroundTruth(NamedTuple):
     """Evaluation-only truth from the simulator; a controller must not use it.
 
     Attributes
