@@ -1,7 +1,9 @@
 """Real-time factor of the plant at 1 kHz, closed with the ground-truth-phase controller.
 
 Prints simulated seconds per wall second for the bare plant (zero torque) and
-for the closed loop, and their ratio, on one core.
+for the closed loop, and their ratio, on one core; and, for the closed loop,
+how a step's time splits between Bullet's physics step and the Python around
+it (the person, sensors, contact forces, pybullet calls, the controller).
 """
 
 from __future__ import annotations
@@ -17,11 +19,22 @@ from kneesim.walk import DEFAULT_IMPEDANCE
 SECONDS = 20.0
 
 
-def run(closed_loop: bool) -> float:
+def run(closed_loop: bool, time_physics: bool = False) -> tuple[float, float]:
+    """Real-time factor, and the share of the wall time spent in Bullet's step (0 unless timed)."""
     plant = Plant(load_subject("AB1"), load_task("treadmill"), seed=0)
     controller = GroundTruthPhaseController(
         ImpedanceSet.from_array(DEFAULT_IMPEDANCE), ImpedanceBounds()
     )
+    physics, physics_s = plant._step_simulation, 0.0
+
+    def timed_physics() -> None:
+        nonlocal physics_s
+        start = time.perf_counter()
+        physics()
+        physics_s += time.perf_counter() - start
+
+    if time_physics:
+        plant._step_simulation = timed_physics
     torque = 0.0
     start = time.perf_counter()
     for _ in range(int(SECONDS / plant.dt)):
@@ -30,11 +43,15 @@ def run(closed_loop: bool) -> float:
             torque = controller.step(sample, plant.truth)
     elapsed = time.perf_counter() - start
     plant.close()
-    return SECONDS / elapsed
+    return SECONDS / elapsed, physics_s / elapsed
 
 
 if __name__ == "__main__":
-    bare, closed = run(False), run(True)
+    (bare, _), (closed, _) = run(False), run(True)
     print(f"plant alone (zero torque): {bare:6.1f} x real time at 1 kHz")
     print(f"closed loop (reference controller): {closed:6.1f} x real time at 1 kHz")
     print(f"controller cost: closed / bare = {closed / bare:.2f}; goal >= 20 x real time")
+    timed, share = run(True, time_physics=True)
+    step_us = 1e3 / timed
+    print(f"closed loop, one step: {step_us:.1f} us, of which Bullet's step {share * step_us:.1f} us "
+          f"({share:.0%}); the rest is Python (timed run: {timed:.1f} x real time)")
