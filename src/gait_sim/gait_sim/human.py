@@ -180,11 +180,16 @@ class HumanModel:
         # Heel strike: the leading leg at clip phase 0, the trailing one at gait fraction 0.5.
         strike = np.array([0.0, 0.5 * ref.toe_off / stance])
 
-        def legs(a: float, lean: float, c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        # The clip's segment angles at those phases, evaluated once rather than per solver step.
+        clip_angles = {c: (ref.thigh.value(phases), ref.shank.value(phases), ref.foot.value(phases))
+                       for c, phases in (("flat", flat), ("strike", strike))}
+
+        def legs(a: float, lean: float, c: str) -> tuple[np.ndarray, np.ndarray]:
             """Hip to ankle forward, hip to the lowest point of the sole down [m], at clip phases ``c``."""
-            thigh = mean + a * (ref.thigh.value(c) - mean) + lean
-            shank = mean + a * (ref.shank.value(c) - mean) + lean
-            foot = a * ref.foot.value(c)  # sole angle, toe up positive
+            clip_thigh, clip_shank, clip_foot = clip_angles[c]
+            thigh = mean + a * (clip_thigh - mean) + lean
+            shank = mean + a * (clip_shank - mean) + lean
+            foot = a * clip_foot  # sole angle, toe up positive
             heel = body.ankle_height * np.cos(foot) + body.heel_offset * np.sin(foot)
             sole = np.maximum(heel, heel - body.foot_length * np.sin(foot))
             return (thigh_length * np.sin(thigh) + shank_length * np.sin(shank),
@@ -192,8 +197,8 @@ class HumanModel:
 
         def mismatch(x: np.ndarray) -> list[float]:
             a, lean = x
-            forward, _ = legs(a, lean, flat)
-            _, down = legs(a, lean, strike)
+            forward, _ = legs(a, lean, "flat")
+            _, down = legs(a, lean, "strike")
             return [forward[0] - forward[1] - progression, down[0] - down[1] + self._sole_sink]
 
         solution, _, converged, message = fsolve(mismatch, [1.0, 0.0], full_output=True)
