@@ -30,7 +30,6 @@ from __future__ import annotations
 import math
 from collections import deque
 from collections.abc import Sequence
-from dataclasses import replace
 from pathlib import Path
 from typing import Literal
 
@@ -147,17 +146,17 @@ class FaultInjector:
             if kind == "load_dropout":
                 load_lost = True
             elif kind == "load_bias":
-                sample = replace(sample, pylon_load=sample.pylon_load + fault.magnitude)
+                sample = sample._replace(pylon_load=sample.pylon_load + fault.magnitude)
             elif kind == "load_drift":
-                sample = replace(sample, pylon_load=sample.pylon_load + fault.magnitude * (t - fault.start_s))
+                sample = sample._replace(pylon_load=sample.pylon_load + fault.magnitude * (t - fault.start_s))
             elif kind == "encoder_noise":
-                sample = replace(sample, knee_angle=sample.knee_angle + self._rng.normal(0.0, fault.magnitude))
+                sample = sample._replace(knee_angle=sample.knee_angle + self._rng.normal(0.0, fault.magnitude))
             elif kind == "encoder_frozen":
                 held = self._frozen.setdefault(i, sample)
-                sample = replace(sample, knee_angle=held.knee_angle, knee_velocity=0.0)
+                sample = sample._replace(knee_angle=held.knee_angle, knee_velocity=0.0)
             elif kind == "encoder_spikes" and self._rng.random() < fault.probability:
                 jump = fault.magnitude * self._rng.choice((-1.0, 1.0))
-                sample = replace(sample, knee_angle=sample.knee_angle + jump)
+                sample = sample._replace(knee_angle=sample.knee_angle + jump)
         self._delayed.append(sample)
         if delay:
             self.counts["latency"] += 1
