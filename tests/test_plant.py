@@ -139,7 +139,7 @@ def test_the_tabulated_drive_follows_the_reference_stride() -> None:
                                                          rel=0.02, abs=0.01), s
         # The sound leg runs half a cycle ahead.
         human.s = (s + 0.5) % 1.0
-        assert human.drive()[0] == pytest.approx(sound, abs=1e-12)
+        assert tuple(human.drive()[0]) == pytest.approx(tuple(sound), abs=1e-12)
     gains = []
     for s in np.linspace(0.0, 1.0, 1001, endpoint=False):
         human.s = s
@@ -149,6 +149,10 @@ def test_the_tabulated_drive_follows_the_reference_stride() -> None:
     assert max(g.pull_off for g in gains) == pytest.approx(1.0, abs=1e-3)
     early_stance = gains[100]
     assert (early_stance.pre_swing_gain, early_stance.pull_off) == (1.0, 0.0)
+    human.s = 1.0  # what a clock just below 0 becomes: (-1e-17) % 1.0 == 1.0
+    wrapped = human.drive()[0]  # the angles of heel strike; rates change there (the warp's kink)
+    assert (wrapped.hip, wrapped.knee, wrapped.ankle) == pytest.approx(
+        (gains[0].hip, gains[0].knee, gains[0].ankle), abs=1e-9)
 
 
 def test_non_finite_torque_is_rejected_and_counted() -> None:

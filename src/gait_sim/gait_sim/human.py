@@ -238,7 +238,7 @@ class HumanModel:
 
     def _drive_at(self, s: float) -> LegDrive:
         x = s * TABLE_SIZE
-        i = int(x)
+        i = min(int(x), TABLE_SIZE - 1)  # s can round to 1.0: (-1e-17) % 1.0 == 1.0
         f = x - i
         table = self._table
         return LegDrive._make([u + f * (v - u) for u, v in zip(table[i], table[i + 1], strict=False)])
