@@ -6,6 +6,7 @@ import itertools
 import json
 import os
 import re
+import signal
 import subprocess
 import sys
 import textwrap
@@ -88,8 +89,26 @@ def ros_env() -> dict[str, str]:
 
 
 def kneesim(args: list[str], env: dict[str, str], timeout: float = 60) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "kneesim.cli", *args], env=env, capture_output=True, text=True,
-                          timeout=timeout)
+    """Run ``kneesim ARGS``; if it outlasts ``timeout``, fail with where each of its threads was.
+
+    A player once hung for the whole minute in a full run, with nothing on its
+    pipes. Unbuffered output and faulthandler's dump on SIGABRT say where next time.
+    """
+    command = [sys.executable, "-X", "faulthandler", "-m", "kneesim.cli", *args]
+    proc = subprocess.Popen(command, env={**env, "PYTHONUNBUFFERED": "1"}, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    try:
+        stdout, stderr = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        proc.send_signal(signal.SIGABRT)
+        try:
+            stdout, stderr = proc.communicate(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            stdout, stderr = proc.communicate()
+        pytest.fail(f"kneesim {' '.join(args)} still running after {timeout} s\n"
+                    f"stdout:\n{stdout}\nstderr (threads at SIGABRT):\n{stderr}")
+    return subprocess.CompletedProcess(command, proc.returncode, stdout, stderr)
 
 
 def _qos(latched: bool) -> Qos:
