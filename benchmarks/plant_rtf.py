@@ -4,13 +4,16 @@ Prints simulated seconds per wall second for the bare plant (zero torque) and
 for the closed loop, and their ratio, on one core; and, for the closed loop,
 how a step's time splits between Bullet's physics step and the Python around
 it (the person, sensors, contact forces, pybullet calls, the controller).
+
+Run: .venv/bin/python benchmarks/plant_rtf.py [--solver-iterations N]
 """
 
 from __future__ import annotations
 
+import argparse
 import time
 
-from gait_sim.plant import Plant
+from gait_sim.plant import SOLVER_ITERATIONS, Plant
 from gait_sim.subject import load_subject, load_task
 from knee_fsm_ic.impedance import ImpedanceBounds, ImpedanceSet
 from knee_fsm_ic.reference import GroundTruthPhaseController
@@ -19,9 +22,9 @@ from kneesim.walk import DEFAULT_IMPEDANCE
 SECONDS = 20.0
 
 
-def run(closed_loop: bool, time_physics: bool = False) -> tuple[float, float]:
+def run(closed_loop: bool, solver_iterations: int, time_physics: bool = False) -> tuple[float, float]:
     """Real-time factor, and the share of the wall time spent in Bullet's step (0 unless timed)."""
-    plant = Plant(load_subject("AB1"), load_task("treadmill"), seed=0)
+    plant = Plant(load_subject("AB1"), load_task("treadmill"), seed=0, solver_iterations=solver_iterations)
     controller = GroundTruthPhaseController(
         ImpedanceSet.from_array(DEFAULT_IMPEDANCE), ImpedanceBounds()
     )
@@ -47,11 +50,15 @@ def run(closed_loop: bool, time_physics: bool = False) -> tuple[float, float]:
 
 
 if __name__ == "__main__":
-    (bare, _), (closed, _) = run(False), run(True)
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--solver-iterations", type=int, default=SOLVER_ITERATIONS,
+                        help=f"of Bullet's contact solver per step (the plant's default: {SOLVER_ITERATIONS})")
+    iterations = parser.parse_args().solver_iterations
+    (bare, _), (closed, _) = run(False, iterations), run(True, iterations)
     print(f"plant alone (zero torque): {bare:6.1f} x real time at 1 kHz")
     print(f"closed loop (reference controller): {closed:6.1f} x real time at 1 kHz")
     print(f"controller cost: closed / bare = {closed / bare:.2f}; goal >= 20 x real time")
-    timed, share = run(True, time_physics=True)
+    timed, share = run(True, iterations, time_physics=True)
     step_us = 1e3 / timed
     print(f"closed loop, one step: {step_us:.1f} us, of which Bullet's step {share * step_us:.1f} us "
           f"({share:.0%}); the rest is Python (timed run: {timed:.1f} x real time)")

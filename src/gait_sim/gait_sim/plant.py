@@ -28,8 +28,9 @@ DEFAULT_DT_S = 0.001
 # Iterations of Bullet's contact solver per step. It has converged by then: at 20 and at 50
 # (the former setting) every shipped subject's median peaks, durations, loading peaks and
 # stance fractions agree to 0.1 deg, 0.002 of a cycle, 0.01 BW and 0.001, with either
-# controller, on both tasks; at 10 to 0.003 of a cycle, at 5 not (0.008). Bullet's step
-# takes 28 us against 37 us at 50 (benchmarks/solver_iterations.py).
+# controller, on both tasks; at 10 to 0.003 of a cycle, at 5 not (0.008)
+# (benchmarks/solver_iterations.py). Bullet's step took 28 us against 37 us at 50 on the
+# development machine (benchmarks/plant_rtf.py --solver-iterations N prints it).
 SOLVER_ITERATIONS = 20
 FALL_HEIGHT_FRACTION = 0.6  # pelvis below 60 % of leg length counts as a fall
 CONTACT_ON_N, CONTACT_OFF_N = 30.0, 10.0  # hysteresis of ground-truth stance [N]

@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from gait_sim.plant import Plant
+from gait_sim.plant import SOLVER_ITERATIONS, Plant
 from gait_sim.subject import load_subject, load_task
 from knee_fsm_ic.controller import FaultEvent, FsmImpedanceController, GaitEvent
 from knee_fsm_ic.features import StrideFeatures, StrideFeatureTracker, Targets
@@ -86,6 +86,7 @@ def walk(
     impedance: ImpedanceSet | None = None,
     progress: Callable[[float], None] | None = None,
     detector: str = "ds",
+    solver_iterations: int = SOLVER_ITERATIONS,
 ) -> tuple[Plant, WalkLog]:
     """Walk ``subject`` on ``task`` for ``seconds`` with the controller ``detector`` names.
 
@@ -106,6 +107,8 @@ def walk(
         ``"ds"`` (the default) or ``"threshold"`` (FSM controller with that detector), or
         ``"reference"`` (ground-truth phases, which plant validation uses so that it does
         not depend on a detector).
+    solver_iterations : int
+        Iterations of Bullet's contact solver per step (:class:`~gait_sim.plant.Plant`).
 
     Returns
     -------
@@ -121,7 +124,7 @@ def walk(
     """
     if detector not in DETECTORS:
         raise ValueError(f"detector must be one of {', '.join(DETECTORS)}, got {detector!r}")
-    plant = Plant(load_subject(subject), load_task(task), seed=seed)
+    plant = Plant(load_subject(subject), load_task(task), seed=seed, solver_iterations=solver_iterations)
     config = load_controller_config()
     if detector == "reference":
         controller = GroundTruthPhaseController.from_config(config)
