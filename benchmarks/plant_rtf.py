@@ -2,8 +2,10 @@
 
 Prints simulated seconds per wall second for the bare plant (zero torque) and
 for the closed loop, and their ratio, on one core; and, for the closed loop,
-how a step's time splits between Bullet's physics step and the Python around
-it (the person, sensors, contact forces, pybullet calls, the controller).
+how a step's time splits between Bullet's physics step, pybullet's other calls
+(joint torques, joint states, contact points), the plant's own Python and the
+controller. The pybullet calls alone bound the real-time factor of any plant
+that drives pybullet from Python: the "ceiling" line.
 
 Run: .venv/bin/python benchmarks/plant_rtf.py [--solver-iterations N]
 """
@@ -12,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import time
+from collections.abc import Callable
 
 from gait_sim.plant import SOLVER_ITERATIONS, Plant
 from gait_sim.subject import load_subject, load_task
@@ -20,33 +23,41 @@ from knee_fsm_ic.reference import GroundTruthPhaseController
 from kneesim.walk import DEFAULT_IMPEDANCE
 
 SECONDS = 20.0
+# The plant's bound pybullet calls (gait_sim.plant.Plant.__init__), timed in the split run.
+PYBULLET_CALLS = ("_step_simulation", "_set_motors", "_get_joint_states", "_get_contact_points")
 
 
-def run(closed_loop: bool, solver_iterations: int, time_physics: bool = False) -> tuple[float, float]:
-    """Real-time factor, and the share of the wall time spent in Bullet's step (0 unless timed)."""
+def _timed(call: Callable, totals: dict[str, float], name: str) -> Callable:
+    def timed_call(*args, **kwargs):
+        start = time.perf_counter()
+        result = call(*args, **kwargs)
+        totals[name] += time.perf_counter() - start
+        return result
+    return timed_call
+
+
+def run(closed_loop: bool, solver_iterations: int, split: bool = False) -> tuple[float, dict[str, float]]:
+    """Real-time factor, and (if ``split``) the seconds per step in each pybullet call and the controller."""
     plant = Plant(load_subject("AB1"), load_task("treadmill"), seed=0, solver_iterations=solver_iterations)
     controller = GroundTruthPhaseController(
         ImpedanceSet.from_array(DEFAULT_IMPEDANCE), ImpedanceBounds()
     )
-    physics, physics_s = plant._step_simulation, 0.0
-
-    def timed_physics() -> None:
-        nonlocal physics_s
-        start = time.perf_counter()
-        physics()
-        physics_s += time.perf_counter() - start
-
-    if time_physics:
-        plant._step_simulation = timed_physics
+    totals = dict.fromkeys((*PYBULLET_CALLS, "controller"), 0.0)
+    control = controller.step
+    if split:
+        for name in PYBULLET_CALLS:
+            setattr(plant, name, _timed(getattr(plant, name), totals, name))
+        control = _timed(control, totals, "controller")
+    steps = int(SECONDS / plant.dt)
     torque = 0.0
     start = time.perf_counter()
-    for _ in range(int(SECONDS / plant.dt)):
+    for _ in range(steps):
         sample = plant.step(torque)
         if closed_loop:
-            torque = controller.step(sample, plant.truth)
+            torque = control(sample, plant.truth)
     elapsed = time.perf_counter() - start
     plant.close()
-    return SECONDS / elapsed, physics_s / elapsed
+    return SECONDS / elapsed, {name: total / steps for name, total in totals.items()}
 
 
 if __name__ == "__main__":
@@ -58,7 +69,16 @@ if __name__ == "__main__":
     print(f"plant alone (zero torque): {bare:6.1f} x real time at 1 kHz")
     print(f"closed loop (reference controller): {closed:6.1f} x real time at 1 kHz")
     print(f"controller cost: closed / bare = {closed / bare:.2f}; goal >= 20 x real time")
-    timed, share = run(True, iterations, time_physics=True)
+
+    timed, per_step = run(True, iterations, split=True)
+    us = {name: 1e6 * seconds for name, seconds in per_step.items()}
     step_us = 1e3 / timed
-    print(f"closed loop, one step: {step_us:.1f} us, of which Bullet's step {share * step_us:.1f} us "
-          f"({share:.0%}); the rest is Python (timed run: {timed:.1f} x real time)")
+    bullet, controller = us["_step_simulation"], us["controller"]
+    other_calls = sum(us[name] for name in PYBULLET_CALLS[1:])
+    plant_python = step_us - bullet - other_calls - controller
+    print(f"closed loop, one step: {step_us:.1f} us (timed run: {timed:.1f} x real time), of which")
+    print(f"  Bullet's step {bullet:5.1f} us, pybullet's other calls {other_calls:4.1f} us "
+          f"(torques {us['_set_motors']:.1f}, joint states {us['_get_joint_states']:.1f}, "
+          f"contacts {us['_get_contact_points']:.1f})")
+    print(f"  the plant's Python {plant_python:5.1f} us, the controller {controller:4.1f} us")
+    print(f"ceiling: the pybullet calls alone allow {1e3 / (bullet + other_calls):.1f} x real time")
