@@ -164,7 +164,7 @@ class HumanModel:
         noise = 1.0 + self._gait.hip_amplitude_cv * self._rng.standard_normal()
         scale, self.lean = self._consistent_scaling(speed, self.stride_time, stance)
         self.excursion_scale = scale * noise
-        self._table = self._tabulate_drive()
+        self._table, self._table_steps = self._tabulate_drive()
 
     def _consistent_scaling(self, speed: float, stride_time: float, stance: float) -> tuple[float, float]:
         """The excursion factor and the lean [rad] that fit this stride (see the module docstring)."""
@@ -240,11 +240,16 @@ class HumanModel:
         x = s * TABLE_SIZE
         i = min(int(x), TABLE_SIZE - 1)  # s can round to 1.0: (-1e-17) % 1.0 == 1.0
         f = x - i
-        table = self._table
-        return LegDrive._make([u + f * (v - u) for u, v in zip(table[i], table[i + 1], strict=False)])
+        # Spelt out rather than a comprehension over the nine fields: 1.4 us against 3.3 us
+        # a leg, twice every 1 ms step.
+        a0, a1, a2, a3, a4, a5, a6, a7, a8 = self._table[i]
+        d0, d1, d2, d3, d4, d5, d6, d7, d8 = self._table_steps[i]
+        return LegDrive(a0 + f * d0, a1 + f * d1, a2 + f * d2, a3 + f * d3, a4 + f * d4,
+                        a5 + f * d5, a6 + f * d6, a7 + f * d7, a8 + f * d8)
 
-    def _tabulate_drive(self) -> list[list[float]]:
-        """One leg's :class:`LegDrive` for this stride at gait fractions 0, 1/N, ..., 1."""
+    def _tabulate_drive(self) -> tuple[list[list[float]], list[list[float]]]:
+        """One leg's :class:`LegDrive` for this stride at gait fractions 0, 1/N, ..., 1, and
+        the steps from each row to the next."""
         s = self._grid
         toe_off, stance = self._toe_off, self.stance_fraction
         # The stride is warped piecewise-linearly onto the clip so that the clip's toe-off
@@ -274,4 +279,5 @@ class HumanModel:
             1.0 - (1.0 - PRE_SWING_GAIN) * pre_swing, 1.0 - (1.0 - HIP_PRE_SWING_GAIN) * pre_swing,
             _bump(s, PULL_OFF_START, PULL_OFF_END),
         )
-        return np.column_stack(columns).tolist()
+        table = np.column_stack(columns)
+        return table.tolist(), np.diff(table, axis=0).tolist()
