@@ -70,13 +70,15 @@ if __name__ == "__main__":
     print(f"closed loop (reference controller): {closed:6.1f} x real time at 1 kHz")
     print(f"controller cost: closed / bare = {closed / bare:.2f}; goal >= 20 x real time")
 
-    timed, per_step = run(True, iterations, split=True)
+    # The split comes from a second run with each call timed; the plant's own Python is what
+    # is left of the untimed run's step, so that it does not include the timers' cost.
+    _, per_step = run(True, iterations, split=True)
     us = {name: 1e6 * seconds for name, seconds in per_step.items()}
-    step_us = 1e3 / timed
+    step_us = 1e3 / closed
     bullet, controller = us["_step_simulation"], us["controller"]
     other_calls = sum(us[name] for name in PYBULLET_CALLS[1:])
     plant_python = step_us - bullet - other_calls - controller
-    print(f"closed loop, one step: {step_us:.1f} us (timed run: {timed:.1f} x real time), of which")
+    print(f"closed loop, one step: {step_us:.1f} us, of which (from a second, timed run)")
     print(f"  Bullet's step {bullet:5.1f} us, pybullet's other calls {other_calls:4.1f} us "
           f"(torques {us['_set_motors']:.1f}, joint states {us['_get_joint_states']:.1f}, "
           f"contacts {us['_get_contact_points']:.1f})")
