@@ -248,8 +248,8 @@ class HumanModel:
                         a5 + f * d5, a6 + f * d6, a7 + f * d7, a8 + f * d8)
 
     def _tabulate_drive(self) -> tuple[list[list[float]], list[list[float]]]:
-        """One leg's :class:`LegDrive` for this stride at gait fractions 0, 1/N, ..., 1, and
-        the steps from each row to the next."""
+        """A leg's :class:`LegDrive` for this stride at gait fractions 0, 1/N, ..., 1, and
+        the steps from each row to the next; both legs read it, the sound leg half a cycle on."""
         s = self._grid
         toe_off, stance = self._toe_off, self.stance_fraction
         # The stride is warped piecewise-linearly onto the clip so that the clip's toe-off

@@ -35,7 +35,9 @@ SOLVER_ITERATIONS = 20
 FALL_HEIGHT_FRACTION = 0.6  # pelvis below 60 % of leg length counts as a fall
 CONTACT_ON_N, CONTACT_OFF_N = 30.0, 10.0  # hysteresis of ground-truth stance [N]
 _NOISE_BLOCK = 4096  # steps of noise drawn at once
-_ANGLE_NOISE, _LOAD_NOISE, _SPEED_NOISE = 1, 2, 3  # columns of a step's draws (0 is unused)
+# Columns of a step's draws. Column 0 is drawn and unused: four draws a step keep the noise
+# stream, and so every seed's trace, as it was before a step took its draws as one row.
+_ANGLE_NOISE, _LOAD_NOISE, _SPEED_NOISE = 1, 2, 3
 START_S, START_KNEE_DEG = 0.72, 55.0  # initial gait fraction and prosthetic knee angle (near the swing peak)
 # Per contact sphere (model.SOLE_SPHERE_RADIUS_M). Softer and less damped than the 1e5 N/m,
 # 6e3 Ns/m of the former box sole: the damping force C*v at touch-down is the landing's
