@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: run test bench clean
+.PHONY: run test bench results clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -28,6 +28,12 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/plant_rtf.py
 	$(BIN)/python benchmarks/controller_cost.py
 	$(BIN)/python benchmarks/pice_offline.py
+
+# The seed's experiments at their default sizes (hours on two cores): docs/results/, its
+# summary.json, docs/results.md and the README's status block. WORKERS=N runs trials in parallel.
+WORKERS ?= 1
+results: $(STAMP)
+	$(BIN)/kneesim experiment all --out docs/results --workers $(WORKERS) --readme README.md
 
 clean:
 	rm -rf $(VENV) out build *.egg-info

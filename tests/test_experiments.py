@@ -14,6 +14,7 @@ feasible one takes depends on the plant, and CI needs trials that run.
 from __future__ import annotations
 
 import csv
+import json
 from pathlib import Path
 
 import pytest
@@ -119,14 +120,18 @@ def test_ray_local_instance_gives_identical_csvs(tmp_path, data_size_one_worker)
         assert (tmp_path / name).read_text() == (data_size_one_worker / name).read_text()
 
 
-def test_online_vs_pretrained_table_and_failed_rows(tmp_path):
-    outcome = run_experiment("online-vs-pretrained", tmp_path, trials=1, seed=0, quick=True, initial="default")
-    rows = read_csv(tmp_path / "trials.csv")
+def test_online_vs_pretrained_table_and_failed_rows(quick_all):
+    """From ``kneesim experiment all --quick``'s run of it (trials 1, seed 0)."""
+    docs, _ = quick_all
+    out = docs / "results" / "online-vs-pretrained"
+    comparisons = json.loads((docs / "results" / "summary.json").read_text())[
+        "experiments"]["online-vs-pretrained"]["comparisons"]
+    rows = read_csv(out / "trials.csv")
     # One AB1 block and one TF1 block, each run twice.
     assert [(r["block"], r["subject"], r["condition"]) for r in rows] == [
         ("B1", "AB1", "pretrained"), ("B1", "AB1", "random"),
         ("B2", "TF1", "pretrained"), ("B2", "TF1", "random")]
-    updates = read_csv(tmp_path / "updates.csv")
+    updates = read_csv(out / "updates.csv")
     for r in rows:
         if r["error"]:
             # A failed trial keeps its identity and leaves its measurements empty.
@@ -139,18 +144,19 @@ def test_online_vs_pretrained_table_and_failed_rows(tmp_path):
         assert r["phases_updated"] == ",".join(map(str, updated))
         assert r["success"] in ("0", "1")
         assert len([u for u in updates if u["block"] == r["block"] and u["condition"] == r["condition"]]) == n
-    report = (tmp_path / "report.md").read_text()
-    matched = sum(c.matched for c in outcome.comparisons)
-    assert f"{matched} of {len(outcome.comparisons)} points match" in report
+    report = (out / "report.md").read_text()
+    matched = sum(c["matched"] for c in comparisons)
+    assert f"{matched} of {len(comparisons)} points match" in report
     assert "38 mean (28-43)" in report and _table_rows(report) == len(rows)
-    assert all((tmp_path / f).exists() for f in ("fig5_profiles.png", "fig6_errors.png", "fig7_impedance.png"))
+    assert all((out / f).exists() for f in ("fig5_profiles.png", "fig6_errors.png", "fig7_impedance.png"))
 
 
-def test_robustness_rows_and_events(tmp_path):
-    run_experiment("robustness", tmp_path, trials=1, seed=0, quick=True, initial="default")
-    rows = read_csv(tmp_path / "trials.csv")
+def test_robustness_rows_and_events(quick_all):
+    """From ``kneesim experiment all --quick``'s run of it (trials 1, seed 0)."""
+    out = quick_all[0] / "results" / "robustness"
+    rows = read_csv(out / "trials.csv")
     assert [r["condition"] for r in rows] == ["AB2 treadmill (validation)", "AB2 level_ground", "TF2 treadmill"]
-    updates = read_csv(tmp_path / "updates.csv")
+    updates = read_csv(out / "updates.csv")
     for r in rows:
         if r["error"]:
             continue
@@ -158,7 +164,7 @@ def test_robustness_rows_and_events(tmp_path):
         assert len(mine) == int(r["n_updates"]) <= QUICK.max_updates
         for p in PHASE_NAMES:
             assert int(r[f"policy_updates_{p}"]) == sum(int(u[f"policy_update_{p}"]) for u in mine)
-    assert "## What matched and what did not" in (tmp_path / "report.md").read_text()
+    assert "## What matched and what did not" in (out / "report.md").read_text()
 
 
 def test_drl_compare_quick(tmp_path):

@@ -13,14 +13,14 @@
     with no online update (greedy policy, no exploration); phases reaching
     success against data size.
 ``online-vs-pretrained`` (seed Table I, Figs. 5-7)
-    ``--trials`` blocks on AB1 treadmill (the seed: 3) plus ``max(1, trials // 3)``
+    ``--trials`` blocks (default 10; the seed: 3) on AB1 treadmill plus ``max(1, trials // 3)``
     on TF1 treadmill; per block a random feasible initial impedance and two
     online trials from it: random initial policies and policies pre-trained
     offline on 105 samples of the block's subject.
 ``robustness`` (seed Fig. 8)
     Policies pre-trained on 105 AB2 treadmill samples and validated (refined
     online) in one AB2 treadmill trial, then applied as initial policies, online
-    learning on, in ``--trials`` trials each on AB2 level ground and TF2 treadmill.
+    learning on, in ``--trials`` trials (default 3) each on AB2 level ground and TF2 treadmill.
 ``drl-compare`` (thesis Tables V-VII)
     PPO+IL and PPO-CMA+IL (``drl_agents.train``) under the same step budget,
     ``--trials`` seeds each, each trained agent then evaluated with
@@ -35,14 +35,20 @@ cap, data sets, DRL steps) for CI; the numbers of a quick run say nothing about
 PICE. ``--targets`` replaces the packaged target features, as in ``kneesim tune``.
 
 Outputs under ``--out/NAME``: ``report.md``, ``trials.csv``, series CSVs,
-``timing.csv`` and PNG figures (:mod:`kneesim.experiment_report`).
-``python -m kneesim.experiment all --out docs/results`` runs experiments 1-4 and
-writes ``docs/results.md``.
+``timing.csv``, ``provenance.json`` and PNG figures (:mod:`kneesim.experiment_report`).
+
+``kneesim experiment all --out docs/results [--readme README.md]`` (``make results``)
+runs experiments 1-4 and writes, beside their folders, ``docs/results/summary.json``
+and ``docs/results.md`` (generated, never edited), and rewrites the README's status
+block from the summary. ``kneesim experiment check [--out docs/results]`` says which
+published experiments no longer match the tree's code fingerprint
+(:mod:`kneesim.provenance`), and exits 1 if any is out of date.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 import tempfile
 import time
@@ -54,8 +60,11 @@ from typing import Any
 import numpy as np
 from knee_fsm_ic.impedance import PHASE_NAMES
 
+from kneesim import provenance
 from kneesim.experiment_report import Comparison, Outcome, write_outcome, write_summary
 from kneesim.experiment_runner import Backend, make_backend, trial_seed
+
+TUNER_PRESET = "default (pice_tuner/config/tuner.yaml)"
 
 
 @dataclass(frozen=True)
@@ -369,6 +378,24 @@ def _mean(values) -> float:
     return float(np.mean(values)) if values else float("nan")
 
 
+def _interval_text(values: list[float], seed: int) -> str:
+    """``mean, median [95 % bootstrap interval of the mean]`` of ``values``, or "n/a" for none.
+
+    The interval is scipy's BCa bootstrap (9,999 resamples, seeded) where at least three
+    distinct values allow it; with fewer it is not given (a single trial has no spread).
+    """
+    if not values:
+        return "n/a"
+    text = f"{np.mean(values):.1f} mean, {np.median(values):.1f} median"
+    if len(set(values)) >= 3:
+        from scipy.stats import bootstrap
+
+        ci = bootstrap((np.asarray(values, float),), np.mean, n_resamples=9999, confidence_level=0.95,
+                       random_state=np.random.default_rng(seed)).confidence_interval
+        text += f" [95 % CI {ci.low:.1f}-{ci.high:.1f}]"
+    return text + f" (n={len(values)})"
+
+
 def _num(value: float, digits: int = 1) -> str:
     """``value`` rounded, or "n/a" where nothing was measured (NaN)."""
     return "n/a" if not np.isfinite(value) else f"{value:.{digits}f}"
@@ -540,16 +567,17 @@ def online_vs_pretrained(ctx: Context) -> Outcome:
     succ = {c: [r for r in ok[c] if r["success"]] for c in ok}
     upd = {c: _mean(r["n_updates"] for r in succ[c]) for c in ok}
     phases = {c: _mean(r["n_phases_updated"] for r in ok[c]) for c in ok}
+    stats = {c: _interval_text([float(r["n_updates"]) for r in succ[c]], ctx.seed) for c in ok}
     comparisons = [
         Comparison("trials reaching success (pre-trained / random)", "4/4 and 4/4",
                    f"{len(succ['pretrained'])}/{len(ok['pretrained'])} and "
                    f"{len(succ['random'])}/{len(ok['random'])} (of {len(blocks)} blocks)",
                    all(len(succ[c]) == len(blocks) for c in ok), "every block succeeds in both"),
         Comparison("impedance updates to success, pre-trained", "38 mean (28-43)",
-                   f"{_num(upd['pretrained'])} mean of successful",
+                   f"{stats['pretrained']} of successful",
                    bool(np.isfinite(upd["pretrained"])) and upd["pretrained"] <= 60, "mean <= 60"),
         Comparison("impedance updates to success, random", "96 mean (53-126)",
-                   f"{_num(upd['random'])} mean of successful",
+                   f"{stats['random']} of successful",
                    bool(np.isfinite(upd["random"])) and 48 <= upd["random"] <= b.max_updates,
                    "mean within 48 and the cap"),
         Comparison("pre-trained needs fewer updates than random", "yes (58 fewer on average)",
@@ -691,8 +719,9 @@ class Experiment:
 EXPERIMENTS: dict[str, Experiment] = {
     "offline-convergence": Experiment(offline_convergence, 3, "seed Fig. 4a: offline convergence"),
     "offline-data-size": Experiment(offline_data_size, 5, "seed Fig. 4b: phases succeeding vs data size"),
-    "online-vs-pretrained": Experiment(online_vs_pretrained, 3, "seed Table I, Figs. 5-7"),
-    "robustness": Experiment(robustness, 1, "seed Fig. 8: AB2 level ground, TF2 treadmill"),
+    # Ten blocks, not the seed's three, so that the mean updates have a usable interval.
+    "online-vs-pretrained": Experiment(online_vs_pretrained, 10, "seed Table I, Figs. 5-7"),
+    "robustness": Experiment(robustness, 3, "seed Fig. 8: AB2 level ground, TF2 treadmill"),
     "drl-compare": Experiment(drl_compare, 3, "thesis Tables V-VII: PPO+IL vs PPO-CMA+IL"),
 }
 SEED_EXPERIMENTS = ("offline-convergence", "offline-data-size", "online-vs-pretrained", "robustness")
@@ -754,21 +783,35 @@ def run_experiment(name: str, out: str | Path, trials: int | None = None, worker
                           "seed": seed, "budget": "quick (CI smoke run)" if quick else "the seed's",
                           "targets": targets or "packaged (knee_fsm_ic/config/targets.yaml)",
                           "wall time [s]": round(time.perf_counter() - t0, 1)})
+    outcome.provenance = provenance.provenance(TUNER_PRESET)
     write_outcome(outcome, Path(out))
     return outcome
 
 
-def _command(name: str, trials: int, workers: int, seed: int, ray: str | None, quick: bool,
+def _command(name: str, trials: int | None, workers: int, seed: int, ray: str | None, quick: bool,
              targets: str | None, initial: str) -> str:
-    parts = ["kneesim experiment", name, f"--trials {trials}", f"--workers {workers}", f"--seed {seed}"]
+    parts = ["kneesim experiment", name, *[f"--trials {trials}"] * (trials is not None), f"--workers {workers}",
+             f"--seed {seed}"]
     parts += [f"--ray {ray}"] * bool(ray) + ["--quick"] * quick + [f"--targets {targets}"] * bool(targets)
     parts += [f"--initial {initial}"] * (initial != "random")
     return " ".join(parts)
 
 
+def _check(results_dir: Path) -> int:
+    """``kneesim experiment check``: 0 when every published seed experiment matches the tree."""
+    status = provenance.check(results_dir, list(SEED_EXPERIMENTS))
+    for name, stale in status:
+        state = ("up to date" if not stale else "missing" if stale == ["missing"]
+                 else f"out of date ({', '.join(stale)} changed)")
+        print(f"{name}: {state}")
+    return 1 if any(stale for _, stale in status) else 0
+
+
 def _run(args: argparse.Namespace) -> int:
     from gait_sim.config import ConfigError
 
+    if args.name == "check":
+        return _check(Path(args.out))
     names = list(SEED_EXPERIMENTS) if args.name == "all" else [args.name]
     out = Path(args.out)
     outcomes = []
@@ -794,19 +837,35 @@ def _run(args: argparse.Namespace) -> int:
     finally:
         backend.close()
     if args.name == "all":
-        summary = write_summary(outcomes, out.with_suffix(".md") if out.name else out / "results.md",
-                                " ".join(["python -m kneesim.experiment", *sys.argv[1:]]),
-                                time.perf_counter() - t0)
-        print(f"summary -> {summary}")
+        _write_all(args, out, outcomes, time.perf_counter() - t0)
     return 0
 
 
-def add_arguments(parser: argparse.ArgumentParser, allow_all: bool = False) -> None:
+def _write_all(args: argparse.Namespace, out: Path, outcomes: list[tuple[Path, Outcome]],
+               wall_s: float) -> None:
+    """``summary.json``, ``results.md`` beside ``out`` and, with ``--readme``, the README's status block."""
+    command = _command("all", args.trials, args.workers, args.seed, args.ray, args.quick, args.targets,
+                       args.initial) + f" --out {out}"
+    prov = provenance.provenance(TUNER_PRESET)
+    summary = {"command": command, "wall_s": round(wall_s, 1), "provenance": prov,
+               "experiments": {name: outcome.summary() for (_, outcome), name in
+                               zip(outcomes, SEED_EXPERIMENTS, strict=True)}}
+    out.mkdir(parents=True, exist_ok=True)
+    (out / provenance.SUMMARY_NAME).write_text(json.dumps(summary, indent=2) + "\n")
+    results_md = write_summary(outcomes, out.with_suffix(".md") if out.name else out / "results.md", command,
+                               wall_s, prov)
+    print(f"summary -> {out / provenance.SUMMARY_NAME}, {results_md}")
+    if args.readme:
+        provenance.rewrite_readme(args.readme, summary)
+        print(f"status block -> {args.readme}")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
     """The experiment options, shared by ``kneesim experiment`` and ``python -m kneesim.experiment``."""
-    names = [*EXPERIMENTS, "all"] if allow_all else list(EXPERIMENTS)
     summaries = "; ".join(f"{k}: {e.summary}" for k, e in EXPERIMENTS.items())
-    parser.add_argument("name", choices=names,
-                        help=summaries + ("; all: experiments 1-4 and a summary <out>.md" if allow_all else ""))
+    parser.add_argument("name", choices=[*EXPERIMENTS, "all", "check"],
+                        help=summaries + "; all: experiments 1-4, <out>/summary.json and <out>.md; "
+                             "check: which results under --out no longer match the code")
     parser.add_argument("--trials", type=int, default=None, help="trials (default per experiment)")
     parser.add_argument("--workers", type=int, default=1, help="local worker processes")
     parser.add_argument("--out", default=None, help="output folder (default out/experiment/NAME)")
@@ -817,12 +876,15 @@ def add_arguments(parser: argparse.ArgumentParser, allow_all: bool = False) -> N
     parser.add_argument("--targets", default=None, help="targets YAML (default: packaged)")
     parser.add_argument("--initial", default="random", choices=["random", "default"],
                         help="initial impedance: random feasible draws (the seed's) or kneesim.walk's default")
+    parser.add_argument("--readme", default=None, metavar="README",
+                        help="with 'all': rewrite this file's results block from the summary")
     parser.set_defaults(run=_run_with_default_out)
 
 
 def _run_with_default_out(args: argparse.Namespace) -> int:
     if args.out is None:
-        args.out = "out/experiment" if args.name == "all" else f"out/experiment/{args.name}"
+        defaults = {"all": "out/experiment", "check": "docs/results"}
+        args.out = defaults.get(args.name, f"out/experiment/{args.name}")
     return _run(args)
 
 
@@ -838,7 +900,7 @@ def add_cli(commands: argparse._SubParsersAction) -> None:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m kneesim.experiment",
                                      description="Run the seeds' experiments; 'all' runs 1-4 and a summary.")
-    add_arguments(parser, allow_all=True)
+    add_arguments(parser)
     args = parser.parse_args(argv)
     return args.run(args)
 
