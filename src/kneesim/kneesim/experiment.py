@@ -21,6 +21,10 @@
     Policies pre-trained on 105 AB2 treadmill samples and validated (refined
     online) in one AB2 treadmill trial, then applied as initial policies, online
     learning on, in ``--trials`` trials (default 3) each on AB2 level ground and TF2 treadmill.
+``subject-matrix`` (beyond the seed)
+    Table I's comparison on every shipped subject x both tasks: per cell ``--trials``
+    blocks (default 1), each a random feasible start and two trials from it (random and
+    pre-trained policies, pre-trained on the cell's own subject and task).
 ``drl-compare`` (thesis Tables V-VII)
     PPO+IL and PPO-CMA+IL (``drl_agents.train``) under the same step budget,
     ``--trials`` seeds each, each trained agent then evaluated with
@@ -38,7 +42,7 @@ Outputs under ``--out/NAME``: ``report.md``, ``trials.csv``, series CSVs,
 ``timing.csv``, ``provenance.json`` and PNG figures (:mod:`kneesim.experiment_report`).
 
 ``kneesim experiment all --out docs/results [--readme README.md]`` (``make results``)
-runs experiments 1-4 and writes, beside their folders, ``docs/results/summary.json``
+runs experiments 1-4 and the subject matrix and writes, beside their folders, ``docs/results/summary.json``
 and ``docs/results.md`` (generated, never edited), and rewrites the README's status
 block from the summary. ``kneesim experiment check [--out docs/results]`` says which
 published experiments no longer match the tree's code fingerprint
@@ -65,6 +69,7 @@ from kneesim.experiment_report import Comparison, Outcome, write_outcome, write_
 from kneesim.experiment_runner import Backend, make_backend, trial_seed
 
 TUNER_PRESET = "default (pice_tuner/config/tuner.yaml)"
+MATRIX_TASKS = ("treadmill", "level_ground")
 
 
 @dataclass(frozen=True)
@@ -87,6 +92,8 @@ class Budget:
         Environment steps per DRL agent and seed.
     drl_eval_episodes : int
         Evaluation episodes per trained DRL agent (the thesis: 50).
+    matrix_subjects : tuple of str, optional
+        Subjects of ``subject-matrix`` (default: every shipped subject).
     """
 
     max_updates: int = 135
@@ -97,10 +104,12 @@ class Budget:
     feasible_tries: int = 30
     drl_steps: int = 200_000
     drl_eval_episodes: int = 50
+    matrix_subjects: tuple[str, ...] | None = None
 
 
 QUICK = Budget(max_updates=3, offline_samples=4, data_sizes=(2, 4), collect_updates=6,
-               collect_max_trials=2, feasible_tries=12, drl_steps=600, drl_eval_episodes=2)
+               collect_max_trials=2, feasible_tries=12, drl_steps=600, drl_eval_episodes=2,
+               matrix_subjects=("AB1", "TF1"))
 
 
 @dataclass(frozen=True)
@@ -523,39 +532,42 @@ def offline_data_size(ctx: Context) -> Outcome:
                    extra={"sizes": list(b.data_sizes), "means": means})
 
 
-def online_vs_pretrained(ctx: Context) -> Outcome:
-    """Table I and Figs. 5-7: pre-trained vs random initial policies, per block."""
-    from knee_fsm_ic.features import load_targets
+def _pretrained_vs_random(ctx: Context, blocks: list[tuple[str, str]], name: str):
+    """Per block (subject, task): a random feasible start and two online trials from it.
 
+    One trial from random initial policies, one from policies pre-trained offline on
+    ``offline_samples`` per phase collected on the block's subject and task. Returns
+    the rows, timing, per-update series, Fig. 5 profiles and the collections.
+    """
     b = ctx.budget
-    blocks = [("AB1", i) for i in range(ctx.trials)] + [("TF1", i) for i in range(max(1, ctx.trials // 3))]
-    subjects = sorted({s for s, _ in blocks})
-    prep_tasks = [(collect_task, {"subject": s, "task": "treadmill", "n_samples": b.offline_samples,
+    cells = sorted(set(blocks))
+    prep_tasks = [(collect_task, {"subject": s, "task": t, "n_samples": b.offline_samples,
                                   "seed": ctx.seed_of(k), "updates": b.collect_updates,
                                   "max_trials": b.collect_max_trials, "mode": ctx.initial,
                                   "targets": ctx.targets})
-                  for k, s in enumerate(subjects)]
+                  for k, (s, t) in enumerate(cells)]
     block_seeds = [ctx.seed_of(100 + j) for j in range(len(blocks))]
-    prep_tasks += [(initial_task, {"subject": s, "task": "treadmill", "seed": seed,
+    prep_tasks += [(initial_task, {"subject": s, "task": t, "seed": seed,
                                    "tries": b.feasible_tries, "mode": ctx.initial, "targets": ctx.targets})
-                   for (s, _), seed in zip(blocks, block_seeds, strict=True)]
-    prep = ctx.backend.map(prep_tasks, desc="online-vs-pretrained: data, starts")
-    pre = dict(zip(subjects, prep[:len(subjects)], strict=True))
-    starts = prep[len(subjects):]
+                   for (s, t), seed in zip(blocks, block_seeds, strict=True)]
+    prep = ctx.backend.map(prep_tasks, desc=f"{name}: data, starts")
+    pre = dict(zip(cells, prep[:len(cells)], strict=True))
+    starts = prep[len(cells):]
     tasks, bases = [], []
-    for j, ((subject, _), seed, start) in enumerate(zip(blocks, block_seeds, starts, strict=True)):
+    for j, ((subject, task), seed, start) in enumerate(zip(blocks, block_seeds, starts, strict=True)):
         for condition in ("pretrained", "random"):
-            base = {"block": f"B{j + 1}", "subject": subject, "condition": condition, "seed": seed}
-            error = _error_of(start) or (_error_of(pre[subject]) if condition == "pretrained" else "")
+            base = {"block": f"B{j + 1}", "subject": subject, "task": task, "condition": condition,
+                    "seed": seed}
+            error = _error_of(start) or (_error_of(pre[subject, task]) if condition == "pretrained" else "")
             bases.append((base, error))
             if not error:
-                spec = {"subject": subject, "task": "treadmill", "seed": seed, "policy": condition,
+                spec = {"subject": subject, "task": task, "seed": seed, "policy": condition,
                         "initial": start["impedance"], "max_updates": b.max_updates, "targets": ctx.targets}
                 if condition == "pretrained":
-                    spec.update(H=pre[subject]["H"], profiles=True,
-                                data=_first_per_phase(pre[subject]["data"], b.offline_samples))
+                    spec.update(H=pre[subject, task]["H"], profiles=True,
+                                data=_first_per_phase(pre[subject, task]["data"], b.offline_samples))
                 tasks.append((tune_task, spec))
-    results = iter(ctx.backend.map(tasks, desc="online-vs-pretrained: trials"))
+    results = iter(ctx.backend.map(tasks, desc=f"{name}: trials"))
     rows, timing, series, profiles = [], [], [], []
     for base, error in bases:
         res = {"error": error} if error else next(results)
@@ -563,6 +575,18 @@ def online_vs_pretrained(ctx: Context) -> Outcome:
         timing.append({**base, "wall_s": res.get("wall_s")})
         series += [{**base, **s} for s in res.get("series", [])]
         profiles += [{**base, **s} for s in res.get("profiles", [])]
+    return rows, timing, series, profiles, pre
+
+
+def online_vs_pretrained(ctx: Context) -> Outcome:
+    """Table I and Figs. 5-7: pre-trained vs random initial policies, per block."""
+    from knee_fsm_ic.features import load_targets
+
+    b = ctx.budget
+    blocks = ([("AB1", "treadmill")] * ctx.trials + [("TF1", "treadmill")] * max(1, ctx.trials // 3))
+    subjects = sorted({s for s, _ in blocks})
+    rows, timing, series, profiles, collections = _pretrained_vs_random(ctx, blocks, "online-vs-pretrained")
+    pre = {s: collections[s, "treadmill"] for s in subjects}
     ok = {c: [r for r in rows if r["condition"] == c and not r["error"]] for c in ("pretrained", "random")}
     succ = {c: [r for r in ok[c] if r["success"]] for c in ok}
     upd = {c: _mean(r["n_updates"] for r in succ[c]) for c in ok}
@@ -597,6 +621,37 @@ def online_vs_pretrained(ctx: Context) -> Outcome:
     return Outcome("online-vs-pretrained", "Seed Table I, Figs. 5-7: pre-trained vs random initial policies",
                    rows, {"updates": series, "profiles": profiles}, timing, comparisons, setup=setup,
                    extra={"targets": {s: (target.peak_angle_deg, target.duration_fraction) for s in subjects}})
+
+
+def subject_matrix(ctx: Context) -> Outcome:
+    """Beyond the seed: Table I's comparison on every shipped subject and both tasks."""
+    from gait_sim.subject import subject_names
+
+    cells = [(s, t) for s in ctx.budget.matrix_subjects or subject_names() for t in MATRIX_TASKS]
+    blocks = [cell for cell in cells for _ in range(ctx.trials)]
+    rows, timing, series, _, collections = _pretrained_vs_random(ctx, blocks, "subject-matrix")
+    per_cell = []
+    for subject, task in cells:
+        mine = [r for r in rows if (r["subject"], r["task"]) == (subject, task) and not r["error"]]
+        mean = {c: _mean(r["n_updates"] if r["success"] else ctx.budget.max_updates
+                         for r in mine if r["condition"] == c) for c in ("pretrained", "random")}
+        per_cell.append(bool(mean["pretrained"] < mean["random"]))
+    ok = [r for r in rows if not r["error"]]
+    succeeded = sum(bool(r["success"]) for r in ok)
+    comparisons = [
+        Comparison("trials reaching success, every subject and task", "not studied (AB1, TF1 treadmill: all)",
+                   f"{succeeded}/{len(ok)} ran ({len(rows) - len(ok)} failed to start)",
+                   bool(ok) and all(r["success"] for r in ok), "every trial that ran succeeds"),
+        Comparison("pre-trained needs fewer updates than random, per subject and task",
+                   "not studied (AB1 treadmill: yes)", f"{sum(per_cell)} of {len(cells)} cells",
+                   sum(per_cell) > len(cells) / 2, "in most cells (failures counted at the cap)"),
+    ]
+    setup = {"cells": ", ".join(f"{s} {t}" for s, t in cells), "blocks per cell": ctx.trials,
+             "pre-training samples per phase": ctx.budget.offline_samples, "update cap": ctx.budget.max_updates}
+    for (s, t), pre in collections.items():
+        setup[f"{s} {t} pre-training"] = _error_of(pre) or f"{pre['collection_trials']} collection trials"
+    return Outcome("subject-matrix", "Beyond the seed: pre-trained vs random on every subject and task",
+                   rows, {"updates": series}, timing, comparisons, setup=setup)
 
 
 def robustness(ctx: Context) -> Outcome:
@@ -722,9 +777,13 @@ EXPERIMENTS: dict[str, Experiment] = {
     # Ten blocks, not the seed's three, so that the mean updates have a usable interval.
     "online-vs-pretrained": Experiment(online_vs_pretrained, 10, "seed Table I, Figs. 5-7"),
     "robustness": Experiment(robustness, 3, "seed Fig. 8: AB2 level ground, TF2 treadmill"),
+    "subject-matrix": Experiment(subject_matrix, 1, "beyond the seed: Table I on every subject and task"),
     "drl-compare": Experiment(drl_compare, 3, "thesis Tables V-VII: PPO+IL vs PPO-CMA+IL"),
 }
-SEED_EXPERIMENTS = ("offline-convergence", "offline-data-size", "online-vs-pretrained", "robustness")
+# What ``all`` runs: the seed's experiments 1-4 and the matrix beyond them (the DRL comparison,
+# hours of training, runs on its own).
+SEED_EXPERIMENTS = ("offline-convergence", "offline-data-size", "online-vs-pretrained", "robustness",
+                    "subject-matrix")
 
 
 def run_experiment(name: str, out: str | Path, trials: int | None = None, workers: int = 1, seed: int = 0,
@@ -864,8 +923,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """The experiment options, shared by ``kneesim experiment`` and ``python -m kneesim.experiment``."""
     summaries = "; ".join(f"{k}: {e.summary}" for k, e in EXPERIMENTS.items())
     parser.add_argument("name", choices=[*EXPERIMENTS, "all", "check"],
-                        help=summaries + "; all: experiments 1-4, <out>/summary.json and <out>.md; "
-                             "check: which results under --out no longer match the code")
+                        help=summaries + "; all: experiments 1-4 and subject-matrix, <out>/summary.json and "
+                             "<out>.md; check: which results under --out no longer match the code")
     parser.add_argument("--trials", type=int, default=None, help="trials (default per experiment)")
     parser.add_argument("--workers", type=int, default=1, help="local worker processes")
     parser.add_argument("--out", default=None, help="output folder (default out/experiment/NAME)")

@@ -132,6 +132,8 @@ TABLE_COLUMNS = {
                           "error"],
     "online-vs-pretrained": ["block", "subject", "condition", "success", "n_updates", "phases_updated",
                              "resets", "fell_at_s", "error"],
+    "subject-matrix": ["block", "subject", "task", "condition", "success", "n_updates", "resets", "fell_at_s",
+                       "error"],
     "robustness": ["condition", "trial", "success", "n_updates", "policy_updates_STF", "policy_updates_STE",
                    "policy_updates_SWF", "policy_updates_SWE", "resets", "error"],
     "drl-compare": ["agent", "trial", "env_steps", "reward_mean", "duration_mean_s", "angle_sum_deg",
@@ -396,6 +398,27 @@ def _fig_robustness(outcome: Outcome, out: Path) -> list[Path | None]:
     return paths
 
 
+def _fig_matrix(outcome: Outcome, out: Path) -> list[Path | None]:
+    """Updates per trial, per subject and task and condition; hollow: the trial did not succeed."""
+    import matplotlib.pyplot as plt
+
+    ok = [r for r in outcome.rows if not r.get("error")]
+    if not ok:
+        return []
+    cells = list(dict.fromkeys((r["subject"], r["task"]) for r in outcome.rows))
+    fig, ax = plt.subplots(figsize=(max(5.0, 0.9 * len(cells)), 3.5))
+    for condition, color, dx in (("pretrained", "tab:blue", -0.15), ("random", "tab:orange", 0.15)):
+        x = [cells.index((r["subject"], r["task"])) + dx for r in ok if r["condition"] == condition]
+        y = [r["n_updates"] for r in ok if r["condition"] == condition]
+        filled = [color if r["success"] else "none" for r in ok if r["condition"] == condition]
+        ax.scatter(x, y, edgecolors=color, facecolors=filled, label=condition)
+    ax.axhline(outcome.setup["update cap"], color="0.5", ls=":", lw=1, label="update cap")
+    ax.set_xticks(range(len(cells)), [f"{s}\n{t.replace('_', ' ')}" for s, t in cells], fontsize=8)
+    ax.set_ylabel("impedance updates (hollow: no success)")
+    ax.legend(fontsize=8)
+    return [_save(fig, out / "subject_matrix.png")]
+
+
 def _fig_drl(outcome: Outcome, out: Path) -> list[Path | None]:
     import matplotlib.pyplot as plt
 
@@ -448,5 +471,6 @@ FIGURES: dict[str, Callable[[Outcome, Path], list[Path | None]]] = {
     "offline-data-size": _fig_data_size,
     "online-vs-pretrained": _fig_online,
     "robustness": _fig_robustness,
+    "subject-matrix": _fig_matrix,
     "drl-compare": _fig_drl,
 }
