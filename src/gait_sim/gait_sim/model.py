@@ -11,10 +11,24 @@ Chain::
     pelvis --hip_prosthetic--> residual_thigh (+ socket, knee unit)
            --knee_prosthetic--> pylon --ankle_prosthetic--> prosthetic_foot
 
-The trunk's pitch is not a degree of freedom: a harness-like constraint holds
-the trunk upright (allowed by the plant issue), while the pelvis moves freely
+With the scripted person the trunk's pitch is not a degree of freedom: a
+harness-like constraint holds the trunk upright, while the pelvis moves freely
 up-down and fore-aft under the foot-ground contact forces. Only the feet collide,
 each through a heel and a ball sphere.
+
+With a free trunk (``build_urdf(..., free_trunk=True)``, the reactive person) the
+pelvis link keeps only a small mass at the hip axis and the head-arms-trunk hangs
+from it on a ninth joint, ``trunk_pitch``, listed last so that the first eight
+joints keep their indices::
+
+    pelvis --trunk_pitch--> trunk (HAT, pitch free)
+
+The hip joints still turn relative to the upright pelvis link, so their angles
+are the thighs' angles from the vertical. ``trunk_pitch`` turns about +y (forward
+lean positive, the hips' axis reversed), and the plant applies the sum of the hip
+torques on it as well: the torques on the pelvis link cancel, its pitch constraint
+carries no torque (every joint on it turns about the same axis, and its centre of
+mass lies on that axis), and the hips act between thigh and trunk as a person's do.
 """
 
 from __future__ import annotations
@@ -26,6 +40,8 @@ JOINTS = (
     "hip_sound", "knee_sound", "ankle_sound",
     "hip_prosthetic", "knee_prosthetic", "ankle_prosthetic",
 )
+TRUNK_JOINT = "trunk_pitch"  # the ninth joint of a free-trunk model
+PELVIS_MASS_KG = 1.0  # what the pelvis link keeps of the HAT in a free-trunk model
 FOOT_WIDTH_M = 0.09
 HIP_HALF_WIDTH_M = 0.09
 SOLE_SPHERE_RADIUS_M = 0.01  # heel and ball contact spheres of the feet
@@ -84,16 +100,23 @@ def _joint(name: str, kind: str, parent: str, child: str, xyz: tuple[float, floa
     )
 
 
-def build_urdf(anthro: Anthropometry, knee_flexion_stop_rad: float) -> str:
-    """The model as URDF text; the prosthetic knee's hard stops are URDF joint limits."""
+def build_urdf(anthro: Anthropometry, knee_flexion_stop_rad: float, free_trunk: bool = False) -> str:
+    """The model as URDF text; the prosthetic knee's hard stops are URDF joint limits.
+
+    ``free_trunk`` adds the trunk's pitch joint (module docstring).
+    """
     hat = anthro.hat
+    trunk_visual = (f'<visual><origin xyz="0 0 {hat.length / 2:.5f}"/><geometry><box size="0.2 0.3 '
+                    f'{hat.length:.5f}"/></geometry></visual>')
+    if free_trunk:
+        pelvis = f'<link name="pelvis">{_inertial(PELVIS_MASS_KG, 0.0, 1e-3)}</link>'
+    else:
+        # The pelvis link frame sits at the hip joints; the HAT's centre of mass above them.
+        pelvis = f'<link name="pelvis">{_inertial(hat.mass, hat.com, hat.inertia)}{trunk_visual}</link>'
     links = [
         '<link name="world"/>',
         f'<link name="cart">{_inertial(0.01, 0.0, 1e-5)}</link>',
-        # The pelvis link frame sits at the hip joints; the HAT's centre of mass above them.
-        f'<link name="pelvis">{_inertial(hat.mass, hat.com, hat.inertia)}'
-        f'<visual><origin xyz="0 0 {hat.length / 2:.5f}"/><geometry><box size="0.2 0.3 '
-        f'{hat.length:.5f}"/></geometry></visual></link>',
+        pelvis,
         _rod_link("sound_thigh", anthro.sound_thigh),
         _rod_link("sound_shank", anthro.sound_shank),
         _foot_link("sound_foot", anthro.sound_foot, anthro),
@@ -117,4 +140,9 @@ def build_urdf(anthro: Anthropometry, knee_flexion_stop_rad: float) -> str:
         _joint("ankle_prosthetic", "continuous", "pylon", "prosthetic_foot",
                (0, 0, -anthro.pylon.length), flexion),
     ]
+    if free_trunk:
+        trunk_mass = hat.mass - PELVIS_MASS_KG
+        links.append(f'<link name="trunk">{_inertial(trunk_mass, hat.com, hat.inertia)}{trunk_visual}</link>')
+        # Axis +y: forward lean is positive.
+        joints.append(_joint(TRUNK_JOINT, "continuous", "pelvis", "trunk", (0, 0, 0), extension))
     return '<?xml version="1.0"?><robot name="human_prosthesis">' + "".join(links + joints) + "</robot>"
