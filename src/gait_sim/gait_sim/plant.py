@@ -20,9 +20,10 @@ import pybullet
 from pybullet_utils.bullet_client import BulletClient
 
 from gait_sim.human import PULL_OFF_NM_PER_KG, HumanModel
-from gait_sim.model import JOINTS, build_urdf
+from gait_sim.model import JOINTS, TRUNK_JOINT, build_urdf
+from gait_sim.person import ReactiveGains, ReactivePerson
 from gait_sim.sample import GroundTruth, SensorSample
-from gait_sim.subject import Subject, Task, anthropometry
+from gait_sim.subject import Anthropometry, Subject, Task, anthropometry
 
 DEFAULT_DT_S = 0.001
 # Iterations of Bullet's contact solver per step. It has converged by then: at 20 and at 50
@@ -61,12 +62,21 @@ SOLE_SINK_M = 0.003
 # leaves on cue (66-67 % and 62 %); a foot that carries the whole body stays down.
 LIFT_OFF_FRACTION = 1.0
 LAST_CALL_FOR_GROUND = 0.97  # gait fraction: a swing foot's ground returns by then, see below
+PERSONS = ("scripted", "reactive")
+# The reactive person starts at the prosthetic heel strike (the FSM starts in STF; the
+# prototype of gait-models.md section 8 too walked only when it started in prosthetic
+# stance), the sound leg in pre-swing. Started in prosthetic mid-stance, the FSM's STF
+# never saw a flexion peak and held the knee stiff through pre-swing, the toe pressed
+# into the ground.
+REACTIVE_START_S = 0.02
+FALL_LEAN_RAD = math.radians(45.0)  # a free trunk leaning further than this counts as a fall
 
 
 _I = {name: i for i, name in enumerate(JOINTS)}
 _SLIDE_X, _SLIDE_Z = _I["slide_x"], _I["slide_z"]
 _HIP_S, _KNEE_S, _ANKLE_S = _I["hip_sound"], _I["knee_sound"], _I["ankle_sound"]
 _HIP_P, _KNEE_P, _ANKLE_P = _I["hip_prosthetic"], _I["knee_prosthetic"], _I["ankle_prosthetic"]
+_TRUNK = len(JOINTS)  # the free-trunk model's ninth joint (gait_sim.model.TRUNK_JOINT)
 
 
 @dataclass(frozen=True, slots=True)
@@ -99,13 +109,27 @@ class Plant:
         Physics and sensor period [s] (1 kHz by default).
     solver_iterations : int
         Iterations of Bullet's contact solver per step (see :data:`SOLVER_ITERATIONS`).
+    person : str
+        ``"scripted"`` (the default): the person of :mod:`gait_sim.human` tracks a
+        reference stride on a gait clock, each foot on its own ground plane that is
+        lowered in swing, the trunk held upright. ``"reactive"``: the person of
+        :mod:`gait_sim.person` reacts to its own state and contacts; both feet meet one
+        ground plane that is never moved or re-filtered, and the trunk pitches freely.
+    reactive_gains : ReactiveGains, optional
+        The reactive person's parameters (its defaults otherwise).
     """
 
     def __init__(self, subject: Subject, task: Task, seed: int = 0, dt: float = DEFAULT_DT_S,
-                 solver_iterations: int = SOLVER_ITERATIONS):
+                 solver_iterations: int = SOLVER_ITERATIONS, person: str = "scripted",
+                 reactive_gains: ReactiveGains | None = None):
         self.subject, self.task, self.seed, self.dt = subject, task, seed, dt
         if dt <= 0.0 or solver_iterations < 1:
             raise ValueError(f"dt must be > 0 s and solver_iterations >= 1, got {dt} s and {solver_iterations}")
+        if person not in PERSONS:
+            raise ValueError(f"person must be one of {', '.join(PERSONS)}, got {person!r}")
+        self.person = person
+        self.reactive = person == "reactive"
+        self.reactive_gains = reactive_gains or ReactiveGains()
         self.solver_iterations = solver_iterations
         self.anthro = anthropometry(subject)
         mass = subject.body.mass_kg
@@ -151,22 +175,26 @@ class Plant:
         # drops the stance foot's contact for a step.)
         # A plane is a static rigid body (maximal coordinates), not a fixed-base multibody:
         # the same contacts, bit for bit, and Bullet's step is ~3.5 us (11 %) shorter.
+        # The reactive person's feet share one plane, never moved or re-filtered.
         plane = p.createCollisionShape(pybullet.GEOM_PLANE)
-        grounds = [p.createMultiBody(0, plane, useMaximalCoordinates=True) for _ in range(2)]
+        grounds = [p.createMultiBody(0, plane, useMaximalCoordinates=True)
+                   for _ in range(1 if self.reactive else 2)]
         for ground in grounds:
             p.changeDynamics(ground, -1, lateralFriction=1.0, restitution=0.0)
+        self.grounds = tuple(grounds)
 
-        urdf = build_urdf(self.anthro, math.radians(self.subject.prosthesis.flexion_stop_deg))
+        urdf = build_urdf(self.anthro, math.radians(self.subject.prosthesis.flexion_stop_deg),
+                          free_trunk=self.reactive)
         with tempfile.TemporaryDirectory() as folder:
             path = Path(folder) / "human_prosthesis.urdf"
             path.write_text(urdf)
             self._body = p.loadURDF(str(path), useFixedBase=True,
                                     flags=pybullet.URDF_USE_INERTIA_FROM_FILE)
         names = [p.getJointInfo(self._body, j)[1].decode() for j in range(p.getNumJoints(self._body))]
-        assert tuple(names) == JOINTS, names
-        self._joints = list(range(len(JOINTS)))
+        assert tuple(names) == JOINTS + ((TRUNK_JOINT,) if self.reactive else ()), names
+        self._joints = list(range(len(names)))
         self._sound_foot, self._prosthetic_foot = _I["ankle_sound"], _I["ankle_prosthetic"]
-        self._ground = {self._prosthetic_foot: grounds[0], self._sound_foot: grounds[1]}
+        self._ground = {self._prosthetic_foot: grounds[0], self._sound_foot: grounds[-1]}
         for foot in (self._sound_foot, self._prosthetic_foot):
             # A compliant sole (shoe / foot shell) rather than rigid contact: smoother
             # ground reaction forces and no contact chatter at 1 kHz.
@@ -175,11 +203,12 @@ class Plant:
                              contactDamping=SOLE_DAMPING_NS_PER_M)
         # The two feet never touch in the sagittal plane (they are side by side).
         p.setCollisionFilterPair(self._body, self._body, self._sound_foot, self._prosthetic_foot, 0)
-        p.setCollisionFilterPair(self._body, grounds[1], self._prosthetic_foot, -1, 0)
-        p.setCollisionFilterPair(self._body, grounds[0], self._sound_foot, -1, 0)
+        if not self.reactive:
+            p.setCollisionFilterPair(self._body, grounds[1], self._prosthetic_foot, -1, 0)
+            p.setCollisionFilterPair(self._body, grounds[0], self._sound_foot, -1, 0)
         # Switch off the default velocity motors so that joints are torque driven.
         p.setJointMotorControlArray(self._body, self._joints, pybullet.VELOCITY_CONTROL,
-                                    forces=[0.0] * len(JOINTS))
+                                    forces=[0.0] * len(self._joints))
 
     # -- public API -----------------------------------------------------------------------
 
@@ -201,20 +230,45 @@ class Plant:
         self.steps = 0
         self.speed = self.task.speed_m_s
         self._progress_x = 0.0
-        self.human.reset(s=START_S, speed=self.speed)
-
-        prosthetic, sound = self.human.drive()
-        q0 = {
-            "hip_sound": sound.hip, "knee_sound": sound.knee, "ankle_sound": sound.ankle,
-            "hip_prosthetic": prosthetic.hip,
-            "knee_prosthetic": math.radians(START_KNEE_DEG), "ankle_prosthetic": 0.0,
-        }
-        qd0 = {"hip_sound": sound.hip_rate, "knee_sound": sound.knee_rate,
-               "ankle_sound": sound.ankle_rate, "hip_prosthetic": prosthetic.hip_rate}
+        self._tether_force = 0.0
+        a = self.anthro
+        if self.reactive:
+            # The reference stride's pose only starts the walk; from then on the person reacts.
+            self.human.reset(s=REACTIVE_START_S, speed=self.speed)
+            prosthetic, sound = self.human.drive()
+            q0 = {
+                "hip_sound": sound.hip, "knee_sound": sound.knee, "ankle_sound": sound.ankle,
+                "hip_prosthetic": prosthetic.hip, "knee_prosthetic": max(prosthetic.knee, 0.0),
+                "ankle_prosthetic": prosthetic.ankle,
+            }
+            qd0 = {"hip_sound": sound.hip_rate, "knee_sound": sound.knee_rate,
+                   "ankle_sound": sound.ankle_rate, "hip_prosthetic": prosthetic.hip_rate}
+            # Start in double support: the lower sole on the ground, neither in it.
+            height = max(_leg_height(a, q0["hip_prosthetic"], q0["knee_prosthetic"], q0["ankle_prosthetic"],
+                                     a.residual_thigh.length, a.pylon.length),
+                         _leg_height(a, q0["hip_sound"], q0["knee_sound"], q0["ankle_sound"],
+                                     a.sound_thigh.length, a.sound_shank.length))
+            gains = self.reactive_gains
+            self._person = ReactivePerson(self.subject.body.mass_kg, self.subject.residual_limb.length_fraction,
+                                          a.sound_thigh.length, a.sound_shank.length, a.pylon.length,
+                                          self.task.speed_m_s, gains)
+            self._person.reset()
+            self._p.resetJointState(self._body, _TRUNK, gains.lean_target, 0.0)
+        else:
+            self.human.reset(s=START_S, speed=self.speed)
+            prosthetic, sound = self.human.drive()
+            q0 = {
+                "hip_sound": sound.hip, "knee_sound": sound.knee, "ankle_sound": sound.ankle,
+                "hip_prosthetic": prosthetic.hip,
+                "knee_prosthetic": math.radians(START_KNEE_DEG), "ankle_prosthetic": 0.0,
+            }
+            qd0 = {"hip_sound": sound.hip_rate, "knee_sound": sound.knee_rate,
+                   "ankle_sound": sound.ankle_rate, "hip_prosthetic": prosthetic.hip_rate}
+            # Start with the sound foot's sole on the ground.
+            height = _leg_height(a, q0["hip_sound"], q0["knee_sound"], q0["ankle_sound"],
+                                 a.sound_thigh.length, a.sound_shank.length)
         for name, value in q0.items():
             self._p.resetJointState(self._body, _I[name], value, qd0.get(name, 0.0))
-        # Start with the sound foot's sole on the ground.
-        height = self._sound_leg_height(q0)
         self._p.resetJointState(self._body, _I["slide_z"], height + 0.002, 0.0)
         self._p.resetJointState(self._body, _I["slide_x"], 0.0, self.speed)
 
@@ -222,8 +276,9 @@ class Plant:
         self._pylon_axial = 0.0
         self._load_filtered = 0.0
         self._clearing = [False, False]
-        for foot in (self._prosthetic_foot, self._sound_foot):
-            self._p.resetBasePositionAndOrientation(self._ground[foot], (0, 0, 0), (0, 0, 0, 1))
+        if not self.reactive:
+            for foot in (self._prosthetic_foot, self._sound_foot):
+                self._p.resetBasePositionAndOrientation(self._ground[foot], (0, 0, 0), (0, 0, 0, 1))
         self._stance = False
         self._sound_stance = True
         self._fallen = False
@@ -249,9 +304,12 @@ class Plant:
 
         noise = self._next_noise()
         self._advance_speed(noise)
-        self.human.advance(self.dt, self.speed)
-        self._update_swing_clearance()
-        self._apply_torques()
+        if self.reactive:
+            self._apply_reactive_torques()
+        else:
+            self.human.advance(self.dt, self.speed)
+            self._update_swing_clearance()
+            self._apply_torques()
         self._step_simulation()
         self.steps += 1
         self.t = self.steps * self.dt
@@ -265,24 +323,23 @@ class Plant:
         return self._truth
 
     @property
+    def tether_force(self) -> float:
+        """Forward force of the harness (scripted) or the handrail (reactive) on the pelvis [N]."""
+        return self._tether_force
+
+    @property
     def body_weight(self) -> float:
         """Body weight [N]."""
         return self.subject.body.mass_kg * 9.81
+
+    def foot_bottom_height(self) -> float:
+        """Height of the prosthetic foot's lowest point above the floor [m] (for toe clearance)."""
+        return self._get_aabb(self._body, self._prosthetic_foot)[0][2]
 
     def close(self) -> None:
         self._p.disconnect()
 
     # -- internals ------------------------------------------------------------------------
-
-    def _sound_leg_height(self, q: dict[str, float]) -> float:
-        a = self.anthro
-        hip, knee, ankle = q["hip_sound"], q["knee_sound"], q["ankle_sound"]
-        thigh, shank = a.sound_thigh.length, a.sound_shank.length
-        ankle_z = thigh * math.cos(hip) + shank * math.cos(hip - knee)
-        foot = hip - knee + ankle  # sole angle from horizontal, toe up positive
-        heel = ankle_z + a.ankle_height * math.cos(foot) + a.heel_offset * math.sin(foot)
-        toe = heel - a.foot_length * math.sin(foot)
-        return max(heel, toe)
 
     def _advance_speed(self, noise: list[float]) -> None:
         task = self.task
@@ -325,8 +382,9 @@ class Plant:
         kp, kd = self._kp, self._kd
         task = self.task
         forces = [0.0] * len(JOINTS)
-        forces[_SLIDE_X] = (task.harness_stiffness_n_per_m * (self._progress_x - q[_SLIDE_X])
-                            + task.harness_damping_ns_per_m * (self.speed - qd[_SLIDE_X]))
+        self._tether_force = forces[_SLIDE_X] = (
+            task.harness_stiffness_n_per_m * (self._progress_x - q[_SLIDE_X])
+            + task.harness_damping_ns_per_m * (self.speed - qd[_SLIDE_X]))
         # The person's pre-swing (gait_sim.human): the prosthetic-side hip servo gives way to a
         # pull-off torque, and the trailing sound knee and ankle relax.
         forces[_HIP_P] = (self._pull_off_gain * prosthetic.pull_off + prosthetic.hip_pre_swing_gain
@@ -345,6 +403,28 @@ class Plant:
         forces[_KNEE_P] = self._torque - friction
         forces[_ANKLE_P] = (-pros.ankle_stiffness_nm_per_rad * q[_ANKLE_P]
                             - pros.ankle_damping_nms_per_rad * qd[_ANKLE_P])
+        self._set_motors(self._body, self._joints, pybullet.TORQUE_CONTROL, forces=forces)
+
+    def _apply_reactive_torques(self) -> None:
+        q, qd = self._q, self._qd
+        person = self._person
+        person.update_contacts(self.dt, self._last_grf[1], self._last_grf[0])
+        hip_s, hip_p, knee_s, ankle_s = person.torques(
+            q[_SLIDE_X], qd[_SLIDE_X], q[_TRUNK], qd[_TRUNK], (q[_HIP_S], q[_HIP_P]),
+            (qd[_HIP_S], qd[_HIP_P]), (q[_KNEE_S], q[_KNEE_P]), q[_ANKLE_S], qd[_ANKLE_S], qd[_KNEE_S])
+        task = self.task
+        self._tether_force = (task.handrail_stiffness_n_per_m * (self._progress_x - q[_SLIDE_X])
+                             + task.handrail_damping_ns_per_m * (self.speed - qd[_SLIDE_X]))
+        pros = self.subject.prosthesis
+        knee_rate = qd[_KNEE_P]
+        friction = (pros.knee_coulomb_friction_nm * math.tanh(knee_rate / 0.05)
+                    + pros.knee_viscous_friction_nms_per_rad * knee_rate)
+        forces = [
+            self._tether_force, 0.0, hip_s, knee_s, ankle_s, hip_p, self._torque - friction,
+            -pros.ankle_stiffness_nm_per_rad * q[_ANKLE_P] - pros.ankle_damping_nms_per_rad * qd[_ANKLE_P],
+            # The hips' reaction on the trunk (gait_sim.model): nothing else acts on it.
+            hip_s + hip_p,
+        ]
         self._set_motors(self._body, self._joints, pybullet.TORQUE_CONTROL, forces=forces)
 
     def _read_state(self) -> None:
@@ -377,16 +457,17 @@ class Plant:
         toe_off = self._stance and not stance
         self._stance = stance
         self._truth = self._make_truth(heel_strike, toe_off, grf)
-        if heel_strike:
-            self.human.entrain(0.0)
         sound_stance = sound_grf > (CONTACT_OFF_N if self._sound_stance else CONTACT_ON_N)
-        if sound_stance and not self._sound_stance:
-            self.human.entrain(0.5)
+        if not self.reactive:
+            if heel_strike:
+                self.human.entrain(0.0)
+            if sound_stance and not self._sound_stance:
+                self.human.entrain(0.5)
         self._sound_stance = sound_stance
 
     def _make_truth(self, heel_strike: bool, toe_off: bool, grf: float) -> GroundTruth:
         height = self._q[_SLIDE_Z]
-        if height < self._fall_height:
+        if height < self._fall_height or (self.reactive and abs(self._q[_TRUNK]) > FALL_LEAN_RAD):
             self._fallen = True
         return GroundTruth(self.t, self._stance, heel_strike, toe_off, self._q[_KNEE_P],
                            self._qd[_KNEE_P], grf, self._last_grf[1], height, self._fallen)
@@ -413,3 +494,12 @@ class Plant:
         self._load_filtered += self._load_beta * (self._pylon_axial - self._load_filtered)
         load = self._load_filtered + self._load_noise_n * noise[_LOAD_NOISE]
         return SensorSample(self.t, angle, self._velocity_estimate, load, self._torque)
+
+
+def _leg_height(a: Anthropometry, hip: float, knee: float, ankle: float, thigh: float, shank: float) -> float:
+    """Hip height [m] above the lowest point of the leg's sole, from its joint angles [rad]."""
+    ankle_z = thigh * math.cos(hip) + shank * math.cos(hip - knee)
+    foot = hip - knee + ankle  # sole angle from horizontal, toe up positive
+    heel = ankle_z + a.ankle_height * math.cos(foot) + a.heel_offset * math.sin(foot)
+    toe = heel - a.foot_length * math.sin(foot)
+    return max(heel, toe)

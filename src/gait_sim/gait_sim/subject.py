@@ -120,6 +120,11 @@ class Task(StrictModel):
         default=3000.0, gt=0.0, lt=1e5, description="fore-aft tether to the progression frame"
     )
     harness_damping_ns_per_m: float = Field(default=600.0, ge=0.0, lt=1e4)
+    handrail_stiffness_n_per_m: float = Field(
+        default=0.0, ge=0.0, lt=1e5,
+        description="the reactive person's fore-aft hold on the handrails (belt frame)",
+    )
+    handrail_damping_ns_per_m: float = Field(default=0.0, ge=0.0, lt=1e4)
 
     @model_validator(mode="after")
     def _treadmill_has_no_drift(self) -> Task:

@@ -8,6 +8,11 @@ tasks:
     # tether to the belt frame keeps them on the belt.
     harness_stiffness_n_per_m: 3000.0
     harness_damping_ns_per_m: 600.0
+    # The reactive person (gait_sim.person) is not harnessed: it holds the handrails,
+    # a horizontal spring-damper on the pelvis towards the belt frame (the plant
+    # reports the force).
+    handrail_stiffness_n_per_m: 500.0
+    handrail_damping_ns_per_m: 150.0
   level_ground:
     kind: level_ground
     speed_m_s: 1.0
@@ -18,3 +23,6 @@ tasks:
     # follows the subject) only keeps the planar model from drifting off.
     harness_stiffness_n_per_m: 1500.0
     harness_damping_ns_per_m: 400.0
+    # The reactive person walks free: no handrail.
+    handrail_stiffness_n_per_m: 0.0
+    handrail_damping_ns_per_m: 0.0

@@ -1,0 +1,202 @@
+"""A reactive person: the sound leg and the residual hip driven from the body's own state.
+
+The alternative to the scripted person of :mod:`gait_sim.human` (``Plant(person=
+"reactive")``). Nothing here follows a clock or a clip. It is a SIMBICON-style
+balance controller (Yin, Loken and van de Panne 2007; notes and parameters in
+``shared/reference/gait-models.md`` sections 4 and 8):
+
+* **Event-driven by its own foot contacts.** Each leg is in stance, pre-swing or
+  swing (:class:`LegState`). A leg in stance enters pre-swing when the other foot
+  lands, swing when its own foot leaves the ground, and stance again when its foot
+  lands after at least :attr:`ReactiveGains.min_swing_s` of swing. Contact is the
+  foot's vertical ground force with hysteresis (on above ``contact_on_n``, off
+  below ``contact_off_n``), as the prototype needed.
+* **Balances the trunk with its stance hip.** The trunk needs the torque
+  ``T = kp (lean_target - lean) - kd * lean_rate``; the hips are the only joints
+  that act on it, so the stance hip supplies ``T`` less whatever the other hip does
+  (in double support the stance hip is the leading leg's).
+* **Places its swing foot from its state.** The swing thigh is driven to the
+  world-frame angle ``swing_hip + c_d * d + c_v * (v - v_target)``, ``d`` the
+  pelvis's lead over the stance ankle [m] and ``v`` its forward speed [m/s]: a
+  body ahead of its foot or too fast takes a longer step.
+* The sound knee and ankle are PD joints with per-state targets (a flexing then
+  extending swing knee, a dorsiflexed swing ankle, a push-off in pre-swing). The
+  prosthetic knee is the device's; the prosthetic ankle is passive.
+* Hip torques saturate at the person's strength: :attr:`ReactiveGains.hip_strength_nm_per_kg`
+  of body mass for the sound hip, times the residual limb's length fraction for a
+  transfemoral residual hip (a shorter lever and less muscle).
+
+Angles [rad], world-frame thigh angles positive forward (the hip joints of the
+free-trunk model turn relative to an upright pelvis link, so their angles are the
+thighs' from the vertical), trunk lean positive forward.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from enum import IntEnum
+
+# The sound knee's passive extension stop: without it the straight stance knee of the first
+# trials hyperextended by 6-8 deg under the stance hip's torque.
+KNEE_STOP_NM_PER_RAD, KNEE_STOP_NMS_PER_RAD = 2000.0, 20.0
+
+
+class LegState(IntEnum):
+    STANCE = 0
+    PRE_SWING = 1  # the other foot has landed, this one is still down
+    SWING = 2
+
+
+@dataclass(frozen=True, slots=True)
+class ReactiveGains:
+    """What the reactive person does; stiffnesses per body mass [Nm/rad/kg], times [s].
+
+    Damping of a joint is its stiffness times its damping time.
+
+    The defaults are the longest walk of a random search (114 draws, uniform over
+    plausible ranges of the fifteen values swing_hip to ankle_stiffness, scored by seconds
+    walked on AB1's treadmill walk at the published default impedance, nothing else):
+    13 s before a fall. Rounded to two digits it fell after 3 s: the basin is narrow, as the
+    prototype's was. It is not a gait yet: strides of 0.7 s against 1.35 s, and the
+    prosthetic foot's contact chatters (benchmarks/plant_physiology.py prints the numbers).
+    """
+
+    lean_target: float = 0.024  # trunk lean [rad], slightly forward as in slow walking
+    trunk_stiffness: float = 6.489
+    trunk_damping_time: float = 0.25
+    swing_hip: float = 0.295  # the swing thigh's world-frame target [rad] with d = 0, v = v_target
+    c_d: float = 0.053  # [rad/m]
+    c_v: float = 0.462  # [rad/(m/s)]
+    hip_stiffness: float = 9.652
+    hip_damping_time: float = 0.1
+    pre_swing_hip_gain: float = 0.495  # of the swing hip's PD while the foot is still down
+    min_swing_s: float = 0.27  # a touch before this is a scuff, not a landing
+    early_swing_s: float = 0.272  # the sound knee flexes this long into swing, then extends
+    stance_knee: float = 0.169
+    swing_knee_early: float = 1.153
+    swing_knee_late: float = 0.05
+    knee_stiffness: float = 5.0
+    knee_damping_time: float = 0.06
+    stance_ankle: float = 0.0
+    push_off_ankle: float = -0.175
+    vault_ankle: float = -0.367
+    vault_s: float = 0.25  # the first part of the prosthetic swing, while its knee is flexed
+    swing_ankle: float = 0.369
+    ankle_stiffness: float = 9.545
+    ankle_damping_time: float = 0.02
+    hip_strength_nm_per_kg: float = 2.5
+    contact_on_n: float = 50.0
+    contact_off_n: float = 20.0
+
+
+class ReactivePerson:
+    """The person's controller: joint torques from the body's state, once per step.
+
+    Parameters
+    ----------
+    mass_kg : float
+        Body mass [kg]; the gains are per kg.
+    residual_length_fraction : float
+        Residual thigh length / sound thigh length (1 for an able-bodied adapter).
+    thigh_m, sound_shank_m, pylon_m : float
+        Segment lengths [m], for the ankles' positions.
+    speed_target : float
+        The walking speed the person aims for [m/s].
+    gains : ReactiveGains
+    """
+
+    SOUND, PROSTHETIC = 0, 1
+
+    def __init__(self, mass_kg: float, residual_length_fraction: float, thigh_m: float,
+                 sound_shank_m: float, pylon_m: float, speed_target: float,
+                 gains: ReactiveGains = ReactiveGains()) -> None:
+        g = gains
+        self.gains = g
+        self.speed_target = speed_target
+        self._thigh, self._shanks = thigh_m, (sound_shank_m, pylon_m)
+        self._kp_trunk = g.trunk_stiffness * mass_kg
+        self._kd_trunk = self._kp_trunk * g.trunk_damping_time
+        self._kp_hip = g.hip_stiffness * mass_kg
+        self._kd_hip = self._kp_hip * g.hip_damping_time
+        self._kp_knee = g.knee_stiffness * mass_kg
+        self._kd_knee = self._kp_knee * g.knee_damping_time
+        self._kp_ankle = g.ankle_stiffness * mass_kg
+        self._kd_ankle = self._kp_ankle * g.ankle_damping_time
+        sound_strength = g.hip_strength_nm_per_kg * mass_kg
+        self.hip_strength = (sound_strength, sound_strength * residual_length_fraction)
+        self.reset()
+
+    def reset(self) -> None:
+        """Start at the prosthetic heel strike: prosthetic stance, sound pre-swing."""
+        self.state = [LegState.PRE_SWING, LegState.STANCE]
+        self.time_in_state = [0.0, 0.0]
+        self.contact = [True, True]
+        self.stance_leg = self.PROSTHETIC
+
+    def update_contacts(self, dt: float, grf_sound: float, grf_prosthetic: float) -> None:
+        """Advance the legs' states by ``dt`` [s] on the feet's vertical ground forces [N]."""
+        g = self.gains
+        state, timer, contact = self.state, self.time_in_state, self.contact
+        timer[0] += dt
+        timer[1] += dt
+        for leg, force in ((0, grf_sound), (1, grf_prosthetic)):
+            contact[leg] = force > (g.contact_off_n if contact[leg] else g.contact_on_n)
+        for leg in (0, 1):
+            other = 1 - leg
+            if state[leg] is LegState.SWING and contact[leg] and timer[leg] >= g.min_swing_s:
+                state[leg], timer[leg] = LegState.STANCE, 0.0
+                self.stance_leg = leg
+                if state[other] is LegState.STANCE:
+                    state[other], timer[other] = LegState.PRE_SWING, 0.0
+            elif state[leg] is LegState.PRE_SWING and not contact[leg]:
+                state[leg], timer[leg] = LegState.SWING, 0.0
+
+    def torques(self, x: float, vx: float, lean: float, lean_rate: float,
+                hips: tuple[float, float], hip_rates: tuple[float, float],
+                knees: tuple[float, float], sound_ankle: float, sound_ankle_rate: float,
+                sound_knee_rate: float) -> tuple[float, float, float, float]:
+        """Torques [Nm] of the sound hip, the residual hip, the sound knee and the sound ankle.
+
+        ``x``, ``vx``: pelvis position [m] and speed [m/s]; ``lean``, ``lean_rate``: the
+        trunk's [rad, rad/s]; ``hips``, ``hip_rates``, ``knees``: (sound, prosthetic).
+        """
+        g = self.gains
+        state, timer = self.state, self.time_in_state
+        stance = self.stance_leg
+        # Where the stance ankle is, relative to the pelvis.
+        shank = hips[stance] - knees[stance]
+        d = -(self._thigh * math.sin(hips[stance]) + self._shanks[stance] * math.sin(shank))
+        target = g.swing_hip + g.c_d * d + g.c_v * (vx - self.speed_target)
+        trunk = self._kp_trunk * (g.lean_target - lean) - self._kd_trunk * lean_rate
+        hip = [0.0, 0.0]
+        swing = 1 - stance
+        pd = self._kp_hip * (target - hips[swing]) - self._kd_hip * hip_rates[swing]
+        if state[swing] is LegState.PRE_SWING:
+            pd *= g.pre_swing_hip_gain
+        hip[swing] = pd
+        # A stance foot off the ground (a bounce) cannot carry the trunk's torque: the hip
+        # would whip the unloaded leg back. It only damps until the foot is down again.
+        hip[stance] = trunk - pd if self.contact[stance] else -self._kd_hip * hip_rates[stance]
+        for leg in (0, 1):
+            limit = self.hip_strength[leg]
+            hip[leg] = min(max(hip[leg], -limit), limit)
+
+        sound = state[0]
+        if sound is LegState.SWING:
+            knee_target = g.swing_knee_early if timer[0] < g.early_swing_s else g.swing_knee_late
+            ankle_target = g.swing_ankle
+        elif sound is LegState.PRE_SWING:
+            knee_target, ankle_target = g.swing_knee_early, g.push_off_ankle
+        elif state[1] is LegState.SWING and timer[1] < g.vault_s:
+            # Vaulting: the sound ankle rises on its toes while the prosthesis swings, the
+            # clearance a transfemoral user gains so (a planar model cannot hike the hip).
+            knee_target, ankle_target = g.stance_knee, g.vault_ankle
+        else:
+            knee_target, ankle_target = g.stance_knee, g.stance_ankle
+        knee = self._kp_knee * (knee_target - knees[0]) - self._kd_knee * sound_knee_rate
+        if knees[0] < 0.0:
+            # The knee's passive extension stop (the model's sound knee has no joint limit).
+            knee -= KNEE_STOP_NM_PER_RAD * knees[0] + KNEE_STOP_NMS_PER_RAD * min(sound_knee_rate, 0.0)
+        ankle = self._kp_ankle * (ankle_target - sound_ankle) - self._kd_ankle * sound_ankle_rate
+        return hip[0], hip[1], knee, ankle
