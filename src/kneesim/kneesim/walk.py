@@ -39,6 +39,14 @@ from kneesim.plots import save_figure
 DEFAULT_IMPEDANCE = np.array(
     [[3.6, 0.0, 0.05], [3.6, 4.0, 0.05], [0.6, 41.0, 0.02], [2.0, 8.0, 0.08]]
 )
+# Default impedance for the reactive person (gait_sim.person), chosen inside the published
+# powered-knee ranges (shared/reference/pice-parameters.md, "Typical knee impedance": Sup et al.
+# 2009 and the plausible ranges), not searched: K [Nm/deg], theta_e [deg], C [Nms/deg] for
+# STF, STE, SWF, SWE. Stance phases near the middle of K 2.5-5, theta_e 6-14, C 0.02-0.06; SWF
+# Sup's 0.10-0.15 / 65 / 0.01-0.02; SWE K 0.10-0.25, theta_e 0-5, C 0.03.
+PUBLISHED_IMPEDANCE = np.array(
+    [[3.5, 8.0, 0.04], [2.5, 10.0, 0.03], [0.12, 65.0, 0.015], [0.2, 3.0, 0.03]]
+)
 DETECTORS = ("ds", "threshold", "reference")
 
 
@@ -59,6 +67,7 @@ class WalkLog:
     grf_prosthetic: list[float] = field(default_factory=list)  # N, vertical, ground truth
     grf_sound: list[float] = field(default_factory=list)  # N, vertical, ground truth
     phase: list[int] = field(default_factory=list)  # controller phase, -1 if none
+    tether_force: list[float] = field(default_factory=list)  # N, forward on the pelvis (reactive person)
     heel_strikes: list[float] = field(default_factory=list)  # s, ground truth
     toe_offs: list[float] = field(default_factory=list)  # s, ground truth
     events: list[GaitEvent] = field(default_factory=list)  # detected transitions
@@ -87,6 +96,8 @@ def walk(
     progress: Callable[[float], None] | None = None,
     detector: str = "ds",
     solver_iterations: int = SOLVER_ITERATIONS,
+    person: str = "scripted",
+    on_step: Callable[[Plant], None] | None = None,
 ) -> tuple[Plant, WalkLog]:
     """Walk ``subject`` on ``task`` for ``seconds`` with the controller ``detector`` names.
 
@@ -109,6 +120,11 @@ def walk(
         not depend on a detector).
     solver_iterations : int
         Iterations of Bullet's contact solver per step (:class:`~gait_sim.plant.Plant`).
+    person : str
+        ``"scripted"`` or ``"reactive"`` (:class:`~gait_sim.plant.Plant`). The reactive
+        person walks with :data:`PUBLISHED_IMPEDANCE` unless ``impedance`` is given.
+    on_step : callable, optional
+        Called with the plant after every step (for measurements the log does not keep).
 
     Returns
     -------
@@ -124,7 +140,10 @@ def walk(
     """
     if detector not in DETECTORS:
         raise ValueError(f"detector must be one of {', '.join(DETECTORS)}, got {detector!r}")
-    plant = Plant(load_subject(subject), load_task(task), seed=seed, solver_iterations=solver_iterations)
+    plant = Plant(load_subject(subject), load_task(task), seed=seed, solver_iterations=solver_iterations,
+                  person=person)
+    if plant.reactive and impedance is None:
+        impedance = ImpedanceSet.from_array(PUBLISHED_IMPEDANCE)
     config = load_controller_config()
     if detector == "reference":
         controller = GroundTruthPhaseController.from_config(config)
@@ -160,6 +179,9 @@ def walk(
         log.grf_prosthetic.append(truth.vertical_grf)
         log.grf_sound.append(truth.sound_vertical_grf)
         log.phase.append(-1 if phase is None else int(phase))
+        log.tether_force.append(plant.tether_force)
+        if on_step is not None:
+            on_step(plant)
         if truth.heel_strike:
             log.heel_strikes.append(truth.t)
         if truth.toe_off:
