@@ -7,7 +7,11 @@ how a step's time splits between Bullet's physics step, pybullet's other calls
 controller. The pybullet calls alone bound the real-time factor of any plant
 that drives pybullet from Python: the "ceiling" line.
 
-Run: .venv/bin/python benchmarks/plant_rtf.py [--solver-iterations N]
+With ``--person reactive`` the plant's person is gait_sim.person's (at
+kneesim.walk.PUBLISHED_IMPEDANCE); it falls within the run (issue 19), so its figures
+include seconds of a body lying on the ground.
+
+Run: .venv/bin/python benchmarks/plant_rtf.py [--solver-iterations N] [--person reactive]
 """
 
 from __future__ import annotations
@@ -16,11 +20,11 @@ import argparse
 import time
 from collections.abc import Callable
 
-from gait_sim.plant import SOLVER_ITERATIONS, Plant
+from gait_sim.plant import PERSONS, SOLVER_ITERATIONS, Plant
 from gait_sim.subject import load_subject, load_task
 from knee_fsm_ic.impedance import ImpedanceBounds, ImpedanceSet
 from knee_fsm_ic.reference import GroundTruthPhaseController
-from kneesim.walk import DEFAULT_IMPEDANCE
+from kneesim.walk import DEFAULT_IMPEDANCE, PUBLISHED_IMPEDANCE
 
 SECONDS = 20.0
 # The plant's bound pybullet calls (gait_sim.plant.Plant.__init__), timed in the split run.
@@ -36,12 +40,13 @@ def _timed(call: Callable, totals: dict[str, float], name: str) -> Callable:
     return timed_call
 
 
-def run(closed_loop: bool, solver_iterations: int, split: bool = False) -> tuple[float, dict[str, float]]:
+def run(closed_loop: bool, solver_iterations: int, split: bool = False,
+        person: str = "scripted") -> tuple[float, dict[str, float]]:
     """Real-time factor, and (if ``split``) the seconds per step in each pybullet call and the controller."""
-    plant = Plant(load_subject("AB1"), load_task("treadmill"), seed=0, solver_iterations=solver_iterations)
-    controller = GroundTruthPhaseController(
-        ImpedanceSet.from_array(DEFAULT_IMPEDANCE), ImpedanceBounds()
-    )
+    plant = Plant(load_subject("AB1"), load_task("treadmill"), seed=0, solver_iterations=solver_iterations,
+                  person=person)
+    impedance = PUBLISHED_IMPEDANCE if plant.reactive else DEFAULT_IMPEDANCE
+    controller = GroundTruthPhaseController(ImpedanceSet.from_array(impedance), ImpedanceBounds())
     totals = dict.fromkeys((*PYBULLET_CALLS, "controller"), 0.0)
     control = controller.step
     if split:
@@ -64,15 +69,17 @@ if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--solver-iterations", type=int, default=SOLVER_ITERATIONS,
                         help=f"of Bullet's contact solver per step (the plant's default: {SOLVER_ITERATIONS})")
-    iterations = parser.parse_args().solver_iterations
-    (bare, _), (closed, _) = run(False, iterations), run(True, iterations)
+    parser.add_argument("--person", choices=PERSONS, default="scripted")
+    args = parser.parse_args()
+    iterations, person = args.solver_iterations, args.person
+    (bare, _), (closed, _) = run(False, iterations, person=person), run(True, iterations, person=person)
     print(f"plant alone (zero torque): {bare:6.1f} x real time at 1 kHz")
     print(f"closed loop (reference controller): {closed:6.1f} x real time at 1 kHz")
     print(f"controller cost: closed / bare = {closed / bare:.2f}; goal >= 20 x real time")
 
     # The split comes from a second run with each call timed; the plant's own Python is what
     # is left of the untimed run's step, so that it does not include the timers' cost.
-    _, per_step = run(True, iterations, split=True)
+    _, per_step = run(True, iterations, split=True, person=person)
     us = {name: 1e6 * seconds for name, seconds in per_step.items()}
     step_us = 1e3 / closed
     bullet, controller = us["_step_simulation"], us["controller"]

@@ -252,7 +252,6 @@ class Plant:
             self._person = ReactivePerson(self.subject.body.mass_kg, self.subject.residual_limb.length_fraction,
                                           a.sound_thigh.length, a.sound_shank.length, a.pylon.length,
                                           self.task.speed_m_s, gains)
-            self._person.reset()
             self._p.resetJointState(self._body, _TRUNK, gains.lean_target, 0.0)
         else:
             self.human.reset(s=START_S, speed=self.speed)
