@@ -23,7 +23,7 @@ def _walk(args: argparse.Namespace) -> int:
                 bar.refresh()
 
             plant, log = walk(args.subject, args.task, args.seconds, args.seed, progress=progress,
-                              detector=args.detector)
+                              detector=args.detector, person=args.person)
         targets = load_targets(args.task)
     except ConfigError as error:
         print(f"kneesim walk: {error}", file=sys.stderr)
@@ -84,6 +84,9 @@ def build_parser() -> argparse.ArgumentParser:
     walk.add_argument("--detector", default="ds", choices=["ds", "threshold", "reference"],
                       help="FSM gait-event detector: ds (Dempster-Shafer, default) or threshold "
                       "(the lab's hard rules); reference: phases from the simulator's ground truth")
+    walk.add_argument("--person", default="scripted", choices=["scripted", "reactive"],
+                      help="the plant's person: scripted (reference-stride playback, default) or "
+                      "reactive (physics-driven, issue 19; at the published-range impedance)")
     walk.add_argument("--out", default="out/walk", help="folder for the plots")
     walk.set_defaults(run=_walk)
     from kneesim import bag, drl_commands, launch, topic
