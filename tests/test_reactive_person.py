@@ -3,6 +3,9 @@
 Measured on AB1's treadmill walk with the FSM at kneesim.walk.PUBLISHED_IMPEDANCE. The
 reactive person does not meet issue 19's acceptance yet (benchmarks/plant_physiology.py):
 what is asserted here is what it does today, and the invariants the issue asks for.
+Its walk is fragile: seed 0 (the sensor noise the FSM reads) walks 13.1 s, seeds 1-4 3.1,
+1.3, 8.6 and 9.0 s, so a change anywhere in the closed loop may shorten seed 0's walk too;
+re-measure then, and do not lower the bar without saying so.
 """
 
 from __future__ import annotations

@@ -12,6 +12,8 @@ prosthesis:
   ankle_stiffness_nm_per_rad: 500.0
   ankle_damping_nms_per_rad: 4.0
   flexion_stop_deg: 120.0
+# The reactive person's residual hip is as strong as the sound hip times length_fraction
+# (a shorter lever, less muscle: gait_sim.person.ReactiveGains.hip_strength_nm_per_kg).
 residual_limb:
   kind: transfemoral
   length_fraction: 0.55
