@@ -8,10 +8,10 @@ controller. The pybullet calls alone bound the real-time factor of any plant
 that drives pybullet from Python: the "ceiling" line.
 
 With ``--person reactive`` the plant's person is gait_sim.person's (at
-kneesim.walk.PUBLISHED_IMPEDANCE); it falls within the run (issue 19), so its figures
-include seconds of a body lying on the ground.
+kneesim.walk.PUBLISHED_IMPEDANCE). With this controller it falls after 4 s (issue 19), so
+time it over what it walks: ``--person reactive --seconds 3.5``.
 
-Run: .venv/bin/python benchmarks/plant_rtf.py [--solver-iterations N] [--person reactive]
+Run: .venv/bin/python benchmarks/plant_rtf.py [--solver-iterations N] [--person reactive] [--seconds S]
 """
 
 from __future__ import annotations
@@ -41,7 +41,7 @@ def _timed(call: Callable, totals: dict[str, float], name: str) -> Callable:
 
 
 def run(closed_loop: bool, solver_iterations: int, split: bool = False,
-        person: str = "scripted") -> tuple[float, dict[str, float]]:
+        person: str = "scripted", seconds: float = SECONDS) -> tuple[float, dict[str, float]]:
     """Real-time factor, and (if ``split``) the seconds per step in each pybullet call and the controller."""
     plant = Plant(load_subject("AB1"), load_task("treadmill"), seed=0, solver_iterations=solver_iterations,
                   person=person)
@@ -53,7 +53,7 @@ def run(closed_loop: bool, solver_iterations: int, split: bool = False,
         for name in PYBULLET_CALLS:
             setattr(plant, name, _timed(getattr(plant, name), totals, name))
         control = _timed(control, totals, "controller")
-    steps = int(SECONDS / plant.dt)
+    steps = int(seconds / plant.dt)
     torque = 0.0
     start = time.perf_counter()
     for _ in range(steps):
@@ -62,7 +62,7 @@ def run(closed_loop: bool, solver_iterations: int, split: bool = False,
             torque = control(sample, plant.truth)
     elapsed = time.perf_counter() - start
     plant.close()
-    return SECONDS / elapsed, {name: total / steps for name, total in totals.items()}
+    return seconds / elapsed, {name: total / steps for name, total in totals.items()}
 
 
 if __name__ == "__main__":
@@ -70,16 +70,17 @@ if __name__ == "__main__":
     parser.add_argument("--solver-iterations", type=int, default=SOLVER_ITERATIONS,
                         help=f"of Bullet's contact solver per step (the plant's default: {SOLVER_ITERATIONS})")
     parser.add_argument("--person", choices=PERSONS, default="scripted")
+    parser.add_argument("--seconds", type=float, default=SECONDS, help="simulated per run [s]")
     args = parser.parse_args()
-    iterations, person = args.solver_iterations, args.person
-    (bare, _), (closed, _) = run(False, iterations, person=person), run(True, iterations, person=person)
+    iterations, kwargs = args.solver_iterations, {"person": args.person, "seconds": args.seconds}
+    (bare, _), (closed, _) = run(False, iterations, **kwargs), run(True, iterations, **kwargs)
     print(f"plant alone (zero torque): {bare:6.1f} x real time at 1 kHz")
     print(f"closed loop (reference controller): {closed:6.1f} x real time at 1 kHz")
     print(f"controller cost: closed / bare = {closed / bare:.2f}; goal >= 20 x real time")
 
     # The split comes from a second run with each call timed; the plant's own Python is what
     # is left of the untimed run's step, so that it does not include the timers' cost.
-    _, per_step = run(True, iterations, split=True, person=person)
+    _, per_step = run(True, iterations, split=True, **kwargs)
     us = {name: 1e6 * seconds for name, seconds in per_step.items()}
     step_us = 1e3 / closed
     bullet, controller = us["_step_simulation"], us["controller"]
