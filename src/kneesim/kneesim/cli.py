@@ -51,7 +51,7 @@ def _walk(args: argparse.Namespace) -> int:
     if log.fell_at is not None:
         print(f"the subject fell at t = {log.fell_at:.2f} s")
     out = Path(args.out)
-    name = f"{args.subject}_{args.task}_{args.detector}"
+    name = f"{args.subject}_{args.task}_{args.detector}" + ("_reactive" if args.person == "reactive" else "")
     walk_png = plot_walk(log, targets, out / f"walk_{name}.png",
                          f"{args.subject}, {args.task}, {args.detector}: knee angle over the gait cycle")
     features_png = plot_features(log, targets, out / f"features_{name}.png",
