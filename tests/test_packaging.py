@@ -14,7 +14,18 @@ import json
 import tomllib
 from pathlib import Path
 
-from kneesim.launch import NODE_NAMES, graph_commands
+import pytest
+from kneesim.launch import (
+    FINISH,
+    NODE_NAMES,
+    RESTART,
+    SHUTDOWN,
+    exit_action,
+    graph_commands,
+    graph_definition,
+    parse_restart,
+    shutdown_order,
+)
 
 from gait_sim import contract as c
 
@@ -33,43 +44,75 @@ def _console_scripts(setup_py: Path) -> dict[str, str]:
     return scripts
 
 
-def _launch_nodes() -> dict[str, dict]:
-    """Per node name in the launch file: package, executable, parameter file, parameter names."""
-    nodes = {}
-    for call in ast.walk(ast.parse(LAUNCH_FILE.read_text())):
-        if not (isinstance(call, ast.Call) and getattr(call.func, "id", None) == "Node"):
-            continue
-        fields = {k.arg: k.value for k in call.keywords}
-        params_file, names = None, set()
-        for item in getattr(fields.get("parameters"), "elts", []):
-            if isinstance(item, ast.Call) and item.func.id == "_params":  # _params(package, file)
-                params_file = tuple(ast.literal_eval(arg) for arg in item.args)
-            elif isinstance(item, ast.Dict):
-                names |= {ast.literal_eval(key) for key in item.keys}
-            elif isinstance(item, ast.Name) and item.id == "sim_time":
-                names.add("use_sim_time")
-        nodes[ast.literal_eval(fields["name"])] = {
-            "package": ast.literal_eval(fields["package"]),
-            "executable": ast.literal_eval(fields["executable"]),
-            "params_file": params_file,
-            "parameters": names,
-        }
-    return nodes
+def _launch_imports() -> set[str]:
+    """The names the launch file imports from kneesim.launch."""
+    return {alias.name for node in ast.walk(ast.parse(LAUNCH_FILE.read_text()))
+            if isinstance(node, ast.ImportFrom) and node.module == "kneesim.launch" for alias in node.names}
 
 
-def _native_nodes(tmp_path: Path) -> dict[str, dict]:
-    """The same fields from ``kneesim launch``'s command lines (recording)."""
-    args = argparse.Namespace(subject="AB1", task="treadmill", mode="lockstep", updates=0, seed=0)
-    nodes = {}
-    for node in graph_commands(args, tmp_path / "bag"):
-        argv = node.argv
-        params_file = names = None
-        if "--params-file" in argv:
-            path = Path(argv[argv.index("--params-file") + 1])
-            params_file = (path.parent.parent.name, path.name)  # <package>/config/<file>
-            names = {argv[i + 1].split(":=")[0] for i, arg in enumerate(argv) if arg == "-p"}
-        nodes[node.name] = {"executable": Path(argv[0]).name, "params_file": params_file, "parameters": names}
-    return nodes
+def _pyproject_scripts() -> dict[str, str]:
+    return tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["scripts"]
+
+
+def test_ros2_launch_reads_the_native_graph_definition() -> None:
+    """graph.launch.py builds its nodes, supervision and stop order from kneesim.launch's definition."""
+    shared = {"graph_definition", "exit_action", "shutdown_order", "parse_restart", "bag_path_for"}
+    assert shared <= _launch_imports()
+    tree = ast.parse(LAUNCH_FILE.read_text())
+    nodes = [n for n in ast.walk(tree) if isinstance(n, ast.Call) and getattr(n.func, "id", "") == "Node"]
+    assert len(nodes) == 1, "one Node(...) built from each NodeSpec"
+    fields = {k.arg: ast.unparse(k.value) for k in nodes[0].keywords}
+    assert fields["package"] == "spec.package" and fields["executable"] == "spec.executable"
+    assert fields["arguments"] == "list(spec.arguments)"
+    assert fields["ros_arguments"] == "spec.ros_arguments(config)"
+    # No node, executable or parameter names of its own.
+    literals = {n.value for n in ast.walk(tree) if isinstance(n, ast.Constant) and isinstance(n.value, str)}
+    own = set(NODE_NAMES) | set(_pyproject_scripts()) | {"--output", "--bags-dir", "use_sim_time",
+                                                          "wait_for_nodes"}
+    assert not literals & own
+
+
+def test_native_command_lines_are_the_graph_definition(tmp_path) -> None:
+    """``kneesim launch`` runs each NodeSpec as launch_ros does: executable, arguments, --ros-args."""
+    args = argparse.Namespace(subject="AB1", task="treadmill", mode="lockstep", updates=7, seed=3)
+    specs = graph_definition("AB1", "treadmill", "lockstep", 3, 7, tmp_path / "bag")
+    commands = graph_commands(args, tmp_path / "bag")
+    assert [s.name for s in specs] == [n.name for n in commands]
+    assert {s.name for s in specs} == set(NODE_NAMES)
+    for spec, node in zip(specs, commands, strict=True):
+        assert Path(node.argv[0]).name == spec.executable
+        assert _pyproject_scripts()[spec.executable].split(".")[0] == spec.package, spec.name
+        config = ROOT / "src" / spec.package / spec.package / "config"
+        if spec.params_file is None:
+            assert node.argv[1:] == list(spec.arguments)
+        else:
+            assert (config / spec.params_file).is_file(), spec.name
+            assert node.argv[1:] == [*spec.arguments, "--ros-args", *spec.ros_arguments(config)]
+    by_name = {s.name: s for s in specs}
+    assert by_name[c.RECORDER_NODE].arguments == ("--output", str(tmp_path / "bag"))
+    assert dict(by_name[c.UPDATE_NODE].overrides)["stop_after_updates"] == "7"
+    assert dict(by_name[c.FSM_NODE].overrides)["use_sim_time"] == "true"
+    assert dict(by_name[c.PLANT_NODE].overrides)["wait_for_nodes"].split(",")[-1] == c.RECORDER_NODE
+    assert c.RECORDER_NODE not in {s.name for s in graph_definition("AB1", "treadmill", "lockstep", 0, 0, None)}
+
+
+def test_supervision_rule_and_stop_order() -> None:
+    """The rule both launchers apply when a node exits, and the order SIGINT reaches the nodes."""
+    restart = frozenset({c.FSM_NODE})
+    assert exit_action(c.UPDATE_NODE, 0, 0, restart, 5) == FINISH
+    assert exit_action(c.UPDATE_NODE, 1, 0, restart, 5) == SHUTDOWN
+    assert exit_action(c.FSM_NODE, 0, 0, restart, 5) == SHUTDOWN  # a clean exit is not a crash
+    assert exit_action(c.FSM_NODE, -9, 0, restart, 5) == RESTART
+    assert exit_action(c.FSM_NODE, 1, 4, restart, 5) == RESTART
+    assert exit_action(c.FSM_NODE, 1, 5, restart, 5) == SHUTDOWN  # out of restarts
+    assert exit_action(c.FSM_NODE, 2, 0, restart, 5) == SHUTDOWN  # bad parameters
+    for name in (c.PLANT_NODE, c.POLICY_NODE, c.RECORDER_NODE):
+        assert exit_action(name, 0, 0, restart, 5) == SHUTDOWN  # every node is required
+    order = shutdown_order(list(NODE_NAMES)[::-1])
+    assert order[0] == c.PLANT_NODE and order[-1] == c.RECORDER_NODE and sorted(order) == sorted(NODE_NAMES)
+    assert parse_restart(" fsm_ic, plant,") == {c.FSM_NODE, c.PLANT_NODE}
+    with pytest.raises(ValueError, match="unknown node"):
+        parse_restart("fsm")
 
 
 def test_colcon_packages_install_the_console_scripts_of_pyproject() -> None:
@@ -81,21 +124,6 @@ def test_colcon_packages_install_the_console_scripts_of_pyproject() -> None:
             assert target.split(".")[0] == package, f"{package}/setup.py installs {name} from {target}"
             built[name] = target
     assert built == declared
-
-
-def test_ros2_launch_starts_the_native_nodes_with_their_parameter_files(tmp_path) -> None:
-    launched, native = _launch_nodes(), _native_nodes(tmp_path)
-    assert set(launched) == set(native) == set(NODE_NAMES)
-    for name, node in launched.items():
-        assert node["executable"] == native[name]["executable"], name
-        assert node["params_file"] == native[name]["params_file"], name
-        if node["params_file"] is not None:
-            package, file = node["params_file"]
-            assert package == node["package"], name
-            assert (ROOT / "src" / package / package / "config" / file).is_file(), name
-        # The recorder takes command-line options, the others ROS parameters.
-        if name != c.RECORDER_NODE:
-            assert node["parameters"] == native[name]["parameters"], name
 
 
 def test_docker_image_launches_the_bringup_graph() -> None:

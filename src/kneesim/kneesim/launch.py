@@ -43,13 +43,101 @@ from pathlib import Path
 from gait_sim import contract as c
 
 GRACE_S = 5.0  # SIGINT -> SIGTERM -> SIGKILL steps
+PLANT_STOP_S = 1.0  # the most time the plant gets after its SIGINT before the other nodes get theirs
 EXIT_BAD_PARAMETERS = 2  # gait_sim.node_support: a node that cannot start with its parameters
 NODE_NAMES = (c.PLANT_NODE, c.FSM_NODE, c.UPDATE_NODE, c.POLICY_NODE, c.RECORDER_NODE)
 
 
-def _config(package: str, name: str) -> Path:
-    """A node's packaged parameter file."""
-    return Path(importlib.import_module(package).__file__).parent / "config" / name
+def _config_dir(package: str) -> Path:
+    """A package's folder of YAML parameter files (share/<package>/config in a colcon install)."""
+    return Path(importlib.import_module(package).__file__).parent / "config"
+
+
+@dataclass(frozen=True)
+class NodeSpec:
+    """One node of the graph as both launchers start it (``kneesim launch`` and graph.launch.py).
+
+    ``params_file`` names a file in the package's ``config/`` folder (None: no ROS parameter
+    file); ``overrides`` are ROS parameters given on the command line as ``-p name:=value``
+    (values as text, read as YAML by rcl); ``arguments`` precede ``--ros-args``.
+    """
+
+    name: str
+    package: str
+    executable: str
+    params_file: str | None = None
+    overrides: tuple[tuple[str, str], ...] = ()
+    arguments: tuple[str, ...] = ()
+
+    def ros_arguments(self, config_dir: Path | str) -> list[str]:
+        """What follows ``--ros-args``: the parameter file in ``config_dir``, then the overrides."""
+        argv = [] if self.params_file is None else ["--params-file", str(Path(config_dir) / self.params_file)]
+        for name, value in self.overrides:
+            argv += ["-p", f"{name}:={value}"]
+        return argv
+
+
+def bag_path_for(bag_dir: str | Path, subject: str) -> Path:
+    """The bag a launch records: ``<bag_dir>/kneesim_<subject>_<local time>``."""
+    return Path(bag_dir) / f"kneesim_{Path(subject).stem}_{datetime.now():%Y%m%d_%H%M%S}"
+
+
+def graph_definition(subject: str, task: str, mode: str, seed: int | str, updates: int | str,
+                     bag_path: Path | str | None) -> list[NodeSpec]:
+    """The nodes of the graph, in start order (the plant last: it waits for the others).
+
+    ``bag_path`` None: no recorder. This is the one definition both launchers read.
+    """
+    record = bag_path is not None
+    waited = [c.FSM_NODE, c.UPDATE_NODE, c.POLICY_NODE] + ([c.RECORDER_NODE] if record else [])
+    sim_time = ("use_sim_time", "true")
+    nodes = [NodeSpec(c.RECORDER_NODE, "kneesim", "kneesim-recorder", arguments=("--output", str(bag_path)))] \
+        if record else []
+    nodes += [
+        NodeSpec(c.POLICY_NODE, "pice_tuner", "kneesim-policy-server", "policy_server_node.yaml",
+                 (("seed", str(seed)),)),
+        NodeSpec(c.UPDATE_NODE, "pice_tuner", "kneesim-impedance-update", "update_node.yaml",
+                 (("task", task), ("stop_after_updates", str(updates)), sim_time)),
+        NodeSpec(c.FSM_NODE, "knee_fsm_ic", "kneesim-fsm-ic", "fsm_node.yaml",
+                 (("subject", subject), ("mode", mode), sim_time)),
+        NodeSpec(c.PLANT_NODE, "gait_sim", "kneesim-plant", "plant_node.yaml",
+                 (("subject", subject), ("task", task), ("seed", str(seed)), ("mode", mode),
+                  ("wait_for_nodes", ",".join(waited)))),
+    ]
+    return nodes
+
+
+FINISH, RESTART, SHUTDOWN = "finish", "restart", "shutdown"
+
+
+def exit_action(name: str, returncode: int, restarts: int, restart: frozenset[str], max_restarts: int,
+                finisher: str | None = c.UPDATE_NODE) -> str:
+    """What a launcher does when node ``name`` exits with ``returncode`` (negative: killed by a signal).
+
+    FINISH: the finisher ended with 0, the normal end of a run; RESTART: a node named in
+    ``restart`` died (not 0, not EXIT_BAD_PARAMETERS, which a restart cannot mend) and has
+    been restarted fewer than ``max_restarts`` times; SHUTDOWN otherwise: every node is
+    required, so the graph stops in order.
+    """
+    if name == finisher and returncode == 0:
+        return FINISH
+    if (name in restart and returncode not in (0, EXIT_BAD_PARAMETERS) and restarts < max_restarts):
+        return RESTART
+    return SHUTDOWN
+
+
+def shutdown_order(names: list[str]) -> list[str]:
+    """The order SIGINT reaches the nodes: the plant first (it stops the clock), the recorder last."""
+    return sorted(names, key=lambda name: (name != c.PLANT_NODE, name == c.RECORDER_NODE))
+
+
+def parse_restart(text: str) -> frozenset[str]:
+    """``--restart fsm_ic,plant`` as a set of node names; ValueError names unknown ones."""
+    restart = frozenset(name.strip() for name in text.split(",") if name.strip())
+    if restart - set(NODE_NAMES):
+        raise ValueError(f"unknown node(s) {sorted(restart - set(NODE_NAMES))}; "
+                         f"nodes are {', '.join(NODE_NAMES)}")
+    return restart
 
 
 @dataclass
@@ -73,38 +161,16 @@ def _executable(name: str) -> str | None:
 
 
 def graph_commands(args: argparse.Namespace, bag_path: Path | None) -> list[NodeProcess]:
-    """The command line of every node, in start order (the plant last: it waits for the others)."""
-    record = bag_path is not None
-    waited = [c.FSM_NODE, c.UPDATE_NODE, c.POLICY_NODE] + ([c.RECORDER_NODE] if record else [])
-    sim_time = ["-p", "use_sim_time:=true"]
-
-    def node(name: str, script: str, package: str, config: str, *overrides: str) -> NodeProcess:
-        exe = _executable(script)
-        if exe is None:
-            raise FileNotFoundError(f"console script {script} not found (is the project installed?)")
-        argv = [exe, "--ros-args", "--params-file", str(_config(package, config))]
-        for override in overrides:
-            argv += ["-p", override]
-        return NodeProcess(name, argv)
-
+    """The command line of every node of ``graph_definition``, in start order."""
     nodes = []
-    if record:
-        exe = _executable("kneesim-recorder")
-        nodes.append(NodeProcess(c.RECORDER_NODE, [exe, "--output", str(bag_path)]))
-    nodes += [
-        node(c.POLICY_NODE, "kneesim-policy-server", "pice_tuner", "policy_server_node.yaml",
-             f"seed:={args.seed}"),
-        node(c.UPDATE_NODE, "kneesim-impedance-update", "pice_tuner", "update_node.yaml",
-             f"task:={args.task}", f"stop_after_updates:={args.updates}"),
-        node(c.FSM_NODE, "kneesim-fsm-ic", "knee_fsm_ic", "fsm_node.yaml", f"subject:={args.subject}",
-             f"mode:={args.mode}"),
-        node(c.PLANT_NODE, "kneesim-plant", "gait_sim", "plant_node.yaml", f"subject:={args.subject}",
-             f"task:={args.task}", f"seed:={args.seed}", f"mode:={args.mode}",
-             f"wait_for_nodes:={','.join(waited)}"),
-    ]
-    for n in nodes:
-        if n.name not in (c.PLANT_NODE, c.RECORDER_NODE, c.POLICY_NODE):
-            n.argv += sim_time
+    for spec in graph_definition(args.subject, args.task, args.mode, args.seed, args.updates, bag_path):
+        exe = _executable(spec.executable)
+        if exe is None:
+            raise FileNotFoundError(f"console script {spec.executable} not found (is the project installed?)")
+        argv = [exe, *spec.arguments]
+        if spec.params_file is not None or spec.overrides:
+            argv += ["--ros-args", *spec.ros_arguments(_config_dir(spec.package))]
+        nodes.append(NodeProcess(spec.name, argv))
     return nodes
 
 
@@ -142,10 +208,12 @@ class Supervisor:
                 rc = n.process.poll()
                 if rc is None:
                     continue
-                if n.name == finisher and rc == 0:
+                action = exit_action(n.name, rc, self.restarts[n.name], self.restart, self.max_restarts,
+                                     finisher)
+                if action == FINISH:
                     print(f"[launch] {n.name} finished", flush=True)
                     return 0
-                if self._restartable(n, rc):
+                if action == RESTART:
                     self.restarts[n.name] += 1
                     print(f"[launch] node {n.name} exited with code {rc}; restarting it "
                           f"(restart {self.restarts[n.name]} of {self.max_restarts})",
@@ -159,20 +227,17 @@ class Supervisor:
         print(f"[launch] {signal.Signals(self._stop).name}: stopping the graph", file=sys.stderr, flush=True)
         return 0
 
-    def _restartable(self, n: NodeProcess, rc: int) -> bool:
-        return (n.name in self.restart and rc not in (0, EXIT_BAD_PARAMETERS)
-                and self.restarts[n.name] < self.max_restarts)
-
     def report(self) -> str:
         """One line: the restarts per node."""
         return "[launch] restarts: " + ", ".join(f"{name} {k}" for name, k in self.restarts.items())
 
     def shutdown(self) -> None:
         """SIGINT the plant, then the other nodes, then the recorder; escalate to SIGTERM, SIGKILL."""
-        order = sorted(self.nodes, key=lambda n: (n.name != c.PLANT_NODE, n.name == c.RECORDER_NODE))
+        by_name = {n.name: n for n in self.nodes}
+        order = [by_name[name] for name in shutdown_order(list(by_name))]
         for n in order:
             n.signal(signal.SIGINT)
-            self._wait([n], 1.0 if n.name == c.PLANT_NODE else 0.0)
+            self._wait([n], PLANT_STOP_S if n.name == c.PLANT_NODE else 0.0)
         for signum in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
             running = [n for n in order if n.process is not None and n.process.poll() is None]
             if not running:
@@ -208,17 +273,17 @@ def launch(args: argparse.Namespace) -> int:
     if args.updates < 0:
         print("kneesim launch: --updates must be >= 0", file=sys.stderr)
         return 2
-    restart = frozenset(name.strip() for name in args.restart.split(",") if name.strip())
-    if restart - set(NODE_NAMES):
-        print(f"kneesim launch: --restart: unknown node(s) {sorted(restart - set(NODE_NAMES))}; "
-              f"nodes are {', '.join(NODE_NAMES)}", file=sys.stderr)
+    try:
+        restart = parse_restart(args.restart)
+    except ValueError as error:
+        print(f"kneesim launch: --restart: {error}", file=sys.stderr)
         return 2
     record = not args.no_bag and _executable("kneesim-recorder") is not None
     if not args.no_bag and not record:
         print("[launch] kneesim-recorder is not installed: not recording", file=sys.stderr)
     bag_path = None
     if record:
-        bag_path = Path(args.bag_dir) / f"kneesim_{args.subject}_{datetime.now():%Y%m%d_%H%M%S}"
+        bag_path = bag_path_for(args.bag_dir, args.subject)
         Path(args.bag_dir).mkdir(parents=True, exist_ok=True)
     try:
         nodes = graph_commands(args, bag_path)

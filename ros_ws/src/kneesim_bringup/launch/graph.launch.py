@@ -1,70 +1,103 @@
 """ros2 launch kneesim_bringup graph.launch.py [subject:=AB1] [task:=treadmill] [mode:=lockstep] ...
 
-The same graph as the native ``kneesim launch``: the same console scripts, each
-node reading its packaged YAML parameters (installed under share/<package>/config),
-with subject, task, seed and mode overridden from the launch arguments.
-Recording uses the project's recorder (rosbag2 MCAP under ``bag_dir``); inside
-the image ``ros2 bag record`` works as well.
+The graph of ``kneesim launch``, read from the same definition
+(``kneesim.launch.graph_definition``): the same console scripts with the same
+command lines (packaged YAML parameters, installed under share/<package>/config,
+then the same ``-p`` overrides), the recorder writing ``--output <bag_dir>/kneesim_<subject>_<time>``.
+The same supervision rule (``kneesim.launch.exit_action``): impedance_update ending
+with 0 ends the run; any other node that exits stops the graph, unless it is named in
+``restart:=`` and may still be restarted. The graph stops in ``kneesim launch``'s order
+(``kneesim.launch.shutdown_order``): SIGINT to the plant, PLANT_STOP_S later to the
+others with the recorder last, SIGTERM and SIGKILL GRACE_S apart for what still runs.
+Ctrl-C in a terminal reaches every node at once (they share the terminal's process
+group, as in any ros2 launch); the recorder still writes what it has taken.
 """
+
+from __future__ import annotations
 
 import os
 
 from ament_index_python.packages import get_package_share_directory
+from kneesim.launch import (
+    FINISH,
+    GRACE_S,
+    PLANT_STOP_S,
+    RESTART,
+    bag_path_for,
+    exit_action,
+    graph_definition,
+    parse_restart,
+    shutdown_order,
+)
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument, EmitEvent, RegisterEventHandler
-from launch.conditions import IfCondition
-from launch.event_handlers import OnProcessExit
-from launch.events import Shutdown
-from launch.substitutions import LaunchConfiguration, PythonExpression
+from launch.actions import DeclareLaunchArgument, EmitEvent, LogInfo, OpaqueFunction, TimerAction
+from launch.events import matches_action
+from launch.events.process import ShutdownProcess
+from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
+ARGUMENTS = (
+    ("subject", "AB1", "AB1, AB2, TF1, TF2 or a subject YAML"),
+    ("task", "treadmill", "treadmill | level_ground"),
+    ("seed", "0", "seed of the plant and the policies"),
+    ("mode", "lockstep", "lockstep | realtime"),
+    ("updates", "0", "stop after N impedance updates, 0 = at the trial's end"),
+    ("record", "true", "record a bag with the project's recorder"),
+    ("bag_dir", "bags", "folder of the recorded bags"),
+    ("restart", "", "restart these nodes when they crash (comma-separated node names)"),
+    ("max_restarts", "5", "restarts per node before giving up"),
+)
 
-def _params(package: str, name: str) -> str:
-    return os.path.join(get_package_share_directory(package), "config", name)
+
+def _graph(context) -> list:
+    """The node actions of ``graph_definition`` for the launch arguments, supervised as ``kneesim launch``."""
+    arg = {name: LaunchConfiguration(name).perform(context) for name, _, _ in ARGUMENTS}
+    record = arg["record"].strip().lower() == "true"
+    specs = graph_definition(arg["subject"], arg["task"], arg["mode"], arg["seed"], arg["updates"],
+                             bag_path_for(arg["bag_dir"], arg["subject"]) if record else None)
+    if record:
+        os.makedirs(arg["bag_dir"], exist_ok=True)
+    restart, max_restarts = parse_restart(arg["restart"]), int(arg["max_restarts"])
+    restarts = {spec.name: 0 for spec in specs}
+    running: dict[str, Node] = {}
+    stopping: list[str] = []
+
+    def stop_in_order(reason: str) -> list:
+        # ShutdownProcess: SIGINT now, SIGTERM after sigterm_timeout, SIGKILL after sigkill_timeout more;
+        # a node that has already exited ignores it.
+        order = shutdown_order(list(running))
+        stop = [EmitEvent(event=ShutdownProcess(process_matcher=matches_action(running[name])))
+                for name in order]
+        return [LogInfo(msg=f"[launch] {reason}"), stop[0], TimerAction(period=PLANT_STOP_S, actions=stop[1:])]
+
+    def on_exit(spec, event, _context) -> list | None:
+        if stopping:
+            return None
+        rc = event.returncode
+        action = exit_action(spec.name, rc, restarts[spec.name], restart, max_restarts)
+        if action == RESTART:
+            restarts[spec.name] += 1
+            return [LogInfo(msg=f"[launch] node {spec.name} exited with code {rc}; restarting it "
+                                f"(restart {restarts[spec.name]} of {max_restarts})"), node(spec)]
+        stopping.append(spec.name)
+        return stop_in_order(f"{spec.name} finished" if action == FINISH
+                             else f"node {spec.name} exited with code {rc}; shutting the graph down")
+
+    def node(spec) -> Node:
+        config = os.path.join(get_package_share_directory(spec.package), "config")
+        action = Node(package=spec.package, executable=spec.executable, output="screen",
+                      arguments=list(spec.arguments), ros_arguments=spec.ros_arguments(config),
+                      sigterm_timeout=str(GRACE_S), sigkill_timeout=str(GRACE_S),
+                      on_exit=lambda event, ctx: on_exit(spec, event, ctx))
+        running[spec.name] = action
+        return action
+
+    return [node(spec) for spec in specs]
 
 
 def generate_launch_description() -> LaunchDescription:
-    subject, task = LaunchConfiguration("subject"), LaunchConfiguration("task")
-    seed, mode = LaunchConfiguration("seed"), LaunchConfiguration("mode")
-    sim_time = {"use_sim_time": True}
-    # The plant's first step waits for every other node, the recorder too when it records,
-    # so that no node misses the start of the run.
-    waited = PythonExpression(["'fsm_ic,impedance_update,pice_policy_server' + (',recorder' if '",
-                               LaunchConfiguration("record"), "'.lower() == 'true' else '')"])
-    plant = Node(
-        package="gait_sim", executable="kneesim-plant", name="plant", output="screen",
-        parameters=[_params("gait_sim", "plant_node.yaml"),
-                    {"subject": subject, "task": task, "seed": seed, "mode": mode, "wait_for_nodes": waited}],
-    )
-    fsm = Node(
-        package="knee_fsm_ic", executable="kneesim-fsm-ic", name="fsm_ic", output="screen",
-        parameters=[_params("knee_fsm_ic", "fsm_node.yaml"), {"subject": subject, "mode": mode}, sim_time],
-    )
-    update = Node(
-        package="pice_tuner", executable="kneesim-impedance-update", name="impedance_update",
-        output="screen",
-        parameters=[_params("pice_tuner", "update_node.yaml"),
-                    {"task": task, "stop_after_updates": LaunchConfiguration("updates")}, sim_time],
-    )
-    policy = Node(
-        package="pice_tuner", executable="kneesim-policy-server", name="pice_policy_server",
-        output="screen",
-        parameters=[_params("pice_tuner", "policy_server_node.yaml"), {"seed": seed}],
-    )
-    recorder = Node(
-        package="kneesim", executable="kneesim-recorder", name="recorder", output="screen",
-        arguments=["--bags-dir", LaunchConfiguration("bag_dir")],
-        condition=IfCondition(LaunchConfiguration("record")),
-    )
     return LaunchDescription([
-        DeclareLaunchArgument("subject", default_value="AB1", description="AB1, AB2, TF1, TF2"),
-        DeclareLaunchArgument("task", default_value="treadmill", description="treadmill | level_ground"),
-        DeclareLaunchArgument("seed", default_value="0"),
-        DeclareLaunchArgument("mode", default_value="lockstep", description="lockstep | realtime"),
-        DeclareLaunchArgument("updates", default_value="0", description="stop after N updates, 0 = trial end"),
-        DeclareLaunchArgument("record", default_value="true"),
-        DeclareLaunchArgument("bag_dir", default_value="bags"),
-        recorder, plant, fsm, update, policy,
-        # The run ends when the impedance-update node ends (cap, success or --updates).
-        RegisterEventHandler(OnProcessExit(target_action=update, on_exit=[EmitEvent(event=Shutdown())])),
+        *(DeclareLaunchArgument(name, default_value=default, description=text)
+          for name, default, text in ARGUMENTS),
+        OpaqueFunction(function=_graph),
     ])
