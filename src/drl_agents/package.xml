@@ -6,13 +6,11 @@
   <description>kneesim: deep-RL agents walking with a transfemoral prosthesis.</description>
   <maintainer email="dev@kneesim.invalid">kneesim developers</maintainer>
   <license>Apache-2.0</license>
-  <exec_depend>rclpy</exec_depend>
-  <exec_depend>std_msgs</exec_depend>
-  <exec_depend>sensor_msgs</exec_depend>
-  <exec_depend>geometry_msgs</exec_depend>
+  <exec_depend>gait_sim</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-pydantic</exec_depend>
   <export>
     <build_type>ament_python</build_type>
   </export>

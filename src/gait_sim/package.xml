@@ -7,12 +7,20 @@
   <maintainer email="dev@kneesim.invalid">kneesim developers</maintainer>
   <license>Apache-2.0</license>
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>builtin_interfaces</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
+  <exec_depend>std_srvs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-pydantic</exec_depend>
+  <!-- pybullet, osqp, mcap, rosbags and the deep-RL libraries have no rosdep keys: they come
+       from PyPI with the pins of the root pyproject.toml (the Dockerfile installs them). -->
   <export>
     <build_type>ament_python</build_type>
   </export>

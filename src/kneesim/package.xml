@@ -6,13 +6,19 @@
   <description>kneesim: command line and bringup of the knee-prosthesis emulator.</description>
   <maintainer email="dev@kneesim.invalid">kneesim developers</maintainer>
   <license>Apache-2.0</license>
+  <exec_depend>gait_sim</exec_depend>
+  <exec_depend>knee_fsm_ic</exec_depend>
+  <exec_depend>pice_tuner</exec_depend>
+  <exec_depend>drl_agents</exec_depend>
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
-  <exec_depend>geometry_msgs</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
-  <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>python3-tqdm</exec_depend>
   <export>
     <build_type>ament_python</build_type>
   </export>

@@ -6,13 +6,15 @@
   <description>kneesim: PICE impedance tuning (policy iteration with constraint embedded).</description>
   <maintainer email="dev@kneesim.invalid">kneesim developers</maintainer>
   <license>Apache-2.0</license>
+  <exec_depend>gait_sim</exec_depend>
+  <exec_depend>knee_fsm_ic</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>std_msgs</exec_depend>
-  <exec_depend>sensor_msgs</exec_depend>
-  <exec_depend>geometry_msgs</exec_depend>
+  <exec_depend>std_srvs</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
-  <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-pydantic</exec_depend>
   <export>
     <build_type>ament_python</build_type>
   </export>

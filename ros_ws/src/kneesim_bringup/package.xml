@@ -8,6 +8,7 @@
   <license>Apache-2.0</license>
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>
+  <exec_depend>ament_index_python</exec_depend>
   <exec_depend>gait_sim</exec_depend>
   <exec_depend>knee_fsm_ic</exec_depend>
   <exec_depend>pice_tuner</exec_depend>

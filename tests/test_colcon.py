@@ -1,0 +1,106 @@
+"""The colcon path, built and run: ``ros_ws/`` built with colcon into a temporary folder.
+
+colcon-core, colcon-ros and ament_package come from the package index (the dev
+extras), so the workspace the Docker image builds is built here too. From the
+install space, with its setup.bash sourced, the graph of ``graph_definition``
+runs for a few seconds of lockstep sim time: the installed executables, the
+installed parameter files, the installed recorder writing the bag.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from kneesim.bag import info
+from kneesim.launch import NodeProcess, Supervisor, graph_definition
+
+from gait_sim import contract as c
+
+ROOT = Path(__file__).resolve().parents[1]
+COLCON = Path(sys.executable).parent / "colcon"
+PACKAGES = ["gait_sim", "knee_fsm_ic", "pice_tuner", "drl_agents", "kneesim", "kneesim_bringup"]
+RUN_S = 3.0  # of lockstep sim time: 3,000 plant samples
+
+
+@pytest.fixture(scope="module")
+def workspace(tmp_path_factory) -> Path:
+    """``colcon build`` of ros_ws/ (as the Dockerfile runs it) into a temporary folder."""
+    if not COLCON.exists():
+        pytest.fail(f"{COLCON} missing: colcon is in the dev extras (pip install -e '.[dev]')")
+    base = tmp_path_factory.mktemp("colcon")
+    result = subprocess.run(
+        [str(COLCON), "--log-base", str(base / "log"), "build", "--base-paths", "../src", "src",
+         "--build-base", str(base / "build"), "--install-base", str(base / "install"),
+         "--parallel-workers", "2", "--event-handlers", "console_direct-"],
+        cwd=ROOT / "ros_ws", capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    return base / "install"
+
+
+def sourced_env(install: Path) -> dict[str, str]:
+    """This environment after ``source install/setup.bash``."""
+    dump = subprocess.run(["bash", "-c", f"source {install}/setup.bash && env -0"], capture_output=True,
+                          check=True, env=dict(os.environ)).stdout
+    return dict(item.split("=", 1) for item in dump.decode().split("\0") if "=" in item)
+
+
+def test_package_xml_dependencies_order_the_build() -> None:
+    listed = subprocess.run([str(COLCON), "list", "--base-paths", "../src", "src", "--topological-order",
+                             "--names-only"], cwd=ROOT / "ros_ws", capture_output=True, text=True, check=True)
+    order = listed.stdout.split()
+    assert sorted(order) == sorted(PACKAGES)
+    graph = subprocess.run([str(COLCON), "graph", "--base-paths", "../src", "src", "--dot"],
+                           cwd=ROOT / "ros_ws", capture_output=True, text=True, check=True).stdout
+    # Each package comes after the kneesim packages it imports.
+    for package, needs in {"knee_fsm_ic": ["gait_sim"], "pice_tuner": ["gait_sim", "knee_fsm_ic"],
+                           "drl_agents": ["gait_sim"],
+                           "kneesim": ["gait_sim", "knee_fsm_ic", "pice_tuner", "drl_agents"],
+                           "kneesim_bringup": ["kneesim", "gait_sim", "knee_fsm_ic", "pice_tuner"]}.items():
+        for need in needs:
+            assert order.index(need) < order.index(package), (need, package)
+            assert f'"{package}" -> "{need}"' in graph, (package, need)
+
+
+def test_install_space_holds_what_the_launch_file_resolves(workspace: Path) -> None:
+    """launch_ros finds lib/<package>/<executable>; the launch file reads share/<package>/config/<file>."""
+    assert (workspace / "kneesim_bringup/share/kneesim_bringup/launch/graph.launch.py").is_file()
+    for spec in graph_definition("AB1", "treadmill", "lockstep", 0, 0, "bag"):
+        assert os.access(workspace / spec.package / "lib" / spec.package / spec.executable, os.X_OK), spec.name
+        if spec.params_file is not None:
+            assert (workspace / spec.package / "share" / spec.package / "config" / spec.params_file).is_file()
+    # The nodes read the subject YAMLs as package data, next to their modules.
+    assert [p.name for p in (workspace / "gait_sim/lib").rglob("gait_sim/config/subjects/*.yaml")]
+
+
+def test_installed_graph_runs_in_lockstep_and_records(workspace: Path, tmp_path: Path) -> None:
+    env = sourced_env(workspace)
+    env.update(ROS_DOMAIN_ID=str(1 + (os.getpid() * 3 + 71) % 100), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+               PYTHONUNBUFFERED="1")
+    where = subprocess.run([sys.executable, "-c", "import gait_sim, kneesim; print(gait_sim.__file__); "
+                            "print(kneesim.__file__)"], env=env, capture_output=True, text=True, check=True)
+    for line in where.stdout.split():
+        assert Path(line).is_relative_to(workspace), f"imported {line}, not from the install space"
+    help_text = subprocess.run([str(workspace / "kneesim/lib/kneesim/kneesim"), "--help"], env=env,
+                               capture_output=True, text=True, timeout=60)
+    assert help_text.returncode == 0 and "usage: kneesim" in help_text.stdout
+
+    bag = tmp_path / "bag"
+    nodes = []
+    for spec in graph_definition("AB1", "treadmill", "lockstep", 0, 0, bag):
+        config = workspace / spec.package / "share" / spec.package / "config"
+        argv = [str(workspace / spec.package / "lib" / spec.package / spec.executable), *spec.arguments]
+        if spec.params_file is not None:
+            argv += ["--ros-args", *spec.ros_arguments(config)]
+        if spec.name == c.PLANT_NODE:
+            argv += ["-p", f"duration_s:={RUN_S}"]
+        nodes.append(NodeProcess(spec.name, argv))
+    assert Supervisor(nodes, env).run(finisher=c.PLANT_NODE) == 0
+    summary = info(bag)
+    assert summary.complete, summary.problems
+    # Every sample of the run recorded; fsm_ic answered each one in lockstep.
+    assert summary.topics[c.JOINT_STATE.name].count == pytest.approx(RUN_S * 1000, abs=2)
+    assert summary.topics[c.TORQUE_COMMAND.name].count >= RUN_S * 1000 - 2
