@@ -1,25 +1,50 @@
 # The two commands a new user needs: `make run` and `make test`.
 # Both create .venv and install the project on first use.
-PYTHON ?= python3
+#
+# ROS 2 Jazzy comes from one of two places, and make says which:
+# - a sourced /opt/ros/jazzy (Ubuntu 24.04, apt, Python 3.12): the venv is made with that
+#   Python and --system-site-packages, so it sees rclpy and the message packages, and the
+#   ros-jazzy-* wheels are left out;
+# - otherwise the ros-jazzy-* wheels from PyPI (the ros-wheels extra), cp311 builds: Python 3.11.
+# A venv made for the other one is made again.
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+ifeq ($(ROS_DISTRO),jazzy)
+ROS_FROM := the sourced ROS 2 Jazzy (ROS_DISTRO=jazzy; its Python 3.12 and packages)
+ROS_KIND := system
+PYTHON ?= /usr/bin/python3
+VENV_FLAGS := --system-site-packages
+EXTRAS := dev
+else
+ROS_FROM := the ros-jazzy-* wheels from PyPI (cp311 builds)
+ROS_KIND := wheels
+PYTHON ?= $(shell command -v python3.11 || echo python3)
+VENV_FLAGS :=
+EXTRAS := dev,ros-wheels
+endif
 
-.PHONY: run test bench clean
+.PHONY: run test bench clean ros-source sample-bag FORCE
 
-$(STAMP): pyproject.toml
-	$(PYTHON) -m venv $(VENV)
+ros-source: $(STAMP)
+	@echo "kneesim: ROS 2 from $(ROS_FROM); $$($(BIN)/python --version)"
+
+# The stamp holds which ROS the venv was made for; a venv for the other one is made again.
+$(STAMP): pyproject.toml $(if $(filter-out $(ROS_KIND),$(shell cat $(STAMP) 2>/dev/null)),FORCE)
+	@echo "kneesim: installing for ROS 2 from $(ROS_FROM)"
+	@if [ -s $(STAMP) ] && [ "$$(cat $(STAMP))" != "$(ROS_KIND)" ]; then rm -rf $(VENV); fi
+	$(PYTHON) -m venv $(VENV_FLAGS) $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
-	$(BIN)/pip install --quiet -e '.[dev]'
-	touch $(STAMP)
+	$(BIN)/pip install --quiet -e '.[$(EXTRAS)]'
+	echo $(ROS_KIND) > $(STAMP)
 
 # The node graph on the default virtual subject: a tuning trial to success or the
 # 135-update cap, recorded to a rosbag2 MCAP bag under bags/. Shorter: make run ARGS="--updates 10".
 ARGS ?=
-run: $(STAMP)
+run: $(STAMP) ros-source
 	$(BIN)/kneesim launch --subject AB1 --task treadmill --mode lockstep --bag-dir bags $(ARGS)
 
-test: $(STAMP)
+test: $(STAMP) ros-source
 	$(BIN)/ruff check src tests benchmarks ros_ws/src
 	$(BIN)/python -m pytest -q
 
