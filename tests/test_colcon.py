@@ -15,7 +15,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from kneesim.bag import info
+from kneesim.bag import info, read_messages
 from kneesim.launch import NodeProcess, Supervisor, graph_definition
 
 from gait_sim import contract as c
@@ -93,8 +93,7 @@ def test_installed_graph_runs_in_lockstep_and_records(workspace: Path, tmp_path:
     for spec in graph_definition("AB1", "treadmill", "lockstep", 0, 0, bag):
         config = workspace / spec.package / "share" / spec.package / "config"
         argv = [str(workspace / spec.package / "lib" / spec.package / spec.executable), *spec.arguments]
-        if spec.params_file is not None:
-            argv += ["--ros-args", *spec.ros_arguments(config)]
+        argv += ["--ros-args", *spec.ros_arguments(config)]
         if spec.name == c.PLANT_NODE:
             argv += ["-p", f"duration_s:={RUN_S}"]
         nodes.append(NodeProcess(spec.name, argv))
@@ -104,3 +103,12 @@ def test_installed_graph_runs_in_lockstep_and_records(workspace: Path, tmp_path:
     # Every sample of the run recorded; fsm_ic answered each one in lockstep.
     assert summary.topics[c.JOINT_STATE.name].count == pytest.approx(RUN_S * 1000, abs=2)
     assert summary.topics[c.TORQUE_COMMAND.name].count >= RUN_S * 1000 - 2
+    # One clock for /diagnostics: every node stamps its health with sim time (0 before /clock
+    # starts), none with wall time (~1.8e9 s).
+    stamps = {}
+    for _, _, msg in read_messages(bag, [c.DIAGNOSTICS.name]):
+        for status in msg.status:
+            stamps.setdefault(status.name, []).append(msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec)
+    assert set(stamps) == {spec.name for spec in graph_definition("AB1", "treadmill", "lockstep", 0, 0, bag)}
+    assert max(max(s) for s in stamps.values()) <= RUN_S + 0.01, stamps
+    assert max(stamps[c.PLANT_NODE]) > 0

@@ -83,15 +83,15 @@ def test_native_command_lines_are_the_graph_definition(tmp_path) -> None:
         assert Path(node.argv[0]).name == spec.executable
         assert _pyproject_scripts()[spec.executable].split(".")[0] == spec.package, spec.name
         config = ROOT / "src" / spec.package / spec.package / "config"
-        if spec.params_file is None:
-            assert node.argv[1:] == list(spec.arguments)
-        else:
+        if spec.params_file is not None:
             assert (config / spec.params_file).is_file(), spec.name
-            assert node.argv[1:] == [*spec.arguments, "--ros-args", *spec.ros_arguments(config)]
+        assert node.argv[1:] == [*spec.arguments, "--ros-args", *spec.ros_arguments(config)]
     by_name = {s.name: s for s in specs}
     assert by_name[c.RECORDER_NODE].arguments == ("--output", str(tmp_path / "bag"))
     assert dict(by_name[c.UPDATE_NODE].overrides)["stop_after_updates"] == "7"
-    assert dict(by_name[c.FSM_NODE].overrides)["use_sim_time"] == "true"
+    # One clock for every stamp: all on sim time but its source, the plant.
+    for spec in specs:
+        assert dict(spec.overrides).get("use_sim_time") == (None if spec.name == c.PLANT_NODE else "true")
     assert dict(by_name[c.PLANT_NODE].overrides)["wait_for_nodes"].split(",")[-1] == c.RECORDER_NODE
     assert c.RECORDER_NODE not in {s.name for s in graph_definition("AB1", "treadmill", "lockstep", 0, 0, None)}
 
@@ -119,7 +119,7 @@ def test_colcon_packages_install_the_console_scripts_of_pyproject() -> None:
     pyproject = tomllib.loads((ROOT / "pyproject.toml").read_text())
     declared = pyproject["project"]["scripts"]
     built = {}
-    for package in pyproject["tool"]["setuptools"]["packages"]:
+    for package in pyproject["tool"]["setuptools"]["package-dir"]:  # the top-level packages
         for name, target in _console_scripts(ROOT / "src" / package / "setup.py").items():
             assert target.split(".")[0] == package, f"{package}/setup.py installs {name} from {target}"
             built[name] = target

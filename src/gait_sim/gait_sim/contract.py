@@ -154,8 +154,9 @@ PICE_REQUEST = Topic("/pice/request", "std_msgs/msg/Float64MultiArray", Qos(10),
 PICE_ACTION = Topic("/pice/action", "std_msgs/msg/Float64MultiArray", Qos(10),
                     "pice_policy_server -> impedance_update", "update index, u (4x3)", "update")
 DIAGNOSTICS = Topic("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", Qos(10), "every node",
-                    "health, ~1 Hz of wall time per node (status name = node): loop rate [Hz], latency, "
-                    "fault state, counters (ROS convention, shown by kneesim topic echo)", "diagnostics")
+                    "health, ~1 Hz of wall time per node (status name = node), stamped with sim time: "
+                    "loop rate [Hz], latency, fault state, counters (ROS convention, shown by kneesim "
+                    "topic echo)", "diagnostics")
 PICE_POLICY = Topic("/pice/policy", "std_msgs/msg/Float64MultiArray", Qos(1, transient_local=True),
                     "pice_policy_server", "version, H (4x5x5)")
 

@@ -464,6 +464,9 @@ class Diagnostics:
     The timer runs on the steady clock, not on ``/clock``: health must still be
     reported when the simulation is paused or gone. It fires from the node's
     executor, which :func:`spin_hot` and the plant's loop turn between samples.
+    The stamps are the graph's one clock: the node's ROS clock (sim time, since
+    every node but the plant runs with ``use_sim_time``), or ``stamp`` for the
+    plant, which is the sim-time source.
 
     Parameters
     ----------
@@ -474,11 +477,14 @@ class Diagnostics:
         may use :meth:`rate` for counters turned into rates.
     period_s : float
         Publication period [s].
+    stamp : callable, optional
+        Returns the header stamp (builtin_interfaces/Time); default: the node's clock.
     """
 
     def __init__(self, node: Node, status: Callable[[], tuple[bytes, str, dict[str, Any]]],
-                 period_s: float = 1.0) -> None:
+                 period_s: float = 1.0, stamp: Callable[[], Any] | None = None) -> None:
         self._node = node
+        self._stamp = stamp if stamp is not None else lambda: node.get_clock().now().to_msg()
         self._status = status
         self._publisher = publisher(node, DIAGNOSTICS)
         self._last: dict[str, tuple[float, float]] = {}
@@ -496,8 +502,7 @@ class Diagnostics:
 
     def publish(self) -> None:
         level, message, values = self._status()
-        self._publisher.publish(diagnostic(self._node.get_name(), message, values,
-                                           self._node.get_clock().now().to_msg(), level))
+        self._publisher.publish(diagnostic(self._node.get_name(), message, values, self._stamp(), level))
         self.published += 1
 
 

@@ -220,7 +220,12 @@ class PlantNode(GraphNode):
         self.refused_faults = 0
         self.add_on_set_parameters_callback(self._check_fault_request)
         self.add_post_set_parameters_callback(self._inject_requested)
-        self.diagnostics = Diagnostics(self, self._health, p["diagnostics_period_s"])
+        self.diagnostics = Diagnostics(self, self._health, p["diagnostics_period_s"], stamp=self._sim_stamp)
+
+    def _sim_stamp(self) -> Time:
+        """The plant's sim time as a header stamp: the time /clock carries."""
+        sec, nanosec = c.stamp_of(self.plant.t)
+        return Time(sec=sec, nanosec=nanosec)
 
     # -- commands -------------------------------------------------------------------------
 

@@ -91,11 +91,12 @@ def graph_definition(subject: str, task: str, mode: str, seed: int | str, update
     record = bag_path is not None
     waited = [c.FSM_NODE, c.UPDATE_NODE, c.POLICY_NODE] + ([c.RECORDER_NODE] if record else [])
     sim_time = ("use_sim_time", "true")
-    nodes = [NodeSpec(c.RECORDER_NODE, "kneesim", "kneesim-recorder", arguments=("--output", str(bag_path)))] \
-        if record else []
+    # Every node but the plant (the sim-time source) on sim time: one clock for all stamps.
+    nodes = [NodeSpec(c.RECORDER_NODE, "kneesim", "kneesim-recorder", overrides=(sim_time,),
+                      arguments=("--output", str(bag_path)))] if record else []
     nodes += [
         NodeSpec(c.POLICY_NODE, "pice_tuner", "kneesim-policy-server", "policy_server_node.yaml",
-                 (("seed", str(seed)),)),
+                 (("seed", str(seed)), sim_time)),
         NodeSpec(c.UPDATE_NODE, "pice_tuner", "kneesim-impedance-update", "update_node.yaml",
                  (("task", task), ("stop_after_updates", str(updates)), sim_time)),
         NodeSpec(c.FSM_NODE, "knee_fsm_ic", "kneesim-fsm-ic", "fsm_node.yaml",

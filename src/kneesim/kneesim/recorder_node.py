@@ -37,6 +37,7 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticStatus
 from gait_sim.contract import DISCOVERY_RANGE, RECORDER_NODE, TOPICS, msg_type, qos_profile
 from gait_sim.node_support import Diagnostics
+from rclpy.clock import Clock, ClockType
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -151,8 +152,11 @@ class Recorder(Node):
             if self._selected(topic.name):
                 self._record(topic.name, topic.type, [qos_profile(topic.qos)])
         self._discover()
-        self.create_timer(discovery_period_s, self._discover)
-        self.create_timer(flush_interval_s, self.flush)
+        # Steady-clock timers: with use_sim_time the node's clock stands still until /clock
+        # starts and after it stops, and the recorder must discover and flush meanwhile.
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(discovery_period_s, self._discover, clock=steady)
+        self.create_timer(flush_interval_s, self.flush, clock=steady)
         self.diagnostics = Diagnostics(self, self._health, diagnostics_period_s)
         self.get_logger().info(f"recording to {self.bag_path} (flush every {flush_interval_s} s)")
 
