@@ -89,15 +89,18 @@ def interval_stats(stamps_ns: list[int] | np.ndarray) -> dict[str, float]:
 class _Session:
     """An rclpy context and node for one command, closed on exit."""
 
-    def __init__(self, domain_id: int | None) -> None:
+    def __init__(self, domain_id: int | None, use_sim_time: bool = False) -> None:
         import rclpy
+        from rclpy.parameter import Parameter
         from rclpy.signals import SignalHandlerOptions
 
         os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", DISCOVERY_RANGE)
         self.rclpy = rclpy
         # Python's own SIGINT handling: Ctrl-C raises KeyboardInterrupt between spins.
         rclpy.init(domain_id=domain_id, signal_handler_options=SignalHandlerOptions.NO)
-        self.node = rclpy.create_node(f"kneesim_topic_{os.getpid()}")
+        # use_sim_time: the node's clock follows /clock, as ros2cli's --use-sim-time.
+        self.node = rclpy.create_node(f"kneesim_topic_{os.getpid()}", parameter_overrides=[
+            Parameter("use_sim_time", Parameter.Type.BOOL, use_sim_time)])
 
     def __enter__(self) -> _Session:
         return self
@@ -166,21 +169,38 @@ def echo(topic: str, count: int | None = None, wait_s: float = 5.0, domain_id: i
 
 
 def hz(topic: str, window_s: float = 5.0, duration_s: float | None = None, wait_s: float = 5.0,
-       domain_id: int | None = None, out: Any = sys.stdout) -> dict[str, float]:
-    """Report the receive rate of ``topic`` every second over the last ``window_s``; the last report."""
+       domain_id: int | None = None, out: Any = sys.stdout, use_sim_time: bool = False) -> dict[str, float]:
+    """Report the receive rate of ``topic`` every second over the last ``window_s``; the last report.
+
+    Receive times are wall-clock times, or with ``use_sim_time`` the sim time of ``/clock`` at
+    each arrival (``ros2 topic hz --use-sim-time``): a 1 kHz sim-time topic then reads 1 kHz
+    whatever the real-time factor. Sim time only advances in ``/clock``'s steps (10 ms for the
+    plant's default), so the mean rate is exact over the window while min/max show that step.
+    The window ``window_s`` is of the same clock; a clock that goes back (a restarted plant)
+    starts the window afresh.
+    """
     from gait_sim.contract import msg_type
 
     from kneesim.recorder_node import subscription_qos
 
-    with _Session(domain_id) as session:
+    with _Session(domain_id, use_sim_time) as session:
         found = session.wait_for_topic(topic, wait_s)
         if found is None:
             raise LookupError(f"no publisher on {topic} within {wait_s} s")
         msgtype, offered = found
         stamps: deque[int] = deque()
-        session.node.create_subscription(msg_type(msgtype), topic,
-                                         lambda data, info: stamps.append(info["received_timestamp"]),
-                                         subscription_qos(offered, 1000), raw=True)
+        clock = session.node.get_clock()
+
+        def arrived(data: bytes, info: dict[str, Any]) -> None:
+            now = clock.now().nanoseconds if use_sim_time else info["received_timestamp"]
+            if use_sim_time and (now == 0 or (stamps and now < stamps[-1])):
+                stamps.clear()  # no /clock yet, or it went back
+                if now == 0:
+                    return
+            stamps.append(now)
+
+        session.node.create_subscription(msg_type(msgtype), topic, arrived, subscription_qos(offered, 1000),
+                                         raw=True)
         end = math.inf if duration_s is None else time.monotonic() + duration_s
         stats = interval_stats([])
         while time.monotonic() < end:
@@ -207,7 +227,8 @@ def main(args: Any) -> int:
         elif args.topic_command == "echo":
             echo(args.topic, args.count, args.wait, args.domain_id)
         else:
-            hz(args.topic, args.window, args.duration, args.wait, args.domain_id)
+            hz(args.topic, args.window, args.duration, args.wait, args.domain_id,
+               use_sim_time=args.use_sim_time)
     except LookupError as error:
         print(f"kneesim topic {args.topic_command}: {error}", file=sys.stderr)
         return 1
@@ -234,6 +255,8 @@ def add_cli(commands: Any) -> None:
     rate.add_argument("--window", type=float, default=5.0, help="averaging window [s]")
     rate.add_argument("--duration", type=float, help="stop after this long [s] (default: Ctrl-C)")
     rate.add_argument("--wait", type=float, default=5.0, help="most time [s] to wait for a publisher")
+    rate.add_argument("--use-sim-time", action="store_true",
+                      help="time the arrivals (and the window) on /clock's sim time instead of wall time")
     for action in (lst, ech, rate):
         for flag, options in common.items():
             action.add_argument(flag, **options)
