@@ -291,3 +291,41 @@ def test_play_truncated_bag_plays_what_is_readable(tmp_path: Path, ros_env) -> N
     assert play.returncode == 0 and "Traceback" not in play.stderr
     assert f"played {readable.topics[c.JOINT_STATE.name].count} messages" in play.stdout
     assert "warning: cut.mcap:" in play.stderr  # says why the bag ends
+
+
+def test_topic_hz_use_sim_time_reads_the_sim_rate(tmp_path: Path, ros_env) -> None:
+    """A 200 Hz (bag time) topic replayed at half speed with its /clock: 100 Hz wall, 200 Hz sim time."""
+    n, period_ns = 1600, 5_000_000  # 8 s of bag time, 16 s at rate 0.5
+    _timed_bag(tmp_path / "bag", n, period_ns)  # its /clock: sim time, every 10th sample
+    env = {**ros_env, "PYTHONUNBUFFERED": "1"}
+    player = subprocess.Popen([sys.executable, "-m", "kneesim.cli", "bag", "play", str(tmp_path / "bag"),
+                               "--rate", "0.5", "--topics", c.JOINT_STATE.name, c.CLOCK.name], env=env,
+                              stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        rates = {}
+        for flags in ([], ["--use-sim-time"]):
+            out = kneesim(["topic", "hz", c.JOINT_STATE.name, "--window", "2", "--duration", "4", *flags], env)
+            assert out.returncode == 0, out.stderr
+            measured = [float(v) for v in re.findall(r"average rate: ([0-9.]+)", out.stdout)]
+            assert measured, out.stdout
+            rates[bool(flags)] = measured[-1]
+        assert rates[False] == pytest.approx(100.0, rel=0.15), rates
+        # /clock steps 50 ms of sim time here, so the window's ends are quantised: 10 % is ample.
+        assert rates[True] == pytest.approx(200.0, rel=0.1), rates
+    finally:
+        player.kill()
+        player.wait()
+
+
+def test_bag_info_size_and_a_closed_pipe(tmp_path: Path) -> None:
+    _timed_bag(tmp_path / "bag", 2000, 1_000_000)
+    out = kneesim(["bag", "info", str(tmp_path / "bag")], {**os.environ})
+    size = (tmp_path / "bag" / "bag.mcap").stat().st_size
+    assert out.returncode == 0 and f"bag size:  {size / 2**10:.2f} KiB" in out.stdout
+    # The reader is gone before kneesim writes (it is still importing): EPIPE on the first write.
+    proc = subprocess.Popen([sys.executable, "-m", "kneesim.cli", "bag", "info", str(tmp_path / "bag")],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc.stdout.close()
+    stderr = proc.stderr.read()
+    assert proc.wait(timeout=60) == 141
+    assert "Traceback" not in stderr and "BrokenPipeError" not in stderr, stderr

@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from kneesim.bag import BagError, info, read_messages, read_raw
+from kneesim.bag import BagError, format_info, format_size, info, read_messages, read_raw
 from mcap.reader import make_reader
 from rosbags.rosbag2 import Reader, StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
@@ -165,6 +165,10 @@ def test_sigterm_bag_is_complete(tmp_path: Path, ros_env, procs) -> None:
     assert recorder.wait(timeout=30) == 0, (tmp_path / "recorder.log").read_text()
     log = (tmp_path / "recorder.log").read_text()
     assert f"{c.JOINT_STATE.name}: {n}" in log  # the counts logged at shutdown
+    # The size it reports is the file's, as bag info gives it.
+    size = (bag / f"{bag.name}.mcap").stat().st_size
+    assert f"messages, {format_size(size)} on" in log
+    assert f"bag size:  {format_size(size)}" in format_info(info(bag))
     assert "incompatible" not in log and "not recording" not in log
 
     # rosbags reads it through metadata.yaml and the MCAP summary.

@@ -330,11 +330,24 @@ def info(bag: str | Path) -> BagInfo:
     return BagInfo(path, files, not problems, problems, dict(sorted(topics.items())), start, end, counts)
 
 
+def format_size(n_bytes: int) -> str:
+    """A size as ``ros2 bag info`` writes it: binary units (1 MiB = 1024**2 B), two decimals."""
+    for unit, scale in (("GiB", 1 << 30), ("MiB", 1 << 20), ("KiB", 1 << 10)):
+        if n_bytes >= scale:
+            return f"{n_bytes / scale:.2f} {unit}"
+    return f"{n_bytes} B"
+
+
+def bag_size(files: Iterable[Path]) -> int:
+    """What the bag takes on disk [B]: the sum of its MCAP files' sizes."""
+    return sum(f.stat().st_size for f in files)
+
+
 def format_info(summary: BagInfo) -> str:
     """The text of ``kneesim bag info``."""
     lines = [f"bag:       {summary.path}",
-             f"files:     {', '.join(f.name for f in summary.files)} "
-             f"({sum(f.stat().st_size for f in summary.files) / 1e6:.2f} MB)"]
+             f"files:     {', '.join(f.name for f in summary.files)}",
+             f"bag size:  {format_size(bag_size(summary.files))}"]
     if summary.complete:
         lines.append("status:    complete")
     else:

@@ -289,13 +289,17 @@ class Recorder(Node):
         """Write the last chunk, the MCAP summary and metadata.yaml; log the counts per topic."""
         if self._writer.storage is None:
             return
+        from kneesim.bag import bag_size, format_size
+
         self.flush()
         self._writer.close()
         total = sum(self.counts.values())
         lines = [f"  {name}: {count}" for name, count in sorted(self.counts.items())]
-        self.get_logger().info(f"bag {self.bag_path} closed: {total} messages, "
-                               f"{self.bytes_written / 1e6:.2f} MB on {len(self.counts)} topics\n"
-                               + "\n".join(lines))
+        # The size of the closed file, as `kneesim bag info` and `ros2 bag info` give it (the
+        # payload bytes alone leave out the chunk, index and summary records).
+        size = format_size(bag_size(self.bag_path.glob("*.mcap")))
+        self.get_logger().info(f"bag {self.bag_path} closed: {total} messages, {size} on "
+                               f"{len(self.counts)} topics\n" + "\n".join(lines))
 
 
 def build_parser() -> argparse.ArgumentParser:
