@@ -14,8 +14,11 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
-from kneesim.bag import info, read_messages
+from knee_fsm_ic.settings import load_controller_config
+from kneesim.bag import info, main_plot, read_messages
+from kneesim.bag_plot import walk_log_from_bag
 from kneesim.launch import NodeProcess, Supervisor, graph_definition
 
 from gait_sim import contract as c
@@ -23,7 +26,7 @@ from gait_sim import contract as c
 ROOT = Path(__file__).resolve().parents[1]
 COLCON = Path(sys.executable).parent / "colcon"
 PACKAGES = ["gait_sim", "knee_fsm_ic", "pice_tuner", "drl_agents", "kneesim", "kneesim_bringup"]
-RUN_S = 3.0  # of lockstep sim time: 3,000 plant samples
+RUN_S = 6.0  # of lockstep sim time: 6,000 plant samples, five strides
 
 
 @pytest.fixture(scope="module")
@@ -76,19 +79,13 @@ def test_install_space_holds_what_the_launch_file_resolves(workspace: Path) -> N
     assert [p.name for p in (workspace / "gait_sim/lib").rglob("gait_sim/config/subjects/*.yaml")]
 
 
-def test_installed_graph_runs_in_lockstep_and_records(workspace: Path, tmp_path: Path) -> None:
+@pytest.fixture(scope="module")
+def installed_run(workspace: Path, tmp_path_factory) -> tuple[Path, Path, int]:
+    """The installed graph, run for RUN_S of lockstep sim time: the install, the bag, the exit code."""
     env = sourced_env(workspace)
     env.update(ROS_DOMAIN_ID=str(1 + (os.getpid() * 3 + 71) % 100), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
                PYTHONUNBUFFERED="1")
-    where = subprocess.run([sys.executable, "-c", "import gait_sim, kneesim; print(gait_sim.__file__); "
-                            "print(kneesim.__file__)"], env=env, capture_output=True, text=True, check=True)
-    for line in where.stdout.split():
-        assert Path(line).is_relative_to(workspace), f"imported {line}, not from the install space"
-    help_text = subprocess.run([str(workspace / "kneesim/lib/kneesim/kneesim"), "--help"], env=env,
-                               capture_output=True, text=True, timeout=60)
-    assert help_text.returncode == 0 and "usage: kneesim" in help_text.stdout
-
-    bag = tmp_path / "bag"
+    bag = tmp_path_factory.mktemp("installed_run") / "bag"
     nodes = []
     for spec in graph_definition("AB1", "treadmill", "lockstep", 0, 0, bag):
         config = workspace / spec.package / "share" / spec.package / "config"
@@ -97,14 +94,31 @@ def test_installed_graph_runs_in_lockstep_and_records(workspace: Path, tmp_path:
         if spec.name == c.PLANT_NODE:
             argv += ["-p", f"duration_s:={RUN_S}"]
         nodes.append(NodeProcess(spec.name, argv))
-    assert Supervisor(nodes, env).run(finisher=c.PLANT_NODE) == 0
+    return workspace, bag, Supervisor(nodes, env).run(finisher=c.PLANT_NODE)
+
+
+def test_installed_graph_runs_in_lockstep_and_records(installed_run) -> None:
+    workspace, bag, code = installed_run
+    env = sourced_env(workspace)
+    where = subprocess.run([sys.executable, "-c", "import gait_sim, kneesim; print(gait_sim.__file__); "
+                            "print(kneesim.__file__)"], env=env, capture_output=True, text=True, check=True)
+    for line in where.stdout.split():
+        assert Path(line).is_relative_to(workspace), f"imported {line}, not from the install space"
+    help_text = subprocess.run([str(workspace / "kneesim/lib/kneesim/kneesim"), "--help"], env=env,
+                               capture_output=True, text=True, timeout=60)
+    assert help_text.returncode == 0 and "usage: kneesim" in help_text.stdout
+
+    assert code == 0
     summary = info(bag)
     assert summary.complete, summary.problems
     # Every sample of the run recorded; fsm_ic answered each one in lockstep.
     assert summary.topics[c.JOINT_STATE.name].count == pytest.approx(RUN_S * 1000, abs=2)
     assert summary.topics[c.TORQUE_COMMAND.name].count >= RUN_S * 1000 - 2
-    # One clock for /diagnostics: every node stamps its health with sim time (0 before /clock
-    # starts), none with wall time (~1.8e9 s).
+
+
+def test_every_node_stamps_diagnostics_with_sim_time(installed_run) -> None:
+    """One clock for /diagnostics: sim time (0 before /clock starts), no wall time (~1.8e9 s)."""
+    _, bag, _ = installed_run
     stamps = {}
     for _, _, msg in read_messages(bag, [c.DIAGNOSTICS.name]):
         for status in msg.status:
@@ -112,3 +126,28 @@ def test_installed_graph_runs_in_lockstep_and_records(workspace: Path, tmp_path:
     assert set(stamps) == {spec.name for spec in graph_definition("AB1", "treadmill", "lockstep", 0, 0, bag)}
     assert max(max(s) for s in stamps.values()) <= RUN_S + 0.01, stamps
     assert max(stamps[c.PLANT_NODE]) > 0
+
+
+def test_bag_plot_draws_the_recorded_run(installed_run, tmp_path: Path, capsys) -> None:
+    _, bag, _ = installed_run
+    log, impedance = walk_log_from_bag(bag)
+    assert len(log.t) == info(bag).topics[c.FSM_STATE.name].count and np.all(np.diff(log.t) > 0)
+    # Strides cut at fsm_ic's heel strikes last as long as the true ones (within 5 % of a cycle).
+    assert len(log.strides) >= 2 and len(log.heel_strikes) >= len(log.strides)
+    true_cycles = np.diff(log.heel_strikes)
+    for stride in log.strides:
+        assert np.min(np.abs(true_cycles - stride.duration_s)) < 0.05 * stride.duration_s
+    # The impedance in force at the start: fsm_ic's initial one, update index -1.
+    initial = load_controller_config().impedance.to_set().as_array()
+    assert impedance[0][0] == -1
+    np.testing.assert_allclose(impedance[0][1], initial)
+    plotted = subprocess.run([sys.executable, "-m", "kneesim.cli", "bag", "plot", str(bag), "--out",
+                              str(tmp_path)], capture_output=True, text=True, timeout=120)
+    assert plotted.returncode == 0, plotted.stderr
+    for name in ("knee_angle.png", "features.png", "impedance.png"):
+        png = tmp_path / name
+        assert str(png) in plotted.stdout and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+        assert png.stat().st_size > 10_000  # drawn, not an empty canvas
+    # Not a bag: refused by name, exit 2.
+    assert main_plot(str(tmp_path), str(tmp_path / "none"), "treadmill") == 2
+    assert "kneesim bag plot:" in capsys.readouterr().err

@@ -565,9 +565,26 @@ def main_play(bag: str, rate: float, topics: list[str] | None, clock: bool, wait
     return 0
 
 
+def main_plot(bag: str, out: str | None, task: str) -> int:
+    """``kneesim bag plot BAG``: 0 written, 2 unreadable bag or unknown task."""
+    from gait_sim.config import ConfigError
+
+    from kneesim.bag_plot import plot_bag
+
+    try:
+        paths = plot_bag(bag, out if out is not None else Path("out/bag_plot") / Path(bag).name, task)
+    except (BagError, ConfigError) as error:
+        print(f"kneesim bag plot: {error}", file=sys.stderr)
+        return 2
+    print("plots: " + " ".join(str(p) for p in paths))
+    return 0
+
+
 def _cli(args: Any) -> int:
     if args.bag_command == "info":
         return main_info(args.bag)
+    if args.bag_command == "plot":
+        return main_plot(args.bag, args.out, args.task)
     if args.domain_id is not None:
         import os
 
@@ -579,7 +596,7 @@ def _cli(args: Any) -> int:
 
 def add_cli(commands: Any) -> None:
     """Add ``kneesim bag info|play`` to the CLI's subcommands."""
-    parser = commands.add_parser("bag", help="inspect and replay rosbag2 MCAP bags (info, play)",
+    parser = commands.add_parser("bag", help="inspect, replay and plot rosbag2 MCAP bags (info, play, plot)",
                                  description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="bag_command", required=True, metavar="ACTION")
     inf = sub.add_parser("info", help="duration, topics, types, counts; says if the bag is truncated "
@@ -602,4 +619,10 @@ def add_cli(commands: Any) -> None:
     ply.add_argument("--playback-duration", type=float, metavar="S",
                      help="play only S seconds of bag time from the start point")
     ply.add_argument("--domain-id", type=int, help="ROS domain id (default: ROS_DOMAIN_ID)")
+    plot = sub.add_parser("plot", help="PNGs of a bag: knee angle over the gait cycle, features against "
+                          "targets, impedance updates")
+    plot.add_argument("bag", help="bag directory or .mcap file")
+    plot.add_argument("--out", help="folder of the PNGs (default: out/bag_plot/<bag name>)")
+    plot.add_argument("--task", default="treadmill",
+                      help="task whose targets are drawn (treadmill, level_ground)")
     parser.set_defaults(run=_cli)
