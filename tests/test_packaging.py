@@ -26,6 +26,7 @@ from kneesim.launch import (
     parse_restart,
     shutdown_order,
 )
+from rosbags.typesys.base import Nodetype
 
 from gait_sim import contract as c
 
@@ -132,3 +133,63 @@ def test_docker_image_launches_the_bringup_graph() -> None:
     assert json.loads(commands[0][4:])[:4] == ["ros2", "launch", "kneesim_bringup", "graph.launch.py"]
     package_xml = (ROOT / "ros_ws/src/kneesim_bringup/package.xml").read_text()
     assert "<name>kneesim_bringup</name>" in package_xml
+
+
+def test_docker_pip_installs_over_the_apt_packages_and_drl_is_a_build_argument() -> None:
+    dockerfile = (ROOT / "Dockerfile").read_text()
+    assert "ARG DRL=0" in dockerfile
+    pip = next(line for line in dockerfile.splitlines() if "pip3 install" in line)
+    assert "--ignore-installed" in pip and "--break-system-packages" in pip
+    assert "['optional-dependencies']['drl']" in dockerfile and "${DRL}" in dockerfile
+    assert "['optional-dependencies']['ros-wheels']" not in dockerfile  # the image's own ROS, not the wheels
+
+
+def test_readme_second_containers_share_the_host_ipc() -> None:
+    """Fast DDS between containers on --net=host: shared-memory transport needs --ipc=host as well."""
+    examples = [line for line in (ROOT / "README.md").read_text().splitlines() if "docker run" in line]
+    assert examples
+    for line in examples:
+        if "--net=host" in line:
+            assert "--ipc=host" in line, line
+
+
+def _field_type(store, msgtype: str, path: list[str]) -> tuple[Nodetype, object]:
+    """The typestore's node at ``path`` in ``msgtype``: fields, with [i] indexing arrays."""
+    node: tuple[Nodetype, object] = (Nodetype.NAME, msgtype)
+    for part in path:
+        name, _, index = part.partition("[")
+        assert node[0] == Nodetype.NAME, f"{part}: not a message field"
+        fields = dict(store.fielddefs[node[1]][1])
+        assert name in fields, f"{node[1]} has no field {name}"
+        node = fields[name]
+        if index:
+            assert node[0] in (Nodetype.ARRAY, Nodetype.SEQUENCE), f"{name} is not an array"
+            node = node[1][0]
+    return node
+
+
+def test_foxglove_layout_shows_the_contract_topics() -> None:
+    from rosbags.typesys import Stores, get_typestore
+
+    store = get_typestore(Stores.ROS2_JAZZY)
+    layout = json.loads((ROOT / "docs/foxglove/kneesim_layout.json").read_text())
+    types = {t.name: t.type for t in c.TOPICS}
+    shown = set()
+    for panel, config in layout["configById"].items():
+        paths = [p["value"] for p in config.get("paths", [])] + ([config["topicPath"]] if "topicPath" in config
+                                                                 else [])
+        assert paths, panel
+        for value in paths:
+            topic, *fields = value.split(".")
+            assert topic in types, f"{panel}: {topic} is not a topic of the graph"
+            shown.add(topic)
+            if fields:
+                kind, _ = _field_type(store, types[topic], fields)
+                assert kind == Nodetype.BASE, f"{panel}: {value} is not a plottable value"
+    assert {c.JOINT_STATE.name, c.TORQUE_COMMAND.name, c.PYLON_WRENCH.name, c.PHASE.name, c.IMPEDANCE.name,
+            c.TUNER_UPDATE.name} <= shown
+
+    def leaves(node) -> set[str]:
+        return {node} if isinstance(node, str) else leaves(node["first"]) | leaves(node["second"])
+
+    assert leaves(layout["layout"]) == set(layout["configById"])
