@@ -48,6 +48,14 @@ test: $(STAMP) ros-source
 	$(BIN)/ruff check src tests benchmarks ros_ws/src
 	$(BIN)/python -m pytest -q
 
+# bags/sample: 9 s of sim time of the default graph (8 strides, the first update computed;
+# about 4.5 MiB), to open at once: kneesim bag info|plot, Foxglove with docs/foxglove/kneesim_layout.json.
+sample-bag: $(STAMP) ros-source
+	rm -rf bags/sample bags/.sample
+	$(BIN)/kneesim launch --subject AB1 --task treadmill --mode lockstep --seconds 9 --bag-dir bags/.sample
+	mv bags/.sample/kneesim_AB1_* bags/sample && rmdir bags/.sample
+	$(BIN)/kneesim bag info bags/sample
+
 # The quick benchmarks (a few minutes); the README lists the long ones.
 bench: $(STAMP)
 	$(BIN)/python benchmarks/plant_rtf.py

@@ -21,6 +21,7 @@ from kneesim.launch import (
     RESTART,
     SHUTDOWN,
     exit_action,
+    finishers,
     graph_commands,
     graph_definition,
     parse_restart,
@@ -57,7 +58,7 @@ def _pyproject_scripts() -> dict[str, str]:
 
 def test_ros2_launch_reads_the_native_graph_definition() -> None:
     """graph.launch.py builds its nodes, supervision and stop order from kneesim.launch's definition."""
-    shared = {"graph_definition", "exit_action", "shutdown_order", "parse_restart", "bag_path_for"}
+    shared = {"graph_definition", "exit_action", "finishers", "shutdown_order", "parse_restart", "bag_path_for"}
     assert shared <= _launch_imports()
     tree = ast.parse(LAUNCH_FILE.read_text())
     nodes = [n for n in ast.walk(tree) if isinstance(n, ast.Call) and getattr(n.func, "id", "") == "Node"]
@@ -95,6 +96,9 @@ def test_native_command_lines_are_the_graph_definition(tmp_path) -> None:
         assert dict(spec.overrides).get("use_sim_time") == (None if spec.name == c.PLANT_NODE else "true")
     assert dict(by_name[c.PLANT_NODE].overrides)["wait_for_nodes"].split(",")[-1] == c.RECORDER_NODE
     assert c.RECORDER_NODE not in {s.name for s in graph_definition("AB1", "treadmill", "lockstep", 0, 0, None)}
+    assert "duration_s" not in dict(by_name[c.PLANT_NODE].overrides)
+    timed = graph_definition("AB1", "treadmill", "lockstep", 0, 0, None, seconds="15")
+    assert dict(timed[-1].overrides)["duration_s"] == "15.0" and timed[-1].name == c.PLANT_NODE
 
 
 def test_supervision_rule_and_stop_order() -> None:
@@ -109,6 +113,11 @@ def test_supervision_rule_and_stop_order() -> None:
     assert exit_action(c.FSM_NODE, 2, 0, restart, 5) == SHUTDOWN  # bad parameters
     for name in (c.PLANT_NODE, c.POLICY_NODE, c.RECORDER_NODE):
         assert exit_action(name, 0, 0, restart, 5) == SHUTDOWN  # every node is required
+    # --seconds: the plant ending its sim time is a normal end too, and so is the update node's.
+    assert finishers(0) == {c.UPDATE_NODE} and finishers("15") == {c.UPDATE_NODE, c.PLANT_NODE}
+    assert exit_action(c.PLANT_NODE, 0, 0, restart, 5, finishers(15)) == FINISH
+    assert exit_action(c.UPDATE_NODE, 0, 0, restart, 5, finishers(15)) == FINISH
+    assert exit_action(c.PLANT_NODE, 3, 0, restart, 5, finishers(15)) == SHUTDOWN  # a fall
     order = shutdown_order(list(NODE_NAMES)[::-1])
     assert order[0] == c.PLANT_NODE and order[-1] == c.RECORDER_NODE and sorted(order) == sorted(NODE_NAMES)
     assert parse_restart(" fsm_ic, plant,") == {c.FSM_NODE, c.PLANT_NODE}

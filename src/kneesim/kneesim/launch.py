@@ -11,7 +11,8 @@ the launch options override subject, task, mode and seed.
 Supervision: a node that exits on its own is reported with its exit code and
 the graph is shut down (exit code 1), except the ``impedance_update`` node
 ending with 0, which is the normal end of a run (``--updates N`` reached or
-the trial finished: it has printed its summary). With ``--restart NODE,...``
+the trial finished: it has printed its summary), and the plant ending with 0 after
+``--seconds`` of sim time. With ``--restart NODE,...``
 a named node that dies (non-zero exit code or a signal; not exit code 2, bad
 parameters, which a restart cannot mend) is started again with the same
 command line, up to ``--max-restarts`` times, and each restart is reported;
@@ -83,10 +84,11 @@ def bag_path_for(bag_dir: str | Path, subject: str) -> Path:
 
 
 def graph_definition(subject: str, task: str, mode: str, seed: int | str, updates: int | str,
-                     bag_path: Path | str | None) -> list[NodeSpec]:
+                     bag_path: Path | str | None, seconds: float | str = 0.0) -> list[NodeSpec]:
     """The nodes of the graph, in start order (the plant last: it waits for the others).
 
-    ``bag_path`` None: no recorder. This is the one definition both launchers read.
+    ``bag_path`` None: no recorder; ``seconds`` > 0: the plant ends the run after that much
+    sim time. This is the one definition both launchers read.
     """
     record = bag_path is not None
     waited = [c.FSM_NODE, c.UPDATE_NODE, c.POLICY_NODE] + ([c.RECORDER_NODE] if record else [])
@@ -103,24 +105,32 @@ def graph_definition(subject: str, task: str, mode: str, seed: int | str, update
                  (("subject", subject), ("mode", mode), sim_time)),
         NodeSpec(c.PLANT_NODE, "gait_sim", "kneesim-plant", "plant_node.yaml",
                  (("subject", subject), ("task", task), ("seed", str(seed)), ("mode", mode),
-                  ("wait_for_nodes", ",".join(waited)))),
+                  ("wait_for_nodes", ",".join(waited)))
+                 + ((("duration_s", str(float(seconds))),) if float(seconds) > 0 else ())),
     ]
     return nodes
+
+
+def finishers(seconds: float | str = 0.0) -> frozenset[str]:
+    """The nodes whose exit with 0 is the normal end of a run: impedance_update, and the plant
+    when it runs for ``seconds`` of sim time."""
+    return frozenset({c.UPDATE_NODE} | ({c.PLANT_NODE} if float(seconds) > 0 else set()))
 
 
 FINISH, RESTART, SHUTDOWN = "finish", "restart", "shutdown"
 
 
 def exit_action(name: str, returncode: int, restarts: int, restart: frozenset[str], max_restarts: int,
-                finisher: str | None = c.UPDATE_NODE) -> str:
+                finisher: str | frozenset[str] | None = c.UPDATE_NODE) -> str:
     """What a launcher does when node ``name`` exits with ``returncode`` (negative: killed by a signal).
 
-    FINISH: the finisher ended with 0, the normal end of a run; RESTART: a node named in
-    ``restart`` died (not 0, not EXIT_BAD_PARAMETERS, which a restart cannot mend) and has
-    been restarted fewer than ``max_restarts`` times; SHUTDOWN otherwise: every node is
-    required, so the graph stops in order.
+    FINISH: a finisher (a node name or a set of them) ended with 0, the normal end of a run;
+    RESTART: a node named in ``restart`` died (not 0, not EXIT_BAD_PARAMETERS, which a restart
+    cannot mend) and has been restarted fewer than ``max_restarts`` times; SHUTDOWN otherwise:
+    every node is required, so the graph stops in order.
     """
-    if name == finisher and returncode == 0:
+    finished = name == finisher if isinstance(finisher, str) else finisher is not None and name in finisher
+    if finished and returncode == 0:
         return FINISH
     if (name in restart and returncode not in (0, EXIT_BAD_PARAMETERS) and restarts < max_restarts):
         return RESTART
@@ -164,7 +174,8 @@ def _executable(name: str) -> str | None:
 def graph_commands(args: argparse.Namespace, bag_path: Path | None) -> list[NodeProcess]:
     """The command line of every node of ``graph_definition``, in start order."""
     nodes = []
-    for spec in graph_definition(args.subject, args.task, args.mode, args.seed, args.updates, bag_path):
+    for spec in graph_definition(args.subject, args.task, args.mode, args.seed, args.updates, bag_path,
+                                 getattr(args, "seconds", 0.0)):
         exe = _executable(spec.executable)
         if exe is None:
             raise FileNotFoundError(f"console script {spec.executable} not found (is the project installed?)")
@@ -190,7 +201,7 @@ class Supervisor:
     def _on_signal(self, signum: int, frame) -> None:
         self._stop = signum
 
-    def run(self, finisher: str | None = c.UPDATE_NODE) -> int:
+    def run(self, finisher: str | frozenset[str] | None = c.UPDATE_NODE) -> int:
         """Start every node and wait; returns 0 for a normal end or a signal, 1 if a node died."""
         previous = {sig: signal.signal(sig, self._on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
         try:
@@ -203,7 +214,7 @@ class Supervisor:
                 signal.signal(sig, handler)
         return code
 
-    def _watch(self, finisher: str | None) -> int:
+    def _watch(self, finisher: str | frozenset[str] | None) -> int:
         while self._stop is None:
             for n in self.nodes:
                 rc = n.process.poll()
@@ -271,8 +282,8 @@ def graph_env(domain_id: int | None) -> dict[str, str]:
 
 def launch(args: argparse.Namespace) -> int:
     """``kneesim launch``: the graph until ``--updates`` updates, the trial's end or a signal."""
-    if args.updates < 0:
-        print("kneesim launch: --updates must be >= 0", file=sys.stderr)
+    if args.updates < 0 or args.seconds < 0:
+        print("kneesim launch: --updates and --seconds must be >= 0", file=sys.stderr)
         return 2
     try:
         restart = parse_restart(args.restart)
@@ -292,7 +303,7 @@ def launch(args: argparse.Namespace) -> int:
         print(f"kneesim launch: {error}", file=sys.stderr)
         return 2
     supervisor = Supervisor(nodes, graph_env(args.domain_id), restart, args.max_restarts)
-    code = supervisor.run()
+    code = supervisor.run(finishers(args.seconds))
     if restart:
         print(supervisor.report(), flush=True)
     if bag_path is not None:
@@ -307,6 +318,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="lockstep: the plant waits for each command; realtime: wall-clock paced")
     parser.add_argument("--updates", type=int, default=0,
                         help="stop after this many impedance updates (0: at the trial's end)")
+    parser.add_argument("--seconds", type=float, default=0.0,
+                        help="stop after this much sim time [s] (0: no limit)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the plant and the policies")
     parser.add_argument("--bag-dir", default="bags", help="folder of the recorded bags")
     parser.add_argument("--no-bag", action="store_true", help="do not start the recorder")

@@ -25,6 +25,7 @@ from kneesim.launch import (
     RESTART,
     bag_path_for,
     exit_action,
+    finishers,
     graph_definition,
     parse_restart,
     shutdown_order,
@@ -42,6 +43,7 @@ ARGUMENTS = (
     ("seed", "0", "seed of the plant and the policies"),
     ("mode", "lockstep", "lockstep | realtime"),
     ("updates", "0", "stop after N impedance updates, 0 = at the trial's end"),
+    ("seconds", "0", "stop after this much sim time [s], 0 = no limit"),
     ("record", "true", "record a bag with the project's recorder"),
     ("bag_dir", "bags", "folder of the recorded bags"),
     ("restart", "", "restart these nodes when they crash (comma-separated node names)"),
@@ -54,7 +56,8 @@ def _graph(context) -> list:
     arg = {name: LaunchConfiguration(name).perform(context) for name, _, _ in ARGUMENTS}
     record = arg["record"].strip().lower() == "true"
     specs = graph_definition(arg["subject"], arg["task"], arg["mode"], arg["seed"], arg["updates"],
-                             bag_path_for(arg["bag_dir"], arg["subject"]) if record else None)
+                             bag_path_for(arg["bag_dir"], arg["subject"]) if record else None, arg["seconds"])
+    finisher = finishers(arg["seconds"])
     if record:
         os.makedirs(arg["bag_dir"], exist_ok=True)
     restart, max_restarts = parse_restart(arg["restart"]), int(arg["max_restarts"])
@@ -74,7 +77,7 @@ def _graph(context) -> list:
         if stopping:
             return None
         rc = event.returncode
-        action = exit_action(spec.name, rc, restarts[spec.name], restart, max_restarts)
+        action = exit_action(spec.name, rc, restarts[spec.name], restart, max_restarts, finisher)
         if action == RESTART:
             restarts[spec.name] += 1
             return [LogInfo(msg=f"[launch] node {spec.name} exited with code {rc}; restarting it "
