@@ -11,7 +11,8 @@ the launch options override subject, task, mode and seed.
 Supervision: a node that exits on its own is reported with its exit code and
 the graph is shut down (exit code 1), except the ``impedance_update`` node
 ending with 0, which is the normal end of a run (``--updates N`` reached or
-the trial finished: it has printed its summary). With ``--restart NODE,...``
+the trial finished: it has printed its summary), and the plant ending with 0 after
+``--seconds`` of sim time. With ``--restart NODE,...``
 a named node that dies (non-zero exit code or a signal; not exit code 2, bad
 parameters, which a restart cannot mend) is started again with the same
 command line, up to ``--max-restarts`` times, and each restart is reported;
@@ -43,13 +44,111 @@ from pathlib import Path
 from gait_sim import contract as c
 
 GRACE_S = 5.0  # SIGINT -> SIGTERM -> SIGKILL steps
+PLANT_STOP_S = 1.0  # the most time the plant gets after its SIGINT before the other nodes get theirs
 EXIT_BAD_PARAMETERS = 2  # gait_sim.node_support: a node that cannot start with its parameters
 NODE_NAMES = (c.PLANT_NODE, c.FSM_NODE, c.UPDATE_NODE, c.POLICY_NODE, c.RECORDER_NODE)
 
 
-def _config(package: str, name: str) -> Path:
-    """A node's packaged parameter file."""
-    return Path(importlib.import_module(package).__file__).parent / "config" / name
+def _config_dir(package: str) -> Path:
+    """A package's folder of YAML parameter files (share/<package>/config in a colcon install)."""
+    return Path(importlib.import_module(package).__file__).parent / "config"
+
+
+@dataclass(frozen=True)
+class NodeSpec:
+    """One node of the graph as both launchers start it (``kneesim launch`` and graph.launch.py).
+
+    ``params_file`` names a file in the package's ``config/`` folder (None: no ROS parameter
+    file); ``overrides`` are ROS parameters given on the command line as ``-p name:=value``
+    (values as text, read as YAML by rcl); ``arguments`` precede ``--ros-args``.
+    """
+
+    name: str
+    package: str
+    executable: str
+    params_file: str | None = None
+    overrides: tuple[tuple[str, str], ...] = ()
+    arguments: tuple[str, ...] = ()
+
+    def ros_arguments(self, config_dir: Path | str) -> list[str]:
+        """What follows ``--ros-args``: the parameter file in ``config_dir``, then the overrides."""
+        argv = [] if self.params_file is None else ["--params-file", str(Path(config_dir) / self.params_file)]
+        for name, value in self.overrides:
+            argv += ["-p", f"{name}:={value}"]
+        return argv
+
+
+def bag_path_for(bag_dir: str | Path, subject: str) -> Path:
+    """The bag a launch records: ``<bag_dir>/kneesim_<subject>_<local time>``."""
+    return Path(bag_dir) / f"kneesim_{Path(subject).stem}_{datetime.now():%Y%m%d_%H%M%S}"
+
+
+def graph_definition(subject: str, task: str, mode: str, seed: int | str, updates: int | str,
+                     bag_path: Path | str | None, seconds: float | str = 0.0) -> list[NodeSpec]:
+    """The nodes of the graph, in start order (the plant last: it waits for the others).
+
+    ``bag_path`` None: no recorder; ``seconds`` > 0: the plant ends the run after that much
+    sim time. This is the one definition both launchers read.
+    """
+    record = bag_path is not None
+    waited = [c.FSM_NODE, c.UPDATE_NODE, c.POLICY_NODE] + ([c.RECORDER_NODE] if record else [])
+    sim_time = ("use_sim_time", "true")
+    # Every node but the plant (the sim-time source) on sim time: one clock for all stamps.
+    nodes = [NodeSpec(c.RECORDER_NODE, "kneesim", "kneesim-recorder", overrides=(sim_time,),
+                      arguments=("--output", str(bag_path)))] if record else []
+    nodes += [
+        NodeSpec(c.POLICY_NODE, "pice_tuner", "kneesim-policy-server", "policy_server_node.yaml",
+                 (("seed", str(seed)), sim_time)),
+        NodeSpec(c.UPDATE_NODE, "pice_tuner", "kneesim-impedance-update", "update_node.yaml",
+                 (("task", task), ("stop_after_updates", str(updates)), sim_time)),
+        NodeSpec(c.FSM_NODE, "knee_fsm_ic", "kneesim-fsm-ic", "fsm_node.yaml",
+                 (("subject", subject), ("mode", mode), sim_time)),
+        NodeSpec(c.PLANT_NODE, "gait_sim", "kneesim-plant", "plant_node.yaml",
+                 (("subject", subject), ("task", task), ("seed", str(seed)), ("mode", mode),
+                  ("wait_for_nodes", ",".join(waited)))
+                 + ((("duration_s", str(float(seconds))),) if float(seconds) > 0 else ())),
+    ]
+    return nodes
+
+
+def finishers(seconds: float | str = 0.0) -> frozenset[str]:
+    """The nodes whose exit with 0 is the normal end of a run: impedance_update, and the plant
+    when it runs for ``seconds`` of sim time."""
+    return frozenset({c.UPDATE_NODE} | ({c.PLANT_NODE} if float(seconds) > 0 else set()))
+
+
+FINISH, RESTART, SHUTDOWN = "finish", "restart", "shutdown"
+
+
+def exit_action(name: str, returncode: int, restarts: int, restart: frozenset[str], max_restarts: int,
+                finisher: str | frozenset[str] | None = c.UPDATE_NODE) -> str:
+    """What a launcher does when node ``name`` exits with ``returncode`` (negative: killed by a signal).
+
+    FINISH: a finisher (a node name or a set of them) ended with 0, the normal end of a run;
+    RESTART: a node named in ``restart`` died (not 0, not EXIT_BAD_PARAMETERS, which a restart
+    cannot mend) and has been restarted fewer than ``max_restarts`` times; SHUTDOWN otherwise:
+    every node is required, so the graph stops in order.
+    """
+    finished = name == finisher if isinstance(finisher, str) else finisher is not None and name in finisher
+    if finished and returncode == 0:
+        return FINISH
+    if (name in restart and returncode not in (0, EXIT_BAD_PARAMETERS) and restarts < max_restarts):
+        return RESTART
+    return SHUTDOWN
+
+
+def shutdown_order(names: list[str]) -> list[str]:
+    """The order SIGINT reaches the nodes: the plant first (it stops the clock), the recorder last."""
+    return sorted(names, key=lambda name: (name != c.PLANT_NODE, name == c.RECORDER_NODE))
+
+
+def parse_restart(text: str) -> frozenset[str]:
+    """``--restart fsm_ic,plant`` as a set of node names; ValueError names unknown ones."""
+    restart = frozenset(name.strip() for name in text.split(",") if name.strip())
+    if restart - set(NODE_NAMES):
+        raise ValueError(f"unknown node(s) {sorted(restart - set(NODE_NAMES))}; "
+                         f"nodes are {', '.join(NODE_NAMES)}")
+    return restart
 
 
 @dataclass
@@ -73,38 +172,17 @@ def _executable(name: str) -> str | None:
 
 
 def graph_commands(args: argparse.Namespace, bag_path: Path | None) -> list[NodeProcess]:
-    """The command line of every node, in start order (the plant last: it waits for the others)."""
-    record = bag_path is not None
-    waited = [c.FSM_NODE, c.UPDATE_NODE, c.POLICY_NODE] + ([c.RECORDER_NODE] if record else [])
-    sim_time = ["-p", "use_sim_time:=true"]
-
-    def node(name: str, script: str, package: str, config: str, *overrides: str) -> NodeProcess:
-        exe = _executable(script)
-        if exe is None:
-            raise FileNotFoundError(f"console script {script} not found (is the project installed?)")
-        argv = [exe, "--ros-args", "--params-file", str(_config(package, config))]
-        for override in overrides:
-            argv += ["-p", override]
-        return NodeProcess(name, argv)
-
+    """The command line of every node of ``graph_definition``, in start order."""
     nodes = []
-    if record:
-        exe = _executable("kneesim-recorder")
-        nodes.append(NodeProcess(c.RECORDER_NODE, [exe, "--output", str(bag_path)]))
-    nodes += [
-        node(c.POLICY_NODE, "kneesim-policy-server", "pice_tuner", "policy_server_node.yaml",
-             f"seed:={args.seed}"),
-        node(c.UPDATE_NODE, "kneesim-impedance-update", "pice_tuner", "update_node.yaml",
-             f"task:={args.task}", f"stop_after_updates:={args.updates}"),
-        node(c.FSM_NODE, "kneesim-fsm-ic", "knee_fsm_ic", "fsm_node.yaml", f"subject:={args.subject}",
-             f"mode:={args.mode}"),
-        node(c.PLANT_NODE, "kneesim-plant", "gait_sim", "plant_node.yaml", f"subject:={args.subject}",
-             f"task:={args.task}", f"seed:={args.seed}", f"mode:={args.mode}",
-             f"wait_for_nodes:={','.join(waited)}"),
-    ]
-    for n in nodes:
-        if n.name not in (c.PLANT_NODE, c.RECORDER_NODE, c.POLICY_NODE):
-            n.argv += sim_time
+    for spec in graph_definition(args.subject, args.task, args.mode, args.seed, args.updates, bag_path,
+                                 getattr(args, "seconds", 0.0)):
+        exe = _executable(spec.executable)
+        if exe is None:
+            raise FileNotFoundError(f"console script {spec.executable} not found (is the project installed?)")
+        argv = [exe, *spec.arguments]
+        if spec.params_file is not None or spec.overrides:
+            argv += ["--ros-args", *spec.ros_arguments(_config_dir(spec.package))]
+        nodes.append(NodeProcess(spec.name, argv))
     return nodes
 
 
@@ -123,7 +201,7 @@ class Supervisor:
     def _on_signal(self, signum: int, frame) -> None:
         self._stop = signum
 
-    def run(self, finisher: str | None = c.UPDATE_NODE) -> int:
+    def run(self, finisher: str | frozenset[str] | None = c.UPDATE_NODE) -> int:
         """Start every node and wait; returns 0 for a normal end or a signal, 1 if a node died."""
         previous = {sig: signal.signal(sig, self._on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
         try:
@@ -136,16 +214,18 @@ class Supervisor:
                 signal.signal(sig, handler)
         return code
 
-    def _watch(self, finisher: str | None) -> int:
+    def _watch(self, finisher: str | frozenset[str] | None) -> int:
         while self._stop is None:
             for n in self.nodes:
                 rc = n.process.poll()
                 if rc is None:
                     continue
-                if n.name == finisher and rc == 0:
+                action = exit_action(n.name, rc, self.restarts[n.name], self.restart, self.max_restarts,
+                                     finisher)
+                if action == FINISH:
                     print(f"[launch] {n.name} finished", flush=True)
                     return 0
-                if self._restartable(n, rc):
+                if action == RESTART:
                     self.restarts[n.name] += 1
                     print(f"[launch] node {n.name} exited with code {rc}; restarting it "
                           f"(restart {self.restarts[n.name]} of {self.max_restarts})",
@@ -159,20 +239,17 @@ class Supervisor:
         print(f"[launch] {signal.Signals(self._stop).name}: stopping the graph", file=sys.stderr, flush=True)
         return 0
 
-    def _restartable(self, n: NodeProcess, rc: int) -> bool:
-        return (n.name in self.restart and rc not in (0, EXIT_BAD_PARAMETERS)
-                and self.restarts[n.name] < self.max_restarts)
-
     def report(self) -> str:
         """One line: the restarts per node."""
         return "[launch] restarts: " + ", ".join(f"{name} {k}" for name, k in self.restarts.items())
 
     def shutdown(self) -> None:
         """SIGINT the plant, then the other nodes, then the recorder; escalate to SIGTERM, SIGKILL."""
-        order = sorted(self.nodes, key=lambda n: (n.name != c.PLANT_NODE, n.name == c.RECORDER_NODE))
+        by_name = {n.name: n for n in self.nodes}
+        order = [by_name[name] for name in shutdown_order(list(by_name))]
         for n in order:
             n.signal(signal.SIGINT)
-            self._wait([n], 1.0 if n.name == c.PLANT_NODE else 0.0)
+            self._wait([n], PLANT_STOP_S if n.name == c.PLANT_NODE else 0.0)
         for signum in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
             running = [n for n in order if n.process is not None and n.process.poll() is None]
             if not running:
@@ -205,20 +282,20 @@ def graph_env(domain_id: int | None) -> dict[str, str]:
 
 def launch(args: argparse.Namespace) -> int:
     """``kneesim launch``: the graph until ``--updates`` updates, the trial's end or a signal."""
-    if args.updates < 0:
-        print("kneesim launch: --updates must be >= 0", file=sys.stderr)
+    if args.updates < 0 or args.seconds < 0:
+        print("kneesim launch: --updates and --seconds must be >= 0", file=sys.stderr)
         return 2
-    restart = frozenset(name.strip() for name in args.restart.split(",") if name.strip())
-    if restart - set(NODE_NAMES):
-        print(f"kneesim launch: --restart: unknown node(s) {sorted(restart - set(NODE_NAMES))}; "
-              f"nodes are {', '.join(NODE_NAMES)}", file=sys.stderr)
+    try:
+        restart = parse_restart(args.restart)
+    except ValueError as error:
+        print(f"kneesim launch: --restart: {error}", file=sys.stderr)
         return 2
     record = not args.no_bag and _executable("kneesim-recorder") is not None
     if not args.no_bag and not record:
         print("[launch] kneesim-recorder is not installed: not recording", file=sys.stderr)
     bag_path = None
     if record:
-        bag_path = Path(args.bag_dir) / f"kneesim_{args.subject}_{datetime.now():%Y%m%d_%H%M%S}"
+        bag_path = bag_path_for(args.bag_dir, args.subject)
         Path(args.bag_dir).mkdir(parents=True, exist_ok=True)
     try:
         nodes = graph_commands(args, bag_path)
@@ -226,7 +303,7 @@ def launch(args: argparse.Namespace) -> int:
         print(f"kneesim launch: {error}", file=sys.stderr)
         return 2
     supervisor = Supervisor(nodes, graph_env(args.domain_id), restart, args.max_restarts)
-    code = supervisor.run()
+    code = supervisor.run(finishers(args.seconds))
     if restart:
         print(supervisor.report(), flush=True)
     if bag_path is not None:
@@ -241,6 +318,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="lockstep: the plant waits for each command; realtime: wall-clock paced")
     parser.add_argument("--updates", type=int, default=0,
                         help="stop after this many impedance updates (0: at the trial's end)")
+    parser.add_argument("--seconds", type=float, default=0.0,
+                        help="stop after this much sim time [s] (0: no limit)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the plant and the policies")
     parser.add_argument("--bag-dir", default="bags", help="folder of the recorded bags")
     parser.add_argument("--no-bag", action="store_true", help="do not start the recorder")

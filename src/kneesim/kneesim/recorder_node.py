@@ -37,6 +37,7 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticStatus
 from gait_sim.contract import DISCOVERY_RANGE, RECORDER_NODE, TOPICS, msg_type, qos_profile
 from gait_sim.node_support import Diagnostics
+from rclpy.clock import Clock, ClockType
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -151,8 +152,11 @@ class Recorder(Node):
             if self._selected(topic.name):
                 self._record(topic.name, topic.type, [qos_profile(topic.qos)])
         self._discover()
-        self.create_timer(discovery_period_s, self._discover)
-        self.create_timer(flush_interval_s, self.flush)
+        # Steady-clock timers: with use_sim_time the node's clock stands still until /clock
+        # starts and after it stops, and the recorder must discover and flush meanwhile.
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(discovery_period_s, self._discover, clock=steady)
+        self.create_timer(flush_interval_s, self.flush, clock=steady)
         self.diagnostics = Diagnostics(self, self._health, diagnostics_period_s)
         self.get_logger().info(f"recording to {self.bag_path} (flush every {flush_interval_s} s)")
 
@@ -285,13 +289,17 @@ class Recorder(Node):
         """Write the last chunk, the MCAP summary and metadata.yaml; log the counts per topic."""
         if self._writer.storage is None:
             return
+        from kneesim.bag import bag_size, format_size
+
         self.flush()
         self._writer.close()
         total = sum(self.counts.values())
         lines = [f"  {name}: {count}" for name, count in sorted(self.counts.items())]
-        self.get_logger().info(f"bag {self.bag_path} closed: {total} messages, "
-                               f"{self.bytes_written / 1e6:.2f} MB on {len(self.counts)} topics\n"
-                               + "\n".join(lines))
+        # The size of the closed file, as `kneesim bag info` and `ros2 bag info` give it (the
+        # payload bytes alone leave out the chunk, index and summary records).
+        size = format_size(bag_size(self.bag_path.glob("*.mcap")))
+        self.get_logger().info(f"bag {self.bag_path} closed: {total} messages, {size} on "
+                               f"{len(self.counts)} topics\n" + "\n".join(lines))
 
 
 def build_parser() -> argparse.ArgumentParser:
