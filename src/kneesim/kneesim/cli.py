@@ -86,12 +86,13 @@ def build_parser() -> argparse.ArgumentParser:
                       "(the lab's hard rules); reference: phases from the simulator's ground truth")
     walk.add_argument("--out", default="out/walk", help="folder for the plots")
     walk.set_defaults(run=_walk)
-    from kneesim import bag, drl_commands, launch, topic
+    from kneesim import bag, drl_commands, launch, subjects_commands, topic
 
     topic.add_cli(commands)
     bag.add_cli(commands)
     launch.add_cli(commands)
     drl_commands.add_cli(commands)
+    subjects_commands.add_cli(commands)
     from kneesim.tuning_commands import add_tuning_commands
 
     add_tuning_commands(commands)
