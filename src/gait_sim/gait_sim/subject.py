@@ -8,6 +8,7 @@ from the table :data:`SPEED_TIMING`.
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -148,6 +149,21 @@ def load_subject(name_or_path: str | Path) -> Subject:
             )
         path = Path(str(CONFIG_DIR / "subjects" / f"{name_or_path}.yaml"))
     return load_model(Subject, path)
+
+
+def file_label(name_or_path: str | Path) -> str:
+    """The subject's ``name``, made safe for a file name: what output files are named by.
+
+    A subject given as a path (``path/to/H1.yaml``) is labelled by the name in the
+    file, never by the path. Characters other than letters, digits, ``.``, ``_``
+    and ``-`` become ``_``.
+
+    Raises
+    ------
+    ConfigError
+        If the subject cannot be loaded.
+    """
+    return re.sub(r"[^A-Za-z0-9._-]+", "_", load_subject(name_or_path).name)
 
 
 def load_task(name: str, path: str | Path | None = None) -> Task:

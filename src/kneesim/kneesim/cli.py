@@ -11,6 +11,7 @@ import numpy as np
 
 def _walk(args: argparse.Namespace) -> int:
     from gait_sim.config import ConfigError
+    from gait_sim.subject import file_label
     from knee_fsm_ic.features import load_targets
     from tqdm import tqdm
 
@@ -51,11 +52,12 @@ def _walk(args: argparse.Namespace) -> int:
     if log.fell_at is not None:
         print(f"the subject fell at t = {log.fell_at:.2f} s")
     out = Path(args.out)
-    name = f"{args.subject}_{args.task}_{args.detector}"
+    subject = plant.subject.name  # a subject given as a path is named by its name, not the path
+    name = f"{file_label(args.subject)}_{args.task}_{args.detector}"
     walk_png = plot_walk(log, targets, out / f"walk_{name}.png",
-                         f"{args.subject}, {args.task}, {args.detector}: knee angle over the gait cycle")
+                         f"{subject}, {args.task}, {args.detector}: knee angle over the gait cycle")
     features_png = plot_features(log, targets, out / f"features_{name}.png",
-                                 f"{args.subject}, {args.task}, {args.detector}: per-stride features")
+                                 f"{subject}, {args.task}, {args.detector}: per-stride features")
     print(f"plots: {walk_png} {features_png}")
     return 0 if log.fell_at is None else 1
 
