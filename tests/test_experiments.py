@@ -20,6 +20,7 @@ import pytest
 from knee_fsm_ic.impedance import PHASE_NAMES
 from kneesim.experiment import QUICK, run_experiment
 from kneesim.experiment_runner import LocalBackend, run_task, trial_seed
+from pice_tuner.update_loop import END_REASONS
 
 from kneesim import cli
 
@@ -138,7 +139,15 @@ def test_online_vs_pretrained_table_and_failed_rows(tmp_path):
         updated = [i + 1 for i, p in enumerate(PHASE_NAMES) if int(r[f"policy_updates_{p}"]) > 0]
         assert r["phases_updated"] == ",".join(map(str, updated))
         assert r["success"] in ("0", "1")
-        assert len([u for u in updates if u["block"] == r["block"] and u["condition"] == r["condition"]]) == n
+        mine = [u for u in updates if u["block"] == r["block"] and u["condition"] == r["condition"]]
+        assert len(mine) == n
+        # Every trial says why it ended (issue 23), and its last update says so too where the
+        # loop ended it (a fall or the time guard end between updates).
+        assert r["end_reason"] in END_REASONS and r["end_message"]
+        assert (r["end_reason"] == "success") == (r["success"] == "1")
+        assert [u["end_reason"] for u in mine[:-1]] == [""] * (n - 1)
+        if r["end_reason"] in ("success", "cap", "infeasible"):
+            assert mine[-1]["end_reason"] == r["end_reason"]
     report = (tmp_path / "report.md").read_text()
     matched = sum(c.matched for c in outcome.comparisons)
     assert f"{matched} of {len(outcome.comparisons)} points match" in report

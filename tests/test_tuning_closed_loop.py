@@ -74,6 +74,7 @@ def test_the_fsm_default_starts_inside_the_safety_range_and_updates_apply():
     assert not any(r.reset for r in trial.updates)
     assert not np.allclose(trial.updates[-1].impedance, INITIAL)  # the tuner moved it
     assert len(trial.samples()) == 4 * 3  # every phase, every transition after the first
+    assert trial.end_reason == "cap" and "update cap of 4" in trial.end_message
 
 
 def test_online_pice_from_random_policies_reaches_trial_success():
@@ -84,6 +85,7 @@ def test_online_pice_from_random_policies_reaches_trial_success():
     print(f"\nseed 1 random: {trial.n_updates} updates, {trial.resets} resets, "
           f"phases updated online {trial.updated_phases}, {trial.wall_time_s:.0f} s wall")
     assert trial.fell_at is None and trial.success and trial.n_updates < 135
+    assert trial.end_reason == "success" and trial.updates[-1].end_reason == "success"
     # Learning happened: at least one phase's policy was updated online before success.
     assert trial.updated_phases
     last = trial.updates[-1]

@@ -28,14 +28,14 @@ ZERO = np.zeros((4, 3))
 
 
 def stride(peak_error=(0.0, 0.0, 0.0, 0.0), duration_error=(0.0, 0.0, 0.0, 0.0), t=0.0,
-           valid=True) -> StrideFeatures:
+           valid=True, reason="missing phase(s): STE") -> StrideFeatures:
     """A 1.2 s stride whose features are the targets plus the given errors."""
     P = TARGETS.peak_angle_deg + np.asarray(peak_error, float)
     D = TARGETS.duration_fraction + np.asarray(duration_error, float)
     if not valid:
         P = np.full(4, math.nan)
     return StrideFeatures(t, 1.2, tuple(P), tuple(t + 1.2 * np.cumsum(D)), tuple(D), valid,
-                          None if valid else "missing phase(s): STE")
+                          None if valid else reason)
 
 
 def make_loop(config=CONFIG) -> ImpedanceUpdateLoop:
@@ -90,8 +90,10 @@ def test_invalid_strides_are_excluded_and_counted_and_nan_never_reaches_a_sample
         assert np.isfinite(sample.x).all() and np.isfinite(sample.x_next).all()
         assert np.isfinite(sample.u).all() and math.isfinite(sample.g)
     loop.complete(request, ZERO)
-    # A window with fewer than min_valid_strides valid strides is discarded, no request.
-    bad = [stride()] + [stride(valid=False)] * 3 + [stride()]
+    # A window with fewer than min_valid_strides valid strides is discarded, no request (when
+    # no phase is missing from most of them: that is a safety event, tested below).
+    too_long = "cycle duration 3.100 s outside [0.5, 3] s"
+    bad = [stride()] + [stride(valid=False, reason=too_long)] * 3 + [stride()]
     assert feed(loop, bad) == []
     assert loop.counters.windows_discarded == 1
     # The next full window is a normal request whose samples are finite.
@@ -343,3 +345,84 @@ def test_reactivation_box_is_the_loops_target_set_in_scaled_states():
     cost_only = CONFIG.online.model_copy(update={"reactivate_off_target": False})
     off = CONFIG.model_copy(update={"online": cost_only})
     assert off.online_config().target_box is None
+
+
+# Issue 23: the loop's failure modes.
+
+
+def missing_stride(phase: int, t: float = 0.0) -> StrideFeatures:
+    """A stride in which ``phase`` never happened (the tracker's NaN feature and reason)."""
+    s = stride(t=t)
+    P = list(s.peak_angle_deg)
+    P[phase] = math.nan
+    name = ("STF", "STE", "SWF", "SWE")[phase]
+    return StrideFeatures(s.t_start, s.duration_s, tuple(P), s.peak_time_s, s.duration_fraction, False,
+                          f"missing phase(s): {name}")
+
+
+def test_a_phase_missing_from_most_strides_is_a_counted_safety_reset(caplog):
+    loop = make_loop()
+    loop.complete(window(loop), np.ones((4, 3)))  # tuned away from the initial impedance
+    # STE missing in 3 of 4 strides: no valid feature to average, before this only discarded.
+    request = feed(loop, [stride()] + [missing_stride(1)] * 3 + [stride()])
+    assert len(request) == 1 and request[0].reset
+    assert request[0].reset_reason == "phase 1 (STE) missing in 3 of 4 strides"
+    assert request[0].samples == ()  # nothing measurable to learn from
+    bank = PolicyBank(CONFIG, seed=0)
+    with caplog.at_level(logging.WARNING, logger="pice_tuner.update_loop"):
+        result, _ = serve_update(bank, loop, request[0])
+    assert result.reset and np.allclose(result.impedance, INITIAL)
+    assert result.reset_reason == request[0].reset_reason and result.end_reason == ""
+    assert loop.counters.resets == 1 and loop.counters.missing_phase_resets == 1
+    assert loop.counters.windows_discarded == 0 and loop.counters.nonfinite_actions == 0
+    assert "missing in 3 of 4 strides" in caplog.text
+    assert not result.in_target.any()  # a window without a phase is never in the target set
+    # The /tuner/update values carry the reason.
+    from pice_tuner.update_node import summary_values
+
+    assert summary_values(result)["reset_reason"] == "phase 1 (STE) missing in 3 of 4 strides"
+    # The next window is measured again; it completes no sample from the reset.
+    after = window(loop)
+    assert after.samples == () and not after.reset
+    # Missing in 2 of 4 (not most) is no safety event: the two valid strides are averaged.
+    loop.complete(after, np.ones((4, 3)))
+    half = feed(loop, [stride()] + [missing_stride(1), stride(), missing_stride(1), stride()])[0]
+    assert not half.reset and half.n_valid == 2
+
+
+def test_an_unsafe_initial_impedance_ends_the_trial_as_infeasible_instead_of_resetting_for_ever():
+    loop = make_loop()
+    # The first window, measured under the initial impedance, is outside the safety range.
+    result = loop.complete(window(loop, peak_error=(11.8, 0, 0, 0)), ZERO)
+    assert result.reset and result.finished and not result.success
+    assert result.end_reason == "infeasible" and loop.end_reason == "infeasible"
+    assert "initial impedance is not safe" in result.end_message
+    assert "+11.80 deg in phase 0 (STF) outside +-8 deg" in result.end_message
+    assert loop.on_stride(stride()) is None and loop.counters.after_finish == 1
+    # After a reset the impedance is the initial one again: a second safety event under it ends too.
+    loop = make_loop()
+    loop.complete(window(loop), np.ones((4, 3)))
+    first = loop.complete(window(loop, peak_error=(0, 0, 8.5, 0)), ZERO)
+    assert first.reset and not first.finished
+    again = loop.complete(window(loop, peak_error=(0, 0, 8.5, 0)), ZERO)
+    assert again.end_reason == "infeasible" and again.finished
+    # A missing phase under the initial impedance is refused the same way.
+    loop = make_loop()
+    request = feed(loop, [stride()] + [missing_stride(3)] * 4)[0]
+    result = loop.complete(request, ZERO)
+    assert result.end_reason == "infeasible" and "phase 3 (SWE) missing in 4 of 4" in result.end_message
+
+
+def test_every_finished_trial_states_its_reason():
+    loop = make_loop()
+    results = [loop.complete(window(loop), ZERO) for _ in range(10)]
+    assert [r.end_reason for r in results] == [""] * 9 + ["success"]
+    assert "after 10 updates" in results[-1].end_message
+    loop = make_loop(CONFIG.model_copy(update={"loop": CONFIG.loop.model_copy(update={"max_updates": 3})}))
+    results = [loop.complete(window(loop, peak_error=(3.0, 0, 0, 0)), ZERO) for _ in range(3)]
+    assert [r.end_reason for r in results] == ["", "", "cap"]
+    assert "update cap of 3 reached without success (phases succeeded: none" in results[-1].end_message
+    from pice_tuner.update_node import summary_text, summary_values
+
+    assert summary_values(results[-1])["end_reason"] == "cap"
+    assert "ended: cap: update cap of 3" in summary_text(results, loop)

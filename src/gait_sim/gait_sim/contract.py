@@ -144,8 +144,9 @@ FAULT = Topic("/knee/fault", "diagnostic_msgs/msg/DiagnosticArray", Qos(100), "f
 TRUTH_EVENT = Topic("/ground_truth/gait_event", "diagnostic_msgs/msg/DiagnosticArray", Qos(100), "plant",
                     "evaluation only: heel_strike / toe_off of the prosthetic foot, value t", "stride")
 TUNER_UPDATE = Topic("/tuner/update", "diagnostic_msgs/msg/DiagnosticArray", Qos(10, transient_local=True),
-                     "impedance_update", "one per update: index, P, D, x, cost, action, new impedance, "
-                     "reset, success", "update")
+                     "impedance_update", "one per update (message update, reset or end: REASON): index, P, D, "
+                     "x, cost, action, new impedance, reset, success, reset_reason, end_reason "
+                     "(success, cap, infeasible; empty while the trial runs), end_message", "update")
 PICE_REQUEST = Topic("/pice/request", "std_msgs/msg/Float64MultiArray", Qos(10),
                      "impedance_update -> pice_policy_server",
                      "update index, reset (0/1), x (4x2), then the transition samples completed by this "

@@ -253,7 +253,8 @@ def tune_task(spec: dict[str, Any]) -> dict[str, Any]:
     def progress(result, events) -> None:
         updated = {p for p, e in events if e.kind == "update"}
         learning = bank.learning if isinstance(bank, PolicyBank) else np.zeros(4, bool)
-        row: dict[str, Any] = {"update": result.index, "t_s": result.t, "reset": int(result.reset)}
+        row: dict[str, Any] = {"update": result.index, "t_s": result.t, "reset": int(result.reset),
+                               "reset_reason": result.reset_reason, "end_reason": result.end_reason}
         for p, name in enumerate(PHASE_NAMES):
             row[f"peak_error_deg_{name}"] = result.errors[p, 0]
             row[f"duration_error_{name}"] = result.errors[p, 1]
@@ -271,12 +272,14 @@ def tune_task(spec: dict[str, Any]) -> dict[str, Any]:
                       targets=targets)
     counts = [sum(1 for _, p, e in trial.events if p == q and e.kind == "update") for q in range(4)]
     succeeded = trial.updates[-1].phase_succeeded if trial.updates else np.zeros(4, bool)
-    row = {"success": int(trial.success), "n_updates": trial.n_updates, "resets": trial.resets,
+    row = {"success": int(trial.success), "end_reason": trial.end_reason, "n_updates": trial.n_updates,
+           "resets": trial.resets, "missing_phase_resets": trial.counters.missing_phase_resets,
            "fell_at_s": trial.fell_at, "sim_time_s": round(trial.sim_time_s, 3),
            "phases_succeeded": int(np.sum(succeeded)),
            "phases_updated": ",".join(str(p + 1) for p in trial.updated_phases),
            "n_phases_updated": len(trial.updated_phases),
-           **{f"policy_updates_{n}": c for n, c in zip(PHASE_NAMES, counts, strict=True)}}
+           **{f"policy_updates_{n}": c for n, c in zip(PHASE_NAMES, counts, strict=True)},
+           "end_message": trial.end_message}
     if trial.updates:
         first, last = trial.updates[0], trial.updates[-1]
         for p, name in enumerate(PHASE_NAMES):

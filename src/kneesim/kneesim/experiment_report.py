@@ -114,12 +114,12 @@ def _fmt(value: Any) -> str:
 # Trials-table columns per experiment (all columns are in trials.csv).
 TABLE_COLUMNS = {
     "offline-convergence": ["trial", "phase", "samples", "iterations", "converged", "final_distance", "error"],
-    "offline-data-size": ["samples", "trial", "success", "phases_succeeded", "n_updates", "resets", "fell_at_s",
-                          "error"],
-    "online-vs-pretrained": ["block", "subject", "condition", "success", "n_updates", "phases_updated",
-                             "resets", "fell_at_s", "error"],
-    "robustness": ["condition", "trial", "success", "n_updates", "policy_updates_STF", "policy_updates_STE",
-                   "policy_updates_SWF", "policy_updates_SWE", "resets", "error"],
+    "offline-data-size": ["samples", "trial", "success", "end_reason", "phases_succeeded", "n_updates",
+                          "resets", "fell_at_s", "error"],
+    "online-vs-pretrained": ["block", "subject", "condition", "success", "end_reason", "n_updates",
+                             "phases_updated", "resets", "fell_at_s", "error"],
+    "robustness": ["condition", "trial", "success", "end_reason", "n_updates", "policy_updates_STF",
+                   "policy_updates_STE", "policy_updates_SWF", "policy_updates_SWE", "resets", "error"],
     "drl-compare": ["agent", "trial", "env_steps", "reward_mean", "duration_mean_s", "angle_sum_deg",
                     "actuator_sum_nm", "error"],
 }

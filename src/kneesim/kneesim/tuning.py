@@ -11,8 +11,12 @@ full speed. Per 1 ms sample::
     controller.queue_impedance(result.impedance)           # in force at the next heel strike
 
 (the order of :func:`pice_tuner.update_loop.serve_update`). A trial ends at
-success, at the update cap, when the person falls, or when the simulated time
-passes a guard (no strides, e.g. a controller stuck in safe mode).
+success, at the update cap, when a safety event under the initial impedance
+shows that it is not safe (``infeasible``), when the person falls, or when the
+simulated time passes a guard (no complete windows, e.g. a controller stuck in
+safe mode); :attr:`TrialResult.end_reason` says which
+(:data:`pice_tuner.update_loop.END_REASONS`), :attr:`TrialResult.end_message`
+says it in words with what was measured.
 
 Initial impedance (:func:`random_feasible_impedance`): drawn uniformly from
 :data:`INITIAL_RANGES`, then walked for a few strides with the trial's
@@ -27,6 +31,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Literal
@@ -42,7 +47,7 @@ from knee_fsm_ic.features import (
     average_features,
     load_targets,
 )
-from knee_fsm_ic.impedance import ImpedanceSet
+from knee_fsm_ic.impedance import PHASE_NAMES, ImpedanceSet
 from knee_fsm_ic.reference import GroundTruthPhaseController
 from knee_fsm_ic.settings import load_controller_config
 from pice_tuner.config import TunerConfig, load_tuner_config
@@ -88,6 +93,10 @@ class TrialResult:
         Strides skipped, invalid, discarded windows, resets.
     timeouts : int
         Safe-mode entries of the FSM controller (0 for the reference).
+    end_reason : str
+        Why the trial ended: success, cap, infeasible, fall or guard.
+    end_message : str
+        The end in words, with what was measured.
     """
 
     subject: str
@@ -103,6 +112,8 @@ class TrialResult:
     wall_time_s: float = 0.0
     counters: LoopCounters = field(default_factory=LoopCounters)
     timeouts: int = 0
+    end_reason: str = ""
+    end_message: str = ""
 
     @property
     def n_updates(self) -> int:
@@ -239,7 +250,22 @@ def run_trial(
     trial.wall_time_s = time.perf_counter() - t0
     trial.success = bool(trial.updates) and trial.updates[-1].success
     trial.timeouts = getattr(controller, "timeouts", 0)
+    trial.end_reason, trial.end_message = _end_of(trial, loop, guard_s)
     return trial
+
+
+def _end_of(trial: TrialResult, loop: ImpedanceUpdateLoop, guard_s: float) -> tuple[str, str]:
+    """Why the trial ended: the loop's reason, else a fall, else the time guard."""
+    if loop.finished:
+        return loop.end_reason, loop.end_message
+    n = trial.n_updates
+    if trial.fell_at is not None:
+        return "fall", f"the subject fell at t = {trial.fell_at:.2f} s after {n} updates"
+    c = loop.counters
+    reasons = ", ".join(f"{why} x{k}" for why, k in c.invalid_reasons.most_common(3)) or "none"
+    return "guard", (f"simulated-time guard of {guard_s:.0f} s reached after {n} updates: "
+                     f"{c.windows_discarded} windows discarded, {c.invalid} invalid strides "
+                     f"(most common: {reasons}), {trial.timeouts} safe-mode entries")
 
 
 @dataclass(frozen=True)
@@ -297,7 +323,8 @@ def check_feasible(
         errors = targets.errors(P, D)
         if np.any(np.abs(errors[:, 0]) > limit):
             worst = int(np.argmax(np.abs(errors[:, 0])))
-            return f"peak error {errors[worst, 0]:+.1f} deg in phase {worst} beyond +-{limit:.1f} deg"
+            return (f"peak error {errors[worst, 0]:+.1f} deg in phase {worst} ({PHASE_NAMES[worst]}) "
+                    f"beyond +-{limit:.1f} deg")
         return None
 
     def on_stride(stride: StrideFeatures) -> bool:
@@ -355,8 +382,27 @@ def random_feasible_impedance(
         checks.append(check)
         if check.accepted:
             return candidate, checks
-    reasons = "; ".join(c.reason or "" for c in checks[-5:])
-    raise RuntimeError(f"no feasible initial impedance in {max_tries} tries (last: {reasons})")
+    raise RuntimeError(infeasible_message(checks, subject, task))
+
+
+def infeasible_message(checks: list[FeasibilityCheck], subject: str, task: str) -> str:
+    """Why no candidate was feasible: the refusals by kind, and the closest candidate measured."""
+    kinds: Counter[str] = Counter()
+    for c in checks:
+        reason = c.reason or ""
+        if reason.startswith("peak error"):
+            kinds[f"peak error in {PHASE_NAMES[int(np.nanargmax(np.abs(c.errors[:, 0])))]}"] += 1
+        else:
+            kinds["fall" if reason.startswith("fell") else "too few valid strides"] += 1
+    measured = [c for c in checks if np.isfinite(c.errors[:, 0]).all()]
+    lines = [f"no feasible initial impedance for {subject} on {task} in {len(checks)} tries: "
+             + ", ".join(f"{k} {n}" for k, n in kinds.most_common())]
+    if measured:
+        best = min(measured, key=lambda c: np.abs(c.errors[:, 0]).max())
+        errors = ", ".join(f"{PHASE_NAMES[p]} {e:+.1f}" for p, e in enumerate(best.errors[:, 0]))
+        lines.append(f"closest candidate: peak errors [deg] {errors} ({best.reason})")
+    lines.append(f"last: {checks[-1].reason}" if checks else "no candidate was tried")
+    return "; ".join(lines)
 
 
 def collect_samples(
@@ -445,9 +491,9 @@ def format_trial(trial: TrialResult) -> str:
     """One-line summary: success, updates, phases updated online, resets, fall, wall time."""
     phases = ",".join(str(p + 1) for p in trial.updated_phases) or "-"
     fell = f", fell at {trial.fell_at:.0f} s" if trial.fell_at is not None else ""
-    return (f"{'success' if trial.success else 'FAIL'} after {trial.n_updates} updates, "
-            f"policy updates in phases {phases}, {trial.resets} resets{fell}, "
-            f"{trial.wall_time_s:.0f} s wall")
+    return (f"{'success' if trial.success else 'FAIL'} after {trial.n_updates} updates "
+            f"(ended: {trial.end_reason}), policy updates in phases {phases}, {trial.resets} resets"
+            f"{fell}, {trial.wall_time_s:.0f} s wall")
 
 
 def comparison_table(rows: list[ComparisonRow]) -> str:

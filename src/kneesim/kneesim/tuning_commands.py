@@ -45,22 +45,25 @@ def _format_update(r, events) -> str:
     e = r.errors
     marks = " ".join(f"{PHASE_NAMES[p]}:{ev.kind}" for p, ev in events)
     imp = " ".join(f"{k:.3g}/{th:.3g}/{c:.3g}" for k, th, c in r.impedance)
+    reset = ("RESET (missing phase) " if r.reset_reason.startswith("phase") else "RESET ") if r.reset else ""
     return (f"{r.index:4d} {r.t:7.1f}  eP " + " ".join(f"{v:+6.1f}" for v in e[:, 0])
             + "  eD% " + " ".join(f"{100 * v:+5.1f}" for v in e[:, 1])
             + "  g " + " ".join(f"{v:6.3f}" for v in r.cost)
-            + f"  {'RESET ' if r.reset else ''}K/th/C {imp}" + (f"  [{marks}]" if marks else ""))
+            + f"  {reset}K/th/C {imp}" + (f"  [{marks}]" if marks else ""))
 
 
 def _tune(args: argparse.Namespace) -> int:
     from gait_sim.config import ConfigError
+    from gait_sim.subject import file_label
     from pice_tuner.policy_bank import PolicyBank
 
     from kneesim.tuning import run_trial
 
     try:
         config, targets = _load_common(args)
+        subject = file_label(args.subject)  # a path names its files by the subject's name
         if args.policy == "random":
-            bank = PolicyBank(config, seed=args.seed, meta={"subject": args.subject, "task": args.task})
+            bank = PolicyBank(config, seed=args.seed, meta={"subject": subject, "task": args.task})
         else:
             bank = PolicyBank.load(args.policy, config, seed=args.seed)
         initial = _initial(args, config)
@@ -76,19 +79,23 @@ def _tune(args: argparse.Namespace) -> int:
     updated = [PHASE_NAMES[p] for p in trial.updated_phases]
     print(f"summary: {'SUCCESS' if trial.success else 'no success'} after {trial.n_updates} "
           f"updates; phases with online policy updates: {', '.join(updated) or 'none'}; "
-          f"safety resets: {trial.resets}; falls: {trial.fell_at or 'none'}; "
+          f"safety resets: {trial.resets} ({trial.counters.missing_phase_resets} for a missing "
+          f"phase); falls: {trial.fell_at or 'none'}; "
           f"sim {trial.sim_time_s:.0f} s in {trial.wall_time_s:.1f} s wall")
+    print(f"ended: {trial.end_reason}: {trial.end_message}")
+    if trial.end_reason == "infeasible":
+        print(f"kneesim tune: refused: {trial.end_message}", file=sys.stderr)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    stem = f"{args.subject}_{args.task}_seed{args.seed}"
+    stem = f"{subject}_{args.task}_seed{args.seed}"
     bank.meta["source"] = "online"
     bank.save(out / f"policy_{stem}.npz")
-    trial.samples({"subject": args.subject, "task": args.task, "created_by": "kneesim tune"}).save(
+    trial.samples({"subject": subject, "task": args.task, "created_by": "kneesim tune"}).save(
         out / f"samples_{stem}.npz", allow_nonfinite=False)
     for png in plot_trial(trial, targets, config, out, stem):
         print(f"plot: {png}")
     print(f"policies: {out / f'policy_{stem}.npz'}")
-    return 0 if trial.success else 1
+    return 0 if trial.success else 2 if trial.end_reason == "infeasible" else 1
 
 
 def _collect(args: argparse.Namespace) -> int:
@@ -228,7 +235,11 @@ def add_tuning_commands(commands: argparse._SubParsersAction) -> None:
         "tune", help="one PICE tuning trial: per-update lines, summary, policies, plots",
         description="Tune the twelve impedance parameters online with PICE from a random or "
         "pre-trained policy; print one line per impedance update, a summary, save the final "
-        "policies (pice-policies/1 .npz) and the seed's Fig. 6-8 style plots.",
+        "policies (pice-policies/1 .npz) and the seed's Fig. 6-8 style plots. The summary says "
+        "why the trial ended (success, cap, infeasible, fall, guard). Output files are named by the "
+        "subject's name, also for a subject given as a path. Exit status: 0 success; 1 no success "
+        "(cap, fall, guard); 2 bad input, or an initial impedance that is not safe for the subject "
+        "(refused with the phase and the error measured).",
     )
     _common(tune)
     tune.add_argument("--policy", default="random", help="'random' or a policy file (.npz)")

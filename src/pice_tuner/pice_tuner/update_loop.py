@@ -28,6 +28,23 @@ impedance updates, for all four FSM phases in parallel:
    ``success_window`` (10) updates; the trial succeeds when all four phases do;
    it is finished at success or after ``max_updates`` (135) updates.
 
+Failure handling (not in the seed, which never meets these cases)
+-----------------------------------------------------------------
+- A phase that disappears from most strides of a window (more than half of
+  them lack it: a tuned impedance that, say, leaves no STE) is a safety event
+  like a peak error out of range: the request comes with ``reset`` set and
+  the reason, NaN features for what could not be measured and no samples;
+  it is counted in ``counters.missing_phase_resets`` (and ``resets``). Before,
+  such windows were only discarded, and the trial ran on to the time guard
+  (issue 23: 522 discarded windows).
+- A safety event measured under the trial's initial impedance (the first
+  window, or the first after a reset) means the "known safe" start is not
+  safe for this person: resetting to it would repeat for ever (issue 23: 135
+  resets, nothing learned). The trial ends there with ``end_reason``
+  ``"infeasible"`` and a message naming the phase and the error.
+- Every finished trial states why: :data:`END_REASONS` (``success``, ``cap``,
+  ``infeasible`` here; the drivers add ``fall`` and ``guard``).
+
 Transition samples
 ------------------
 Update k measures x_k and applies u_k. The sample of phase p
@@ -78,6 +95,10 @@ if TYPE_CHECKING:
 logger = logging.getLogger(__name__)
 
 N_PHASES = 4
+PHASE_NAMES = ("STF", "STE", "SWF", "SWE")
+# Why a trial ended: all phases succeeded; the update cap; a safety event under the initial
+# impedance; the person fell; the simulated-time guard (no complete window any more).
+END_REASONS = ("success", "cap", "infeasible", "fall", "guard")
 
 
 @dataclass(frozen=True)
@@ -103,7 +124,10 @@ class UpdateRequest:
         will reset the impedance whatever the actions.
     samples : tuple of (int, Sample)
         (phase, transition sample) completed by this window; empty for the first
-        update and after a reset.
+        update, after a reset and for a window with a missing phase.
+    reset_reason : str
+        Why ``reset`` is set (a peak error out of range, or a phase missing
+        from most strides); "" if it is not.
     """
 
     index: int
@@ -114,6 +138,7 @@ class UpdateRequest:
     n_valid: int
     reset: bool = False
     samples: tuple[tuple[int, Sample], ...] = ()
+    reset_reason: str = ""
 
 
 @dataclass(frozen=True)
@@ -150,6 +175,12 @@ class UpdateResult:
         The phase has succeeded at this or an earlier update.
     bound_clips : int
         Impedance components clipped to the controller's bounds by this update.
+    reset_reason : str
+        Why the update was a safety reset ("" if it was not).
+    end_reason : str
+        One of :data:`END_REASONS` if this update finished the trial, else "".
+    end_message : str
+        The end in words, with what was measured ("" while the trial runs).
     """
 
     index: int
@@ -169,6 +200,9 @@ class UpdateResult:
     in_target: np.ndarray = field(default_factory=lambda: np.zeros(N_PHASES, bool))
     phase_succeeded: np.ndarray = field(default_factory=lambda: np.zeros(N_PHASES, bool))
     bound_clips: int = 0
+    reset_reason: str = ""
+    end_reason: str = ""
+    end_message: str = ""
 
 
 @dataclass
@@ -184,7 +218,8 @@ class LoopCounters:
     windows_discarded: int = 0  # windows with too few valid strides
     nonfinite_actions: int = 0  # action rows replaced by 0 (no change)
     bound_clips: int = 0  # impedance components clipped to the bounds
-    resets: int = 0  # safety resets
+    resets: int = 0  # safety resets (both kinds)
+    missing_phase_resets: int = 0  # safety resets because a phase was missing from most strides
 
 
 class ImpedanceUpdateLoop:
@@ -233,6 +268,9 @@ class ImpedanceUpdateLoop:
         self._succeeded = np.zeros(N_PHASES, bool)
         self._updates = 0
         self._finished = False
+        self._under_initial = True  # the impedance in force is the trial's initial one
+        self.end_reason = ""
+        self.end_message = ""
 
     @property
     def impedance(self) -> ImpedanceSet:
@@ -279,7 +317,18 @@ class ImpedanceUpdateLoop:
         if len(self._window) < self.config.loop.window_strides:
             return None
         P, D, n_valid = average_features(self._window)
+        missing = _missing_phases(self._window)
         self._window.clear()
+        t = stride.t_start + stride.duration_s
+        if missing:
+            # Not measurable, so no state and no sample; a safety event all the same.
+            c.missing_phase_resets += 1
+            if n_valid < self.config.loop.min_valid_strides:
+                P, D = np.full(N_PHASES, np.nan), np.full(N_PHASES, np.nan)  # too few to average
+            x = self.targets.errors(P, D) / self._scale
+            self._pending = UpdateRequest(index=self._updates, t=t, P=P, D=D, x=x, n_valid=n_valid,
+                                          reset=True, reset_reason=missing)
+            return self._pending
         if n_valid < self.config.loop.min_valid_strides or not (
             np.isfinite(P).all() and np.isfinite(D).all()
         ):
@@ -289,7 +338,13 @@ class ImpedanceUpdateLoop:
             return None
         errors = self.targets.errors(P, D)
         x = errors / self._scale
-        reset = bool(np.any(np.abs(errors[:, 0]) > self.config.loop.safety_peak_error_deg))
+        safety = self.config.loop.safety_peak_error_deg
+        reset = bool(np.any(np.abs(errors[:, 0]) > safety))
+        reset_reason = ""
+        if reset:
+            worst = int(np.argmax(np.abs(errors[:, 0])))
+            reset_reason = (f"peak error {errors[worst, 0]:+.2f} deg in phase {worst} "
+                            f"({PHASE_NAMES[worst]}) outside +-{safety:g} deg")
         samples: tuple[tuple[int, Sample], ...] = ()
         if self._previous is not None:
             x_prev, u_prev, g_prev = self._previous
@@ -298,8 +353,8 @@ class ImpedanceUpdateLoop:
                 for p in range(N_PHASES)
             )
         self._pending = UpdateRequest(
-            index=self._updates, t=stride.t_start + stride.duration_s, P=P, D=D, x=x,
-            n_valid=n_valid, reset=reset, samples=samples,
+            index=self._updates, t=t, P=P, D=D, x=x,
+            n_valid=n_valid, reset=reset, samples=samples, reset_reason=reset_reason,
         )
         return self._pending
 
@@ -312,7 +367,8 @@ class ImpedanceUpdateLoop:
             The request :meth:`on_stride` returned last.
         actions : array_like, shape (4, 3)
             Normalised [dK, d theta_e, dC] per phase; clipped to U. A row with a
-            non-finite value is replaced by zeros (no change) and counted.
+            non-finite value is replaced by zeros (no change) and counted, except at
+            a safety reset, where no action is applied.
 
         Returns
         -------
@@ -329,7 +385,9 @@ class ImpedanceUpdateLoop:
         if u.shape != (N_PHASES, 3):
             raise ValueError(f"actions must have shape (4, 3), got {u.shape}")
         bad = ~np.isfinite(u).all(axis=1)
-        if bad.any():
+        if request.reset:
+            u[bad] = 0.0  # not applied anyway; a missing phase has no state to act on
+        elif bad.any():
             self.counters.nonfinite_actions += int(bad.sum())
             logger.warning("update %d: non-finite action for phase(s) %s, using 0",
                            request.index, np.flatnonzero(bad).tolist())
@@ -337,15 +395,22 @@ class ImpedanceUpdateLoop:
         u = np.clip(u, self._pice.action_low, self._pice.action_high)
         errors = request.x * self._scale
         clips = 0
+        end_reason = end_message = ""
         if request.reset:
             u = np.zeros_like(u)
             impedance = self.initial.as_array()
             self.counters.resets += 1
-            worst = int(np.argmax(np.abs(errors[:, 0])))
-            why = (f"peak error {errors[worst, 0]:+.2f} deg in phase {worst} outside "
-                   f"+-{self.config.loop.safety_peak_error_deg:g} deg")
+            why = request.reset_reason
             self.reset_log.append((request.index, request.t, why))
-            logger.warning("update %d: safety reset to the initial impedance: %s", request.index, why)
+            if self._under_initial:
+                end_reason = "infeasible"
+                end_message = (f"the initial impedance is not safe for this subject: {why}, "
+                               f"measured in the window of update {request.index} under it; "
+                               "resetting to it would repeat for ever")
+                logger.error("update %d: %s", request.index, end_message)
+            else:
+                logger.warning("update %d: safety reset to the initial impedance: %s",
+                               request.index, why)
         else:
             impedance, u, clips = self._increment(u)
         cost = stage_cost(request.x, u, self._R_s, self._R_a)
@@ -362,8 +427,20 @@ class ImpedanceUpdateLoop:
         self._succeeded |= phase_success
         success = bool(self._succeeded.all() if loop.latch_phase_success else phase_success.all())
         self._updates += 1
-        self._finished = success or self._updates >= loop.max_updates
+        if not end_reason and success:
+            end_reason = "success"
+            end_message = (f"all four phases in the target set in {loop.success_required} of "
+                           f"{loop.success_window} updates, after {self._updates} updates")
+        elif not end_reason and self._updates >= loop.max_updates:
+            end_reason = "cap"
+            done = [PHASE_NAMES[p] for p in np.flatnonzero(self._succeeded)]
+            end_message = (f"update cap of {loop.max_updates} reached without success "
+                           f"(phases succeeded: {', '.join(done) or 'none'}; "
+                           f"{self.counters.resets} safety resets)")
+        self._finished = bool(end_reason)
+        self.end_reason, self.end_message = end_reason, end_message
         self._impedance = impedance
+        self._under_initial = bool(np.array_equal(impedance, self.initial.as_array()))
         self._settle = loop.settle_strides
         self._pending = None
         return UpdateResult(
@@ -372,6 +449,7 @@ class ImpedanceUpdateLoop:
             phase_success=phase_success, success=success, finished=self._finished,
             samples=list(request.samples), errors=errors, in_target=in_target,
             phase_succeeded=self._succeeded.copy(), bound_clips=clips,
+            reset_reason=request.reset_reason, end_reason=end_reason, end_message=end_message,
         )
 
     def _increment(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
@@ -390,6 +468,19 @@ class ImpedanceUpdateLoop:
         clips = int(np.count_nonzero(hit))
         self.counters.bound_clips += clips
         return clipped, applied, clips
+
+
+def _missing_phases(window: list[StrideFeatures]) -> str:
+    """The phases missing from more than half of the window's strides, in words ("" if none)."""
+    # The tracker's reason names them: "missing phase(s): STE, SWF" (knee_fsm_ic.features).
+    prefix = "missing phase(s): "
+    counts = Counter(
+        PHASE_NAMES.index(name) for s in window if not s.valid and (s.reason or "").startswith(prefix)
+        for name in s.reason.removeprefix(prefix).split(", ") if name in PHASE_NAMES
+    )
+    missing = [p for p in range(N_PHASES) if counts[p] > len(window) / 2]
+    return "; ".join(f"phase {p} ({PHASE_NAMES[p]}) missing in {counts[p]} of {len(window)} strides"
+                     for p in missing)
 
 
 class ActionSource(Protocol):
@@ -416,5 +507,7 @@ def serve_update(
         event = bank.record(phase, sample, reset=request.reset)
         if event is not None:
             events.append((phase, event))
-    actions = np.array([bank.act(p, request.x[p]) for p in range(N_PHASES)])
+    # A phase that could not be measured has no state to act on (its update is a reset).
+    actions = np.array([bank.act(p, request.x[p]) if np.isfinite(request.x[p]).all() else np.zeros(3)
+                        for p in range(N_PHASES)])
     return loop.complete(request, actions), events

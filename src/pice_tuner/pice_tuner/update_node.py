@@ -28,6 +28,14 @@ its samples. The server records the samples of an index once (it persists
 what it answered and repeats that answer), and an answer to an index that is
 no longer open is ignored here, so no update is lost or applied twice.
 
+Every ``/tuner/update`` says why an update reset (``reset_reason``: a peak error out
+of range, or a phase missing from most strides of the window) and, at the update
+that ends the trial, why it ended (``end_reason`` success, cap or infeasible, with
+``end_message``). A window with a missing phase has no state to act on: it is
+completed here as a reset, without a request to the policy server. Falls and the
+time guard are the in-process trial's (``kneesim.tuning``); in the graph the plant
+reports a fall on ``/knee/fault``.
+
 ``/diagnostics`` (1 Hz, wall time): updates, local updates, requests
 re-sent, policy version held, open request and its age, malformed messages.
 """
@@ -195,6 +203,12 @@ class UpdateNode(GraphNode):
             self._send(request)
 
     def _send(self, request: UpdateRequest) -> None:
+        if not np.isfinite(request.x).all():
+            # A phase missing from most strides: a safety reset with no state to act on and no
+            # samples, so nothing for the policy server (which refuses a non-finite state).
+            self._request = request
+            self._complete(request, np.zeros((4, 3)))
+            return
         rows = [[phase, *s.x, *s.u, s.g, *s.x_next] for phase, s in request.samples]
         msg = multiarray(c.STATE_DIMS, leading=2, extra=len(rows) * len(c.SAMPLE_FIELDS))
         msg.data = array("d", [request.index, float(request.reset), *request.x.ravel(),
@@ -257,12 +271,12 @@ class UpdateNode(GraphNode):
         self.results.append(result)
         self._command.data = array("d", [*result.impedance.ravel(), float(result.index)])
         self._pub_command.publish(self._command)
-        self._pub_update.publish(diagnostic(c.UPDATE_STATUS, "reset" if result.reset else "update",
-                                            summary_values(result)))
+        kind = f"end: {result.end_reason}" if result.end_reason else "reset" if result.reset else "update"
+        self._pub_update.publish(diagnostic(c.UPDATE_STATUS, kind, summary_values(result)))
         self.get_logger().info(
             f"update {result.index}: |peak error| {np.abs(result.errors[:, 0]).round(2).tolist()} deg, "
-            f"cost {result.cost.sum():.4f}{', safety reset' if result.reset else ''}"
-            f"{', success' if result.success else ''}")
+            f"cost {result.cost.sum():.4f}{f', safety reset: {result.reset_reason}' if result.reset else ''}"
+            f"{f', trial ended: {result.end_reason}: {result.end_message}' if result.end_reason else ''}")
         stop = self.params["stop_after_updates"]
         if (result.finished and self.params["exit_at_trial_end"]) or (stop and len(self.results) >= stop):
             self.done = True
@@ -312,6 +326,8 @@ def summary_values(result: UpdateResult) -> dict[str, str]:
         "x": str(result.x.round(5).tolist()), "cost": str(result.cost.round(6).tolist()),
         "action": str(result.u.round(6).tolist()), "impedance": str(result.impedance.round(6).tolist()),
         "reset": str(result.reset), "success": str(result.success),
+        "reset_reason": result.reset_reason, "end_reason": result.end_reason,
+        "end_message": result.end_message,
     }
 
 
@@ -323,13 +339,16 @@ def summary_text(results: list[UpdateResult], loop: ImpedanceUpdateLoop | None) 
     lines = [
         f"tuning summary: {len(results)} updates, {sum(r.reset for r in results)} safety resets, "
         f"success {last.success}",
+        f"  ended: {last.end_reason or 'not finished (stopped after the updates asked for)'}"
+        f"{f': {last.end_message}' if last.end_message else ''}",
         f"  final |peak error| [deg]: {np.abs(last.errors[:, 0]).round(2).tolist()}",
         f"  final |duration error| [fraction]: {np.abs(last.errors[:, 1]).round(3).tolist()}",
         f"  final impedance [K Nm/deg, theta_e deg, C Nms/deg]: {last.impedance.round(4).tolist()}",
     ]
     if loop is not None:
         c_ = loop.counters
-        lines.append(f"  strides {c_.strides}, invalid {c_.invalid}, windows discarded {c_.windows_discarded}")
+        lines.append(f"  strides {c_.strides}, invalid {c_.invalid}, windows discarded {c_.windows_discarded}, "
+                     f"resets for a missing phase {c_.missing_phase_resets}")
     return "\n".join(lines)
 
 
