@@ -88,3 +88,29 @@ def test_cli_samples_writes_and_refuses_bad_arguments(tmp_path, capsys):
     assert "3 subjects (tf, seed 2)" in capsys.readouterr().out
     assert cli.main(["subjects", "sample", "--n", "0", "--kind", "ab", "--out", str(tmp_path / "x")]) == 2
     assert "n must be at least 1" in capsys.readouterr().err
+
+
+def test_a_sampled_population_of_three_walks_and_tunes_a_few_updates(tmp_path):
+    """Acceptance (issue 23): three sampled transfemoral subjects get a safe start of their own
+    (target-free: they walk without a fall, invalid strides or safe mode) and tune 2 updates.
+    Short walks and few updates keep this a CI test; benchmarks/pice_population.py runs more."""
+    from kneesim.subject_start import subject_start
+    from kneesim.tuning import run_trial
+    from pice_tuner.config import load_tuner_config
+    from pice_tuner.policy_bank import PolicyBank
+    from pice_tuner.update_loop import END_REASONS
+
+    config = load_tuner_config()
+    for path, subject in write_subjects(sample_subjects(3, 1, "tf"), tmp_path):
+        start, checks = subject_start(str(path), "treadmill", seed=1, detector="ds", strides=4)
+        assert checks[-1].accepted and checks[-1].reason is None
+        trial = run_trial(str(path), "treadmill", 1, PolicyBank(config, seed=1), start, max_updates=2,
+                          detector="ds", config=config)
+        print(f"\n{subject.name} ({subject.body.mass_kg} kg, limb {subject.residual_limb.length_fraction}): "
+              f"start stance x{checks[-1].stance_scale:g}, {trial.n_updates} updates, ended "
+              f"{trial.end_reason}: {trial.end_message}; peak errors [deg] "
+              f"{trial.updates[0].errors[:, 0].round(1).tolist()}")
+        assert trial.fell_at is None
+        assert trial.end_reason in END_REASONS and trial.end_message
+        # Tuned for 2 updates, unless the start, safe to walk, is outside the targets' safety range.
+        assert trial.n_updates == 2 or (trial.end_reason == "infeasible" and trial.n_updates == 1)

@@ -25,7 +25,8 @@ def _load_common(args: argparse.Namespace):
 def _initial(args: argparse.Namespace, config) -> np.ndarray:
     from knee_fsm_ic.settings import load_controller_config
 
-    from kneesim.tuning import random_feasible_impedance
+    from kneesim.subject_start import ranges_around, subject_start
+    from kneesim.tuning import INITIAL_RANGES, random_feasible_impedance
     from kneesim.walk import DEFAULT_IMPEDANCE
 
     if args.initial == "default":
@@ -33,9 +34,17 @@ def _initial(args: argparse.Namespace, config) -> np.ndarray:
         if args.detector == "reference":
             return DEFAULT_IMPEDANCE.copy()
         return load_controller_config().impedance.to_set().as_array()
+    ranges = INITIAL_RANGES
+    if args.initial in ("subject", "subject-random"):
+        start, checks = subject_start(args.subject, args.task, args.seed, detector=args.detector)
+        print(f"subject's start (stance x{checks[-1].stance_scale:g} after {len(checks)} candidates): "
+              + " ".join(f"{k:.3g}/{th:.3g}/{c:.3g}" for k, th, c in start))
+        if args.initial == "subject":
+            return start
+        ranges = ranges_around(start)
     impedance, checks = random_feasible_impedance(
         args.subject, args.task, args.seed, detector=args.detector, config=config,
-        targets_path=args.targets,
+        targets_path=args.targets, ranges=ranges,
     )
     print(f"initial impedance: feasible draw after {len(checks)} tries")
     return impedance
@@ -223,8 +232,12 @@ def _common(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--task", default="treadmill", choices=["treadmill", "level_ground"])
     parser.add_argument("--detector", default="reference", choices=["reference", "ds", "threshold"],
                         help="phase source: ground-truth phases or the FSM's detector")
-    parser.add_argument("--initial", default="random", choices=["random", "default"],
-                        help="random feasible initial impedance (seeded) or kneesim.walk's default")
+    parser.add_argument("--initial", default="random",
+                        choices=["random", "default", "subject", "subject-random"],
+                        help="random: feasible draw (seeded) around the FSM's default (the seed's "
+                        "protocol); default: the controller's default; subject: the subject's own "
+                        "target-free start (kneesim.subject_start: scaled by body mass, walked, stance "
+                        "adjusted); subject-random: feasible draw around the subject's start")
     parser.add_argument("--config", default=None, help="tuner YAML (default: packaged tuner.yaml)")
     parser.add_argument("--targets", default=None, help="targets YAML (default: packaged)")
 
