@@ -170,6 +170,32 @@ def test_robustness_rows_and_events(tmp_path):
     assert "## What matched and what did not" in (tmp_path / "report.md").read_text()
 
 
+def test_population_takes_a_folder_of_subjects(tmp_path):
+    """Issue 23: a folder of sampled subjects, both tasks, both starts, each trial with its end."""
+    from gait_sim.population import sample_subjects, write_subjects
+
+    folder = tmp_path / "subjects"
+    write_subjects(sample_subjects(1, 4, "tf"), folder)
+    assert cli.main(["experiment", "population", "--quick", "--initial", "default", "--subjects", str(folder),
+                     "--out", str(tmp_path / "out")]) == 0
+    rows = read_csv(tmp_path / "out" / "trials.csv")
+    assert [(r["subject"], r["kind"], r["task"], r["start"]) for r in rows] == [
+        ("TFs4n000", "TF", task, start) for task in ("treadmill", "level_ground")
+        for start in ("default", "subject")]
+    for r in rows:
+        assert r["error"] == "" and r["end_reason"] in END_REASONS
+        assert 1 <= int(r["n_updates"]) <= QUICK.max_updates
+        assert (r["end_reason"] == "infeasible") == (r["end_message"].startswith("the initial impedance"))
+    report = (tmp_path / "out" / "report.md").read_text()
+    assert "TF subjects, subject start: success within 3 updates" in report
+    # The seed's experiments keep the seed's subjects; an empty folder is refused before any trial.
+    with pytest.raises(ValueError, match="--subjects is for the population experiment"):
+        run_experiment("robustness", tmp_path / "r", quick=True, subjects=str(folder))
+    (tmp_path / "empty").mkdir()
+    assert cli.main(["experiment", "population", "--subjects", str(tmp_path / "empty"),
+                     "--out", str(tmp_path / "e")]) == 2
+
+
 def test_drl_compare_quick(tmp_path):
     run_experiment("drl-compare", tmp_path, trials=1, seed=0, quick=True)
     rows = read_csv(tmp_path / "trials.csv")

@@ -151,6 +151,25 @@ def load_subject(name_or_path: str | Path) -> Subject:
     return load_model(Subject, path)
 
 
+def subject_paths(spec: str | Path) -> list[str]:
+    """The subjects ``spec`` names: every ``*.yaml`` of a folder (sorted), else ``[spec]`` itself.
+
+    Each one is loaded, so a bad file is refused here, naming the file and the field.
+
+    Raises
+    ------
+    ConfigError
+        If a subject cannot be loaded, or the folder holds no subject YAML.
+    """
+    path = Path(spec)
+    subjects = [str(p) for p in sorted(path.glob("*.yaml"))] if path.is_dir() else [str(spec)]
+    if not subjects:
+        raise ConfigError(f"{path}: no subject YAML (*.yaml) in the folder")
+    for subject in subjects:
+        load_subject(subject)
+    return subjects
+
+
 def file_label(name_or_path: str | Path) -> str:
     """The subject's ``name``, made safe for a file name: what output files are named by.
 

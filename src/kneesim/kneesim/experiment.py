@@ -21,6 +21,15 @@
     Policies pre-trained on 105 AB2 treadmill samples and validated (refined
     online) in one AB2 treadmill trial, then applied as initial policies, online
     learning on, in ``--trials`` trials each on AB2 level ground and TF2 treadmill.
+``population`` (issue 23, not a seed experiment)
+    Every subject of ``--subjects`` (a folder of subject YAMLs, e.g. from
+    ``kneesim subjects sample``; default the four shipped ones) on both tasks,
+    from two starts: the seed's random feasible draw (around the FSM default
+    found on AB1) and a random feasible draw around the subject's own
+    target-free start (``kneesim.subject_start``), ``--trials`` each, random
+    initial policies. Success rate, updates to success, resets, falls and end
+    reasons per kind of subject (AB, TF). With ``--initial default`` the two
+    starts are the default itself and the subject's start itself.
 ``drl-compare`` (thesis Tables V-VII)
     PPO+IL and PPO-CMA+IL (``drl_agents.train``) under the same step budget,
     ``--trials`` seeds each, each trained agent then evaluated with
@@ -52,6 +61,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from gait_sim.subject import subject_paths
 from knee_fsm_ic.impedance import PHASE_NAMES
 
 from kneesim.experiment_report import Comparison, Outcome, write_outcome, write_summary
@@ -78,6 +88,8 @@ class Budget:
         Environment steps per DRL agent and seed.
     drl_eval_episodes : int
         Evaluation episodes per trained DRL agent (the thesis: 50).
+    start_strides : int
+        Strides walked per candidate of a subject's own start (``kneesim.subject_start``).
     """
 
     max_updates: int = 135
@@ -88,10 +100,12 @@ class Budget:
     feasible_tries: int = 30
     drl_steps: int = 200_000
     drl_eval_episodes: int = 50
+    start_strides: int = 15
 
 
 QUICK = Budget(max_updates=3, offline_samples=4, data_sizes=(2, 4), collect_updates=6,
-               collect_max_trials=2, feasible_tries=12, drl_steps=600, drl_eval_episodes=2)
+               collect_max_trials=2, feasible_tries=12, drl_steps=600, drl_eval_episodes=2,
+               start_strides=4)
 
 
 @dataclass(frozen=True)
@@ -104,6 +118,7 @@ class Context:
     targets: str | None
     backend: Backend
     initial: str = "random"
+    subjects: tuple[str, ...] = ()
 
     def seed_of(self, index: int) -> int:
         """Seed of task ``index`` (each experiment numbers its tasks, preparation included)."""
@@ -198,16 +213,25 @@ def train_task(spec: dict[str, Any]) -> dict[str, Any]:
 
 
 def initial_task(spec: dict[str, Any]) -> dict[str, Any]:
-    """A random feasible initial impedance for (subject, task, seed), or the default (``mode``)."""
-    from kneesim.tuning import random_feasible_impedance
+    """The initial impedance for (subject, task, seed) by ``mode``: "random" (feasible draw around
+    the FSM default), "default", "subject" (the subject's own start) or "subject-random"."""
+    from kneesim.subject_start import ranges_around, subject_start
+    from kneesim.tuning import INITIAL_RANGES, random_feasible_impedance
     from kneesim.walk import DEFAULT_IMPEDANCE
 
-    if spec["mode"] == "default":
+    mode = spec["mode"]
+    if mode == "default":
         return {"impedance": DEFAULT_IMPEDANCE.copy(), "tries": 0}
-
+    ranges = INITIAL_RANGES
+    if mode in ("subject", "subject-random"):
+        start, _ = subject_start(spec["subject"], spec["task"], spec["seed"],
+                                 strides=spec.get("start_strides", 15))
+        if mode == "subject":
+            return {"impedance": start, "tries": 0}
+        ranges = ranges_around(start)
     impedance, checks = random_feasible_impedance(
         spec["subject"], spec["task"], spec["seed"], max_tries=spec["tries"], config=_config(),
-        targets_path=spec["targets"])
+        targets_path=spec["targets"], ranges=ranges)
     return {"impedance": impedance, "tries": len(checks)}
 
 
@@ -641,6 +665,74 @@ def robustness(ctx: Context) -> Outcome:
                    timing, comparisons, setup=setup)
 
 
+POPULATION_TASKS = ("treadmill", "level_ground")
+POPULATION_GOAL = 0.8  # issue 23: success on >= 80 % of sampled subjects within the update cap
+
+
+def population(ctx: Context) -> Outcome:
+    """Issue 23: tuning success over a folder of subjects, both tasks, two starting procedures."""
+    from gait_sim.subject import load_subject, subject_names
+
+    b = ctx.budget
+    subjects = list(ctx.subjects) or subject_names()
+    starts = ("default", "subject") if ctx.initial == "default" else ("random", "subject-random")
+    cells = [(s, t, start, k) for s in subjects for t in POPULATION_TASKS for start in starts
+             for k in range(ctx.trials)]
+    bases = []
+    for i, (subject, task, start, k) in enumerate(cells):
+        loaded = load_subject(subject)
+        kind = "TF" if loaded.residual_limb.kind == "transfemoral" else "AB"
+        bases.append({"subject": loaded.name, "kind": kind, "task": task, "start": start, "trial": k,
+                      "seed": ctx.seed_of(i), "path": subject})
+    initials = ctx.backend.map(
+        [(initial_task, {"subject": base["path"], "task": base["task"], "seed": base["seed"],
+                         "tries": b.feasible_tries, "mode": base["start"], "targets": ctx.targets,
+                         "start_strides": b.start_strides}) for base in bases],
+        desc="population: starts")
+    tasks = [(tune_task, {"subject": base["path"], "task": base["task"], "seed": base["seed"],
+                          "policy": "random", "initial": start["impedance"], "max_updates": b.max_updates,
+                          "targets": ctx.targets})
+             for base, start in zip(bases, initials, strict=True) if not _error_of(start)]
+    results = iter(ctx.backend.map(tasks, desc="population: trials"))
+    rows, timing, series = [], [], []
+    for base, start in zip(bases, initials, strict=True):
+        res = {"error": _error_of(start)} if _error_of(start) else next(results)
+        base = {k: v for k, v in base.items() if k != "path"}
+        rows.append(_trial_row(base, res))
+        timing.append({**base, "wall_s": res.get("wall_s")})
+        series += [{**base, **s} for s in res.get("series", [])]
+    comparisons = []
+    for kind in ("AB", "TF"):
+        for start in starts:
+            mine = [r for r in rows if r["kind"] == kind and r["start"] == start]
+            if not mine:
+                continue
+            ok = [r for r in mine if r.get("success")]
+            rate = len(ok) / len(mine)
+            updates = [r["n_updates"] for r in ok]
+            spread = (f"median {np.median(updates):.0f} ({min(updates)}-{max(updates)})" if updates
+                      else "none")
+            ended: dict[str, int] = {}
+            for r in mine:
+                reason = r.get("end_reason") or "error"
+                ended[reason] = ended.get(reason, 0) + 1
+            comparisons.append(Comparison(
+                f"{kind} subjects, {start} start: success within {b.max_updates} updates",
+                f"no seed number; issue 23 goal >= {POPULATION_GOAL:.0%}",
+                f"{len(ok)}/{len(mine)} ({rate:.0%}); updates to success {spread}; resets "
+                f"{sum(r.get('resets') or 0 for r in mine)}; falls "
+                f"{sum(r.get('fell_at_s') is not None for r in mine)}; ended: "
+                + ", ".join(f"{k} {n}" for k, n in sorted(ended.items())),
+                rate >= POPULATION_GOAL, f"success rate >= {POPULATION_GOAL:.0%}"))
+    setup = {"subjects": f"{len(subjects)} ({', '.join(sorted({r['subject'] for r in rows}))})",
+             "tasks": ", ".join(POPULATION_TASKS), "starts": ", ".join(starts),
+             "trials per subject, task and start": ctx.trials, "policies": "random, online PICE",
+             "update cap": b.max_updates,
+             "calibration": "the method is calibrated on the shipped subjects; this reports on others"}
+    return Outcome("population", "Issue 23: tuning a virtual population", rows, {"updates": series},
+                   timing, comparisons, setup)
+
+
 def drl_compare(ctx: Context) -> Outcome:
     """Thesis Tables V-VII: PPO+IL vs PPO-CMA+IL under one step budget, several seeds."""
     steps = ctx.budget.drl_steps
@@ -697,13 +789,15 @@ EXPERIMENTS: dict[str, Experiment] = {
     "online-vs-pretrained": Experiment(online_vs_pretrained, 3, "seed Table I, Figs. 5-7"),
     "robustness": Experiment(robustness, 1, "seed Fig. 8: AB2 level ground, TF2 treadmill"),
     "drl-compare": Experiment(drl_compare, 3, "thesis Tables V-VII: PPO+IL vs PPO-CMA+IL"),
+    "population": Experiment(population, 1, "issue 23: tuning success over a folder of subjects"),
 }
 SEED_EXPERIMENTS = ("offline-convergence", "offline-data-size", "online-vs-pretrained", "robustness")
 
 
 def run_experiment(name: str, out: str | Path, trials: int | None = None, workers: int = 1, seed: int = 0,
                    ray: str | None = None, quick: bool = False, targets: str | None = None,
-                   backend: Backend | None = None, initial: str = "random") -> Outcome:
+                   backend: Backend | None = None, initial: str = "random",
+                   subjects: str | None = None) -> Outcome:
     """Run experiment ``name`` and write its report, CSVs and figures under ``out``.
 
     Parameters
@@ -729,6 +823,9 @@ def run_experiment(name: str, out: str | Path, trials: int | None = None, worker
         (the seed's protocol) or ``kneesim.walk.DEFAULT_IMPEDANCE`` (as ``kneesim tune --initial``).
     backend : Backend, optional
         An open backend to reuse (then ``workers`` and ``ray`` are ignored and it is not closed).
+    subjects : str, optional
+        ``population`` only: a folder of subject YAMLs, or one subject (name or YAML); each is
+        loaded (validated) before any trial starts. Default: the shipped subjects.
     """
     if name not in EXPERIMENTS:
         raise ValueError(f"unknown experiment {name!r}: {', '.join(EXPERIMENTS)}")
@@ -738,6 +835,9 @@ def run_experiment(name: str, out: str | Path, trials: int | None = None, worker
         raise ValueError(f"trials must be >= 1, got {trials}")
     if initial not in ("random", "default"):
         raise ValueError(f"initial must be 'random' or 'default', got {initial!r}")
+    if subjects is not None and name != "population":
+        raise ValueError(f"--subjects is for the population experiment; {name} uses the seed's subjects")
+    subject_files = tuple(subject_paths(subjects)) if subjects is not None else ()
     if targets is not None:
         from knee_fsm_ic.features import load_targets
 
@@ -746,14 +846,16 @@ def run_experiment(name: str, out: str | Path, trials: int | None = None, worker
     backend = backend or make_backend(workers, ray)
     t0 = time.perf_counter()
     try:
-        ctx = Context(QUICK if quick else Budget(), seed, trials, targets, backend, initial)
+        ctx = Context(QUICK if quick else Budget(), seed, trials, targets, backend, initial, subject_files)
         outcome = experiment.run(ctx)
     finally:
         if own:
             backend.close()
-    outcome.setup.update({"command": _command(name, trials, workers, seed, ray, quick, targets, initial),
-                          "initial impedance of every trial": ("random feasible draw" if initial == "random"
-                                                               else "kneesim.walk.DEFAULT_IMPEDANCE"),
+    outcome.setup.update({"command": _command(name, trials, workers, seed, ray, quick, targets, initial,
+                                              subjects),
+                          "initial impedance of every trial": (
+                              "see starts" if name == "population" else "random feasible draw"
+                              if initial == "random" else "kneesim.walk.DEFAULT_IMPEDANCE"),
                           "seed": seed, "budget": "quick (CI smoke run)" if quick else "the seed's",
                           "targets": targets or "packaged (knee_fsm_ic/config/targets.yaml)",
                           "wall time [s]": round(time.perf_counter() - t0, 1)})
@@ -762,10 +864,10 @@ def run_experiment(name: str, out: str | Path, trials: int | None = None, worker
 
 
 def _command(name: str, trials: int, workers: int, seed: int, ray: str | None, quick: bool,
-             targets: str | None, initial: str) -> str:
+             targets: str | None, initial: str, subjects: str | None = None) -> str:
     parts = ["kneesim experiment", name, f"--trials {trials}", f"--workers {workers}", f"--seed {seed}"]
     parts += [f"--ray {ray}"] * bool(ray) + ["--quick"] * quick + [f"--targets {targets}"] * bool(targets)
-    parts += [f"--initial {initial}"] * (initial != "random")
+    parts += [f"--initial {initial}"] * (initial != "random") + [f"--subjects {subjects}"] * bool(subjects)
     return " ".join(parts)
 
 
@@ -785,7 +887,8 @@ def _run(args: argparse.Namespace) -> int:
         for name in names:
             folder = out / name if args.name == "all" else out
             outcome = run_experiment(name, folder, args.trials, args.workers, args.seed, args.ray, args.quick,
-                                     args.targets, backend=backend, initial=args.initial)
+                                     args.targets, backend=backend, initial=args.initial,
+                                     subjects=args.subjects)
             outcomes.append((folder, outcome))
             failed = sum(bool(r.get("error")) for r in outcome.rows)
             print(f"{name}: {len(outcome.rows)} rows ({failed} failed), "
@@ -820,6 +923,9 @@ def add_arguments(parser: argparse.ArgumentParser, allow_all: bool = False) -> N
     parser.add_argument("--targets", default=None, help="targets YAML (default: packaged)")
     parser.add_argument("--initial", default="random", choices=["random", "default"],
                         help="initial impedance: random feasible draws (the seed's) or kneesim.walk's default")
+    parser.add_argument("--subjects", default=None, metavar="DIR",
+                        help="population: a folder of subject YAMLs (kneesim subjects sample) or one "
+                        "subject; default the shipped subjects")
     parser.set_defaults(run=_run_with_default_out)
 
 

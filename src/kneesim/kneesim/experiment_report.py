@@ -120,6 +120,8 @@ TABLE_COLUMNS = {
                              "phases_updated", "resets", "fell_at_s", "error"],
     "robustness": ["condition", "trial", "success", "end_reason", "n_updates", "policy_updates_STF",
                    "policy_updates_STE", "policy_updates_SWF", "policy_updates_SWE", "resets", "error"],
+    "population": ["subject", "kind", "task", "start", "trial", "success", "end_reason", "n_updates", "resets",
+                   "missing_phase_resets", "fell_at_s", "error"],
     "drl-compare": ["agent", "trial", "env_steps", "reward_mean", "duration_mean_s", "angle_sum_deg",
                     "actuator_sum_nm", "error"],
 }
@@ -419,4 +421,5 @@ FIGURES: dict[str, Callable[[Outcome, Path], list[Path | None]]] = {
     "online-vs-pretrained": _fig_online,
     "robustness": _fig_robustness,
     "drl-compare": _fig_drl,
+    "population": lambda outcome, out: [],  # the comparison table is the result; per-update data in CSVs
 }
