@@ -5,9 +5,10 @@ bypass adapter, ``tf``: transfemoral) and :func:`write_subjects` writes each as 
 subject YAML and loads it back with :func:`gait_sim.subject.load_subject`, so a
 sampled subject is validated exactly like a shipped one.
 
-Draws are deterministic per (seed, index): subject ``i`` of seed ``s`` comes from
-``numpy.random.default_rng([s, i])``, so it is the same whatever ``n`` is, and the
-first three of ``--n 20`` are the three of ``--n 3``. Per subject, in this order:
+Draws are deterministic per (seed, kind, index): subject ``i`` of seed ``s`` comes from
+``numpy.random.default_rng([s, k, i])`` (``k`` the kind's number in :data:`KIND_STREAMS`,
+so that subject ``i`` of ``ab`` and of ``tf`` are independent draws), so it is the same
+whatever ``n`` is, and the first three of ``--n 20`` are the three of ``--n 3``. Per subject, in this order:
 sex (``male_fraction``), height and body-mass index of that sex (mass = BMI x H^2,
 the device included), residual-limb length, socket and device mass, gait
 (cadence scale, stride-time and hip-amplitude variability), knee friction and the
@@ -28,6 +29,7 @@ from gait_sim.config import ConfigError, StrictModel, load_model
 from gait_sim.subject import Subject, load_subject
 
 POPULATION_PATH = Path(str(resources.files("gait_sim") / "config" / "population.yaml"))
+KIND_STREAMS = {"ab": 0, "tf": 1}  # separate random streams per kind of subject
 MAX_REJECTIONS = 1000  # draws of a truncated normal before giving up (bounds far in the tail)
 
 
@@ -137,7 +139,7 @@ def _round(value: float, digits: int) -> float:
 
 def draw_subject(kind: Kind, kind_name: str, seed: int, index: int) -> dict[str, Any]:
     """The subject mapping of subject ``index`` of ``seed`` (the layout of a subject YAML)."""
-    rng = np.random.default_rng([seed, index])
+    rng = np.random.default_rng([seed, KIND_STREAMS[kind_name], index])
     male = bool(rng.uniform() < kind.male_fraction.value)
     sex = "male" if male else "female"
     height = getattr(kind.height_m, sex).draw(rng)

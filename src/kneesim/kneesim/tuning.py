@@ -395,7 +395,8 @@ def infeasible_message(checks: list[FeasibilityCheck], subject: str, task: str) 
         else:
             kinds["fall" if reason.startswith("fell") else "too few valid strides"] += 1
     measured = [c for c in checks if np.isfinite(c.errors[:, 0]).all()]
-    lines = [f"no feasible initial impedance for {subject} on {task} in {len(checks)} tries: "
+    name = load_subject(subject).name  # a subject given as a path is named by its name
+    lines = [f"no feasible initial impedance for {name} on {task} in {len(checks)} tries: "
              + ", ".join(f"{k} {n}" for k, n in kinds.most_common())]
     if measured:
         best = min(measured, key=lambda c: np.abs(c.errors[:, 0]).max())
