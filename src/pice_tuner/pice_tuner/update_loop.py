@@ -26,7 +26,8 @@ impedance updates, for all four FSM phases in parallel:
    Success bookkeeping: a phase succeeds when its errors were in the target set
    (+-1.5 deg, +-3 % of the cycle) in ``success_required`` (8) of the last
    ``success_window`` (10) updates; the trial succeeds when all four phases do;
-   it is finished at success or after ``max_updates`` (135) updates.
+   it is finished at success or after ``max_updates`` (135) updates (or when
+   its start proves unsafe, below).
 
 Failure handling (not in the seed, which never meets these cases)
 -----------------------------------------------------------------
@@ -164,7 +165,7 @@ class UpdateResult:
     success : bool
         The trial succeeded (all four phases).
     finished : bool
-        Success or the update cap reached.
+        Success, the update cap reached, or an unsafe start (see ``end_reason``).
     samples : list of (int, Sample)
         Transition samples completed by this update (those of the request).
     errors : ndarray, shape (4, 2)
@@ -284,7 +285,7 @@ class ImpedanceUpdateLoop:
 
     @property
     def finished(self) -> bool:
-        """The trial succeeded or reached the update cap."""
+        """The trial succeeded, reached the update cap or was refused as infeasible."""
         return self._finished
 
     @property
