@@ -185,9 +185,11 @@ def test_graph_and_in_process_trial_make_the_same_updates(graph_run):
     summaries = graph_run.probe["data"][c.TUNER_UPDATE.name]
     assert [s["reset"] == "True" for s in summaries] == [r.reset for r in trial.updates]
     assert [float(s["t"]) for s in summaries] == [r.t for r in trial.updates]
-    # Why an update reset and why the trial ended travel on /tuner/update too (issue 23).
-    assert [(s["reset_reason"], s["end_reason"]) for s in summaries] == [
-        (r.reset_reason, r.end_reason) for r in trial.updates]
+    # Why an update reset and why the trial ended travel on /tuner/update too (issue 23). The
+    # node runs to its 135-update cap and was stopped after UPDATES; the fast trial's cap is UPDATES.
+    assert [s["reset_reason"] for s in summaries] == [r.reset_reason for r in trial.updates]
+    assert [s["end_reason"] for s in summaries] == [""] * UPDATES
+    assert [r.end_reason for r in trial.updates] == [""] * (UPDATES - 1) + ["cap"]
 
 
 def test_replaying_the_sensor_topics_reproduces_the_phase_sequence(graph_run, tmp_path):
