@@ -21,6 +21,7 @@ import pytest
 from knee_fsm_ic.impedance import PHASE_NAMES
 from kneesim.experiment import QUICK, run_experiment
 from kneesim.experiment_runner import LocalBackend, run_task, trial_seed
+from pice_tuner.update_loop import END_REASONS
 
 from kneesim import cli
 
@@ -143,7 +144,15 @@ def test_online_vs_pretrained_table_and_failed_rows(quick_all):
         updated = [i + 1 for i, p in enumerate(PHASE_NAMES) if int(r[f"policy_updates_{p}"]) > 0]
         assert r["phases_updated"] == ",".join(map(str, updated))
         assert r["success"] in ("0", "1")
-        assert len([u for u in updates if u["block"] == r["block"] and u["condition"] == r["condition"]]) == n
+        mine = [u for u in updates if u["block"] == r["block"] and u["condition"] == r["condition"]]
+        assert len(mine) == n
+        # Every trial says why it ended (issue 23), and its last update says so too where the
+        # loop ended it (a fall or the time guard end between updates).
+        assert r["end_reason"] in END_REASONS and r["end_message"]
+        assert (r["end_reason"] == "success") == (r["success"] == "1")
+        assert [u["end_reason"] for u in mine[:-1]] == [""] * (n - 1)
+        if r["end_reason"] in ("success", "cap", "infeasible"):
+            assert mine[-1]["end_reason"] == r["end_reason"]
     report = (out / "report.md").read_text()
     matched = sum(c["matched"] for c in comparisons)
     assert f"{matched} of {len(comparisons)} points match" in report
@@ -165,6 +174,32 @@ def test_robustness_rows_and_events(quick_all):
         for p in PHASE_NAMES:
             assert int(r[f"policy_updates_{p}"]) == sum(int(u[f"policy_update_{p}"]) for u in mine)
     assert "## What matched and what did not" in (out / "report.md").read_text()
+
+
+def test_population_takes_a_folder_of_subjects(tmp_path):
+    """Issue 23: a folder of sampled subjects, both tasks, both starts, each trial with its end."""
+    from gait_sim.population import sample_subjects, write_subjects
+
+    folder = tmp_path / "subjects"
+    write_subjects(sample_subjects(1, 4, "tf"), folder)
+    assert cli.main(["experiment", "population", "--quick", "--initial", "default", "--subjects", str(folder),
+                     "--out", str(tmp_path / "out")]) == 0
+    rows = read_csv(tmp_path / "out" / "trials.csv")
+    assert [(r["subject"], r["kind"], r["task"], r["start"]) for r in rows] == [
+        ("TFs4n000", "TF", task, start) for task in ("treadmill", "level_ground")
+        for start in ("default", "subject")]
+    for r in rows:
+        assert r["error"] == "" and r["end_reason"] in END_REASONS
+        assert 1 <= int(r["n_updates"]) <= QUICK.max_updates
+        assert (r["end_reason"] == "infeasible") == (r["end_message"].startswith("the initial impedance"))
+    report = (tmp_path / "out" / "report.md").read_text()
+    assert "TF subjects, subject start: success within 3 updates" in report
+    # The seed's experiments keep the seed's subjects; an empty folder is refused before any trial.
+    with pytest.raises(ValueError, match="--subjects is for the population experiment"):
+        run_experiment("robustness", tmp_path / "r", quick=True, subjects=str(folder))
+    (tmp_path / "empty").mkdir()
+    assert cli.main(["experiment", "population", "--subjects", str(tmp_path / "empty"),
+                     "--out", str(tmp_path / "e")]) == 2
 
 
 def test_drl_compare_quick(tmp_path):

@@ -8,6 +8,7 @@ from the table :data:`SPEED_TIMING`.
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -153,6 +154,40 @@ def load_subject(name_or_path: str | Path) -> Subject:
             )
         path = Path(str(CONFIG_DIR / "subjects" / f"{name_or_path}.yaml"))
     return load_model(Subject, path)
+
+
+def subject_paths(spec: str | Path) -> list[str]:
+    """The subjects ``spec`` names: every ``*.yaml`` of a folder (sorted), else ``[spec]`` itself.
+
+    Each one is loaded, so a bad file is refused here, naming the file and the field.
+
+    Raises
+    ------
+    ConfigError
+        If a subject cannot be loaded, or the folder holds no subject YAML.
+    """
+    path = Path(spec)
+    subjects = [str(p) for p in sorted(path.glob("*.yaml"))] if path.is_dir() else [str(spec)]
+    if not subjects:
+        raise ConfigError(f"{path}: no subject YAML (*.yaml) in the folder")
+    for subject in subjects:
+        load_subject(subject)
+    return subjects
+
+
+def file_label(name_or_path: str | Path) -> str:
+    """The subject's ``name``, made safe for a file name: what output files are named by.
+
+    A subject given as a path (``path/to/H1.yaml``) is labelled by the name in the
+    file, never by the path. Characters other than letters, digits, ``.``, ``_``
+    and ``-`` become ``_``.
+
+    Raises
+    ------
+    ConfigError
+        If the subject cannot be loaded.
+    """
+    return re.sub(r"[^A-Za-z0-9._-]+", "_", load_subject(name_or_path).name)
 
 
 def load_task(name: str, path: str | Path | None = None) -> Task:
