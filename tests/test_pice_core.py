@@ -291,6 +291,21 @@ def test_infeasible_lstd_goes_to_certified_interior_point_solution():
         assert objective(trial) >= objective(H) - info.gap - 1e-15
 
 
+def test_interior_point_certifies_an_inactive_ball_of_any_radius():
+    # The ball is inactive at both radii (the PSD-only minimiser has norm ~10), so the
+    # minimiser and its certificate must not depend on it; a stopping test that scaled
+    # with the radius sent every delta = 1e6 solve to the ADMM fallback.
+    data = saturating_samples(105, seed=0)
+    answers = {}
+    for delta in (100.0, 1e6):
+        config = PiceConfig(delta=delta)
+        system = build_lstd(data, make_policy(np.eye(5), config), config.alpha)
+        H, info = solve_projected_bellman(system, 5, config)
+        assert info.method == "ipm" and info.gap < 1e-10
+        answers[delta] = H
+    np.testing.assert_allclose(answers[1e6], answers[100.0], atol=1e-9)
+
+
 def projected_gradient_residual(system, H, radius):
     """||r - Proj_E(r - t grad)|| / ||r||: zero exactly at a minimiser over E."""
     r = matrix_to_weights(H)

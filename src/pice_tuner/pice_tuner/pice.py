@@ -466,7 +466,7 @@ def _constrained_lstsq(
                                                     float(np.linalg.norm(x)))
         iterations += more
     if certified:
-        gap = _certificate(G, c, x, z, lam, config.delta) * scale
+        gap = _certificate(G, c, x, z, lam, config.delta, float(np.linalg.eigvalsh(G)[0])) * scale
         # The iterate is strictly PD and inside the ball; projecting guards rounding.
         return _project_weights(x, n, config.delta), iterations, gap, "ipm"
     r, admm_iterations = _admm_constrained_lstsq(G, c, n, start, config)
@@ -475,19 +475,25 @@ def _constrained_lstsq(
 
 def _certificate(
     G: NDArray[np.float64], c: NDArray[np.float64], x: NDArray[np.float64],
-    z: NDArray[np.float64], lam: float, radius: float,
+    z: NDArray[np.float64], lam: float, radius: float, lam_min: float,
 ) -> float:
     """Bound on f(x) - min_E f for f = 1/2 x'Gx - c'x, from a PSD dual z.
 
-    With R = (G + lam I) x - c - z, convexity gives for every y in E
-    f(y) - f(x) >= z'(y - x) + R'(y - x) - lam x'(y - x)
-                >= -<X, Z> - ||R|| (||x|| + radius) - lam ||x|| (radius - ||x||),
-    using <Y, Z> >= 0 and x'y <= ||x|| radius.
+    With R = (G + lam I) x - c - z and d = ||y - x||, convexity of f with
+    modulus ``lam_min`` (the smallest eigenvalue of G) gives for every y in E
+    f(x) - f(y) <= -z'(y - x) - R'(y - x) + lam x'(y - x) - lam_min d^2 / 2
+                <= <X, Z> + min(||R|| (||x|| + radius), ||R||^2 / (2 lam_min))
+                   + lam ||x|| (radius - ||x||),
+    using <Y, Z> >= 0, d <= ||x|| + radius, max_d ||R|| d - lam_min d^2 / 2 and
+    x'y <= ||x|| radius. The strong-convexity term does not grow with the
+    radius, so an inactive ball of any size certifies as fast as a small one.
     """
     norm_x = float(np.linalg.norm(x))
-    residual = G @ x + lam * x - c - z
-    return (float(x @ z) + float(np.linalg.norm(residual)) * (norm_x + radius)
-            + lam * norm_x * max(radius - norm_x, 0.0))
+    residual = float(np.linalg.norm(G @ x + lam * x - c - z))
+    residual_term = residual * (norm_x + radius)
+    if lam_min > 0.0:
+        residual_term = min(residual_term, residual**2 / (2.0 * lam_min))
+    return float(x @ z) + residual_term + lam * norm_x * max(radius - norm_x, 0.0)
 
 
 def _ipm_on_sphere(
@@ -578,6 +584,7 @@ def _ipm_psd_qp(
         Whether the stopping rule was met.
     """
     S = _svec_to_vec(n)
+    lam_min = float(np.linalg.eigvalsh(G)[0])
     X = np.eye(n)
     Z = np.eye(n)
     x = matrix_to_weights(X)
@@ -587,7 +594,7 @@ def _ipm_psd_qp(
     for iterations in range(1, _IPM_MAX_ITER + 1):  # noqa: B007 (count is returned)
         Gx = G @ x
         residual = Gx - c - z
-        gap = _certificate(G, c, x, z, 0.0, radius)
+        gap = _certificate(G, c, x, z, 0.0, radius, lam_min)
         if gap <= max(_IPM_ABS_TOL * (1.0 + x @ x), _IPM_REL_TOL * (0.5 * x @ Gx - c @ x + f0)):
             certified = True
             break
