@@ -197,6 +197,21 @@ def test_greedy_qp_matches_enumeration_including_singular_h_uu():
         assert policy.fallback_count == 0
 
 
+def test_gain_is_undefined_once_h_uu_is_singular():
+    rng = np.random.default_rng(3)
+    M = rng.normal(size=(5, 2))
+    H = M @ M.T  # PSD, H_uu of rank 2: the unconstrained minimiser is not unique
+    policy = GreedyPolicy(H, n_x=2)
+    assert np.isnan(policy.gain).all()
+    for x in rng.uniform(-3.0, 3.0, (10, 2)):  # the box QP still has an answer
+        value = quadratic_value(H, np.concatenate([x, policy(x)]))
+        assert value <= box_qp_oracle(H, x) + 1e-7 * (1 + abs(value))
+    # A positive definite H_uu keeps the exact gain.
+    H = H + np.diag([0.0, 0.0, 1e-3, 1e-3, 1e-3])
+    np.testing.assert_allclose(GreedyPolicy(H, n_x=2).gain,
+                               -np.linalg.solve(H[2:, 2:], H[2:, :2]), rtol=1e-12)
+
+
 def test_policy_refuses_non_finite_state():
     policy = GreedyPolicy(np.eye(5), n_x=2)
     with pytest.raises(ValueError, match="non-finite"):

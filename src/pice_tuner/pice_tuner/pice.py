@@ -165,6 +165,9 @@ def stage_cost(x: ArrayLike, u: ArrayLike, R_s: ArrayLike, R_a: ArrayLike) -> ND
     return np.einsum("...i,ij,...j->...", x, R_s, x) + np.einsum("...i,ij,...j->...", u, R_a, u)
 
 
+_GAIN_MAX_COND = 1e12  # H_uu condition number above which GreedyPolicy.gain is undefined
+
+
 class GreedyPolicy:
     """pi(x) = argmin over u in the box of [x; u]' H [x; u] (seed eq. 19).
 
@@ -177,8 +180,7 @@ class GreedyPolicy:
     call per iteration.
 
     If OSQP does not report "solved" (it can stall on a nearly singular P), the
-    action falls back to the clipped unconstrained minimiser
-    ``clip(K_unc x)``, and :attr:`fallback_count` counts it.
+    action falls back to the clipped minimum-norm unconstrained minimiser, and :attr:`fallback_count` counts it.
 
     Parameters
     ----------
@@ -206,11 +208,17 @@ class GreedyPolicy:
 
     @property
     def gain(self) -> NDArray[np.float64]:
-        """Unconstrained linear gain K_unc = -H_uu^+ H_ux, shape (n_u, n_x).
+        """Unconstrained linear gain K_unc = -H_uu^-1 H_ux, shape (n_u, n_x).
 
-        The pseudo-inverse gives the minimum-norm minimiser when H_uu is singular.
+        All NaN when H_uu is not numerically positive definite (condition number
+        above 1e12): the unconstrained minimiser is then not unique, or is set by
+        rounding, and no gain describes the policy (a pseudo-inverse reported
+        gains 10-50x too large there).
         """
-        return -np.linalg.pinv(self._P) @ self._Qx
+        eig = np.linalg.eigvalsh(self._P)
+        if eig[0] <= _GAIN_MAX_COND**-1 * max(eig[-1], 0.0) or eig[-1] <= 0.0:
+            return np.full((self.n_u, self.n_x), np.nan)
+        return -np.linalg.solve(self._P, self._Qx)
 
     def __call__(self, x: ArrayLike) -> NDArray[np.float64]:
         """Greedy action for one state, shape (n_x,) -> (n_u,)."""
@@ -224,7 +232,8 @@ class GreedyPolicy:
         if res.info.status_val == osqp.SolverStatus.OSQP_SOLVED:
             return np.clip(res.x, self.low, self.high)
         self.fallback_count += 1
-        return np.clip(self.gain @ x, self.low, self.high)
+        # The minimum-norm unconstrained minimiser, clipped: defined also for a singular H_uu.
+        return np.clip(-np.linalg.pinv(self._P) @ q, self.low, self.high)
 
     def batch(self, xs: ArrayLike) -> NDArray[np.float64]:
         """Greedy actions for a batch of states, shape (N, n_x) -> (N, n_u)."""
