@@ -21,7 +21,7 @@ import time
 
 import numpy as np
 from kneesim.tuning import collect_samples, compare_initial_policies, comparison_table
-from pice_tuner.config import load_tuner_config
+from pice_tuner.config import PRESETS, load_tuner_config
 from pice_tuner.policy_bank import PolicyBank
 from pice_tuner.samples import SampleSet
 
@@ -34,12 +34,14 @@ def main() -> int:
     parser.add_argument("--targets", default=None, help="targets YAML (default: packaged)")
     parser.add_argument("--detector", default="reference", choices=["reference", "ds", "threshold"])
     parser.add_argument("--max-updates", type=int, default=135)
+    parser.add_argument("--preset", default="seed", choices=list(PRESETS),
+                        help="tuner preset (the README's figures: calibrated)")
     parser.add_argument("--offline-samples", type=int, default=105, help="per phase")
     parser.add_argument("--save-data", default=None, help="write the offline samples (.npz)")
     parser.add_argument("--offline-data", default=None,
                         help="pre-train on this samples file (.npz) instead of collecting")
     args = parser.parse_args()
-    config = load_tuner_config()
+    config = load_tuner_config(preset=args.preset)
     t0 = time.perf_counter()
     if args.offline_data:
         data, source = SampleSet.load(args.offline_data), args.offline_data

@@ -59,7 +59,8 @@ def _launch_nodes() -> dict[str, dict]:
 
 def _native_nodes(tmp_path: Path) -> dict[str, dict]:
     """The same fields from ``kneesim launch``'s command lines (recording)."""
-    args = argparse.Namespace(subject="AB1", task="treadmill", mode="lockstep", updates=0, seed=0)
+    args = argparse.Namespace(subject="AB1", task="treadmill", mode="lockstep", updates=0, seed=0,
+                              preset="seed")
     nodes = {}
     for node in graph_commands(args, tmp_path / "bag"):
         argv = node.argv

@@ -7,11 +7,13 @@ evaluation must land on the discounted LQR gain. All randomness is seeded.
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 
 import numpy as np
 import pytest
 import scipy.linalg as sla
+from pice_tuner.config import load_tuner_config
 from pice_tuner.early_stop import EPS_B, early_stop_test
 from pice_tuner.pice import (
     GreedyPolicy,
@@ -98,6 +100,13 @@ def saturating_samples(n=105, seed=0) -> SampleSet:
     x_next = x + u @ B.T + rng.normal(size=(n, 2)) * [0.1, 0.04]
     g = stage_cost(x, u, *PiceConfig().cost_matrices())
     return SampleSet(np.zeros(n, np.int8), x, u, g, x_next)
+
+
+def calibrated_online(**changes) -> OnlineConfig:
+    """The calibrated preset's online rules (accumulated data, re-activation), here without
+    its target box unless given."""
+    online = load_tuner_config(preset="calibrated").online_config()
+    return dataclasses.replace(online, **{"target_box": None, **changes})
 
 
 def relative_error(a, b) -> float:
@@ -479,7 +488,7 @@ def test_online_pice_improves_the_policy_and_stops_early():
     A, B = integrator_plant(seed)
     rng = np.random.default_rng(seed)
     M = rng.normal(size=(5, 5))
-    learner = OnlinePice(PiceConfig(), OnlineConfig(exploration_sd=0.2), phase=2,
+    learner = OnlinePice(PiceConfig(), calibrated_online(exploration_sd=0.2), phase=2,
                          initial_H=M @ M.T, seed=seed)
     x0s = [[0.8, 0.5], [-0.6, 0.7], [0.5, -0.8]]
     cost_before = discounted_cost(learner.policy, A, B, x0s)
@@ -505,7 +514,7 @@ def test_online_pice_improves_the_policy_and_stops_early():
 
 
 def test_online_pice_keeps_policy_when_stopped_and_reactivates_on_high_cost():
-    learner = OnlinePice(PiceConfig(), OnlineConfig(exploration_sd=0.0))
+    learner = OnlinePice(PiceConfig(), calibrated_online(exploration_sd=0.0))
     small = np.array([0.01, 0.01])
     for _ in range(15):
         learner.record(small, np.zeros(3), small)  # cost far below eps_b
@@ -529,7 +538,7 @@ def test_online_pice_reactivates_a_cheap_phase_parked_off_target_and_updates_fir
     box = (1.5 / 8.0, 0.03 / 0.24)
     parked = np.array([0.0, 0.035 / 0.24])
     for target_box, expect_reactivation in ((None, False), (box, True)):
-        learner = OnlinePice(PiceConfig(), OnlineConfig(exploration_sd=0.0, target_box=target_box))
+        learner = OnlinePice(PiceConfig(), calibrated_online(exploration_sd=0.0, target_box=target_box))
         events = [learner.record(parked, np.zeros(3), parked) for _ in range(15)]
         assert events[-1].kind == "stop" and not learner.learning
         events = [learner.record(parked, np.zeros(3), parked) for _ in range(30)]
@@ -547,7 +556,7 @@ def test_online_pice_reactivates_a_cheap_phase_parked_off_target_and_updates_fir
 
 def test_online_pice_stays_stopped_while_enough_updates_are_on_target():
     box = (1.5 / 8.0, 0.03 / 0.24)
-    learner = OnlinePice(PiceConfig(), OnlineConfig(exploration_sd=0.0, target_box=box))
+    learner = OnlinePice(PiceConfig(), calibrated_online(exploration_sd=0.0, target_box=box))
     inside, outside = np.array([0.05, 0.05]), np.array([0.0, 0.2])
     for _ in range(15):
         learner.record(inside, np.zeros(3), inside)
@@ -564,7 +573,7 @@ def test_online_pice_stays_stopped_while_enough_updates_are_on_target():
 
 
 def test_online_nan_sample_is_logged_but_not_used():
-    learner = OnlinePice(PiceConfig(), OnlineConfig(exploration_sd=0.0))
+    learner = OnlinePice(PiceConfig(), calibrated_online(exploration_sd=0.0))
     rng = np.random.default_rng(3)
     for k in range(15):
         x = rng.uniform(-1, 1, 2)

@@ -27,7 +27,9 @@ from kneesim.tuning import random_feasible_impedance, run_trial
 from pice_tuner.config import load_tuner_config
 from pice_tuner.policy_bank import PolicyBank
 
-CONFIG = load_tuner_config()
+# The calibrated preset (config/tuner-calibrated.yaml), whose action steps and exploration
+# the trial-success test below was measured with; the seed preset is tuner.yaml.
+CONFIG = load_tuner_config(preset="calibrated")
 # The FSM's own starting impedance (config/controller.yaml), the one `kneesim launch` uses.
 INITIAL = load_controller_config().impedance.to_set().as_array()
 
@@ -35,7 +37,7 @@ INITIAL = load_controller_config().impedance.to_set().as_array()
 def test_trial_updates_every_five_strides_with_linked_samples_and_is_deterministic():
     n = 8
     runs = [run_trial("AB1", "treadmill", 3, PolicyBank(CONFIG, seed=3), INITIAL,
-                      max_updates=n, detector="ds") for _ in range(2)]
+                      max_updates=n, detector="ds", config=CONFIG) for _ in range(2)]
     trial = runs[0]
     print(f"\n{n} updates: {trial.sim_time_s:.1f} s simulated in {trial.wall_time_s:.1f} s wall "
           f"({trial.sim_time_s / trial.wall_time_s:.1f}x real time)")
@@ -67,7 +69,7 @@ def test_trial_updates_every_five_strides_with_linked_samples_and_is_determinist
 def test_the_fsm_default_starts_inside_the_safety_range_and_updates_apply():
     """The packaged targets are reachable in peak: updates change the impedance, not reset it."""
     trial = run_trial("AB1", "treadmill", 0, PolicyBank(CONFIG, seed=0), INITIAL,
-                      max_updates=4, detector="ds")
+                      max_updates=4, detector="ds", config=CONFIG)
     errors = np.array([r.errors[:, 0] for r in trial.updates])  # peak errors [deg], (updates, 4)
     print(f"\npeak errors per update [deg]:\n{np.round(errors, 2)}")
     assert np.all(np.abs(errors) < CONFIG.loop.safety_peak_error_deg)

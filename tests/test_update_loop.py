@@ -20,7 +20,9 @@ from pice_tuner.policy_bank import PolicyBank
 from pice_tuner.samples import SampleSet
 from pice_tuner.update_loop import ImpedanceUpdateLoop, serve_update
 
-CONFIG = load_tuner_config()
+# The calibrated preset: its action steps, exploration and re-activation rules are what
+# these hand computations were written against.
+CONFIG = load_tuner_config(preset="calibrated")
 TARGETS = Targets("synthetic", np.array([8.0, 1.0, 50.0, 1.0]), np.array([0.14, 0.25, 0.32, 0.26]))
 BOUNDS = ImpedanceBounds()
 INITIAL = np.array([[4.5, 5.0, 0.05], [1.0, 10.0, 0.03], [0.15, 50.0, 0.004], [0.3, 5.0, 0.012]])

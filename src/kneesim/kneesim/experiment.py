@@ -53,6 +53,7 @@ from typing import Any
 
 import numpy as np
 from knee_fsm_ic.impedance import PHASE_NAMES
+from pice_tuner.config import PRESETS
 
 from kneesim.experiment_report import Comparison, Outcome, write_outcome, write_summary
 from kneesim.experiment_runner import Backend, make_backend, trial_seed
@@ -104,6 +105,7 @@ class Context:
     targets: str | None
     backend: Backend
     initial: str = "random"
+    preset: str = "seed"
 
     def seed_of(self, index: int) -> int:
         """Seed of task ``index`` (each experiment numbers its tasks, preparation included)."""
@@ -114,10 +116,10 @@ class Context:
 # Tasks: module-level functions of a picklable spec (run in workers or on Ray).
 # ---------------------------------------------------------------------------
 
-def _config():
+def _config(preset: str | None = None):
     from pice_tuner.config import load_tuner_config
 
-    return load_tuner_config()
+    return load_tuner_config(preset=preset)
 
 
 def collect_task(spec: dict[str, Any]) -> dict[str, Any]:
@@ -126,7 +128,7 @@ def collect_task(spec: dict[str, Any]) -> dict[str, Any]:
 
     from kneesim.tuning import collect_samples
 
-    config = _config()
+    config = _config(spec.get("preset"))
     if spec["mode"] == "default":
         data, trials = _collect_from_default(spec, config)
     else:
@@ -192,7 +194,7 @@ def train_task(spec: dict[str, Any]) -> dict[str, Any]:
     """Offline PICE per phase on the first ``n_samples`` per phase of ``data``."""
     from pice_tuner.policy_bank import PolicyBank
 
-    bank = PolicyBank(_config(), seed=spec["seed"])
+    bank = PolicyBank(_config(spec.get("preset")), seed=spec["seed"])
     results = bank.pretrain(_first_per_phase(spec["data"], spec["n_samples"]))
     return {"H": bank.snapshot(), **_offline_summary(results)}
 
@@ -206,7 +208,8 @@ def initial_task(spec: dict[str, Any]) -> dict[str, Any]:
         return {"impedance": DEFAULT_IMPEDANCE.copy(), "tries": 0}
 
     impedance, checks = random_feasible_impedance(
-        spec["subject"], spec["task"], spec["seed"], max_tries=spec["tries"], config=_config(),
+        spec["subject"], spec["task"], spec["seed"], max_tries=spec["tries"],
+        config=_config(spec.get("preset")),
         targets_path=spec["targets"])
     return {"impedance": impedance, "tries": len(checks)}
 
@@ -214,10 +217,10 @@ def initial_task(spec: dict[str, Any]) -> dict[str, Any]:
 class FrozenPolicies:
     """The greedy policies of fixed Q matrices: no exploration, no online update (Fig. 4b)."""
 
-    def __init__(self, H: np.ndarray) -> None:
+    def __init__(self, H: np.ndarray, preset: str | None = None) -> None:
         from pice_tuner.pice import make_policy
 
-        pice = _config().pice_config()
+        pice = _config(preset).pice_config()
         self._policies = [make_policy(H[p], pice) for p in range(4)]
 
     def record(self, phase: int, sample, reset: bool = False) -> None:
@@ -238,14 +241,14 @@ def tune_task(spec: dict[str, Any]) -> dict[str, Any]:
 
     from kneesim.tuning import run_trial
 
-    config = _config()
+    config = _config(spec.get("preset"))
     seed, policy = spec["seed"], spec["policy"]
     if policy == "random":
         bank = PolicyBank(config, seed)
     elif policy == "pretrained":
         bank = PolicyBank(config, seed, initial=spec["H"], data=spec["data"])
     elif policy == "frozen":
-        bank = FrozenPolicies(spec["H"])
+        bank = FrozenPolicies(spec["H"], spec.get("preset"))
     else:
         raise ValueError(f"unknown policy {policy!r}")
     series: list[dict[str, Any]] = []
@@ -386,7 +389,8 @@ def offline_convergence(ctx: Context) -> Outcome:
     n = b.offline_samples
     tasks = [(collect_task, {"subject": "AB1", "task": "treadmill", "n_samples": n,
                              "seed": ctx.seed_of(i), "updates": b.collect_updates,
-                             "max_trials": b.collect_max_trials, "mode": ctx.initial, "targets": ctx.targets})
+                             "max_trials": b.collect_max_trials, "mode": ctx.initial,
+                                 "targets": ctx.targets, "preset": ctx.preset})
              for i in range(ctx.trials)]
     results = ctx.backend.map(tasks, desc="offline-convergence")
     rows, iterations, timing = [], [], []
@@ -423,7 +427,7 @@ def offline_convergence(ctx: Context) -> Outcome:
     stalled = [r for r in good if not r["converged"]]
     cycles = sum(_two_cycle([i["distance"] for i in iterations
                              if i["trial"] == r["trial"] and i["phase"] == r["phase"]]) for r in stalled)
-    notes = [f"{len(stalled)} phase trainings hit the cap of {_config().pice.max_offline_iterations} "
+    notes = [f"{len(stalled)} phase trainings hit the cap of {_config(ctx.preset).pice.max_offline_iterations} "
              f"iterations; {cycles} of them end in a two-cycle (the last 5 distances equal within 1 %: the "
              "policy alternates between two Q matrices), the others keep wandering."] if stalled else []
     return Outcome("offline-convergence", "Seed Fig. 4a: offline convergence", rows,
@@ -440,9 +444,10 @@ def offline_data_size(ctx: Context) -> Outcome:
     prep = ctx.backend.map([
         (collect_task, {"subject": "AB1", "task": "treadmill", "n_samples": n_max, "seed": ctx.seed_of(0),
                         "updates": b.collect_updates, "max_trials": b.collect_max_trials, "mode": ctx.initial,
-                        "targets": ctx.targets, "pretrain": False}),
+                        "targets": ctx.targets, "preset": ctx.preset, "pretrain": False}),
         (initial_task, {"subject": "AB1", "task": "treadmill", "seed": ctx.seed_of(1),
-                        "tries": b.feasible_tries, "mode": ctx.initial, "targets": ctx.targets}),
+                        "tries": b.feasible_tries, "mode": ctx.initial,
+                            "targets": ctx.targets, "preset": ctx.preset}),
     ], desc="offline-data-size: data")
     data_res, init_res = prep
     prep_error = _error_of(data_res) or _error_of(init_res)
@@ -459,7 +464,8 @@ def offline_data_size(ctx: Context) -> Outcome:
             if not _error_of(tr):
                 tasks.append((tune_task, {"subject": "AB1", "task": "treadmill", "seed": base["seed"],
                                           "policy": "frozen", "H": tr["H"], "initial": init_res["impedance"],
-                                          "max_updates": b.max_updates, "targets": ctx.targets}))
+                                          "max_updates": b.max_updates,
+                                              "targets": ctx.targets, "preset": ctx.preset}))
     results = iter(ctx.backend.map(tasks, desc="offline-data-size: trials"))
     rows, timing, series = [], [], []
     for base, error in bases:
@@ -506,11 +512,12 @@ def online_vs_pretrained(ctx: Context) -> Outcome:
     prep_tasks = [(collect_task, {"subject": s, "task": "treadmill", "n_samples": b.offline_samples,
                                   "seed": ctx.seed_of(k), "updates": b.collect_updates,
                                   "max_trials": b.collect_max_trials, "mode": ctx.initial,
-                                  "targets": ctx.targets})
+                                  "targets": ctx.targets, "preset": ctx.preset})
                   for k, s in enumerate(subjects)]
     block_seeds = [ctx.seed_of(100 + j) for j in range(len(blocks))]
     prep_tasks += [(initial_task, {"subject": s, "task": "treadmill", "seed": seed,
-                                   "tries": b.feasible_tries, "mode": ctx.initial, "targets": ctx.targets})
+                                   "tries": b.feasible_tries, "mode": ctx.initial,
+                                       "targets": ctx.targets, "preset": ctx.preset})
                    for (s, _), seed in zip(blocks, block_seeds, strict=True)]
     prep = ctx.backend.map(prep_tasks, desc="online-vs-pretrained: data, starts")
     pre = dict(zip(subjects, prep[:len(subjects)], strict=True))
@@ -523,7 +530,8 @@ def online_vs_pretrained(ctx: Context) -> Outcome:
             bases.append((base, error))
             if not error:
                 spec = {"subject": subject, "task": "treadmill", "seed": seed, "policy": condition,
-                        "initial": start["impedance"], "max_updates": b.max_updates, "targets": ctx.targets}
+                        "initial": start["impedance"], "max_updates": b.max_updates,
+                            "targets": ctx.targets, "preset": ctx.preset}
                 if condition == "pretrained":
                     spec.update(H=pre[subject]["H"], profiles=True,
                                 data=_first_per_phase(pre[subject]["data"], b.offline_samples))
@@ -578,11 +586,14 @@ def robustness(ctx: Context) -> Outcome:
     prep = ctx.backend.map(
         [(collect_task, {"subject": "AB2", "task": "treadmill", "n_samples": b.offline_samples,
                          "seed": ctx.seed_of(0), "updates": b.collect_updates,
-                         "max_trials": b.collect_max_trials, "mode": ctx.initial, "targets": ctx.targets}),
+                         "max_trials": b.collect_max_trials, "mode": ctx.initial,
+                             "targets": ctx.targets, "preset": ctx.preset}),
          (initial_task, {"subject": "AB2", "task": "treadmill", "seed": ctx.seed_of(1),
-                         "tries": b.feasible_tries, "mode": ctx.initial, "targets": ctx.targets})]
+                         "tries": b.feasible_tries, "mode": ctx.initial,
+                             "targets": ctx.targets, "preset": ctx.preset})]
         + [(initial_task, {"subject": s, "task": t, "seed": ctx.seed_of(10 + 10 * c + k),
-                           "tries": b.feasible_tries, "mode": ctx.initial, "targets": ctx.targets})
+                           "tries": b.feasible_tries, "mode": ctx.initial,
+                               "targets": ctx.targets, "preset": ctx.preset})
            for c, (s, t) in enumerate(conditions) for k in range(ctx.trials)],
         desc="robustness: data, starts")
     data_res, val_start, starts = prep[0], prep[1], prep[2:]
@@ -591,7 +602,8 @@ def robustness(ctx: Context) -> Outcome:
         validation = ctx.backend.map([(tune_task, {
             "subject": "AB2", "task": "treadmill", "seed": ctx.seed_of(1), "policy": "pretrained",
             "H": data_res["H"], "data": _first_per_phase(data_res["data"], b.offline_samples),
-            "initial": val_start["impedance"], "max_updates": b.max_updates, "targets": ctx.targets,
+            "initial": val_start["impedance"], "max_updates": b.max_updates,
+                "targets": ctx.targets, "preset": ctx.preset,
         })], desc="robustness: validation")[0]
     tasks, bases = [], []
     for i, start in enumerate(starts):
@@ -605,7 +617,7 @@ def robustness(ctx: Context) -> Outcome:
             tasks.append((tune_task, {"subject": subject, "task": task, "seed": base["seed"],
                                       "policy": "pretrained", "H": validation["H"], "data": validation["data"],
                                       "initial": start["impedance"], "max_updates": b.max_updates,
-                                      "targets": ctx.targets}))
+                                      "targets": ctx.targets, "preset": ctx.preset}))
     results = iter(ctx.backend.map(tasks, desc="robustness: trials"))
     rows, timing, series = [], [], []
     val_base = {"condition": "AB2 treadmill (validation)", "subject": "AB2", "task": "treadmill", "trial": 0,
@@ -700,7 +712,8 @@ SEED_EXPERIMENTS = ("offline-convergence", "offline-data-size", "online-vs-pretr
 
 def run_experiment(name: str, out: str | Path, trials: int | None = None, workers: int = 1, seed: int = 0,
                    ray: str | None = None, quick: bool = False, targets: str | None = None,
-                   backend: Backend | None = None, initial: str = "random") -> Outcome:
+                   backend: Backend | None = None, initial: str = "random",
+                   preset: str = "seed") -> Outcome:
     """Run experiment ``name`` and write its report, CSVs and figures under ``out``.
 
     Parameters
@@ -726,6 +739,8 @@ def run_experiment(name: str, out: str | Path, trials: int | None = None, worker
         (the seed's protocol) or ``kneesim.walk.DEFAULT_IMPEDANCE`` (as ``kneesim tune --initial``).
     backend : Backend, optional
         An open backend to reuse (then ``workers`` and ``ray`` are ignored and it is not closed).
+    preset : str
+        Tuner preset (a key of :data:`pice_tuner.config.PRESETS`) of every trial.
     """
     if name not in EXPERIMENTS:
         raise ValueError(f"unknown experiment {name!r}: {', '.join(EXPERIMENTS)}")
@@ -743,12 +758,14 @@ def run_experiment(name: str, out: str | Path, trials: int | None = None, worker
     backend = backend or make_backend(workers, ray)
     t0 = time.perf_counter()
     try:
-        ctx = Context(QUICK if quick else Budget(), seed, trials, targets, backend, initial)
+        ctx = Context(QUICK if quick else Budget(), seed, trials, targets, backend, initial, preset)
         outcome = experiment.run(ctx)
     finally:
         if own:
             backend.close()
-    outcome.setup.update({"command": _command(name, trials, workers, seed, ray, quick, targets, initial),
+    outcome.setup.update({"command": _command(name, trials, workers, seed, ray, quick, targets, initial,
+                                              preset),
+                          "tuner preset": preset,
                           "initial impedance of every trial": ("random feasible draw" if initial == "random"
                                                                else "kneesim.walk.DEFAULT_IMPEDANCE"),
                           "seed": seed, "budget": "quick (CI smoke run)" if quick else "the seed's",
@@ -759,10 +776,11 @@ def run_experiment(name: str, out: str | Path, trials: int | None = None, worker
 
 
 def _command(name: str, trials: int, workers: int, seed: int, ray: str | None, quick: bool,
-             targets: str | None, initial: str) -> str:
+             targets: str | None, initial: str, preset: str = "seed") -> str:
     parts = ["kneesim experiment", name, f"--trials {trials}", f"--workers {workers}", f"--seed {seed}"]
     parts += [f"--ray {ray}"] * bool(ray) + ["--quick"] * quick + [f"--targets {targets}"] * bool(targets)
     parts += [f"--initial {initial}"] * (initial != "random")
+    parts += [f"--preset {preset}"] * (preset != "seed")
     return " ".join(parts)
 
 
@@ -782,7 +800,8 @@ def _run(args: argparse.Namespace) -> int:
         for name in names:
             folder = out / name if args.name == "all" else out
             outcome = run_experiment(name, folder, args.trials, args.workers, args.seed, args.ray, args.quick,
-                                     args.targets, backend=backend, initial=args.initial)
+                                     args.targets, backend=backend, initial=args.initial,
+                                     preset=args.preset)
             outcomes.append((folder, outcome))
             failed = sum(bool(r.get("error")) for r in outcome.rows)
             print(f"{name}: {len(outcome.rows)} rows ({failed} failed), "
@@ -817,6 +836,8 @@ def add_arguments(parser: argparse.ArgumentParser, allow_all: bool = False) -> N
     parser.add_argument("--targets", default=None, help="targets YAML (default: packaged)")
     parser.add_argument("--initial", default="random", choices=["random", "default"],
                         help="initial impedance: random feasible draws (the seed's) or kneesim.walk's default")
+    parser.add_argument("--preset", default="seed", choices=list(PRESETS),
+                        help="tuner preset: the seed's method (default) or the project's calibrated changes")
     parser.set_defaults(run=_run_with_default_out)
 
 

@@ -93,9 +93,9 @@ def graph_commands(args: argparse.Namespace, bag_path: Path | None) -> list[Node
         nodes.append(NodeProcess(c.RECORDER_NODE, [exe, "--output", str(bag_path)]))
     nodes += [
         node(c.POLICY_NODE, "kneesim-policy-server", "pice_tuner", "policy_server_node.yaml",
-             f"seed:={args.seed}"),
+             f"seed:={args.seed}", f"tuner_preset:={args.preset}"),
         node(c.UPDATE_NODE, "kneesim-impedance-update", "pice_tuner", "update_node.yaml",
-             f"task:={args.task}", f"stop_after_updates:={args.updates}"),
+             f"task:={args.task}", f"stop_after_updates:={args.updates}", f"tuner_preset:={args.preset}"),
         node(c.FSM_NODE, "kneesim-fsm-ic", "knee_fsm_ic", "fsm_node.yaml", f"subject:={args.subject}",
              f"mode:={args.mode}"),
         node(c.PLANT_NODE, "kneesim-plant", "gait_sim", "plant_node.yaml", f"subject:={args.subject}",
@@ -242,6 +242,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--updates", type=int, default=0,
                         help="stop after this many impedance updates (0: at the trial's end)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the plant and the policies")
+    parser.add_argument("--preset", default="seed", choices=["seed", "calibrated"],
+                        help="tuner preset of the update node and the policy server (pice_tuner.config)")
     parser.add_argument("--bag-dir", default="bags", help="folder of the recorded bags")
     parser.add_argument("--no-bag", action="store_true", help="do not start the recorder")
     parser.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID (default: inherited)")

@@ -19,7 +19,7 @@ def _load_common(args: argparse.Namespace):
     from knee_fsm_ic.features import load_targets
     from pice_tuner.config import load_tuner_config
 
-    return load_tuner_config(args.config), load_targets(args.task, args.targets)
+    return load_tuner_config(args.config, args.preset), load_targets(args.task, args.targets)
 
 
 def _initial(args: argparse.Namespace, config) -> np.ndarray:
@@ -138,7 +138,7 @@ def _train_offline(args: argparse.Namespace) -> int:
     from pice_tuner.samples import SampleSet
 
     try:
-        config = load_tuner_config(args.config)
+        config = load_tuner_config(args.config, args.preset)
         data = SampleSet.load(args.data)
     except (ConfigError, ValueError, OSError) as error:
         print(f"kneesim train-offline: {error}", file=sys.stderr)
@@ -218,8 +218,17 @@ def _common(parser: argparse.ArgumentParser) -> None:
                         help="phase source: ground-truth phases or the FSM's detector")
     parser.add_argument("--initial", default="random", choices=["random", "default"],
                         help="random feasible initial impedance (seeded) or kneesim.walk's default")
-    parser.add_argument("--config", default=None, help="tuner YAML (default: packaged tuner.yaml)")
+    _config_options(parser)
     parser.add_argument("--targets", default=None, help="targets YAML (default: packaged)")
+
+
+def _config_options(parser: argparse.ArgumentParser) -> None:
+    from pice_tuner.config import PRESETS
+
+    parser.add_argument("--config", default=None, help="tuner YAML (instead of a preset)")
+    parser.add_argument("--preset", default=None, choices=list(PRESETS),
+                        help="packaged tuner preset: seed (the default, the seed's method) or "
+                        "calibrated (the project's changes, config/tuner-calibrated.yaml)")
 
 
 def add_tuning_commands(commands: argparse._SubParsersAction) -> None:
@@ -256,6 +265,6 @@ def add_tuning_commands(commands: argparse._SubParsersAction) -> None:
     )
     train.add_argument("data", help="sample file written by kneesim collect")
     train.add_argument("-o", "--output", required=True, help="policy file (.npz)")
-    train.add_argument("--config", default=None, help="tuner YAML (default: packaged tuner.yaml)")
+    _config_options(train)
     train.add_argument("--seed", type=int, default=0, help="exploration seed stored in the file")
     train.set_defaults(run=_train_offline)

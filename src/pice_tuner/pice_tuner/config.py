@@ -1,6 +1,9 @@
-"""Validated configuration of the PICE impedance tuner (``config/tuner.yaml``).
+"""Validated configuration of the PICE impedance tuner (``config/tuner*.yaml``).
 
-Every number of the tuner lives in the YAML file and is checked here; unknown
+Two packaged presets (:data:`PRESETS`): ``seed``, the seed's method with its
+stated parameters (``config/tuner.yaml``, the default), and ``calibrated``, the
+project's changes (``config/tuner-calibrated.yaml``), each deviation justified
+in that file by a measurement. Every number of the tuner lives in the YAML file and is checked here; unknown
 keys and out-of-range values are refused with a
 :class:`gait_sim.config.ConfigError` that names the file and the field. Which
 values the seed printed, which come from the lab's code and which are inferred
@@ -13,12 +16,15 @@ from pathlib import Path
 from typing import Literal
 
 import numpy as np
-from gait_sim.config import StrictModel, load_model
+from gait_sim.config import ConfigError, StrictModel, load_model
 from pydantic import Field, PositiveFloat, PositiveInt, model_validator
 
 from pice_tuner.pice import OnlineConfig, PiceConfig
 
-DEFAULT_CONFIG_PATH = Path(__file__).parent / "config" / "tuner.yaml"
+CONFIG_DIR = Path(__file__).parent / "config"
+PRESETS = {"seed": CONFIG_DIR / "tuner.yaml", "calibrated": CONFIG_DIR / "tuner-calibrated.yaml"}
+DEFAULT_PRESET = "seed"
+DEFAULT_CONFIG_PATH = PRESETS[DEFAULT_PRESET]
 
 
 class PiceSettings(StrictModel):
@@ -31,6 +37,12 @@ class PiceSettings(StrictModel):
     eps_a: PositiveFloat = Field(description="offline tolerance on ||r_i - r_(i-1)||")
     max_offline_iterations: PositiveInt
     evaluation: Literal["exact", "paper"] = "exact"
+    cycle_rule: Literal["none", "best"] = Field(
+        default="best", description="stop a policy-iteration cycle at its cheapest member")
+    cycle_tol: float = Field(default=0.0, ge=0.0, description="near-repeat tolerance of a cycle")
+    cycle_estimate: Literal["q", "model"] = Field(
+        default="q", description="cost estimate that picks a cycle's member")
+    cost_floor: bool = Field(default=False, description="evaluate over H - blkdiag(R_s, R_a) PSD")
 
     @model_validator(mode="after")
     def _psd(self) -> PiceSettings:
@@ -46,7 +58,10 @@ class OnlineSettings(StrictModel):
     eps_b: PositiveFloat = Field(description="early stop on the batch mean stage cost")
     confidence: float = Field(gt=0.0, lt=1.0, description="level of the slope interval")
     exploration_sd: float = Field(ge=0.0, description="SD of the exploration noise")
-    reactivation_threshold: PositiveFloat = Field(description="mean cost that resumes learning")
+    evaluation_data: Literal["batch", "all"] = Field(
+        description="evaluate on the last batch only (the seed) or on all data so far")
+    reactivation_threshold: PositiveFloat | None = Field(
+        description="mean cost that resumes learning (null: never)")
     reactivate_off_target: bool = Field(description="also resume when the phase stays off target")
     reactivation_window: PositiveInt = Field(description="updates the off-target rule looks at")
     reactivation_required: PositiveInt = Field(description="of which this many must be on target")
@@ -112,7 +127,8 @@ class TunerConfig(StrictModel):
         return PiceConfig(
             alpha=p.alpha, delta=p.delta, r_s_diag=p.r_s_diag, r_a_diag=p.r_a_diag,
             eps_a=p.eps_a, max_offline_iterations=p.max_offline_iterations,
-            evaluation=p.evaluation,
+            evaluation=p.evaluation, cycle_rule=p.cycle_rule, cycle_tol=p.cycle_tol,
+            cycle_estimate=p.cycle_estimate, cost_floor=p.cost_floor,
         )
 
     def online_config(self) -> OnlineConfig:
@@ -122,7 +138,8 @@ class TunerConfig(StrictModel):
                loop.tolerance_duration_fraction / self.scaling.duration_error_fraction)
         return OnlineConfig(
             batch_size=o.batch_size, eps_b=o.eps_b, confidence=o.confidence,
-            exploration_sd=o.exploration_sd, reactivation_threshold=o.reactivation_threshold,
+            exploration_sd=o.exploration_sd, evaluation_data=o.evaluation_data,
+            reactivation_threshold=o.reactivation_threshold,
             target_box=box if o.reactivate_off_target else None,
             reactivation_window=o.reactivation_window, reactivation_required=o.reactivation_required,
         )
@@ -138,12 +155,27 @@ class TunerConfig(StrictModel):
         return np.array(self.scaling.action_step, dtype=float)
 
 
-def load_tuner_config(path: str | Path | None = None) -> TunerConfig:
-    """Load and validate a tuner configuration (the packaged ``config/tuner.yaml`` by default).
+def load_tuner_config(path: str | Path | None = None, preset: str | None = None) -> TunerConfig:
+    """Load and validate a tuner configuration: a file, or a packaged preset (default ``seed``).
+
+    Parameters
+    ----------
+    path : str or Path, optional
+        A tuner YAML file; excludes ``preset``.
+    preset : str, optional
+        A name of :data:`PRESETS`.
 
     Raises
     ------
     gait_sim.config.ConfigError
-        If the file is missing, not YAML or invalid; the message names the field.
+        If the file is missing, not YAML or invalid (the message names the
+        field), if the preset is unknown, or if both a path and a preset are given.
     """
-    return load_model(TunerConfig, DEFAULT_CONFIG_PATH if path is None else path)
+    if path is not None and preset:
+        raise ConfigError(f"give a tuner config file or a preset, not both ({path}, {preset!r})")
+    if path is None:
+        name = preset or DEFAULT_PRESET
+        if name not in PRESETS:
+            raise ConfigError(f"unknown tuner preset {name!r}; known: {', '.join(PRESETS)}")
+        path = PRESETS[name]
+    return load_model(TunerConfig, path)

@@ -22,7 +22,7 @@ Frobenius distance between successive H.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 from functools import cache
 from typing import Literal
 
@@ -94,6 +94,32 @@ class PiceConfig:
         least-squares solve (implementation choice, not from the seed).
     admm_max_iter : int
         Iteration cap of that fallback (implementation choice).
+    cycle_rule : {"none", "best"}
+        What offline policy iteration does when it revisits an earlier iterate
+        instead of converging: "none" iterates on to the cap and keeps the last
+        iterate; "best" (default) stops and keeps the member of the cycle whose
+        policy has the lowest estimated cost. The seed says nothing about
+        cycles; with the box active, quadratic-Q policy iteration settles into
+        them on noise-free LQ data (benchmarks/pice_lqr.py), and the last
+        iterate of a 2-cycle can be its worse member.
+    cycle_tol : float
+        A revisit is ||H_(i+1) - H_j||_F <= max(eps_a, cycle_tol ||H_(i+1) -
+        H_i||_F) for some j < i. 0 (default) asks for an exact repeat; the
+        iterates approach a cycle geometrically, and 0.05 finds it 5-20
+        iterations earlier with the same members (benchmarks/pice_lqr.py).
+    cycle_estimate : {"q", "model"}
+        Cost estimate that picks a cycle's member: "q" (default), the mean of
+        Q_pi(x, pi(x)) over the data's states from the policy's own evaluation
+        (:func:`estimated_cost`, model-free); "model", the policy's discounted
+        cost on a linear model fitted to the data (:func:`model_cost`), which
+        picked the cheaper member more often on the LQ benchmark (the Q of a
+        saturating policy is not quadratic, so its quadratic fit misranks).
+    cost_floor : bool
+        Evaluate over H - blkdiag(R_s, R_a) PSD (and ||H||_F <= delta) instead
+        of H PSD. **Not in the seed.** Every convex Q is the stage cost plus
+        alpha V(x') with V convex, so this loses no true Q-function of a linear
+        policy, and it keeps H_uu >= R_a, i.e. the greedy policy's gain finite,
+        where noisy data make the least-squares H indefinite.
     """
 
     alpha: float = 0.9
@@ -109,6 +135,10 @@ class PiceConfig:
     paper_projection: Literal["composite", "dykstra"] = "composite"
     admm_tol: float = 1e-9
     admm_max_iter: int = 20000
+    cycle_rule: Literal["none", "best"] = "best"
+    cycle_tol: float = 0.0
+    cycle_estimate: Literal["q", "model"] = "q"
+    cost_floor: bool = False
 
     def __post_init__(self) -> None:
         if not 0.0 < self.alpha < 1.0:
@@ -127,6 +157,12 @@ class PiceConfig:
             raise ValueError("paper_inner_iterations must be >= 1 or None")
         if self.max_offline_iterations < 1 or self.admm_max_iter < 1:
             raise ValueError("iteration caps must be >= 1")
+        if self.cycle_rule not in ("none", "best"):
+            raise ValueError(f"unknown cycle rule {self.cycle_rule!r}")
+        if self.cycle_tol < 0.0:
+            raise ValueError(f"cycle_tol must not be negative, got {self.cycle_tol}")
+        if self.cycle_estimate not in ("q", "model"):
+            raise ValueError(f"unknown cycle estimate {self.cycle_estimate!r}")
 
     @property
     def n_x(self) -> int:
@@ -213,7 +249,8 @@ class GreedyPolicy:
         All NaN when H_uu is not numerically positive definite (condition number
         above 1e12): the unconstrained minimiser is then not unique, or is set by
         rounding, and no gain describes the policy (a pseudo-inverse reported
-        gains 10-50x too large there).
+        gains 10-50x too large there). :attr:`pice_tuner.pice.PiceConfig.cost_floor`
+        keeps H_uu >= R_a.
         """
         eig = np.linalg.eigvalsh(self._P)
         if eig[0] <= _GAIN_MAX_COND**-1 * max(eig[-1], 0.0) or eig[-1] <= 0.0:
@@ -722,16 +759,33 @@ def evaluate_policy(
     """Policy evaluation (eq. 16-22): the Q-function matrix of the target ``policy``.
 
     Builds :func:`build_lstd` (non-finite samples dropped and counted in
-    ``info.n_dropped``) and solves it with :func:`solve_projected_bellman`.
+    ``info.n_dropped``) and solves it with :func:`solve_projected_bellman`, over
+    H PSD or, with ``config.cost_floor``, over H - blkdiag(R_s, R_a) PSD.
 
     Returns
     -------
     H : ndarray, shape (n_x + n_u, n_x + n_u)
-        PSD, inside the ball of radius ``config.delta``.
+        PSD (>= blkdiag(R_s, R_a) with the cost floor), inside the ball of
+        radius ``config.delta``.
     info : EvaluationInfo
     """
     system = build_lstd(samples, policy, config.alpha)
-    return solve_projected_bellman(system, config.n_x + config.n_u, config, warm_start)
+    n = config.n_x + config.n_u
+    if not config.cost_floor:
+        return solve_projected_bellman(system, n, config, warm_start)
+    # H = G + M with G = blkdiag(R_s, R_a) and M PSD: solve for M on the shifted system,
+    # in the ball of radius delta - ||G|| so that ||H|| <= delta still holds.
+    R_s, R_a = config.cost_matrices()
+    floor = np.block([[R_s, np.zeros((config.n_x, config.n_u))],
+                      [np.zeros((config.n_u, config.n_x)), R_a]])
+    w_floor = matrix_to_weights(floor)
+    shifted = LstdSystem(system.A, system.b - system.A @ w_floor, system.n_used, system.n_dropped)
+    inner = replace(config, delta=config.delta - float(np.linalg.norm(floor)))
+    start = None if warm_start is None else np.asarray(warm_start, dtype=float) - w_floor
+    M, info = solve_projected_bellman(shifted, n, inner, start)
+    H = M + floor
+    return H, replace(info, residual=float(np.linalg.norm(system.A @ matrix_to_weights(H) - system.b)),
+                      min_eig=min_eigenvalue(H), norm=float(np.linalg.norm(H)))
 
 
 def make_policy(H: ArrayLike, config: PiceConfig) -> GreedyPolicy:
@@ -749,6 +803,50 @@ def _initial_matrix(initial_H: ArrayLike | None, config: PiceConfig) -> NDArray[
     if H.shape != (n, n) or not np.isfinite(H).all():
         raise ValueError(f"initial_H must be a finite ({n}, {n}) matrix, got shape {H.shape}")
     return 0.5 * (H + H.T)
+
+
+def estimated_cost(H_pi: ArrayLike, policy: GreedyPolicy, states: ArrayLike) -> float:
+    """Off-policy estimate of a policy's discounted cost: mean of Q_pi(x, pi(x)) over states.
+
+    Parameters
+    ----------
+    H_pi : array_like, shape (n, n)
+        The policy's own evaluated Q matrix (the evaluation of ``policy``, not
+        the matrix whose greedy policy it is).
+    policy : GreedyPolicy
+    states : array_like, shape (N, n_x)
+        Start states, e.g. the states of the data set.
+
+    Returns
+    -------
+    float
+        Dimensionless cost, the mean of V_pi = Q_pi(x, pi(x)).
+    """
+    states = np.asarray(states, dtype=float)
+    z = np.hstack([states, policy.batch(states)])
+    return float(np.mean(np.einsum("ni,ij,nj->n", z, np.asarray(H_pi, dtype=float), z)))
+
+
+def model_cost(policy: GreedyPolicy, samples: SampleSet, config: PiceConfig) -> float:
+    """Discounted cost of ``policy`` on a linear model fitted to ``samples``, from their states.
+
+    x' = [x, u] Theta by least squares on the samples' transitions; the policy
+    then runs on that model, noise-free, from each sample's x for as many
+    steps as make alpha^steps <= 1e-3, and the mean discounted stage cost is
+    returned (inf if the model's closed loop leaves |x| <= 1e6).
+    """
+    theta = np.linalg.lstsq(np.hstack([samples.x, samples.u]), samples.x_next, rcond=None)[0]
+    R_s, R_a = config.cost_matrices()
+    steps = int(np.ceil(np.log(1e-3) / np.log(config.alpha)))
+    x = samples.x.copy()
+    total = np.zeros(len(x))
+    for k in range(steps):
+        u = policy.batch(x)
+        total += config.alpha**k * stage_cost(x, u, R_s, R_a)
+        x = np.hstack([x, u]) @ theta
+        if not np.isfinite(x).all() or np.abs(x).max() > 1e6:
+            return float("inf")
+    return float(total.mean())
 
 
 @dataclass(frozen=True)
@@ -770,11 +868,17 @@ class OfflineResult:
     infos : list of EvaluationInfo
         One per iteration.
     converged : bool
-        Whether the last distance is <= eps_a (else the cap stopped it).
+        Whether the last distance is <= eps_a.
     n_dropped : int
         Non-finite samples removed before training.
     qp_fallbacks : int
         Greedy actions that fell back to the clipped linear action.
+    estimated_costs : ndarray, shape (iterations,)
+        :func:`estimated_cost` of the policy each iteration evaluated, on the
+        data's states.
+    cycle : tuple of int
+        Iterations whose policies formed the cycle that stopped training (empty
+        if none did); ``H`` is the one of them with the lowest estimated cost.
     """
 
     H: NDArray[np.float64]
@@ -785,11 +889,18 @@ class OfflineResult:
     converged: bool
     n_dropped: int
     qp_fallbacks: int
+    estimated_costs: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
+    cycle: tuple[int, ...] = ()
 
     @property
     def iterations(self) -> int:
         """Number of policy iterations run."""
         return int(self.distances.size)
+
+    @property
+    def ended(self) -> bool:
+        """Whether training converged or resolved a cycle (rather than hit the cap)."""
+        return self.converged or bool(self.cycle)
 
 
 def train_offline(
@@ -799,9 +910,14 @@ def train_offline(
 ) -> OfflineResult:
     """Offline PICE (Algorithm 1) on a fixed sample set of one phase.
 
-    Repeats evaluate (target = current greedy policy) -> improve until
-    ||r_i - r_(i-1)|| <= eps_a or ``config.max_offline_iterations``. Select the
-    phase first (:meth:`SampleSet.for_phase`); all given samples are used.
+    Iteration i evaluates the greedy policy pi_i of H_i; its Q matrix is
+    H_(i+1). Training stops when ||r_(i+1) - r_i|| <= eps_a (converged), at
+    ``config.max_offline_iterations``, or, with ``cycle_rule="best"``, when
+    H_(i+1) revisits an earlier H_j (see :class:`PiceConfig`): the policies
+    pi_j, ..., pi_i would then repeat for ever, and the result is the H_k among
+    them whose policy has the lowest estimated cost (``cycle_estimate``).
+    Select the phase first (:meth:`SampleSet.for_phase`); all given samples
+    are used.
 
     Parameters
     ----------
@@ -819,24 +935,39 @@ def train_offline(
     config = config or PiceConfig()
     clean, n_dropped = samples.filter_valid()
     H = _initial_matrix(initial_H, config)
-    r_prev = matrix_to_weights(H)
     policy = make_policy(H, config)
+    iterates: list[NDArray[np.float64]] = []  # H_0, H_1, ...: H_i's greedy policy is pi_i
     distances: list[float] = []
+    costs: list[float] = []
     times: list[float] = []
     infos: list[EvaluationInfo] = []
+    cycle: tuple[int, ...] = ()
     fallbacks = 0
-    for _ in range(config.max_offline_iterations):
+    for i in range(config.max_offline_iterations):
         t0 = time.perf_counter()
-        H, info = evaluate_policy(clean, policy, config, warm_start=r_prev)
+        iterates.append(H)
+        Q, info = evaluate_policy(clean, policy, config, warm_start=matrix_to_weights(H))
+        costs.append(estimated_cost(Q, policy, clean.x) if config.cycle_estimate == "q"
+                     else model_cost(policy, clean, config))
         fallbacks += policy.fallback_count
+        H = Q
         policy = make_policy(H, config)
         times.append(time.perf_counter() - t0)
-        r = matrix_to_weights(H)
-        distances.append(float(np.linalg.norm(r - r_prev)))
+        distances.append(float(np.linalg.norm(H - iterates[-1])))
         infos.append(info)
-        r_prev = r
         if distances[-1] <= config.eps_a:
             break
+        if config.cycle_rule == "best":
+            # Near-repeats: the iterates approach a cycle geometrically, and waiting for
+            # eps_a costs 10-20 iterations more without changing its members.
+            tolerance = max(config.eps_a, config.cycle_tol * distances[-1])
+            repeats = [j for j in range(i) if np.linalg.norm(H - iterates[j]) <= tolerance]
+            if repeats:
+                cycle = tuple(range(repeats[-1], i + 1))
+                best = min(cycle, key=lambda k: costs[k])
+                H = iterates[best]
+                policy = make_policy(H, config)
+                break
     return OfflineResult(
         H=H,
         policy=policy,
@@ -846,6 +977,8 @@ def train_offline(
         converged=bool(distances) and distances[-1] <= config.eps_a,
         n_dropped=n_dropped,
         qp_fallbacks=fallbacks,
+        estimated_costs=np.array(costs),
+        cycle=cycle,
     )
 
 
@@ -864,14 +997,19 @@ class OnlineConfig:
         Level of the slope interval of the early-stop test (0.95; lab's code).
     exploration_sd : float
         SD of the Gaussian noise added to the greedy normalised action while
-        learning (0.3; **inferred**, not in the seed: Algorithm 2 applies
-        u = pi_i(x) itself, i.e. SD 0, relying on the gait's own variability; a
-        unit action moves theta_e by only 0.5 deg, and 0.1 gave fewer trial
-        successes on the plant, see tuner.yaml).
-    reactivation_threshold : float
+        learning (0, the seed: Algorithm 2 applies u = pi_i(x) itself, relying
+        on the gait's own variability; the calibrated preset adds noise, see
+        tuner-calibrated.yaml).
+    evaluation_data : {"batch", "all"}
+        What each update evaluates the policy on: "batch" (default, the seed's
+        Algorithm 2) the batch just completed, 15 equations for 15 unknowns;
+        "all" the offline set plus every online sample so far (**not in the
+        seed**).
+    reactivation_threshold : float or None
         After a stop, learning resumes when the mean stage cost of the last
-        ``batch_size`` samples exceeds this (4 eps_b; **inferred**, the seed
-        says only "until policy update is triggered again").
+        ``batch_size`` samples exceeds this; None (default) never (the seed
+        says only "until policy update is triggered again"; the calibrated
+        preset's 4 eps_b is **inferred**).
     target_box : (float, float) or None
         Half-widths of the target set in scaled states, (peak, duration). With
         it, learning also resumes when fewer than ``reactivation_required`` of
@@ -884,8 +1022,9 @@ class OnlineConfig:
     batch_size: int = 15
     eps_b: float = EPS_B
     confidence: float = 0.95
-    exploration_sd: float = 0.3
-    reactivation_threshold: float = 4 * EPS_B
+    exploration_sd: float = 0.0
+    evaluation_data: Literal["batch", "all"] = "batch"
+    reactivation_threshold: float | None = None
     target_box: tuple[float, float] | None = None
     reactivation_window: int = 10
     reactivation_required: int = 8
@@ -897,6 +1036,10 @@ class OnlineConfig:
             raise ValueError("confidence must lie in (0, 1) and exploration_sd be >= 0")
         if not 0 < self.reactivation_required <= self.reactivation_window:
             raise ValueError("reactivation_required must lie in [1, reactivation_window]")
+        if self.evaluation_data not in ("batch", "all"):
+            raise ValueError(f"unknown evaluation data {self.evaluation_data!r}")
+        if self.reactivation_threshold is not None and self.reactivation_threshold <= 0.0:
+            raise ValueError("reactivation_threshold must be positive or None")
         if self.target_box is not None and min(self.target_box) <= 0.0:
             raise ValueError("target_box half-widths must be positive")
 
@@ -947,12 +1090,12 @@ class OnlinePice:
        ``reset=True``. If it fires, learning stops and the phase keeps the
        current policy (the one the evidence is about, so the test comes before,
        not after, the update of the pseudocode);
-    2. otherwise, the current policy is evaluated on all data so far (the
-       offline set plus every online sample; Algorithm 2 reloads only the last
-       batch, which gives 15 equations for 15 unknowns) and improved once.
+    2. otherwise, the current policy is evaluated on the batch (Algorithm 2,
+       ``evaluation_data="batch"``) or on all data so far (the offline set
+       plus every online sample, ``"all"``) and improved once.
 
-    Re-activation (inferred rules): while stopped, after each new sample,
-    learning resumes with a fresh batch if the last ``batch_size`` samples
+    Re-activation (inferred rules, off by default): while stopped, after each
+    new sample, learning resumes with a fresh batch if the last ``batch_size`` samples
     recorded since the stop have a mean stage cost above
     ``reactivation_threshold``, or (with ``target_box``) if fewer than
     ``reactivation_required`` of the last ``reactivation_window`` next states
@@ -1079,9 +1222,12 @@ class OnlinePice:
             self.learning = False
             return OnlineEvent("stop", len(self._records), decision, None, float("nan"),
                                time.perf_counter() - t0)
-        data = self.samples
-        if self.offline is not None:
-            data = self.offline.concatenate(data)
+        if self.online.evaluation_data == "batch":
+            data = SampleSet.from_samples(self._records[-self.online.batch_size:])
+        else:
+            data = self.samples
+            if self.offline is not None:
+                data = self.offline.concatenate(data)
         r_old = matrix_to_weights(self.H)
         self.H, info = evaluate_policy(data, self._policy, self.config, warm_start=r_old)
         self._policy = make_policy(self.H, self.config)
@@ -1094,8 +1240,9 @@ class OnlinePice:
         since_stop = self._records[self._batch_start:]
         costs = np.array([s.g for s in since_stop[-self.online.batch_size:]])
         costs = costs[np.isfinite(costs)]
-        costly = (len(since_stop) >= self.online.batch_size and costs.size > 0
-                  and costs.mean() > self.online.reactivation_threshold)
+        threshold = self.online.reactivation_threshold
+        costly = (threshold is not None and len(since_stop) >= self.online.batch_size
+                  and costs.size > 0 and costs.mean() > threshold)
         if not (costly or self._off_target(since_stop)):
             return None
         self.learning = True

@@ -52,12 +52,14 @@ from gait_sim.node_support import (
 )
 
 from gait_sim import contract as c
-from pice_tuner.config import load_tuner_config
+from pice_tuner.config import PRESETS, load_tuner_config
 from pice_tuner.policy_bank import PolicyBank
 from pice_tuner.samples import Sample, SampleSet
 
 PARAMS = (
-    Param("tuner_config", "", "tuner YAML ('' = the packaged config/tuner.yaml)"),
+    Param("tuner_config", "", "tuner YAML ('' = the packaged preset tuner_preset)"),
+    Param("tuner_preset", "seed", "packaged tuner preset when tuner_config is ''",
+          choices=tuple(PRESETS)),
     Param("seed", 0, "seed of the random initial policies and the exploration noise", range=(0, 2**31 - 1)),
     Param("initial_policy", "", "policy bank .npz to start from ('' = random or offline_data)"),
     Param("offline_data", "", "pice-samples/1 .npz to pre-train on at start and on retrain_offline"),
@@ -74,7 +76,9 @@ class PolicyServerNode(GraphNode):
         super().__init__(c.POLICY_NODE)
         p = declare(self, PARAMS)
         self.params = p
-        self.config = load_tuner_config(p["tuner_config"] or None)  # ConfigError: exit 2
+        # ConfigError (a bad file or preset): exit 2
+        self.config = load_tuner_config(p["tuner_config"] or None,
+                                        None if p["tuner_config"] else p["tuner_preset"])
         self._save = self._save_file(p["save_path"]) if p["save_path"] else None
         self._answered: dict[int, array] = {}
         try:

@@ -65,13 +65,15 @@ from rclpy.clock import Clock, ClockType
 from rclpy.executors import Executor
 
 from gait_sim import contract as c
-from pice_tuner.config import load_tuner_config
+from pice_tuner.config import PRESETS, load_tuner_config
 from pice_tuner.pice import GreedyPolicy
 from pice_tuner.update_loop import ImpedanceUpdateLoop, UpdateRequest, UpdateResult
 
 PARAMS = (
     Param("task", "treadmill", "walking task (its target features)", choices=("treadmill", "level_ground")),
-    Param("tuner_config", "", "tuner YAML ('' = the packaged config/tuner.yaml)"),
+    Param("tuner_config", "", "tuner YAML ('' = the packaged preset tuner_preset)"),
+    Param("tuner_preset", "seed", "packaged tuner preset when tuner_config is ''",
+          choices=tuple(PRESETS)),
     Param("controller_config", "", "controller YAML for the impedance bounds ('' = packaged)"),
     Param("max_updates", 135, "trial cap on impedance updates", range=(1, 100000)),
     Param("stop_after_updates", 0, "exit after this many updates (0 = at the trial's end only)",
@@ -98,7 +100,9 @@ class UpdateNode(GraphNode):
         super().__init__(c.UPDATE_NODE)
         p = declare(self, PARAMS)
         self.params = p
-        config = load_tuner_config(p["tuner_config"] or None)  # ConfigError: exit 2
+        # ConfigError (a bad file or preset): exit 2
+        config = load_tuner_config(p["tuner_config"] or None,
+                                   None if p["tuner_config"] else p["tuner_preset"])
         self.config = config.model_copy(
             update={"loop": config.loop.model_copy(update={"max_updates": p["max_updates"]})})
         self.targets = load_targets(p["task"])

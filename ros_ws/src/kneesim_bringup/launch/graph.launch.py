@@ -2,7 +2,7 @@
 
 The same graph as the native ``kneesim launch``: the same console scripts, each
 node reading its packaged YAML parameters (installed under share/<package>/config),
-with subject, task, seed and mode overridden from the launch arguments.
+with subject, task, seed, mode and the tuner preset overridden from the launch arguments.
 Recording uses the project's recorder (rosbag2 MCAP under ``bag_dir``); inside
 the image ``ros2 bag record`` works as well.
 """
@@ -26,6 +26,7 @@ def _params(package: str, name: str) -> str:
 def generate_launch_description() -> LaunchDescription:
     subject, task = LaunchConfiguration("subject"), LaunchConfiguration("task")
     seed, mode = LaunchConfiguration("seed"), LaunchConfiguration("mode")
+    preset = LaunchConfiguration("preset")
     sim_time = {"use_sim_time": True}
     # The plant's first step waits for every other node, the recorder too when it records,
     # so that no node misses the start of the run.
@@ -44,12 +45,13 @@ def generate_launch_description() -> LaunchDescription:
         package="pice_tuner", executable="kneesim-impedance-update", name="impedance_update",
         output="screen",
         parameters=[_params("pice_tuner", "update_node.yaml"),
-                    {"task": task, "stop_after_updates": LaunchConfiguration("updates")}, sim_time],
+                    {"task": task, "stop_after_updates": LaunchConfiguration("updates"),
+                     "tuner_preset": preset}, sim_time],
     )
     policy = Node(
         package="pice_tuner", executable="kneesim-policy-server", name="pice_policy_server",
         output="screen",
-        parameters=[_params("pice_tuner", "policy_server_node.yaml"), {"seed": seed}],
+        parameters=[_params("pice_tuner", "policy_server_node.yaml"), {"seed": seed, "tuner_preset": preset}],
     )
     recorder = Node(
         package="kneesim", executable="kneesim-recorder", name="recorder", output="screen",
@@ -61,6 +63,7 @@ def generate_launch_description() -> LaunchDescription:
         DeclareLaunchArgument("task", default_value="treadmill", description="treadmill | level_ground"),
         DeclareLaunchArgument("seed", default_value="0"),
         DeclareLaunchArgument("mode", default_value="lockstep", description="lockstep | realtime"),
+        DeclareLaunchArgument("preset", default_value="seed", description="tuner preset: seed | calibrated"),
         DeclareLaunchArgument("updates", default_value="0", description="stop after N updates, 0 = trial end"),
         DeclareLaunchArgument("record", default_value="true"),
         DeclareLaunchArgument("bag_dir", default_value="bags"),

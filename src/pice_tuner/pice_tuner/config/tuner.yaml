@@ -1,4 +1,7 @@
-# PICE impedance tuner (validated by pice_tuner.config.TunerConfig).
+# PICE impedance tuner, preset "seed": the seed's method with its stated parameters
+# (validated by pice_tuner.config.TunerConfig; the default of `kneesim tune`, the nodes and
+# `kneesim experiment`). The project's changes are the preset "calibrated"
+# (tuner-calibrated.yaml), each with the measurement that justifies it.
 # Sources: the seed (000_3b22ce79e5764ca9.txt) printed only some numbers; the others come
 # from pice-parameters.md. "inferred" marks a value neither the seed nor the lab's code gives.
 
@@ -10,37 +13,36 @@ pice:
   eps_a: 1.0e-4                    # offline tolerance on ||r_i - r_(i-1)|| (lab's code)
   max_offline_iterations: 50       # cap of Algorithm 1 (inferred)
   evaluation: exact                # exact (LSTD + certified constrained solve) | paper (eq. 20-22)
+  cycle_rule: best                 # a policy-iteration cycle ends in its member of lowest
+                                   # estimated cost (the seed says nothing about cycles;
+                                   # "none" iterates to the cap and keeps the last iterate)
+  cycle_tol: 0.0                   # a cycle is an exact repeat (within eps_a)
+  cycle_estimate: q                # that cost from the policy's own Q (model-free)
+  cost_floor: false                # E = PSD cone and ball, as in the seed
 
 online:
   batch_size: 15                   # N_b (printed in the seed)
   eps_b: 0.043                     # early stop on mean stage cost (pinned by arithmetic)
   confidence: 0.95                 # slope interval level (lab's code)
-  exploration_sd: 0.3              # Gaussian noise on normalised actions while learning (inferred;
-                                   # 0.1 gave Table I 4/5 pre-trained, 1/5 random; 0.3 5/5 and 2/5)
-  reactivation_threshold: 0.172    # resume learning above this mean cost, 4 eps_b (inferred)
-  reactivate_off_target: true      # also resume when fewer than reactivation_required of the
-  reactivation_window: 10          # last reactivation_window updates since the stop reach the
-  reactivation_required: 8         # loop's target set (inferred; the success rule turned round)
+  exploration_sd: 0.0              # Algorithm 2 applies u = pi_i(x), no added noise
+  evaluation_data: batch           # each update evaluates on the batch it completes (Algorithm 2)
+  reactivation_threshold: null     # after an early stop the policy stays (the seed does not say
+  reactivate_off_target: false     # what triggers learning again)
+  reactivation_window: 10          # (used only by the off-target rule)
+  reactivation_required: 8
 
 scaling:
   # x = [peak error / peak_error_deg, duration error / duration_error_fraction]
   peak_error_deg: 8.0
   duration_error_fraction: 0.24
   # Physical step per unit normalised action, per phase (STF, STE, SWF, SWE):
-  # [dK Nm/deg, d theta_e deg, dC Nms/deg]. The lab's code: [0.05, 0.5, 0.0005] in every
-  # phase, 1.0 deg theta_e in SWF. Here (inferred, for this plant) each step is the lab's
-  # times clip(1 / r, 1, 4), where r is the largest effect of one lab step on its own phase's
-  # features in units of the noise of one update's 4-stride mean, as measured by
-  # benchmarks/pice_identifiability.py: STF K 0.18 (its phase's only lever once theta_e sits
-  # on its 0 deg bound) and C 0.01, STE theta_e 0.13 and C 0.02: 4x; SWE C 0.33: 3x; every
-  # other r is above 1. Table I (benchmarks/pice_closed_loop.py --detector ds, 5 seeds)
-  # reached success from random / pre-trained policies on 2/5 / 5/5 seeds with the lab's
-  # steps (before samples recorded the applied action), 4/5 / 4/5 with these.
+  # [dK Nm/deg, d theta_e deg, dC Nms/deg], the lab's code: [0.05, 0.5, 0.0005] in every
+  # phase, 1.0 deg theta_e in SWF (pice-parameters.md).
   action_step:
-    - [0.2, 0.5, 0.002]
-    - [0.05, 2.0, 0.002]
+    - [0.05, 0.5, 0.0005]
+    - [0.05, 0.5, 0.0005]
     - [0.05, 1.0, 0.0005]
-    - [0.05, 0.5, 0.0015]
+    - [0.05, 0.5, 0.0005]
 
 loop:
   window_strides: 4                # gait cycles per impedance update (printed in the seed)

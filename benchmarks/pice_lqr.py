@@ -1,0 +1,149 @@
+"""Offline PICE against the box-constrained optimum on seeded 2 x 3 linear systems.
+
+Each system of :mod:`pice_tuner.lq_check` (spectral radius 0.5-1.05, process
+noise 0-5 % of the state box, 15-135 exploratory samples, R_a = 1e-5 I or
+1e-2 I, the action box active or inactive) is trained offline from the
+identity, once per method, and scored against the optimum computed with the
+true model (long-horizon MPC):
+
+- ended: converged (||r_i - r_(i-1)|| <= eps_a) or a cycle resolved, within
+  10 policy iterations;
+- cost: the greedy policy's noise-free closed-loop discounted cost over the
+  optimum's, from the same 16 initial states;
+- gain error: ||K - K_lqr|| / ||K_lqr|| of the unconstrained gain, where the
+  box is inactive (noise-free systems only: with process noise the quadratic
+  basis, which has no constant, cannot fit the noise's constant cost, so the
+  LSTD answer is not the LQR gain).
+
+The goals of issue 20: ended on >= 95 % of systems, cost <= 1.1x on >= 90 %,
+gain error <= 1e-6 on the noise-free box-inactive systems.
+
+Rows: the paper's schedule; exact evaluation with plain policy iteration (to the
+cap, last iterate); the seed preset (config/tuner.yaml: exact evaluation, an
+exact cycle ends in its member of lowest Q estimate); the calibrated preset
+(config/tuner-calibrated.yaml) and that preset with each of its solver changes
+undone in turn; and, for scale, the unconstrained LQR gain clipped to the box
+(true model, not learned). Two online rows run each preset's Algorithm 2 on the
+true system for 135 updates from the identity (9 batches of 15); their first
+column is the share that stopped early ("s"), the cost is the final policy's;
+each is also run without the early stop (its eps_b is the plant's, and it can
+stop the first batch of a system whose state box is small).
+
+Run: .venv/bin/python benchmarks/pice_lqr.py [--systems 60] [--first 0] [--detail]
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import itertools
+import time
+
+import numpy as np
+from pice_tuner.config import load_tuner_config
+from pice_tuner.lq_check import LqSystem, make_system
+from pice_tuner.pice import OnlinePice, PiceConfig, train_offline
+
+MAX_ITERATIONS = 10
+SEED = load_tuner_config(preset="seed").pice_config()
+CALIBRATED = load_tuner_config(preset="calibrated").pice_config()
+METHODS = {
+    # label: the solver (R_a is each system's own)
+    "paper schedule (eq. 20-22)": dataclasses.replace(SEED, evaluation="paper", cycle_rule="none"),
+    "exact, plain PI": dataclasses.replace(SEED, cycle_rule="none"),
+    "seed preset": SEED,
+    "calibrated preset": CALIBRATED,
+    "  calibrated, H PSD": dataclasses.replace(CALIBRATED, cost_floor=False),
+    "  calibrated, cycle_tol 0": dataclasses.replace(CALIBRATED, cycle_tol=0.0),
+    "  calibrated, Q estimate": dataclasses.replace(CALIBRATED, cycle_estimate="q"),
+}
+
+
+def score(system: LqSystem, solver: PiceConfig) -> dict:
+    config = dataclasses.replace(solver, r_a_diag=system.config.r_a_diag)
+    t0 = time.perf_counter()
+    result = train_offline(system.samples, config=config)
+    seconds = time.perf_counter() - t0
+    ended = result.ended and result.iterations <= MAX_ITERATIONS
+    ratio = system.closed_loop_cost(result.policy.batch) / system.optimal_cost
+    gain = system.gain_error(result.policy) if not system.box_active else float("nan")
+    return {"ended": ended, "iterations": result.iterations, "ratio": ratio, "gain": gain,
+            "seconds": seconds}
+
+
+ONLINE_UPDATES = 135  # the seed's trial cap: 9 batches of 15
+ONLINE = {
+    "online, seed preset": load_tuner_config(preset="seed"),
+    "online, calibrated preset": load_tuner_config(preset="calibrated"),
+}
+
+
+def online_score(system: LqSystem, tuner, early_stop: bool = True) -> dict:
+    """Online PICE (batches of 15) on the true system from the identity; the final policy's cost.
+
+    The state starts uniform in the state box and restarts there whenever it
+    leaves it (the plant's safety reset); process noise as in the system's data.
+    """
+    config = dataclasses.replace(tuner.pice_config(), r_a_diag=system.config.r_a_diag)
+    online = tuner.online_config()
+    if not early_stop:  # eps_b is the plant's; here it can stop the first batch of a small box
+        online = dataclasses.replace(online, eps_b=1e-12)
+    learner = OnlinePice(config, online, seed=system.index)
+    rng = np.random.default_rng([21, system.index])
+    s = system.state_box
+    x = rng.uniform(-s, s, 2)
+    for _ in range(ONLINE_UPDATES):
+        u = learner.act(x)
+        x_next = system.A @ x + system.B @ u + s * system.noise * rng.normal(size=2)
+        learner.record(x, u, x_next)
+        x = x_next if np.abs(x_next).max() <= s else rng.uniform(-s, s, 2)
+    ratio = system.closed_loop_cost(learner.policy.batch) / system.optimal_cost
+    return {"ratio": ratio, "stopped": not learner.learning,
+            "updates": sum(e.kind == "update" for e in learner.events)}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--systems", type=int, default=60)
+    parser.add_argument("--first", type=int, default=0, help="index of the first system")
+    parser.add_argument("--detail", action="store_true", help="one line per system and method")
+    args = parser.parse_args()
+    t0 = time.perf_counter()
+    systems = [make_system(i) for i in range(args.first, args.first + args.systems)]
+    print(f"{len(systems)} systems (optimum by MPC in {time.perf_counter() - t0:.1f} s); "
+          f"box active on {sum(s.box_active for s in systems)}, "
+          f"noise-free box-inactive {sum(not s.box_active and s.noise == 0 for s in systems)}")
+    print(f"{'method':<28} {'ended<=10':>10} {'cost<=1.1x':>11} {'median cost':>12} "
+          f"{'worst cost':>11} {'max gain err':>13} {'iters med/max':>14} {'s/system':>9}")
+    for label, solver in METHODS.items():
+        rows = [score(s, solver) for s in systems]
+        if args.detail:
+            for s, r in zip(systems, rows, strict=True):
+                print(f"  #{s.index:02d} rho {s.spectral_radius:.2f} noise {s.noise:.2f} "
+                      f"n {len(s.samples):3d} R_a {s.config.r_a_diag[0]:.0e} "
+                      f"{'active  ' if s.box_active else 'inactive'} iters {r['iterations']:2d} "
+                      f"ended {r['ended']!s:5} cost {r['ratio']:.4g} gain {r['gain']:.2e}")
+        ended = np.mean([r["ended"] for r in rows])
+        ratios = np.array([r["ratio"] for r in rows])
+        gains = [r["gain"] for s, r in zip(systems, rows, strict=True)
+                 if not s.box_active and s.noise == 0]
+        iterations = [r["iterations"] for r in rows]
+        print(f"{label:<28} {100 * ended:9.0f}% {100 * np.mean(ratios <= 1.1):10.0f}% "
+              f"{np.median(ratios):12.4f} {np.max(ratios):11.3g} {max(gains):13.1e} "
+              f"{np.median(iterations):7.0f}/{max(iterations):<6d} "
+              f"{np.mean([r['seconds'] for r in rows]):9.3f}")
+    for (label, tuner), early_stop in itertools.product(ONLINE.items(), (True, False)):
+        rows = [online_score(s, tuner, early_stop) for s in systems]
+        label = label if early_stop else f"  {label[8:]}, no early stop"
+        ratios = np.array([r["ratio"] for r in rows])
+        print(f"{label:<28} {100 * np.mean([r['stopped'] for r in rows]):8.0f}%s "
+              f"{100 * np.mean(ratios <= 1.1):10.0f}% {np.median(ratios):12.4f} {np.max(ratios):11.3g} "
+              f"{'':>13} {np.median([r['updates'] for r in rows]):7.0f} updates")
+    clipped = np.array([s.closed_loop_cost(lambda x, s=s: np.clip(x @ s.K_lqr.T, -1.0, 1.0))
+                        / s.optimal_cost for s in systems])
+    print(f"{'clipped LQR (true model)':<28} {'':>10} {100 * np.mean(clipped <= 1.1):10.0f}% "
+          f"{np.median(clipped):12.4f} {np.max(clipped):11.3g}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,80 @@
+# PICE impedance tuner, preset "calibrated": the project's changes to the seed's method
+# (tuner.yaml), each with the measurement behind it (`kneesim tune --preset calibrated`).
+# Everything not commented as a deviation is the seed preset's value.
+
+pice:
+  alpha: 0.9                       # discount (lab's code)
+  delta: 100.0                     # radius of the Frobenius ball of eq. 21 (lab's code)
+  r_s_diag: [1.0, 0.5]             # R_s on scaled states (pinned by eps_b = 0.043)
+  r_a_diag: [1.0e-5, 1.0e-5, 1.0e-5]  # R_a on normalised actions (lab's code default; unconfirmed)
+  eps_a: 1.0e-4                    # offline tolerance on ||r_i - r_(i-1)|| (lab's code)
+  max_offline_iterations: 50       # cap of Algorithm 1 (inferred)
+  evaluation: exact                # exact (LSTD + certified constrained solve) | paper (eq. 20-22)
+  cycle_rule: best
+  # Deviations of the solver, measured by benchmarks/pice_lqr.py on 60 seeded 2x3 linear
+  # systems against their box-constrained optimum (synthetic, not the plant); each figure
+  # is this preset with that one change undone, "ended" = converged or cycle resolved
+  # within 10 iterations, "cost" = closed loop within 1.1x the optimum:
+  cost_floor: true                 # H - blkdiag(R_s, R_a) PSD: ended 92 %, cost 97 %;
+                                   # with H PSD (the seed's E) 72 % and 80 %
+  cycle_tol: 0.05                  # near-repeats end a cycle: ended 92 %, against 73 %
+                                   # waiting for an exact repeat (cost 97 % either way)
+  cycle_estimate: model            # a cycle's member by its cost on a linear model fitted to
+                                   # the data: cost 97 %, against 95 % by the policy's own Q
+
+online:
+  batch_size: 15                   # N_b (printed in the seed)
+  eps_b: 0.043                     # early stop on mean stage cost (pinned by arithmetic)
+  confidence: 0.95                 # slope interval level (lab's code)
+  exploration_sd: 0.3              # Gaussian noise on normalised actions while learning (inferred).
+                                   # With u = pi(x) the action is a function of the state: on the
+                                   # plant (benchmarks/pice_excitation.py, AB1, 35 updates) the 15
+                                   # features of a phase's first batch have rank 3 and all 34
+                                   # samples rank 3-6, so H cannot be identified; with SD 0.3
+                                   # rank 15 in every phase
+  evaluation_data: all             # evaluate on the offline set plus every online sample: one
+                                   # batch is 15 equations for the 15 unknowns; on the plant (same
+                                   # run, SD 0.3) the first batch's features have condition numbers
+                                   # 3e2-5e3 per phase, all 34 samples 8e1-2e2
+  reactivation_threshold: 0.172    # resume learning above this mean cost, 4 eps_b (inferred)
+  reactivate_off_target: true      # also resume when fewer than reactivation_required of the
+  reactivation_window: 10          # last reactivation_window updates since the stop reach the
+  reactivation_required: 8         # loop's target set (inferred; the success rule turned round):
+                                   # a duration error of 3.5 % of the cycle, outside the target
+                                   # set, costs 0.011, a quarter of eps_b, so the cost rule alone
+                                   # keeps a phase parked there (arithmetic, not a plant measurement)
+
+scaling:
+  # x = [peak error / peak_error_deg, duration error / duration_error_fraction]
+  peak_error_deg: 8.0
+  duration_error_fraction: 0.24
+  # Physical step per unit normalised action, per phase (STF, STE, SWF, SWE):
+  # [dK Nm/deg, d theta_e deg, dC Nms/deg]. The lab's code: [0.05, 0.5, 0.0005] in every
+  # phase, 1.0 deg theta_e in SWF. Here (inferred, for this plant) each step is the lab's
+  # times clip(1 / r, 1, 4), where r is the largest effect of one lab step on its own phase's
+  # features in units of the noise of one update's 4-stride mean, as measured by
+  # benchmarks/pice_identifiability.py: STF K 0.18 (its phase's only lever once theta_e sits
+  # on its 0 deg bound) and C 0.01, STE theta_e 0.13 and C 0.02: 4x; SWE C 0.33: 3x; every
+  # other r is above 1.
+  action_step:
+    - [0.2, 0.5, 0.002]
+    - [0.05, 2.0, 0.002]
+    - [0.05, 1.0, 0.0005]
+    - [0.05, 0.5, 0.0015]
+
+loop:
+  window_strides: 4                # gait cycles per impedance update (printed in the seed)
+  settle_strides: 1                # strides skipped after an update: they ran partly under
+                                   # the old impedance (a queued set takes effect at the next
+                                   # heel strike) (inferred)
+  min_valid_strides: 2             # a window with fewer valid strides is discarded (inferred)
+  tolerance_peak_deg: 1.5          # target set (pinned by eps_b)
+  tolerance_duration_fraction: 0.03
+  safety_peak_error_deg: 8.0       # |peak error| above this in any phase: reset to the
+                                   # trial's initial impedance (lab's code; 10 the alternative)
+  success_window: 10               # a phase succeeds with success_required of the last
+  success_required: 8              # success_window updates in the target set (the seed)
+  latch_phase_success: true        # a phase that succeeded stays successful (the seed: "if
+                                   # all four phases become successful"); false = all four
+                                   # must hold 8 of 10 at the same update
+  max_updates: 135                 # trial cap (the seed)

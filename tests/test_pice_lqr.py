@@ -1,0 +1,63 @@
+"""PICE against the box-constrained optimum on a handful of the seeded LQ systems.
+
+The systems, their optimum (long-horizon MPC with the true model) and the
+scores are those of benchmarks/pice_lqr.py, which runs 60 of them; here a few
+that cover an inactive box with R_a = 1e-5 and 1e-2, an active box with and
+without process noise, and two that cycle.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from functools import cache
+
+import numpy as np
+import pytest
+from pice_tuner.config import load_tuner_config
+from pice_tuner.lq_check import LqSystem, make_system
+from pice_tuner.pice import train_offline
+
+SYSTEMS = (1, 3, 6, 16, 40, 44)
+
+
+@cache
+def system(index: int) -> LqSystem:
+    return make_system(index)
+
+
+def calibrated(system: LqSystem):
+    """The calibrated preset's solver, with the system's R_a."""
+    config = load_tuner_config(preset="calibrated").pice_config()
+    return dataclasses.replace(config, r_a_diag=system.config.r_a_diag)
+
+
+@pytest.mark.parametrize("index", SYSTEMS)
+def test_calibrated_solver_ends_near_the_optimum(index):
+    lq = system(index)
+    result = train_offline(lq.samples, config=calibrated(lq))
+    assert result.ended and result.iterations <= 10
+    assert lq.closed_loop_cost(result.policy.batch) <= 1.1 * lq.optimal_cost
+    if not lq.box_active and lq.noise == 0.0:
+        assert lq.gain_error(result.policy) <= 1e-6
+    # The cost floor keeps H - blkdiag(R_s, R_a) PSD, so H_uu >= R_a.
+    floor = np.diag(lq.config.r_s_diag + lq.config.r_a_diag)
+    assert np.linalg.eigvalsh(result.H - floor)[0] >= -1e-9
+
+
+def test_seed_schedule_misses_the_lqr_gain_where_the_box_is_inactive():
+    lq = system(3)
+    paper = train_offline(lq.samples, config=dataclasses.replace(lq.config, evaluation="paper"))
+    assert paper.converged  # its steps vanish ...
+    assert lq.gain_error(paper.policy) > 0.1  # ... far from the solution
+
+
+def test_a_two_cycle_ends_in_its_cheaper_member():
+    lq = system(20)  # the seed's solver, box active: settles into an exact 2-cycle
+    members = [train_offline(lq.samples, config=dataclasses.replace(
+        lq.config, cycle_rule="none", max_offline_iterations=k)) for k in (20, 21)]
+    costs = [lq.closed_loop_cost(r.policy.batch) for r in members]
+    assert np.linalg.norm(members[0].H - members[1].H) > 1e-3  # two different policies
+    result = train_offline(lq.samples, config=lq.config)
+    assert len(result.cycle) == 2 and not result.converged
+    assert max(costs) > (1 + 1e-4) * min(costs)
+    assert lq.closed_loop_cost(result.policy.batch) == pytest.approx(min(costs), rel=1e-5)
