@@ -353,9 +353,9 @@ def test_active_ball_is_solved_through_its_multiplier():
 
 
 def test_admm_fallback_when_the_interior_point_method_is_cut_short(monkeypatch):
-    import pice_tuner.pice as pice_module
+    import pice_tuner.solvers as solvers
 
-    monkeypatch.setattr(pice_module, "_IPM_MAX_ITER", 1)
+    monkeypatch.setattr(solvers, "_IPM_MAX_ITER", 1)
     data = saturating_samples(105, seed=0)
     for delta in (100.0, 0.5):
         config = PiceConfig(delta=delta)
