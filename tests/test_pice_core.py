@@ -532,6 +532,24 @@ def test_online_pice_keeps_policy_when_stopped_and_reactivates_on_high_cost():
     assert all(e is None for e in later[:-1]) and later[-1].kind == "update"
 
 
+def test_seed_online_pice_evaluates_on_the_batch_and_stays_stopped():
+    # The seed's Algorithm 2 (the default OnlineConfig): each update evaluates the batch
+    # it completes, and after an early stop the policy stays.
+    rng = np.random.default_rng(4)
+    learner = OnlinePice(PiceConfig(), OnlineConfig(), offline=saturating_samples(30, seed=4))
+    update = None
+    while update is None or update.kind != "update":
+        x = rng.uniform(-1.0, 1.0, 2)
+        update = learner.record(x, rng.uniform(-1.0, 1.0, 3), 0.5 * x)
+    assert update.info.n_used == 15  # the batch only, not the offline set and earlier batches
+    small = np.array([0.01, 0.01])
+    while learner.learning:
+        learner.record(small, np.zeros(3), small)
+    large = np.array([1.0, 1.0])  # far above any re-activation threshold
+    assert all(learner.record(large, np.zeros(3), large) is None for _ in range(45))
+    assert not learner.learning
+
+
 def test_online_pice_reactivates_a_cheap_phase_parked_off_target_and_updates_first():
     # A duration error of 3.5 % of the cycle (0.146 scaled) is outside the 3 % target
     # (0.125) but costs 0.011, a quarter of eps_b: the cost rules alone stop and stay stopped.
