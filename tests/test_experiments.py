@@ -81,8 +81,15 @@ def test_offline_convergence_via_cli(tmp_path):
         assert len(distances) == n and 1 <= n <= 50
         assert float(r["final_distance"]) == distances[-1]
         assert (r["converged"] == "1") == (distances[-1] <= 1e-4)
+    solvers = read_csv(out / "solvers.csv")
+    assert [(r["phase"], r["solver"]) for r in solvers] == [
+        (p, s) for p in PHASE_NAMES for s in ("paper schedule", "seed preset", "calibrated preset")]
+    for r in solvers:
+        assert 1 <= int(r["iterations"]) <= 50 and int(r["cycle"]) >= 0
+        assert r["model_cost_ratio"] == "" or float(r["model_cost_ratio"]) >= 1.0 - 1e-6
     report = (out / "report.md").read_text()
     assert "## The seed beside ours" in report and "| offline policy iterations to converge | 6 |" in report
+    assert "calibrated preset: median" in report and "fitted to each phase's data" in report
     assert _table_rows(report) == len(rows)
     assert (out / "fig4a_offline_convergence.png").stat().st_size > 0
 

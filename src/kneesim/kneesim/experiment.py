@@ -384,7 +384,13 @@ def _two_cycle(distances: list[float], last: int = 5) -> bool:
 
 
 def offline_convergence(ctx: Context) -> Outcome:
-    """Fig. 4a: ||r_i - r_(i-1)|| per offline iteration per phase, and its time."""
+    """Fig. 4a: ||r_i - r_(i-1)|| per offline iteration per phase, and its time, explained.
+
+    Beside the preset's own training (trials.csv, iterations.csv), every phase's
+    data are trained again with the paper's schedule and with both presets'
+    solvers, and each result is scored on a linear model fitted to the data
+    (solvers.csv, :func:`_solver_comparison`).
+    """
     b = ctx.budget
     n = b.offline_samples
     tasks = [(collect_task, {"subject": "AB1", "task": "treadmill", "n_samples": n,
@@ -424,17 +430,86 @@ def offline_convergence(ctx: Context) -> Outcome:
                    f"{_num(_mean(per_training), 2)} mean",
                    bool(per_training) and _mean(per_training) <= 20.0, "at most twice the seed's"),
     ]
-    stalled = [r for r in good if not r["converged"]]
+    cap = _config(ctx.preset).pice.max_offline_iterations
+    stalled = [r for r in good if not r["converged"] and r["iterations"] >= cap]
     cycles = sum(_two_cycle([i["distance"] for i in iterations
                              if i["trial"] == r["trial"] and i["phase"] == r["phase"]]) for r in stalled)
-    notes = [f"{len(stalled)} phase trainings hit the cap of {_config(ctx.preset).pice.max_offline_iterations} "
+    notes = [f"{len(stalled)} phase trainings hit the cap of {cap} "
              f"iterations; {cycles} of them end in a two-cycle (the last 5 distances equal within 1 %: the "
              "policy alternates between two Q matrices), the others keep wandering."] if stalled else []
+    solvers = _solver_comparison([(i, res) for i, res in enumerate(results) if "data" in res], n)
+    notes += _solver_notes(solvers)
     return Outcome("offline-convergence", "Seed Fig. 4a: offline convergence", rows,
-                   {"iterations": iterations}, timing, comparisons, extra={"notes": notes},
+                   {"iterations": iterations, "solvers": solvers}, timing, comparisons,
+                   extra={"notes": notes},
                    setup={"subject / task": "AB1 treadmill", "samples per phase": n,
                           "data sets (trials)": ctx.trials,
                           "collection": f"trials of {b.collect_updates} updates under random policies"})
+
+
+def _solvers() -> dict[str, Any]:
+    """The offline solvers Fig. 4a is explained with: the seed's schedule, the two presets'."""
+    from dataclasses import replace
+
+    seed, calibrated = _config("seed").pice_config(), _config("calibrated").pice_config()
+    return {"paper schedule": replace(seed, evaluation="paper", cycle_rule="none"),
+            "seed preset": seed, "calibrated preset": calibrated}
+
+
+def _solver_comparison(results: list[tuple[int, dict[str, Any]]], n: int) -> list[dict[str, Any]]:
+    """Per trial, phase and solver: iterations, how training ended, and its error on a linear model.
+
+    The model is x' = A x + B u fitted to the phase's samples by least squares; the
+    error is the learned greedy policy's noise-free discounted cost on it from the
+    phase's first 16 states over the box-constrained optimum on the same model
+    (long-horizon MPC, :mod:`pice_tuner.lq_check`), and its gain's distance to the
+    model's discounted LQR gain. Where the model has no stabilising LQR solution
+    both are left empty.
+    """
+    from pice_tuner.lq_check import closed_loop_cost, discounted_lqr, fitted_model, optimal_cost
+    from pice_tuner.pice import train_offline
+
+    rows = []
+    solvers = _solvers()
+    for trial, res in results:
+        data = _first_per_phase(res["data"], n)
+        for p, name in enumerate(PHASE_NAMES):
+            phase = data.for_phase(p)
+            A, B = fitted_model(phase)
+            config = solvers["seed preset"]
+            x0 = phase.x[:16]
+            try:
+                K, P = discounted_lqr(A, B, *config.cost_matrices(), config.alpha)
+                optimum = optimal_cost(A, B, config, P, x0)
+            except (np.linalg.LinAlgError, ValueError):
+                K, P, optimum = None, None, float("nan")
+            for label, solver in solvers.items():
+                result = train_offline(phase, config=solver)
+                ratio = gain_error = None
+                if K is not None:
+                    ratio = closed_loop_cost(A, B, config, P, x0, result.policy.batch) / optimum
+                    gain_error = float(np.linalg.norm(result.policy.gain - K) / np.linalg.norm(K))
+                rows.append({"trial": trial, "phase": name, "solver": label,
+                             "iterations": result.iterations, "converged": int(result.converged),
+                             "cycle": len(result.cycle), "model_cost_ratio": ratio,
+                             "model_gain_error": gain_error})
+    return rows
+
+
+def _solver_notes(rows: list[dict[str, Any]]) -> list[str]:
+    notes = []
+    for label in _solvers():
+        mine = [r for r in rows if r["solver"] == label]
+        if not mine:
+            continue
+        ended = sum((r["converged"] or r["cycle"]) and r["iterations"] <= 10 for r in mine)
+        ratios = [r["model_cost_ratio"] for r in mine if r["model_cost_ratio"] is not None]
+        notes.append(f"{label}: median {np.median([r['iterations'] for r in mine]):g} iterations, "
+                     f"converged or cycle resolved within 10 in {ended} of {len(mine)} phases; on a "
+                     f"linear model fitted to each phase's data, closed-loop cost over the model's "
+                     f"box-constrained optimum median {_num(float(np.median(ratios)) if ratios else np.nan, 3)}"
+                     f" (max {_num(max(ratios, default=np.nan), 3)}); solvers.csv per phase.")
+    return notes
 
 
 def offline_data_size(ctx: Context) -> Outcome:

@@ -92,16 +92,7 @@ class LqSystem:
 
     def closed_loop_cost(self, policy: Callable[[NDArray[np.float64]], NDArray[np.float64]]) -> float:
         """Sum over x0 of the noise-free discounted cost of ``policy`` (batch: (N, 2) -> (N, 3))."""
-        R_s, R_a = self.config.cost_matrices()
-        x = self.x0.copy()
-        total = 0.0
-        for k in range(HORIZON):
-            u = policy(x)
-            total += self.config.alpha**k * float(stage_cost(x, u, R_s, R_a).sum())
-            x = x @ self.A.T + u @ self.B.T
-            if not np.isfinite(x).all() or np.abs(x).max() > 1e6:
-                return float("inf")
-        return total + self.config.alpha**HORIZON * float(np.einsum("ni,ij,nj->", x, self.P_lqr, x))
+        return closed_loop_cost(self.A, self.B, self.config, self.P_lqr, self.x0, policy)
 
     def gain_error(self, policy: GreedyPolicy) -> float:
         """||K - K_lqr||_F / ||K_lqr||_F of the policy's unconstrained gain."""
@@ -119,6 +110,33 @@ def discounted_lqr(
     P = sla.solve_discrete_are(np.sqrt(alpha) * A, np.sqrt(alpha) * B, R_s, R_a)
     K = -np.linalg.solve(R_a + alpha * B.T @ P @ B, alpha * B.T @ P @ A)
     return K, P
+
+
+def closed_loop_cost(
+    A: NDArray[np.float64], B: NDArray[np.float64], config: PiceConfig,
+    P_terminal: NDArray[np.float64], x0: NDArray[np.float64],
+    policy: Callable[[NDArray[np.float64]], NDArray[np.float64]],
+) -> float:
+    """Sum over ``x0`` (N, 2) of the noise-free discounted cost of ``policy`` on x' = A x + B u.
+
+    HORIZON steps plus alpha^HORIZON x' P_terminal x; inf once |x| leaves 1e6.
+    """
+    R_s, R_a = config.cost_matrices()
+    x = np.array(x0, dtype=float)
+    total = 0.0
+    for k in range(HORIZON):
+        u = policy(x)
+        total += config.alpha**k * float(stage_cost(x, u, R_s, R_a).sum())
+        x = x @ A.T + u @ B.T
+        if not np.isfinite(x).all() or np.abs(x).max() > 1e6:
+            return float("inf")
+    return total + config.alpha**HORIZON * float(np.einsum("ni,ij,nj->", x, P_terminal, x))
+
+
+def fitted_model(samples: SampleSet) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Least-squares linear model x' = A x + B u of a sample set: A (2, 2), B (2, 3)."""
+    theta = np.linalg.lstsq(np.hstack([samples.x, samples.u]), samples.x_next, rcond=None)[0]
+    return theta[:N_X].T, theta[N_X:].T
 
 
 def optimal_cost(A, B, config: PiceConfig, P_terminal, x0) -> float:
