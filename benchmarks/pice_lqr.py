@@ -87,7 +87,7 @@ def online_score(system: LqSystem, tuner, early_stop: bool = True) -> dict:
     config = dataclasses.replace(tuner.pice_config(), r_a_diag=system.config.r_a_diag)
     online = tuner.online_config()
     if not early_stop:  # eps_b is the plant's; here it can stop the first batch of a small box
-        online = dataclasses.replace(online, eps_b=1e-12)
+        online = dataclasses.replace(online, eps_b=0.0, confidence=1.0 - 1e-12)
     learner = OnlinePice(config, online, seed=system.index)
     rng = np.random.default_rng([21, system.index])
     s = system.state_box
@@ -134,7 +134,7 @@ def main() -> None:
               f"{np.mean([r['seconds'] for r in rows]):9.3f}")
     for (label, tuner), early_stop in itertools.product(ONLINE.items(), (True, False)):
         rows = [online_score(s, tuner, early_stop) for s in systems]
-        label = label if early_stop else f"  {label[8:]}, no early stop"
+        label = label if early_stop else f"  {label[8:-7]}, no early stop"
         ratios = np.array([r["ratio"] for r in rows])
         print(f"{label:<28} {100 * np.mean([r['stopped'] for r in rows]):8.0f}%s "
               f"{100 * np.mean(ratios <= 1.1):10.0f}% {np.median(ratios):12.4f} {np.max(ratios):11.3g} "
