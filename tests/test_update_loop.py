@@ -338,6 +338,22 @@ def test_malformed_tuner_config_is_refused_naming_the_field(tmp_path):
         load_tuner_config(CONFIG_PATH)
 
 
+def test_the_default_preset_is_the_seeds_method_and_presets_are_named():
+    seed = load_tuner_config()
+    # The lab's action steps (pice-parameters.md), u = pi(x), Algorithm 2's batch, no re-activation.
+    np.testing.assert_array_equal(seed.action_step, [[0.05, 0.5, 0.0005]] * 2 + [[0.05, 1.0, 0.0005]]
+                                  + [[0.05, 0.5, 0.0005]])
+    online = seed.online_config()
+    assert online.exploration_sd == 0.0 and online.evaluation_data == "batch"
+    assert online.reactivation_threshold is None and online.target_box is None
+    assert not seed.pice_config().cost_floor
+    assert CONFIG.pice_config().cost_floor and CONFIG.online.exploration_sd > 0.0
+    with pytest.raises(ConfigError, match="unknown tuner preset 'paper'; known: seed, calibrated"):
+        load_tuner_config(preset="paper")
+    with pytest.raises(ConfigError, match="not both"):
+        load_tuner_config(load_tuner_config.__globals__["DEFAULT_CONFIG_PATH"], preset="calibrated")
+
+
 def test_reactivation_box_is_the_loops_target_set_in_scaled_states():
     loop, scale = CONFIG.loop, CONFIG.state_scale
     box = CONFIG.online_config().target_box
