@@ -139,8 +139,10 @@ def train_offline(
         if config.cycle_rule == "best":
             # Near-repeats: the iterates approach a cycle geometrically, and waiting for
             # eps_a costs 10-20 iterations more without changing its members.
+            # H_0 is a guess, not the Q of any policy, so it cannot be a member: a first
+            # evaluation far from it and a second one back near it is not yet a cycle.
             tolerance = max(config.eps_a, config.cycle_tol * distances[-1])
-            repeats = [j for j in range(i) if np.linalg.norm(H - iterates[j]) <= tolerance]
+            repeats = [j for j in range(1, i) if np.linalg.norm(H - iterates[j]) <= tolerance]
             if repeats:
                 cycle = tuple(range(repeats[-1], i + 1))
                 best = min(cycle, key=lambda k: costs[k])

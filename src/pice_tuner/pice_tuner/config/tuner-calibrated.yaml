@@ -15,9 +15,9 @@ pice:
   # systems against their box-constrained optimum (synthetic, not the plant); each figure
   # is this preset with that one change undone, "ended" = converged or cycle resolved
   # within 10 iterations, "cost" = closed loop within 1.1x the optimum:
-  cost_floor: true                 # H - blkdiag(R_s, R_a) PSD: ended 92 %, cost 97 %;
+  cost_floor: true                 # H - blkdiag(R_s, R_a) PSD: ended 90 %, cost 97 %;
                                    # with H PSD (the seed's E) 72 % and 80 %
-  cycle_tol: 0.05                  # near-repeats end a cycle: ended 92 %, against 73 %
+  cycle_tol: 0.05                  # near-repeats end a cycle: ended 90 %, against 73 %
                                    # waiting for an exact repeat (cost 97 % either way)
   cycle_estimate: model            # a cycle's member by its cost on a linear model fitted to
                                    # the data: cost 97 %, against 95 % by the policy's own Q
