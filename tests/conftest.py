@@ -12,10 +12,10 @@ from kneesim import cli
 
 @pytest.fixture(scope="session")
 def quick_all(tmp_path_factory) -> tuple[Path, Path]:
-    """``kneesim experiment all --quick`` (seed 0, one trial, default initial impedance) into a
-    temporary docs/ folder, with a README whose results block it rewrites.
+    """``kneesim experiment all --quick`` (seed 0, one trial, default initial impedance, both tuner
+    presets) into a temporary docs/ folder, with a README whose results block it rewrites.
 
-    Returns (docs folder, README path); the reports are under ``docs/results/<experiment>``.
+    Returns (docs folder, README path); the reports are under ``docs/results/<preset>/<experiment>``.
     """
     docs = tmp_path_factory.mktemp("docs")
     readme = docs / "README.md"

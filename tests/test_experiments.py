@@ -83,8 +83,15 @@ def test_offline_convergence_via_cli(tmp_path):
         assert len(distances) == n and 1 <= n <= 50
         assert float(r["final_distance"]) == distances[-1]
         assert (r["converged"] == "1") == (distances[-1] <= 1e-4)
+    solvers = read_csv(out / "solvers.csv")
+    assert [(r["phase"], r["solver"]) for r in solvers] == [
+        (p, s) for p in PHASE_NAMES for s in ("paper schedule", "seed preset", "calibrated preset")]
+    for r in solvers:
+        assert 1 <= int(r["iterations"]) <= 50 and int(r["cycle"]) >= 0
+        assert r["model_cost_ratio"] == "" or float(r["model_cost_ratio"]) >= 1.0 - 1e-6
     report = (out / "report.md").read_text()
     assert "## The seed beside ours" in report and "| offline policy iterations to converge | 6 |" in report
+    assert "calibrated preset: median" in report and "fitted to each phase's data" in report
     assert _table_rows(report) == len(rows)
     assert (out / "fig4a_offline_convergence.png").stat().st_size > 0
 
@@ -122,11 +129,11 @@ def test_ray_local_instance_gives_identical_csvs(tmp_path, data_size_one_worker)
 
 
 def test_online_vs_pretrained_table_and_failed_rows(quick_all):
-    """From ``kneesim experiment all --quick``'s run of it (trials 1, seed 0)."""
+    """From ``kneesim experiment all --quick``'s run of it (trials 1, seed 0, seed preset)."""
     docs, _ = quick_all
-    out = docs / "results" / "online-vs-pretrained"
+    out = docs / "results" / "seed" / "online-vs-pretrained"
     comparisons = json.loads((docs / "results" / "summary.json").read_text())[
-        "experiments"]["online-vs-pretrained"]["comparisons"]
+        "experiments"]["online-vs-pretrained"]["seed"]["comparisons"]
     rows = read_csv(out / "trials.csv")
     # One AB1 block and one TF1 block, each run twice.
     assert [(r["block"], r["subject"], r["condition"]) for r in rows] == [
@@ -161,8 +168,8 @@ def test_online_vs_pretrained_table_and_failed_rows(quick_all):
 
 
 def test_robustness_rows_and_events(quick_all):
-    """From ``kneesim experiment all --quick``'s run of it (trials 1, seed 0)."""
-    out = quick_all[0] / "results" / "robustness"
+    """From ``kneesim experiment all --quick``'s run of it (trials 1, seed 0, seed preset)."""
+    out = quick_all[0] / "results" / "seed" / "robustness"
     rows = read_csv(out / "trials.csv")
     assert [r["condition"] for r in rows] == ["AB2 treadmill (validation)", "AB2 level_ground", "TF2 treadmill"]
     updates = read_csv(out / "updates.csv")

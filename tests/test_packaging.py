@@ -97,6 +97,9 @@ def test_native_command_lines_are_the_graph_definition(tmp_path) -> None:
     assert dict(by_name[c.PLANT_NODE].overrides)["wait_for_nodes"].split(",")[-1] == c.RECORDER_NODE
     assert c.RECORDER_NODE not in {s.name for s in graph_definition("AB1", "treadmill", "lockstep", 0, 0, None)}
     assert "duration_s" not in dict(by_name[c.PLANT_NODE].overrides)
+    assert {dict(by_name[n].overrides)["tuner_preset"] for n in (c.UPDATE_NODE, c.POLICY_NODE)} == {"seed"}
+    calibrated = graph_definition("AB1", "treadmill", "lockstep", 0, 0, None, preset="calibrated")
+    assert {dict(s.overrides).get("tuner_preset") for s in calibrated} == {None, "calibrated"}
     timed = graph_definition("AB1", "treadmill", "lockstep", 0, 0, None, seconds="15")
     assert dict(timed[-1].overrides)["duration_s"] == "15.0" and timed[-1].name == c.PLANT_NODE
 

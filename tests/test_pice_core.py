@@ -7,11 +7,13 @@ evaluation must land on the discounted LQR gain. All randomness is seeded.
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 
 import numpy as np
 import pytest
 import scipy.linalg as sla
+from pice_tuner.config import load_tuner_config
 from pice_tuner.early_stop import EPS_B, early_stop_test
 from pice_tuner.pice import (
     GreedyPolicy,
@@ -98,6 +100,13 @@ def saturating_samples(n=105, seed=0) -> SampleSet:
     x_next = x + u @ B.T + rng.normal(size=(n, 2)) * [0.1, 0.04]
     g = stage_cost(x, u, *PiceConfig().cost_matrices())
     return SampleSet(np.zeros(n, np.int8), x, u, g, x_next)
+
+
+def calibrated_online(**changes) -> OnlineConfig:
+    """The calibrated preset's online rules (accumulated data, re-activation), here without
+    its target box unless given."""
+    online = load_tuner_config(preset="calibrated").online_config()
+    return dataclasses.replace(online, **{"target_box": None, **changes})
 
 
 def relative_error(a, b) -> float:
@@ -197,6 +206,21 @@ def test_greedy_qp_matches_enumeration_including_singular_h_uu():
         assert policy.fallback_count == 0
 
 
+def test_gain_is_undefined_once_h_uu_is_singular():
+    rng = np.random.default_rng(3)
+    M = rng.normal(size=(5, 2))
+    H = M @ M.T  # PSD, H_uu of rank 2: the unconstrained minimiser is not unique
+    policy = GreedyPolicy(H, n_x=2)
+    assert np.isnan(policy.gain).all()
+    for x in rng.uniform(-3.0, 3.0, (10, 2)):  # the box QP still has an answer
+        value = quadratic_value(H, np.concatenate([x, policy(x)]))
+        assert value <= box_qp_oracle(H, x) + 1e-7 * (1 + abs(value))
+    # A positive definite H_uu keeps the exact gain.
+    H = H + np.diag([0.0, 0.0, 1e-3, 1e-3, 1e-3])
+    np.testing.assert_allclose(GreedyPolicy(H, n_x=2).gain,
+                               -np.linalg.solve(H[2:, 2:], H[2:, :2]), rtol=1e-12)
+
+
 def test_policy_refuses_non_finite_state():
     policy = GreedyPolicy(np.eye(5), n_x=2)
     with pytest.raises(ValueError, match="non-finite"):
@@ -291,6 +315,21 @@ def test_infeasible_lstd_goes_to_certified_interior_point_solution():
         assert objective(trial) >= objective(H) - info.gap - 1e-15
 
 
+def test_interior_point_certifies_an_inactive_ball_of_any_radius():
+    # The ball is inactive at both radii (the PSD-only minimiser has norm ~10), so the
+    # minimiser and its certificate must not depend on it; a stopping test that scaled
+    # with the radius sent every delta = 1e6 solve to the ADMM fallback.
+    data = saturating_samples(105, seed=0)
+    answers = {}
+    for delta in (100.0, 1e6):
+        config = PiceConfig(delta=delta)
+        system = build_lstd(data, make_policy(np.eye(5), config), config.alpha)
+        H, info = solve_projected_bellman(system, 5, config)
+        assert info.method == "ipm" and info.gap < 1e-10
+        answers[delta] = H
+    np.testing.assert_allclose(answers[1e6], answers[100.0], atol=1e-9)
+
+
 def projected_gradient_residual(system, H, radius):
     """||r - Proj_E(r - t grad)|| / ||r||: zero exactly at a minimiser over E."""
     r = matrix_to_weights(H)
@@ -314,9 +353,9 @@ def test_active_ball_is_solved_through_its_multiplier():
 
 
 def test_admm_fallback_when_the_interior_point_method_is_cut_short(monkeypatch):
-    import pice_tuner.pice as pice_module
+    import pice_tuner.solvers as solvers
 
-    monkeypatch.setattr(pice_module, "_IPM_MAX_ITER", 1)
+    monkeypatch.setattr(solvers, "_IPM_MAX_ITER", 1)
     data = saturating_samples(105, seed=0)
     for delta in (100.0, 0.5):
         config = PiceConfig(delta=delta)
@@ -449,7 +488,7 @@ def test_online_pice_improves_the_policy_and_stops_early():
     A, B = integrator_plant(seed)
     rng = np.random.default_rng(seed)
     M = rng.normal(size=(5, 5))
-    learner = OnlinePice(PiceConfig(), OnlineConfig(exploration_sd=0.2), phase=2,
+    learner = OnlinePice(PiceConfig(), calibrated_online(exploration_sd=0.2), phase=2,
                          initial_H=M @ M.T, seed=seed)
     x0s = [[0.8, 0.5], [-0.6, 0.7], [0.5, -0.8]]
     cost_before = discounted_cost(learner.policy, A, B, x0s)
@@ -475,7 +514,7 @@ def test_online_pice_improves_the_policy_and_stops_early():
 
 
 def test_online_pice_keeps_policy_when_stopped_and_reactivates_on_high_cost():
-    learner = OnlinePice(PiceConfig(), OnlineConfig(exploration_sd=0.0))
+    learner = OnlinePice(PiceConfig(), calibrated_online(exploration_sd=0.0))
     small = np.array([0.01, 0.01])
     for _ in range(15):
         learner.record(small, np.zeros(3), small)  # cost far below eps_b
@@ -493,13 +532,31 @@ def test_online_pice_keeps_policy_when_stopped_and_reactivates_on_high_cost():
     assert all(e is None for e in later[:-1]) and later[-1].kind == "update"
 
 
+def test_seed_online_pice_evaluates_on_the_batch_and_stays_stopped():
+    # The seed's Algorithm 2 (the default OnlineConfig): each update evaluates the batch
+    # it completes, and after an early stop the policy stays.
+    rng = np.random.default_rng(4)
+    learner = OnlinePice(PiceConfig(), OnlineConfig(), offline=saturating_samples(30, seed=4))
+    update = None
+    while update is None or update.kind != "update":
+        x = rng.uniform(-1.0, 1.0, 2)
+        update = learner.record(x, rng.uniform(-1.0, 1.0, 3), 0.5 * x)
+    assert update.info.n_used == 15  # the batch only, not the offline set and earlier batches
+    small = np.array([0.01, 0.01])
+    while learner.learning:
+        learner.record(small, np.zeros(3), small)
+    large = np.array([1.0, 1.0])  # far above any re-activation threshold
+    assert all(learner.record(large, np.zeros(3), large) is None for _ in range(45))
+    assert not learner.learning
+
+
 def test_online_pice_reactivates_a_cheap_phase_parked_off_target_and_updates_first():
     # A duration error of 3.5 % of the cycle (0.146 scaled) is outside the 3 % target
     # (0.125) but costs 0.011, a quarter of eps_b: the cost rules alone stop and stay stopped.
     box = (1.5 / 8.0, 0.03 / 0.24)
     parked = np.array([0.0, 0.035 / 0.24])
     for target_box, expect_reactivation in ((None, False), (box, True)):
-        learner = OnlinePice(PiceConfig(), OnlineConfig(exploration_sd=0.0, target_box=target_box))
+        learner = OnlinePice(PiceConfig(), calibrated_online(exploration_sd=0.0, target_box=target_box))
         events = [learner.record(parked, np.zeros(3), parked) for _ in range(15)]
         assert events[-1].kind == "stop" and not learner.learning
         events = [learner.record(parked, np.zeros(3), parked) for _ in range(30)]
@@ -517,7 +574,7 @@ def test_online_pice_reactivates_a_cheap_phase_parked_off_target_and_updates_fir
 
 def test_online_pice_stays_stopped_while_enough_updates_are_on_target():
     box = (1.5 / 8.0, 0.03 / 0.24)
-    learner = OnlinePice(PiceConfig(), OnlineConfig(exploration_sd=0.0, target_box=box))
+    learner = OnlinePice(PiceConfig(), calibrated_online(exploration_sd=0.0, target_box=box))
     inside, outside = np.array([0.05, 0.05]), np.array([0.0, 0.2])
     for _ in range(15):
         learner.record(inside, np.zeros(3), inside)
@@ -534,7 +591,7 @@ def test_online_pice_stays_stopped_while_enough_updates_are_on_target():
 
 
 def test_online_nan_sample_is_logged_but_not_used():
-    learner = OnlinePice(PiceConfig(), OnlineConfig(exploration_sd=0.0))
+    learner = OnlinePice(PiceConfig(), calibrated_online(exploration_sd=0.0))
     rng = np.random.default_rng(3)
     for k in range(15):
         x = rng.uniform(-1, 1, 2)

@@ -20,7 +20,9 @@ from pice_tuner.policy_bank import PolicyBank
 from pice_tuner.samples import SampleSet
 from pice_tuner.update_loop import ImpedanceUpdateLoop, serve_update
 
-CONFIG = load_tuner_config()
+# The calibrated preset: its action steps, exploration and re-activation rules are what
+# these hand computations were written against.
+CONFIG = load_tuner_config(preset="calibrated")
 TARGETS = Targets("synthetic", np.array([8.0, 1.0, 50.0, 1.0]), np.array([0.14, 0.25, 0.32, 0.26]))
 BOUNDS = ImpedanceBounds()
 INITIAL = np.array([[4.5, 5.0, 0.05], [1.0, 10.0, 0.03], [0.15, 50.0, 0.004], [0.3, 5.0, 0.012]])
@@ -336,6 +338,22 @@ def test_malformed_tuner_config_is_refused_naming_the_field(tmp_path):
     text.write_text(source + "\nextra: 1\n")
     with pytest.raises(ConfigError, match="extra"):
         load_tuner_config(CONFIG_PATH)
+
+
+def test_the_default_preset_is_the_seeds_method_and_presets_are_named():
+    seed = load_tuner_config()
+    # The lab's action steps (pice-parameters.md), u = pi(x), Algorithm 2's batch, no re-activation.
+    np.testing.assert_array_equal(seed.action_step, [[0.05, 0.5, 0.0005]] * 2 + [[0.05, 1.0, 0.0005]]
+                                  + [[0.05, 0.5, 0.0005]])
+    online = seed.online_config()
+    assert online.exploration_sd == 0.0 and online.evaluation_data == "batch"
+    assert online.reactivation_threshold is None and online.target_box is None
+    assert not seed.pice_config().cost_floor
+    assert CONFIG.pice_config().cost_floor and CONFIG.online.exploration_sd > 0.0
+    with pytest.raises(ConfigError, match="unknown tuner preset 'paper'; known: seed, calibrated"):
+        load_tuner_config(preset="paper")
+    with pytest.raises(ConfigError, match="not both"):
+        load_tuner_config(load_tuner_config.__globals__["DEFAULT_CONFIG_PATH"], preset="calibrated")
 
 
 def test_reactivation_box_is_the_loops_target_set_in_scaled_states():

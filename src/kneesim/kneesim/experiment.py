@@ -73,12 +73,12 @@ from typing import Any
 import numpy as np
 from gait_sim.subject import subject_paths
 from knee_fsm_ic.impedance import PHASE_NAMES
+from pice_tuner.config import PRESETS
 
 from kneesim import provenance
 from kneesim.experiment_report import Comparison, Outcome, write_outcome, write_summary
 from kneesim.experiment_runner import Backend, make_backend, trial_seed
 
-TUNER_PRESET = "default (pice_tuner/config/tuner.yaml)"
 MATRIX_TASKS = ("treadmill", "level_ground")
 
 
@@ -136,6 +136,7 @@ class Context:
     backend: Backend
     initial: str = "random"
     subjects: tuple[str, ...] = ()
+    preset: str = "seed"
 
     def seed_of(self, index: int) -> int:
         """Seed of task ``index`` (each experiment numbers its tasks, preparation included)."""
@@ -146,10 +147,10 @@ class Context:
 # Tasks: module-level functions of a picklable spec (run in workers or on Ray).
 # ---------------------------------------------------------------------------
 
-def _config():
+def _config(preset: str | None = None):
     from pice_tuner.config import load_tuner_config
 
-    return load_tuner_config()
+    return load_tuner_config(preset=preset)
 
 
 def collect_task(spec: dict[str, Any]) -> dict[str, Any]:
@@ -158,7 +159,7 @@ def collect_task(spec: dict[str, Any]) -> dict[str, Any]:
 
     from kneesim.tuning import collect_samples
 
-    config = _config()
+    config = _config(spec.get("preset"))
     if spec["mode"] == "default":
         data, trials = _collect_from_default(spec, config)
     else:
@@ -224,7 +225,7 @@ def train_task(spec: dict[str, Any]) -> dict[str, Any]:
     """Offline PICE per phase on the first ``n_samples`` per phase of ``data``."""
     from pice_tuner.policy_bank import PolicyBank
 
-    bank = PolicyBank(_config(), seed=spec["seed"])
+    bank = PolicyBank(_config(spec.get("preset")), seed=spec["seed"])
     results = bank.pretrain(_first_per_phase(spec["data"], spec["n_samples"]))
     return {"H": bank.snapshot(), **_offline_summary(results)}
 
@@ -247,18 +248,18 @@ def initial_task(spec: dict[str, Any]) -> dict[str, Any]:
             return {"impedance": start, "tries": 0}
         ranges = ranges_around(start)
     impedance, checks = random_feasible_impedance(
-        spec["subject"], spec["task"], spec["seed"], max_tries=spec["tries"], config=_config(),
-        targets_path=spec["targets"], ranges=ranges)
+        spec["subject"], spec["task"], spec["seed"], max_tries=spec["tries"],
+        config=_config(spec.get("preset")), targets_path=spec["targets"], ranges=ranges)
     return {"impedance": impedance, "tries": len(checks)}
 
 
 class FrozenPolicies:
     """The greedy policies of fixed Q matrices: no exploration, no online update (Fig. 4b)."""
 
-    def __init__(self, H: np.ndarray) -> None:
+    def __init__(self, H: np.ndarray, preset: str | None = None) -> None:
         from pice_tuner.pice import make_policy
 
-        pice = _config().pice_config()
+        pice = _config(preset).pice_config()
         self._policies = [make_policy(H[p], pice) for p in range(4)]
 
     def record(self, phase: int, sample, reset: bool = False) -> None:
@@ -279,14 +280,14 @@ def tune_task(spec: dict[str, Any]) -> dict[str, Any]:
 
     from kneesim.tuning import run_trial
 
-    config = _config()
+    config = _config(spec.get("preset"))
     seed, policy = spec["seed"], spec["policy"]
     if policy == "random":
         bank = PolicyBank(config, seed)
     elif policy == "pretrained":
         bank = PolicyBank(config, seed, initial=spec["H"], data=spec["data"])
     elif policy == "frozen":
-        bank = FrozenPolicies(spec["H"])
+        bank = FrozenPolicies(spec["H"], spec.get("preset"))
     else:
         raise ValueError(f"unknown policy {policy!r}")
     series: list[dict[str, Any]] = []
@@ -443,12 +444,19 @@ def _two_cycle(distances: list[float], last: int = 5) -> bool:
 
 
 def offline_convergence(ctx: Context) -> Outcome:
-    """Fig. 4a: ||r_i - r_(i-1)|| per offline iteration per phase, and its time."""
+    """Fig. 4a: ||r_i - r_(i-1)|| per offline iteration per phase, and its time, explained.
+
+    Beside the preset's own training (trials.csv, iterations.csv), every phase's
+    data are trained again with the paper's schedule and with both presets'
+    solvers, and each result is scored on a linear model fitted to the data
+    (solvers.csv, :func:`_solver_comparison`).
+    """
     b = ctx.budget
     n = b.offline_samples
     tasks = [(collect_task, {"subject": "AB1", "task": "treadmill", "n_samples": n,
                              "seed": ctx.seed_of(i), "updates": b.collect_updates,
-                             "max_trials": b.collect_max_trials, "mode": ctx.initial, "targets": ctx.targets})
+                             "max_trials": b.collect_max_trials, "mode": ctx.initial,
+                                 "targets": ctx.targets, "preset": ctx.preset})
              for i in range(ctx.trials)]
     results = ctx.backend.map(tasks, desc="offline-convergence")
     rows, iterations, timing = [], [], []
@@ -482,17 +490,86 @@ def offline_convergence(ctx: Context) -> Outcome:
                    f"{_num(_mean(per_training), 2)} mean",
                    bool(per_training) and _mean(per_training) <= 20.0, "at most twice the seed's"),
     ]
-    stalled = [r for r in good if not r["converged"]]
+    cap = _config(ctx.preset).pice.max_offline_iterations
+    stalled = [r for r in good if not r["converged"] and r["iterations"] >= cap]
     cycles = sum(_two_cycle([i["distance"] for i in iterations
                              if i["trial"] == r["trial"] and i["phase"] == r["phase"]]) for r in stalled)
-    notes = [f"{len(stalled)} phase trainings hit the cap of {_config().pice.max_offline_iterations} "
+    notes = [f"{len(stalled)} phase trainings hit the cap of {cap} "
              f"iterations; {cycles} of them end in a two-cycle (the last 5 distances equal within 1 %: the "
              "policy alternates between two Q matrices), the others keep wandering."] if stalled else []
+    solvers = _solver_comparison([(i, res) for i, res in enumerate(results) if "data" in res], n)
+    notes += _solver_notes(solvers)
     return Outcome("offline-convergence", "Seed Fig. 4a: offline convergence", rows,
-                   {"iterations": iterations}, timing, comparisons, extra={"notes": notes},
+                   {"iterations": iterations, "solvers": solvers}, timing, comparisons,
+                   extra={"notes": notes},
                    setup={"subject / task": "AB1 treadmill", "samples per phase": n,
                           "data sets (trials)": ctx.trials,
                           "collection": f"trials of {b.collect_updates} updates under random policies"})
+
+
+def _solvers() -> dict[str, Any]:
+    """The offline solvers Fig. 4a is explained with: the seed's schedule, the two presets'."""
+    from dataclasses import replace
+
+    seed, calibrated = _config("seed").pice_config(), _config("calibrated").pice_config()
+    return {"paper schedule": replace(seed, evaluation="paper", cycle_rule="none"),
+            "seed preset": seed, "calibrated preset": calibrated}
+
+
+def _solver_comparison(results: list[tuple[int, dict[str, Any]]], n: int) -> list[dict[str, Any]]:
+    """Per trial, phase and solver: iterations, how training ended, and its error on a linear model.
+
+    The model is x' = A x + B u fitted to the phase's samples by least squares; the
+    error is the learned greedy policy's noise-free discounted cost on it from the
+    phase's first 16 states over the box-constrained optimum on the same model
+    (long-horizon MPC, :mod:`pice_tuner.lq_check`), and its gain's distance to the
+    model's discounted LQR gain. Where the model has no stabilising LQR solution
+    both are left empty.
+    """
+    from pice_tuner.lq_check import closed_loop_cost, discounted_lqr, fitted_model, optimal_cost
+    from pice_tuner.pice import train_offline
+
+    rows = []
+    solvers = _solvers()
+    for trial, res in results:
+        data = _first_per_phase(res["data"], n)
+        for p, name in enumerate(PHASE_NAMES):
+            phase = data.for_phase(p)
+            A, B = fitted_model(phase)
+            config = solvers["seed preset"]
+            x0 = phase.x[:16]
+            try:
+                K, P = discounted_lqr(A, B, *config.cost_matrices(), config.alpha)
+                optimum = optimal_cost(A, B, config, P, x0)
+            except (np.linalg.LinAlgError, ValueError):
+                K, P, optimum = None, None, float("nan")
+            for label, solver in solvers.items():
+                result = train_offline(phase, config=solver)
+                ratio = gain_error = None
+                if K is not None:
+                    ratio = closed_loop_cost(A, B, config, P, x0, result.policy.batch) / optimum
+                    gain_error = float(np.linalg.norm(result.policy.gain - K) / np.linalg.norm(K))
+                rows.append({"trial": trial, "phase": name, "solver": label,
+                             "iterations": result.iterations, "converged": int(result.converged),
+                             "cycle": len(result.cycle), "model_cost_ratio": ratio,
+                             "model_gain_error": gain_error})
+    return rows
+
+
+def _solver_notes(rows: list[dict[str, Any]]) -> list[str]:
+    notes = []
+    for label in _solvers():
+        mine = [r for r in rows if r["solver"] == label]
+        if not mine:
+            continue
+        ended = sum((r["converged"] or r["cycle"]) and r["iterations"] <= 10 for r in mine)
+        ratios = [r["model_cost_ratio"] for r in mine if r["model_cost_ratio"] is not None]
+        notes.append(f"{label}: median {np.median([r['iterations'] for r in mine]):g} iterations, "
+                     f"converged or cycle resolved within 10 in {ended} of {len(mine)} phases; on a "
+                     f"linear model fitted to each phase's data, closed-loop cost over the model's "
+                     f"box-constrained optimum median {_num(float(np.median(ratios)) if ratios else np.nan, 3)}"
+                     f" (max {_num(max(ratios, default=np.nan), 3)}); solvers.csv per phase.")
+    return notes
 
 
 def offline_data_size(ctx: Context) -> Outcome:
@@ -502,9 +579,10 @@ def offline_data_size(ctx: Context) -> Outcome:
     prep = ctx.backend.map([
         (collect_task, {"subject": "AB1", "task": "treadmill", "n_samples": n_max, "seed": ctx.seed_of(0),
                         "updates": b.collect_updates, "max_trials": b.collect_max_trials, "mode": ctx.initial,
-                        "targets": ctx.targets, "pretrain": False}),
+                        "targets": ctx.targets, "preset": ctx.preset, "pretrain": False}),
         (initial_task, {"subject": "AB1", "task": "treadmill", "seed": ctx.seed_of(1),
-                        "tries": b.feasible_tries, "mode": ctx.initial, "targets": ctx.targets}),
+                        "tries": b.feasible_tries, "mode": ctx.initial,
+                            "targets": ctx.targets, "preset": ctx.preset}),
     ], desc="offline-data-size: data")
     data_res, init_res = prep
     prep_error = _error_of(data_res) or _error_of(init_res)
@@ -521,7 +599,8 @@ def offline_data_size(ctx: Context) -> Outcome:
             if not _error_of(tr):
                 tasks.append((tune_task, {"subject": "AB1", "task": "treadmill", "seed": base["seed"],
                                           "policy": "frozen", "H": tr["H"], "initial": init_res["impedance"],
-                                          "max_updates": b.max_updates, "targets": ctx.targets}))
+                                          "max_updates": b.max_updates,
+                                              "targets": ctx.targets, "preset": ctx.preset}))
     results = iter(ctx.backend.map(tasks, desc="offline-data-size: trials"))
     rows, timing, series = [], [], []
     for base, error in bases:
@@ -570,11 +649,12 @@ def _pretrained_vs_random(ctx: Context, blocks: list[tuple[str, str]], name: str
     prep_tasks = [(collect_task, {"subject": s, "task": t, "n_samples": b.offline_samples,
                                   "seed": ctx.seed_of(k), "updates": b.collect_updates,
                                   "max_trials": b.collect_max_trials, "mode": ctx.initial,
-                                  "targets": ctx.targets})
+                                  "targets": ctx.targets, "preset": ctx.preset})
                   for k, (s, t) in enumerate(cells)]
     block_seeds = [ctx.seed_of(100 + j) for j in range(len(blocks))]
     prep_tasks += [(initial_task, {"subject": s, "task": t, "seed": seed,
-                                   "tries": b.feasible_tries, "mode": ctx.initial, "targets": ctx.targets})
+                                   "tries": b.feasible_tries, "mode": ctx.initial, "targets": ctx.targets,
+                                   "preset": ctx.preset})
                    for (s, t), seed in zip(blocks, block_seeds, strict=True)]
     prep = ctx.backend.map(prep_tasks, desc=f"{name}: data, starts")
     pre = dict(zip(cells, prep[:len(cells)], strict=True))
@@ -588,7 +668,8 @@ def _pretrained_vs_random(ctx: Context, blocks: list[tuple[str, str]], name: str
             bases.append((base, error))
             if not error:
                 spec = {"subject": subject, "task": task, "seed": seed, "policy": condition,
-                        "initial": start["impedance"], "max_updates": b.max_updates, "targets": ctx.targets}
+                        "initial": start["impedance"], "max_updates": b.max_updates, "targets": ctx.targets,
+                        "preset": ctx.preset}
                 if condition == "pretrained":
                     spec.update(H=pre[subject, task]["H"], profiles=True,
                                 data=_first_per_phase(pre[subject, task]["data"], b.offline_samples))
@@ -687,11 +768,14 @@ def robustness(ctx: Context) -> Outcome:
     prep = ctx.backend.map(
         [(collect_task, {"subject": "AB2", "task": "treadmill", "n_samples": b.offline_samples,
                          "seed": ctx.seed_of(0), "updates": b.collect_updates,
-                         "max_trials": b.collect_max_trials, "mode": ctx.initial, "targets": ctx.targets}),
+                         "max_trials": b.collect_max_trials, "mode": ctx.initial,
+                             "targets": ctx.targets, "preset": ctx.preset}),
          (initial_task, {"subject": "AB2", "task": "treadmill", "seed": ctx.seed_of(1),
-                         "tries": b.feasible_tries, "mode": ctx.initial, "targets": ctx.targets})]
+                         "tries": b.feasible_tries, "mode": ctx.initial,
+                             "targets": ctx.targets, "preset": ctx.preset})]
         + [(initial_task, {"subject": s, "task": t, "seed": ctx.seed_of(10 + 10 * c + k),
-                           "tries": b.feasible_tries, "mode": ctx.initial, "targets": ctx.targets})
+                           "tries": b.feasible_tries, "mode": ctx.initial,
+                               "targets": ctx.targets, "preset": ctx.preset})
            for c, (s, t) in enumerate(conditions) for k in range(ctx.trials)],
         desc="robustness: data, starts")
     data_res, val_start, starts = prep[0], prep[1], prep[2:]
@@ -700,7 +784,8 @@ def robustness(ctx: Context) -> Outcome:
         validation = ctx.backend.map([(tune_task, {
             "subject": "AB2", "task": "treadmill", "seed": ctx.seed_of(1), "policy": "pretrained",
             "H": data_res["H"], "data": _first_per_phase(data_res["data"], b.offline_samples),
-            "initial": val_start["impedance"], "max_updates": b.max_updates, "targets": ctx.targets,
+            "initial": val_start["impedance"], "max_updates": b.max_updates,
+                "targets": ctx.targets, "preset": ctx.preset,
         })], desc="robustness: validation")[0]
     tasks, bases = [], []
     for i, start in enumerate(starts):
@@ -714,7 +799,7 @@ def robustness(ctx: Context) -> Outcome:
             tasks.append((tune_task, {"subject": subject, "task": task, "seed": base["seed"],
                                       "policy": "pretrained", "H": validation["H"], "data": validation["data"],
                                       "initial": start["impedance"], "max_updates": b.max_updates,
-                                      "targets": ctx.targets}))
+                                      "targets": ctx.targets, "preset": ctx.preset}))
     results = iter(ctx.backend.map(tasks, desc="robustness: trials"))
     rows, timing, series = [], [], []
     val_base = {"condition": "AB2 treadmill (validation)", "subject": "AB2", "task": "treadmill", "trial": 0,
@@ -884,7 +969,7 @@ SEED_EXPERIMENTS = ("offline-convergence", "offline-data-size", "online-vs-pretr
 def run_experiment(name: str, out: str | Path, trials: int | None = None, workers: int = 1, seed: int = 0,
                    ray: str | None = None, quick: bool = False, targets: str | None = None,
                    backend: Backend | None = None, initial: str = "random",
-                   subjects: str | None = None) -> Outcome:
+                   subjects: str | None = None, preset: str = "seed") -> Outcome:
     """Run experiment ``name`` and write its report, CSVs and figures under ``out``.
 
     Parameters
@@ -913,6 +998,8 @@ def run_experiment(name: str, out: str | Path, trials: int | None = None, worker
     subjects : str, optional
         ``population`` only: a folder of subject YAMLs, or one subject (name or YAML); each is
         loaded (validated) before any trial starts. Default: the shipped subjects.
+    preset : str
+        Tuner preset (a key of :data:`pice_tuner.config.PRESETS`) of every trial.
     """
     if name not in EXPERIMENTS:
         raise ValueError(f"unknown experiment {name!r}: {', '.join(EXPERIMENTS)}")
@@ -933,36 +1020,44 @@ def run_experiment(name: str, out: str | Path, trials: int | None = None, worker
     backend = backend or make_backend(workers, ray)
     t0 = time.perf_counter()
     try:
-        ctx = Context(QUICK if quick else Budget(), seed, trials, targets, backend, initial, subject_files)
+        ctx = Context(QUICK if quick else Budget(), seed, trials, targets, backend, initial, subject_files,
+                      preset)
         outcome = experiment.run(ctx)
     finally:
         if own:
             backend.close()
     outcome.setup.update({"command": _command(name, trials, workers, seed, ray, quick, targets, initial,
-                                              subjects),
+                                              subjects, preset),
+                          "tuner preset": preset,
                           "initial impedance of every trial": (
                               "see starts" if name == "population" else "random feasible draw"
                               if initial == "random" else "kneesim.walk.DEFAULT_IMPEDANCE"),
                           "seed": seed, "budget": "quick (CI smoke run)" if quick else "the seed's",
                           "targets": targets or "packaged (knee_fsm_ic/config/targets.yaml)",
                           "wall time [s]": round(time.perf_counter() - t0, 1)})
-    outcome.provenance = provenance.provenance(TUNER_PRESET)
+    outcome.provenance = provenance.provenance(preset)
     write_outcome(outcome, Path(out))
     return outcome
 
 
 def _command(name: str, trials: int | None, workers: int, seed: int, ray: str | None, quick: bool,
-             targets: str | None, initial: str, subjects: str | None = None) -> str:
+             targets: str | None, initial: str, subjects: str | None = None, preset: str = "seed") -> str:
     parts = ["kneesim experiment", name, *[f"--trials {trials}"] * (trials is not None), f"--workers {workers}",
              f"--seed {seed}"]
     parts += [f"--ray {ray}"] * bool(ray) + ["--quick"] * quick + [f"--targets {targets}"] * bool(targets)
     parts += [f"--initial {initial}"] * (initial != "random") + [f"--subjects {subjects}"] * bool(subjects)
+    parts += [f"--preset {preset}"] * (preset != "seed")
     return " ".join(parts)
+
+
+def _published(presets) -> list[str]:
+    """The folders ``all`` writes under its ``--out``: one per preset and experiment."""
+    return [f"{preset}/{name}" for preset in presets for name in SEED_EXPERIMENTS]
 
 
 def _check(results_dir: Path) -> int:
     """``kneesim experiment check``: 0 when every published seed experiment matches the tree."""
-    status = provenance.check(results_dir, list(SEED_EXPERIMENTS))
+    status = provenance.check(results_dir, _published(PRESETS))
     for name, stale in status:
         state = ("up to date" if not stale else "missing" if stale == ["missing"]
                  else f"out of date ({', '.join(stale)} changed)")
@@ -975,7 +1070,13 @@ def _run(args: argparse.Namespace) -> int:
 
     if args.name == "check":
         return _check(Path(args.out))
-    names = list(SEED_EXPERIMENTS) if args.name == "all" else [args.name]
+    # ``all`` runs every seed experiment once per preset, side by side, unless --preset names one.
+    if args.name == "all":
+        presets = [args.preset] if args.preset else list(PRESETS)
+        runs = [(preset, name) for preset in presets for name in SEED_EXPERIMENTS]
+    else:
+        presets = [args.preset or "seed"]
+        runs = [(presets[0], args.name)]
     out = Path(args.out)
     outcomes = []
     t0 = time.perf_counter()
@@ -985,11 +1086,11 @@ def _run(args: argparse.Namespace) -> int:
         print(f"kneesim experiment: {error}", file=sys.stderr)
         return 2
     try:
-        for name in names:
-            folder = out / name if args.name == "all" else out
+        for preset, name in runs:
+            folder = out / preset / name if args.name == "all" else out
             outcome = run_experiment(name, folder, args.trials, args.workers, args.seed, args.ray, args.quick,
                                      args.targets, backend=backend, initial=args.initial,
-                                     subjects=args.subjects)
+                                     subjects=args.subjects, preset=preset)
             outcomes.append((folder, outcome))
             failed = sum(bool(r.get("error")) for r in outcome.rows)
             print(f"{name}: {len(outcome.rows)} rows ({failed} failed), "
@@ -1001,19 +1102,25 @@ def _run(args: argparse.Namespace) -> int:
     finally:
         backend.close()
     if args.name == "all":
-        _write_all(args, out, outcomes, time.perf_counter() - t0)
+        _write_all(args, out, presets, outcomes, time.perf_counter() - t0)
     return 0
 
 
-def _write_all(args: argparse.Namespace, out: Path, outcomes: list[tuple[Path, Outcome]],
+def _write_all(args: argparse.Namespace, out: Path, presets: list[str], outcomes: list[tuple[Path, Outcome]],
                wall_s: float) -> None:
-    """``summary.json``, ``results.md`` beside ``out`` and, with ``--readme``, the README's status block."""
-    command = _command("all", args.trials, args.workers, args.seed, args.ray, args.quick, args.targets,
-                       args.initial) + f" --out {out}"
-    prov = provenance.provenance(TUNER_PRESET)
-    summary = {"command": command, "wall_s": round(wall_s, 1), "provenance": prov,
-               "experiments": {name: outcome.summary() for (_, outcome), name in
-                               zip(outcomes, SEED_EXPERIMENTS, strict=True)}}
+    """``summary.json``, ``results.md`` beside ``out`` and, with ``--readme``, the README's status block.
+
+    The summary holds, per experiment, each preset's outcome: the seed's method and the
+    project's changes side by side.
+    """
+    command = (_command("all", args.trials, args.workers, args.seed, args.ray, args.quick, args.targets,
+                        args.initial) + f" --out {out}" + (f" --preset {args.preset}" if args.preset else ""))
+    prov = provenance.provenance(",".join(presets))
+    experiments: dict[str, dict[str, Any]] = {name: {} for name in SEED_EXPERIMENTS}
+    for folder, outcome in outcomes:
+        experiments[outcome.name][folder.parent.name] = outcome.summary()
+    summary = {"command": command, "wall_s": round(wall_s, 1), "provenance": prov, "presets": presets,
+               "experiments": experiments}
     out.mkdir(parents=True, exist_ok=True)
     (out / provenance.SUMMARY_NAME).write_text(json.dumps(summary, indent=2) + "\n")
     results_md = write_summary(outcomes, out.with_suffix(".md") if out.name else out / "results.md", command,
@@ -1045,6 +1152,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--subjects", default=None, metavar="DIR",
                         help="population: a folder of subject YAMLs (kneesim subjects sample) or one "
                         "subject; default the shipped subjects")
+    parser.add_argument("--preset", default=None, choices=list(PRESETS),
+                        help="tuner preset: the seed's method (seed, the default) or the project's changes "
+                        "(calibrated); 'all' runs both side by side unless one is named")
     parser.set_defaults(run=_run_with_default_out)
 
 

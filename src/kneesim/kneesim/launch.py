@@ -84,11 +84,13 @@ def bag_path_for(bag_dir: str | Path, subject: str) -> Path:
 
 
 def graph_definition(subject: str, task: str, mode: str, seed: int | str, updates: int | str,
-                     bag_path: Path | str | None, seconds: float | str = 0.0) -> list[NodeSpec]:
+                     bag_path: Path | str | None, seconds: float | str = 0.0,
+                     preset: str = "seed") -> list[NodeSpec]:
     """The nodes of the graph, in start order (the plant last: it waits for the others).
 
     ``bag_path`` None: no recorder; ``seconds`` > 0: the plant ends the run after that much
-    sim time. This is the one definition both launchers read.
+    sim time; ``preset``: the tuner preset of the update node and the policy server
+    (``pice_tuner.config``). This is the one definition both launchers read.
     """
     record = bag_path is not None
     waited = [c.FSM_NODE, c.UPDATE_NODE, c.POLICY_NODE] + ([c.RECORDER_NODE] if record else [])
@@ -98,9 +100,9 @@ def graph_definition(subject: str, task: str, mode: str, seed: int | str, update
                       arguments=("--output", str(bag_path)))] if record else []
     nodes += [
         NodeSpec(c.POLICY_NODE, "pice_tuner", "kneesim-policy-server", "policy_server_node.yaml",
-                 (("seed", str(seed)), sim_time)),
+                 (("seed", str(seed)), ("tuner_preset", preset), sim_time)),
         NodeSpec(c.UPDATE_NODE, "pice_tuner", "kneesim-impedance-update", "update_node.yaml",
-                 (("task", task), ("stop_after_updates", str(updates)), sim_time)),
+                 (("task", task), ("stop_after_updates", str(updates)), ("tuner_preset", preset), sim_time)),
         NodeSpec(c.FSM_NODE, "knee_fsm_ic", "kneesim-fsm-ic", "fsm_node.yaml",
                  (("subject", subject), ("mode", mode), sim_time)),
         NodeSpec(c.PLANT_NODE, "gait_sim", "kneesim-plant", "plant_node.yaml",
@@ -175,7 +177,7 @@ def graph_commands(args: argparse.Namespace, bag_path: Path | None) -> list[Node
     """The command line of every node of ``graph_definition``, in start order."""
     nodes = []
     for spec in graph_definition(args.subject, args.task, args.mode, args.seed, args.updates, bag_path,
-                                 getattr(args, "seconds", 0.0)):
+                                 getattr(args, "seconds", 0.0), getattr(args, "preset", "seed")):
         exe = _executable(spec.executable)
         if exe is None:
             raise FileNotFoundError(f"console script {spec.executable} not found (is the project installed?)")
@@ -321,6 +323,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seconds", type=float, default=0.0,
                         help="stop after this much sim time [s] (0: no limit)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the plant and the policies")
+    parser.add_argument("--preset", default="seed", choices=["seed", "calibrated"],
+                        help="tuner preset of the update node and the policy server (pice_tuner.config)")
     parser.add_argument("--bag-dir", default="bags", help="folder of the recorded bags")
     parser.add_argument("--no-bag", action="store_true", help="do not start the recorder")
     parser.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID (default: inherited)")

@@ -134,14 +134,20 @@ def readme_block(summary: dict[str, Any] | None) -> str:
                   "experiments and writes `docs/results/`, its summary and this block;",
                   "`kneesim experiment check` says which published results are out of date."]
     else:
-        prov = summary["provenance"]
+        prov, presets = summary["provenance"], summary["presets"]
         lines += [f"Results of `{summary['command']}` at commit {prov['commit']} on {prov['date']} "
-                  f"({prov['cores']} cores, tuner preset `{prov['tuner_preset']}`); "
-                  "`kneesim experiment check` says whether they still describe this tree.", "",
-                  "| experiment | quantity | seed | ours | reproduced |", "|---|---|---|---|---|"]
-        for name, experiment in summary["experiments"].items():
-            lines += [f"| {name} | {c['quantity']} | {c['seed']} | {c['ours']} | "
-                      f"{'yes' if c['matched'] else '**no**'} |" for c in experiment["comparisons"]]
+                  f"({prov['cores']} cores); `kneesim experiment check` says whether they still describe "
+                  "this tree. One column per tuner preset: `seed` is the seed's method, `calibrated` the "
+                  "project's changes.", "",
+                  "| experiment | quantity | seed | " + " | ".join(f"ours, {p}" for p in presets)
+                  + " | reproduced |", "|---|---|---|" + "---|" * len(presets) + "---|"]
+        for name, runs in summary["experiments"].items():
+            for i, point in enumerate(runs[presets[0]]["comparisons"]):
+                ours = [runs[p]["comparisons"][i] for p in presets]
+                reproduced = ", ".join(f"{p} {'yes' if q['matched'] else '**no**'}"
+                                       for p, q in zip(presets, ours, strict=True))
+                lines.append(f"| {name} | {point['quantity']} | {point['seed']} | "
+                             + " | ".join(q["ours"] for q in ours) + f" | {reproduced} |")
     return "\n".join([*lines, README_END])
 
 

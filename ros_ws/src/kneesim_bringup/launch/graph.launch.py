@@ -42,6 +42,7 @@ ARGUMENTS = (
     ("task", "treadmill", "treadmill | level_ground"),
     ("seed", "0", "seed of the plant and the policies"),
     ("mode", "lockstep", "lockstep | realtime"),
+    ("preset", "seed", "tuner preset of impedance_update and the policy server: seed | calibrated"),
     ("updates", "0", "stop after N impedance updates, 0 = at the trial's end"),
     ("seconds", "0", "stop after this much sim time [s], 0 = no limit"),
     ("record", "true", "record a bag with the project's recorder"),
@@ -56,7 +57,8 @@ def _graph(context) -> list:
     arg = {name: LaunchConfiguration(name).perform(context) for name, _, _ in ARGUMENTS}
     record = arg["record"].strip().lower() == "true"
     specs = graph_definition(arg["subject"], arg["task"], arg["mode"], arg["seed"], arg["updates"],
-                             bag_path_for(arg["bag_dir"], arg["subject"]) if record else None, arg["seconds"])
+                             bag_path_for(arg["bag_dir"], arg["subject"]) if record else None, arg["seconds"],
+                             arg["preset"])
     finisher = finishers(arg["seconds"])
     if record:
         os.makedirs(arg["bag_dir"], exist_ok=True)
