@@ -195,7 +195,8 @@ def test_replaying_the_sensor_topics_reproduces_the_phase_sequence(graph_run, tm
     fsm_log = tmp_path / "fsm_ic.log"  # a file: an unread pipe that fills up would block fsm_ic
     with open(fsm_log, "w") as log:
         fsm = subprocess.Popen([str(BIN / "kneesim-fsm-ic"), "--ros-args", "--params-file",
-                                str(Path(knee_fsm_ic.__file__).parent / "config" / "fsm_node.yaml")],
+                                str(Path(knee_fsm_ic.__file__).parent / "config" / "fsm_node.yaml"),
+                                "-p", "sensor_publisher:=kneesim_bag_player"],
                                env=env, stdout=subprocess.DEVNULL, stderr=log)
     try:
         # The player waits for fsm_ic to subscribe, not for the probe to hear fsm_ic: on CI

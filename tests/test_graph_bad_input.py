@@ -25,6 +25,7 @@ from rclpy.node import Node
 from gait_sim import contract as c
 
 BIN = Path(sys.executable).parent
+PEER = "bad_input_peer"
 
 
 def domain_id(offset: int) -> int:
@@ -42,7 +43,7 @@ class Peer:
         os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
         self.context = rclpy.Context()
         rclpy.init(context=self.context, domain_id=domain)
-        self.node = Node("bad_input_peer", context=self.context)
+        self.node = Node(PEER, context=self.context)
         self.executor = rclpy.executors.SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self.received: dict[str, list] = {}
@@ -87,7 +88,9 @@ def stop(process: subprocess.Popen) -> tuple[int, str]:
 @pytest.fixture
 def fsm_graph():
     domain = domain_id(0)
-    fsm = start([str(BIN / "kneesim-fsm-ic")], env_for(domain))
+    # The test's peer stands in for the plant and the update node: fsm_ic takes their topics from it.
+    fsm = start([str(BIN / "kneesim-fsm-ic"), "--ros-args", "-p", f"sensor_publisher:={PEER}",
+                 "-p", f"impedance_publisher:={PEER}"], env_for(domain))
     peer = Peer(domain)
     yield fsm, peer
     if fsm.poll() is None:

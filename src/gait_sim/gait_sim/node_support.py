@@ -13,12 +13,15 @@ process exits with :data:`EXIT_BAD_PARAMETERS`, before anything is published.
 
 from __future__ import annotations
 
+import ctypes
 import functools
+import math
 import signal
 import struct
 import sys
 import time
 from array import array
+from collections import deque
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -26,6 +29,7 @@ from typing import Any
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.callback_groups import CallbackGroup
 from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.exceptions import ParameterException, ParameterNotDeclaredException
@@ -145,9 +149,271 @@ def publisher(node: Node, topic: Topic) -> Any:
 
 
 def subscription(node: Node, topic: Topic, callback: Callable[[Any], None]) -> Any:
+    """A subscription of ``topic`` with the contract's type and QoS.
+
+    A :class:`Guarded` callback's subscription is left out of the executor's
+    wait set (a callback group that never executes): only :class:`HotTopics`
+    takes its messages, with the publisher's GID that the guard checks.
+    """
     events = SubscriptionEventCallbacks(use_default_callbacks=topic.rate != "sample")
+    group = _HOT_ONLY if isinstance(callback, Guarded) else None
     return node.create_subscription(msg_type(topic.type), topic.name, callback, qos_profile(topic.qos),
-                                    event_callbacks=events)
+                                    event_callbacks=events, callback_group=group)
+
+
+class _HotOnlyGroup(CallbackGroup):
+    """A callback group the executor never runs: its subscriptions are taken by HotTopics alone."""
+
+    def can_execute(self, entity: Any) -> bool:
+        return False
+
+    def beginning_execution(self, entity: Any) -> bool:
+        return False
+
+    def ending_execution(self, entity: Any) -> None:
+        pass
+
+
+_HOT_ONLY = _HotOnlyGroup()
+
+
+# -- taking a message with its publisher's GID -----------------------------------------------------
+# rclpy 7.1's take_message returns the message info without the publisher's GID (source and
+# reception timestamps, sequence numbers only); rcl_take_serialized_message fills the whole
+# rmw_message_info_t. It is called through ctypes on the rcl_subscription_t that rclpy's
+# subscription handle points to, in the librcl rclpy itself has loaded.
+
+class _Allocator(ctypes.Structure):
+    _fields_ = [("allocate", ctypes.c_void_p), ("deallocate", ctypes.c_void_p), ("reallocate", ctypes.c_void_p),
+                ("zero_allocate", ctypes.c_void_p), ("state", ctypes.c_void_p)]
+
+
+class _SerializedMessage(ctypes.Structure):  # rcutils_uint8_array_t
+    _fields_ = [("buffer", ctypes.POINTER(ctypes.c_uint8)), ("buffer_length", ctypes.c_size_t),
+                ("buffer_capacity", ctypes.c_size_t), ("allocator", _Allocator)]
+
+
+class _Gid(ctypes.Structure):  # rmw_gid_t (Jazzy: 16 bytes of data)
+    _fields_ = [("implementation_identifier", ctypes.c_char_p), ("data", ctypes.c_uint8 * 16)]
+
+
+class _MessageInfo(ctypes.Structure):  # rmw_message_info_t
+    _fields_ = [("source_timestamp", ctypes.c_int64), ("received_timestamp", ctypes.c_int64),
+                ("publication_sequence_number", ctypes.c_uint64),
+                ("reception_sequence_number", ctypes.c_uint64),
+                ("publisher_gid", _Gid), ("from_intra_process", ctypes.c_bool)]
+
+
+RCL_RET_OK = 0
+
+
+@functools.cache
+def _loaded_library(name: str) -> ctypes.CDLL:
+    """The shared library ``name`` (``librcl.so``) as this process has loaded it (through rclpy)."""
+    with open("/proc/self/maps") as maps:
+        for line in maps:
+            path = line.rstrip().rsplit(" ", 1)[-1]
+            if path.endswith("/" + name):
+                return ctypes.CDLL(path)
+    return ctypes.CDLL(name)
+
+
+class GidTake:
+    """Takes one subscription's messages serialised, with the GID of the publisher of each.
+
+    Parameters
+    ----------
+    subscription : Subscription
+        An rclpy subscription; its messages are taken from its rcl handle.
+    """
+
+    def __init__(self, subscription: Any) -> None:
+        rcl, rcutils = _loaded_library("librcl.so"), _loaded_library("librcutils.so")
+        rcutils.rcutils_get_default_allocator.restype = _Allocator
+        rcutils.rcutils_uint8_array_init.argtypes = [ctypes.POINTER(_SerializedMessage), ctypes.c_size_t,
+                                                     ctypes.POINTER(_Allocator)]
+        rcl.rcl_take_serialized_message.argtypes = [ctypes.c_void_p, ctypes.POINTER(_SerializedMessage),
+                                                    ctypes.POINTER(_MessageInfo), ctypes.c_void_p]
+        self._allocator = rcutils.rcutils_get_default_allocator()
+        self._message = _SerializedMessage()
+        if rcutils.rcutils_uint8_array_init(ctypes.byref(self._message), 512, ctypes.byref(self._allocator)):
+            raise MemoryError("rcutils_uint8_array_init failed")
+        self._info = _MessageInfo()
+        self._take = functools.partial(rcl.rcl_take_serialized_message, subscription.handle.pointer,
+                                       ctypes.byref(self._message), ctypes.byref(self._info), None)
+
+    def take(self) -> tuple[bytes, bytes] | None:
+        """``(serialised message, publisher GID)`` of the next message, or None if none is waiting."""
+        if self._take() != RCL_RET_OK:
+            return None
+        message = self._message
+        return ctypes.string_at(message.buffer, message.buffer_length), bytes(self._info.publisher_gid.data)
+
+
+class SenderGuard:
+    """Accepts a topic's messages only from the publishers of one node, and reports any other publisher.
+
+    A publisher is known by its GID; which node owns it is read from the ROS
+    graph (``get_publishers_info_by_topic``) when a GID is first seen and kept.
+    A GID the graph does not know yet (the node names come with discovery, which
+    can lag a publisher's first messages by a few ms) is looked up again:
+    :class:`HotTopics` holds its messages (up to ``UNKNOWN_HOLD``, for at most
+    ``UNKNOWN_WAIT_S``) and delivers or refuses them once it is known. Every other publisher on
+    the topic (another node, a second endpoint of the expected one) is reported
+    once through ``on_foreign``, when its first message comes or when
+    :meth:`check_graph` (called with each /diagnostics) sees it.
+
+    The node name is what the graph says: a rogue node can take the expected
+    name; only DDS Security (SROS2, see the README) authenticates it.
+
+    Parameters
+    ----------
+    node : Node
+        The subscribing node (its graph view).
+    topic : Topic
+        The guarded topic.
+    expected_node : str
+        Name of the only node whose publishers are accepted ('' = any publisher).
+    on_foreign : callable
+        ``on_foreign(message)`` reports a foreign publisher (a fault on /knee/fault).
+    """
+
+    _KEEP = 256  # GIDs remembered; beyond, the table is rebuilt from the graph
+
+    def __init__(self, node: Node, topic: Topic, expected_node: str, on_foreign: Callable[[str], None]) -> None:
+        self._node = node
+        self.topic = topic
+        self.expected_node = expected_node
+        self._on_foreign = on_foreign
+        self._verdicts: dict[bytes, bool] = {}
+        self._reported: set[bytes] = set()
+        self.refused = 0
+        self.foreign_publishers = 0
+
+    def accepts(self, gid: bytes) -> bool | None:
+        """True if publisher ``gid`` is the expected node's, False (counted) if not, None if the graph
+        does not know it yet."""
+        verdict = self._verdicts.get(gid)
+        if verdict is None:
+            verdict = self._look_up(gid)
+        if verdict is False:
+            self.refused += 1
+        return verdict
+
+    def _look_up(self, gid: bytes) -> bool | None:
+        if len(self._verdicts) >= self._KEEP:
+            self._verdicts.clear()
+        for info in self._node.get_publishers_info_by_topic(self.topic.name):
+            if bytes(info.endpoint_gid)[:len(gid)] == gid:
+                if info.node_name == UNKNOWN_NODE_NAME:
+                    return None
+                ok = not self.expected_node or info.node_name == self.expected_node
+                self._verdicts[gid] = ok
+                if not ok:
+                    self._report(gid, info)
+                return ok
+        return None
+
+    def check_graph(self) -> None:
+        """Report every publisher of the topic that is not the expected node's only one."""
+        infos = [i for i in self._node.get_publishers_info_by_topic(self.topic.name)
+                 if i.node_name != UNKNOWN_NODE_NAME]
+        expected = [i for i in infos if not self.expected_node or i.node_name == self.expected_node]
+        for info in infos:
+            if info not in expected or (len(expected) > 1 and info is not expected[0]):
+                self._report(bytes(info.endpoint_gid)[:16], info)
+
+    def _report(self, gid: bytes, info: Any) -> None:
+        if gid in self._reported:
+            return
+        self._reported.add(gid)
+        self.foreign_publishers += 1
+        who = f"{info.node_namespace.rstrip('/')}/{info.node_name}"
+        self._on_foreign(f"second publisher on {self.topic.name}: node {who} (gid {gid.hex()}); only "
+                         f"{self.expected_node}'s messages are accepted")
+
+
+UNKNOWN_HOLD = 1000  # messages of not-yet-known publishers held by HotTopics ...
+UNKNOWN_WAIT_S = 2.0  # ... at most this long [s] ...
+UNKNOWN_RETRY_S = 0.002  # ... looking their publisher up again this often [s]
+# What the graph calls the node of an endpoint discovered before its participant's node
+# list (ros_discovery_info) arrived: not yet known, not foreign.
+UNKNOWN_NODE_NAME = "_NODE_NAME_UNKNOWN_"
+NS_PER_S = 1_000_000_000
+MAX_INDEX = 2**31 - 1  # update indices and versions are int32-sized on every topic that carries one
+
+
+def stamp_problem(sec: int, nanosec: int) -> str | None:
+    """Why a header stamp is no sample time (negative, or nanosec beyond a second), or None if it is one."""
+    if sec < 0:
+        return f"stamp sec {sec} < 0"
+    if nanosec >= NS_PER_S:
+        return f"stamp nanosec {nanosec} >= 1e9"
+    return None
+
+
+def index_problem(value: float, name: str = "update index", low: int = 0) -> str | None:
+    """Why ``value`` is not an integer index in ``low .. MAX_INDEX`` (NaN, inf, a fraction), or None."""
+    if not math.isfinite(value) or value != round(value) or not low <= value <= MAX_INDEX:
+        return f"{name} {value!r} is not an integer in {low}..{MAX_INDEX}"
+    return None
+
+
+class Rejections:
+    """Counts the input messages a node rejects, logs them and reports them on /knee/fault.
+
+    Each kind of rejection (``"torque_command"``, ``"sample"``, ...) is logged
+    and reported at its first occurrence and then at most once per
+    ``period_s`` of wall time, with the count so far: a flood of bad messages
+    costs a counter increment each, not a log line or a fault message.
+
+    Parameters
+    ----------
+    node : Node
+        Logs the rejections.
+    report : callable
+        ``report(kind, message)`` publishes the fault (the node's /knee/fault publisher).
+    period_s : float
+        Shortest wall time between two reports of one kind [s].
+    """
+
+    def __init__(self, node: Node, report: Callable[[str, str], None], period_s: float = 1.0) -> None:
+        self._node = node
+        self._report = report
+        self._period_s = period_s
+        self.counts: dict[str, int] = {}
+        self._reported_at: dict[str, float] = {}
+
+    @property
+    def total(self) -> int:
+        return sum(self.counts.values())
+
+    def __call__(self, kind: str, message: str) -> None:
+        count = self.counts[kind] = self.counts.get(kind, 0) + 1
+        now = time.monotonic()
+        if now - self._reported_at.get(kind, -math.inf) < self._period_s:
+            return
+        self._reported_at[kind] = now
+        text = f"rejected {kind.replace('_', ' ')}: {message} ({count} rejected so far)"
+        self._node.get_logger().warn(text)
+        self._report(f"rejected_{kind}", text)
+
+
+@dataclass(frozen=True, slots=True)
+class Guarded:
+    """A subscription callback whose messages are accepted only from the publisher ``guard`` expects.
+
+    ``callback`` is a :class:`Decoded` or a plain message callback. Pass it to
+    :func:`subscription`; :class:`HotTopics` takes the messages with their
+    publisher's GID and drops (counted in ``guard.refused``) those of any other.
+    """
+
+    guard: SenderGuard
+    callback: Any
+
+    def __call__(self, msg: Any) -> None:
+        """Taken without its publisher's GID (by an executor): it cannot be checked, so it is refused."""
+        self.guard.refused += 1
 
 
 class HotTopics:
@@ -173,6 +439,11 @@ class HotTopics:
 
     def __init__(self, node: Node, subscriptions: Sequence[Any]) -> None:
         self._subs = [(sub.handle, sub.msg_type, sub.callback) for sub in subscriptions]
+        self._gid_takes = {sub.handle.pointer: GidTake(sub) for sub in subscriptions
+                           if isinstance(sub.callback, Guarded)}
+        # Messages of publishers the graph does not know yet: (taken at, data, gid, type, callback).
+        self._unknown: deque = deque()
+        self._looked_up_at = 0.0
         self._wait_set = rclpy_implementation.WaitSet(len(self._subs), 0, 0, 0, 0, 0, node.context.handle)
 
     def spin_once(self, timeout_s: float) -> bool:
@@ -181,12 +452,18 @@ class HotTopics:
         wait_set.clear_entities()
         for handle, _, _ in self._subs:
             wait_set.add_subscription(handle)
+        if self._unknown:
+            self._retry_unknown()
+            timeout_s = min(timeout_s, UNKNOWN_RETRY_S)
         wait_set.wait(int(timeout_s * 1e9))
         ready = wait_set.get_ready_entities("subscription")
         if not ready:
             return False
         for handle, kind, callback in self._subs:
             if handle.pointer in ready:
+                if isinstance(callback, Guarded):
+                    self._take_guarded(self._gid_takes[handle.pointer], kind, callback)
+                    continue
                 if isinstance(callback, Decoded):
                     taken = handle.take_message(kind, True)
                     argument = None if taken is None else callback.decode(taken[0], kind)
@@ -197,6 +474,47 @@ class HotTopics:
                 if argument is not None:
                     call(argument)
         return True
+
+    def _take_guarded(self, taker: GidTake, kind: type, guarded: Guarded) -> None:
+        taken = taker.take()
+        if taken is None:
+            return
+        data, gid = taken
+        if self._unknown:  # keep the order of one publisher's messages
+            self._unknown.append((time.monotonic(), data, gid, kind, guarded))
+            self._retry_unknown()
+            return
+        verdict = guarded.guard.accepts(gid)
+        if verdict is None:
+            if len(self._unknown) >= UNKNOWN_HOLD:
+                self._unknown.popleft()[4].guard.refused += 1
+            self._unknown.append((time.monotonic(), data, gid, kind, guarded))
+        elif verdict:
+            self._deliver(data, kind, guarded.callback)
+
+    def _retry_unknown(self) -> None:
+        """Deliver or refuse the held messages whose publisher the graph knows now, in order."""
+        now = time.monotonic()
+        if now - self._looked_up_at < UNKNOWN_RETRY_S:
+            return
+        self._looked_up_at = now
+        while self._unknown:
+            taken_at, data, gid, kind, guarded = self._unknown[0]
+            verdict = guarded.guard.accepts(gid)
+            if verdict is None and now - taken_at < UNKNOWN_WAIT_S:
+                return
+            self._unknown.popleft()
+            if verdict:
+                self._deliver(data, kind, guarded.callback)
+            elif verdict is None:
+                guarded.guard.refused += 1  # never showed up in the graph
+
+    @staticmethod
+    def _deliver(data: bytes, kind: type, callback: Any) -> None:
+        if isinstance(callback, Decoded):
+            callback.on_values(callback.decode(data, kind))
+        else:
+            callback(deserialize_message(data, kind))
 
 
 def spin_hot(node: Node, executor: Any, done: Callable[[], bool] = lambda: False,

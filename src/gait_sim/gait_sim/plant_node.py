@@ -10,15 +10,26 @@ Two modes:
 - ``lockstep``: after publishing sample ``k`` the node waits for the command
   stamped with sample ``k``'s stamp and steps with it (deterministic, as fast
   as the graph allows). A command that does not come within
-  ``command_timeout_s`` (wall clock) is reported and the last command is held;
-  once commands have been missing for ``controller_lost_s`` the plant steps
-  with 0 Nm and reports the controller lost, so a dead controller never
-  deadlocks the plant.
+  ``command_timeout_s`` (wall clock) is reported on ``/knee/fault`` and the
+  step takes the *safe torque* ``-safe_damping_nms_per_deg * omega`` (damping
+  only, as the device's safe mode) instead of the last command; once commands
+  have been missing for ``controller_lost_s`` the controller is reported lost
+  (ERROR), so a dead controller never deadlocks the plant nor leaves it
+  holding a torque.
 - ``realtime``: publishes on a wall-clock schedule at ``rate_hz``. The step
   to the next sample is taken as soon as the command answering the last one
   arrives (the motor holds it over the period); a command that has not
   arrived by the next tick is a missed deadline, and that step holds the
-  latest command.
+  latest command; after ``command_timeout_s`` without one, the safe torque.
+
+Only the controller moves the knee: a torque command is applied only if it
+comes from a publisher of the node ``command_publisher`` (``fsm_ic``; the
+publisher's GID, checked against the ROS graph, see
+``node_support.SenderGuard``) and has the contract's layout (one joint named
+``knee_prosthetic``, one effort, a valid stamp, a finite value). Anything else
+is rejected, counted and reported on ``/knee/fault`` (``plant/rejected_torque_command``,
+at most once a second); another publisher on ``/knee/torque_command`` is
+reported there (``plant/foreign_publisher``) and on ``/diagnostics``.
 
 Before the first step it waits until the nodes named in ``wait_for_nodes``
 are in the graph and its sensor publishers are matched, so that nobody misses
@@ -67,14 +78,18 @@ from gait_sim.node_support import (
     Decoded,
     Diagnostics,
     GraphNode,
+    Guarded,
     HotTopics,
     Param,
+    Rejections,
+    SenderGuard,
     declare,
     diagnostic,
     joint_state_template,
     publisher,
     pylon_wrench_template,
     run_node,
+    stamp_problem,
     subscription,
 )
 from gait_sim.plant import Plant
@@ -92,11 +107,16 @@ PARAMS = (
           range=(100.0, 5000.0)),
     Param("duration_s", 0.0, "simulated time to run [s], 0 = until shut down", range=(0.0, 1e6)),
     Param("clock_decimation", 10, "publish /clock every this many samples", range=(1, 1000)),
-    Param("command_timeout_s", 0.5, "lockstep: wall-clock wait for a sample's command [s]",
+    Param("command_timeout_s", 0.5, "lockstep: wall-clock wait for a sample's command; realtime: silence "
+          "[s] after which the safe torque (damping only) replaces the last command",
           range=(0.001, 60.0), read_only=False),
-    Param("controller_lost_s", 2.0, "lockstep: commands missing this long -> 0 Nm and a fault [s]",
+    Param("controller_lost_s", 2.0, "commands missing this long -> the controller is reported lost (ERROR) [s]",
           range=(0.01, 600.0), read_only=False),
+    Param("safe_damping_nms_per_deg", 0.05, "C of the safe torque -C * omega without commands [Nms/deg]",
+          range=(0.0, 0.3), read_only=False),
     Param("wait_for_nodes", "fsm_ic", "comma-separated node names to wait for before the first step"),
+    Param("command_publisher", c.FSM_NODE, "the only node whose torque commands are applied ('' = any: "
+          "tests and tools only)"),
     Param("startup_timeout_s", 30.0, "give up (exit 1) if those nodes are not up by then [s]",
           range=(0.1, 600.0)),
     Param("settle_s", 0.5, "wait after discovery so that every endpoint is matched [s]", range=(0.0, 30.0)),
@@ -117,6 +137,7 @@ PARAMS = (
 )
 FAULT_PARAMS = ("fault_kind", "fault_magnitude", "fault_duration_s", "fault_delay_s", "fault_probability")
 EXIT_FELL = 3
+SAFE_TORQUE_LIMIT_NM = 80.0  # the device's torque limit (fsm_ic's torque_limit_nm default)
 
 
 class LatencyHistogram:
@@ -157,9 +178,18 @@ class LatencyHistogram:
 
 
 def _command_values(msg) -> tuple:
-    """(sec, nanosec, torque) of a torque command; NaN torque unless its effort holds one value."""
+    """(sec, nanosec, torque) of a torque command of the contract's layout; else (sec, nanosec, nan, why).
+
+    The contract's command (fsm_ic's, read by the template without this) names the
+    one joint and carries one effort, no position or velocity.
+    """
     stamp, effort = msg.header.stamp, msg.effort
-    return stamp.sec, stamp.nanosec, effort[0] if len(effort) == 1 else math.nan
+    if list(msg.name) != [c.JOINT_NAME]:
+        return stamp.sec, stamp.nanosec, math.nan, f"joint names {list(msg.name)[:3]}, not [{c.JOINT_NAME}]"
+    if len(effort) != 1 or len(msg.position) or len(msg.velocity):
+        return stamp.sec, stamp.nanosec, math.nan, (f"{len(effort)} efforts, {len(msg.position)} positions, "
+                                                    f"{len(msg.velocity)} velocities; 1, 0, 0 expected")
+    return stamp.sec, stamp.nanosec, effort[0]
 
 
 class PlantNode(GraphNode):
@@ -180,9 +210,13 @@ class PlantNode(GraphNode):
         self._pub_clock = publisher(self, c.CLOCK)
         self._pub_truth = publisher(self, c.TRUTH_EVENT)
         self._pub_fault = publisher(self, c.FAULT)
-        # Commands are read from their serialised form where fsm_ic's layout allows (see Decoded).
+        self.rejections = Rejections(self, lambda kind, message: self._fault(kind, message, log=False))
+        # Commands are read from their serialised form where fsm_ic's layout allows (see Decoded),
+        # and only from fsm_ic's publisher: nobody else may move the knee.
+        self.command_guard = SenderGuard(self, c.TORQUE_COMMAND, p["command_publisher"],
+                                         lambda message: self._fault("foreign_publisher", message))
         on_command = Decoded(joint_state_template("effort"), _command_values, self._on_command)
-        self._command_sub = subscription(self, c.TORQUE_COMMAND, on_command)
+        self._command_sub = subscription(self, c.TORQUE_COMMAND, Guarded(self.command_guard, on_command))
         self._hot = HotTopics(self, [self._command_sub])
 
         # Per sample only the stamp and the values change: the sensor messages are
@@ -193,6 +227,7 @@ class PlantNode(GraphNode):
         self._clock_msg = c.msg_type(c.CLOCK.type)()
 
         self._command = 0.0
+        self._velocity = 0.0  # [rad/s] of the last step, for the safe torque
         self._command_ns = -1  # stamp [ns] of the sample the last command answered
         self._ahead = None  # realtime: sample k+1, stepped before its tick with the answer to k
         self._sample_ns = -1
@@ -225,13 +260,18 @@ class PlantNode(GraphNode):
     # -- commands -------------------------------------------------------------------------
 
     def _on_command(self, values: tuple) -> None:
-        sec, nanosec, value = values
+        sec, nanosec, value, *layout = values
         ns = sec * 1_000_000_000 + nanosec
-        if ns > self._sample_ns + self._half_period_ns:
+        problem = layout[0] if layout else stamp_problem(sec, nanosec)
+        if problem is None and not math.isfinite(value):
+            problem = f"effort {value}"
+        if problem is None and ns > self._sample_ns + self._half_period_ns:
             # Answers no sample yet published: in real time it would shadow every true command after it.
+            problem = f"stamped {ns * 1e-9:.3f} s, after the last sample"
+        if problem is not None:
+            # Not an answer: lockstep goes on waiting for a valid one (then its timeout's safe torque).
             self.rejected_commands += 1
-            self.get_logger().warn(f"rejected torque command stamped {ns * 1e-9:.3f} s, after the last sample "
-                                   f"({self.rejected_commands} so far)", throttle_duration_sec=1.0)
+            self.rejections("torque_command", f"t={ns * 1e-9:.3f} s: {problem}")
             return
         self._last_command_at = time.perf_counter()
         if ns != self._sample_ns:
@@ -240,12 +280,6 @@ class PlantNode(GraphNode):
             # latest command is what the motor gets.
             if self._lockstep or ns <= self._command_ns:
                 return
-        if not math.isfinite(value):
-            # Plant.step rejects it (0 Nm for the step); count and say so, throttled.
-            self.rejected_commands += 1
-            self.get_logger().warn(
-                f"rejected torque command for t={ns * 1e-9:.3f} s: effort {value} "
-                f"({self.rejected_commands} so far)", throttle_duration_sec=1.0)
         self._command = value
         self._command_ns = ns
         if ns == self._sample_ns:
@@ -258,6 +292,7 @@ class PlantNode(GraphNode):
     def _publish(self, true_sample) -> None:
         """Publish what the (possibly faulty) sensors deliver for the physics sample ``true_sample``."""
         self._awaiting = False
+        self._velocity = true_sample.knee_velocity
         delivered, load_lost = self.faults.sense(true_sample)
         for sample in delivered:
             self._publish_sensors(sample, load_lost)
@@ -343,8 +378,12 @@ class PlantNode(GraphNode):
         latency = np.asarray(self._period_latencies) * 1e3
         del self._period_latencies[:]
         active = self.faults.active(self.plant.t)
+        self.command_guard.check_graph()
         if self._controller_lost or self._fell:
             level, message = DiagnosticStatus.ERROR, "controller lost" if self._controller_lost else "fallen"
+        elif self.command_guard.foreign_publishers:
+            level = DiagnosticStatus.WARN
+            message = f"{self.command_guard.foreign_publishers} foreign publisher(s) on {c.TORQUE_COMMAND.name}"
         elif active or self._missing_since is not None:
             level, message = DiagnosticStatus.WARN, "faults injected: " + ", ".join(active) if active \
                 else "torque commands missing"
@@ -357,11 +396,14 @@ class PlantNode(GraphNode):
             "latency_max_ms": float(latency.max()) if latency.size else math.nan,
             "missed_deadlines": self.missed_deadlines, "command_timeouts": self.command_timeouts,
             "late_commands": self.late_commands, "rejected_commands": self.rejected_commands,
+            "foreign_publishers": self.command_guard.foreign_publishers,
+            "foreign_commands_refused": self.command_guard.refused,
             "faults_active": ",".join(active) or "none", "refused_fault_requests": self.refused_faults,
         }
 
-    def _fault(self, kind: str, message: str, level: bytes = DiagnosticStatus.WARN) -> None:
-        self.get_logger().warn(message)
+    def _fault(self, kind: str, message: str, level: bytes = DiagnosticStatus.WARN, log: bool = True) -> None:
+        if log:
+            self.get_logger().warn(message)
         self._pub_fault.publish(diagnostic(f"{c.PLANT_NODE}/{kind}", message, {"t": self.plant.t}, self._stamp,
                                            level))
 
@@ -413,25 +455,42 @@ class PlantNode(GraphNode):
             self._missing_since, self._controller_lost = None, False
         return self._command
 
-    def _command_missing(self, timeout: float) -> float:
-        """Lockstep: no command within ``timeout``; hold the last one, 0 Nm once the controller is lost.
+    def _command_missing(self, timeout: float, since: float | None = None) -> float:
+        """No command within ``timeout`` [s]: the safe torque, and a fault when commands start missing.
 
-        Realtime calls it with ``timeout`` 0 once commands have been missing for ``controller_lost_s``.
+        Lockstep calls it with the wait that timed out; realtime with ``timeout`` 0 and
+        the time of the last command (``since``) once commands have been missing for
+        ``command_timeout_s``. Once they have been missing for ``controller_lost_s``,
+        the controller is reported lost (ERROR); the torque stays the safe one.
         """
         now = time.perf_counter()
         if timeout > 0.0:
             self.command_timeouts += 1
         if self._missing_since is None:
-            self._missing_since = now - timeout
+            self._missing_since = now - timeout if since is None else since
             self._fault("command_timeout", f"no torque command for t={self.plant.t:.3f} s within "
-                        f"{timeout:g} s; holding {self._command:.2f} Nm")
-        if now - self._missing_since >= self.get_parameter("controller_lost_s").value:
-            if not self._controller_lost:
-                self._controller_lost = True
-                self._fault("controller_lost", f"no torque commands for {now - self._missing_since:.1f} s; "
-                            "stepping with 0 Nm", DiagnosticStatus.ERROR)
-            self._command = 0.0
-        return self._command
+                        f"{now - self._missing_since:.3g} s; safe mode: damping only "
+                        f"({self._safe_damping():g} Nms/deg) instead of the last command "
+                        f"{self._command:.2f} Nm")
+        lost_s = self.get_parameter("controller_lost_s").value
+        if now - self._missing_since >= lost_s and not self._controller_lost:
+            self._controller_lost = True
+            self._fault("controller_lost", f"no torque commands for {now - self._missing_since:.1f} s; "
+                        "stepping in safe mode (damping only)", DiagnosticStatus.ERROR)
+        return self.safe_torque()
+
+    def _safe_damping(self) -> float:
+        return self.get_parameter("safe_damping_nms_per_deg").value
+
+    def safe_torque(self) -> float:
+        """The motor driver's safe mode without a controller: ``-C * omega`` [Nm], C in Nms/deg.
+
+        Damping only, on the drive's own (true) knee velocity of the last step,
+        saturated at +-SAFE_TORQUE_LIMIT_NM: it brakes the shank, holds no angle
+        and stores no energy, as the device's safe mode does.
+        """
+        torque = -self._safe_damping() * math.degrees(self._velocity)
+        return max(-SAFE_TORQUE_LIMIT_NM, min(SAFE_TORQUE_LIMIT_NM, torque))
 
     def _run_realtime(self, executor: Executor, steps: int | None) -> None:
         """Publish a sample every period; step the physics as soon as its command is in.
@@ -468,11 +527,10 @@ class PlantNode(GraphNode):
                 next_step = time.perf_counter()  # overran by a whole period: do not try to catch up
 
     def _held_torque(self) -> float:
-        """Realtime: the latest command (the answer, or at a tick without it the last one); 0 Nm once lost."""
+        """Realtime: the latest command (the answer, or at a tick without it the last one); safe if missing."""
         silent = time.perf_counter() - self._last_command_at
-        if silent >= self.get_parameter("controller_lost_s").value:
-            self._missing_since = self._missing_since or self._last_command_at
-            return self._command_missing(0.0)  # reports once, then 0 Nm
+        if silent >= self.get_parameter("command_timeout_s").value:
+            return self._command_missing(0.0, since=self._last_command_at)  # reports once; the safe torque
         if self._missing_since is not None:
             self._missing_since, self._controller_lost = None, False
         return self._command

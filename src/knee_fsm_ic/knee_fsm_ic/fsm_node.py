@@ -61,17 +61,22 @@ from gait_sim.node_support import (
     Decoded,
     Diagnostics,
     GraphNode,
+    Guarded,
     HotTopics,
     Param,
+    Rejections,
+    SenderGuard,
     StartupError,
     declare,
     diagnostic,
     fsm_state_template,
+    index_problem,
     joint_state_template,
     multiarray,
     publisher,
     pylon_wrench_template,
     run_node,
+    stamp_problem,
     subscription,
 )
 from gait_sim.sample import SensorSample
@@ -95,6 +100,11 @@ SERVICE_EVERY = 100  # samples between two turns of the executor (parameter serv
 RESTART_GAP_S = 1.0  # stamps going back by more than this: the plant was restarted [s]
 SERVICE_PERIOD_S = 0.05  # and at least this often [s of wall time] (see node_support.spin_hot)
 IDLE_S = 0.05  # longest wait for a sample before the executor gets a turn [s]
+# Halves of samples waiting for their partner: at most this many, and none stamped more than
+# PAIR_WINDOW_S after the newest complete sample (a bag replayed fast runs a few ms ahead;
+# a stamp far in the future would otherwise be kept forever).
+MAX_HALVES = 2000
+PAIR_WINDOW_S = 1.0
 
 PARAMS = (
     Param("subject", "AB1", "subject name or YAML path (for the body weight the detector scales loads by)"),
@@ -112,6 +122,10 @@ PARAMS = (
     Param("max_impedance_step", [0.5, 5.0, 0.005],
           "largest change per update of [K Nm/deg, theta_e deg, C Nms/deg]; larger updates are refused"),
     Param("diagnostics_period_s", 1.0, "period of /diagnostics [s of wall time]", range=(0.05, 60.0)),
+    Param("sensor_publisher", c.PLANT_NODE, "the only node whose sensor samples are taken ('' = any: "
+          "tests and bag replay)"),
+    Param("impedance_publisher", c.UPDATE_NODE, "the only node whose impedance commands are taken "
+          "('' = any: tests and tools)"),
 )
 
 
@@ -168,10 +182,20 @@ class FsmNode(GraphNode):
         self._pub_fault = publisher(self, c.FAULT)
         # The sensor samples are read from their serialised form where the plant's layout
         # allows (see Decoded): deserialising a message object costs more than the controller.
-        subscription(self, c.JOINT_STATE, Decoded(joint_state_template("position", "velocity", "effort"),
-                                                  _joint_state_values, self._on_joint_state))
-        subscription(self, c.PYLON_WRENCH, Decoded(pylon_wrench_template(), _wrench_values, self._on_wrench))
-        subscription(self, c.IMPEDANCE_COMMAND, self._on_impedance_command)
+        # Each input is taken only from the node that owns it (see node_support.SenderGuard): a
+        # forged sample could restart the controller, a forged update retune it.
+        self.rejections = Rejections(self, lambda kind, message: self._publish_fault(
+            kind, message, self._stamp_now(), DiagnosticStatus.WARN))
+        owners = ((c.JOINT_STATE, "sensor_publisher"), (c.PYLON_WRENCH, "sensor_publisher"),
+                  (c.IMPEDANCE_COMMAND, "impedance_publisher"))
+        self.sender_guards = [SenderGuard(self, topic, p[param], self._foreign_publisher)
+                              for topic, param in owners]
+        joint_guard, wrench_guard, impedance_guard = self.sender_guards
+        subscription(self, c.JOINT_STATE, Guarded(joint_guard, Decoded(
+            joint_state_template("position", "velocity", "effort"), _joint_state_values, self._on_joint_state)))
+        subscription(self, c.PYLON_WRENCH, Guarded(wrench_guard, Decoded(
+            pylon_wrench_template(), _wrench_values, self._on_wrench)))
+        subscription(self, c.IMPEDANCE_COMMAND, Guarded(impedance_guard, self._on_impedance_command))
 
         # The per-sample messages go out from serialised templates (see CdrTemplate).
         self._command = joint_state_template("effort")
@@ -183,6 +207,8 @@ class FsmNode(GraphNode):
         self._joints: dict[int, list[float]] = {}  # angle, velocity, measured torque
         self._loads: dict[int, float] = {}
         self.unpaired = 0
+        self.future_halves = 0  # dropped: stamped beyond PAIR_WINDOW_S, or beyond MAX_HALVES waiting
+        self._newest_ns = -1  # stamp of the newest complete sample
         self.samples = 0
         self.bad_samples = 0
         self._last_rejected = 0
@@ -198,21 +224,46 @@ class FsmNode(GraphNode):
 
     def _on_joint_state(self, values: tuple) -> None:
         sec, nanosec, *joint = values
-        ns = sec * 1_000_000_000 + nanosec
+        ns = self._stamp_ns(c.JOINT_STATE, sec, nanosec)
+        if ns is None:
+            return
         load = self._loads.pop(ns, None)
         if load is None:
-            self._joints[ns] = joint
+            self._keep_half(self._joints, ns, joint, c.JOINT_STATE)
         else:
             self._step(Time(sec=sec, nanosec=nanosec), ns, joint, load)
 
     def _on_wrench(self, values: tuple) -> None:
         sec, nanosec, load = values
-        ns = sec * 1_000_000_000 + nanosec
+        ns = self._stamp_ns(c.PYLON_WRENCH, sec, nanosec)
+        if ns is None:
+            return
         joint = self._joints.pop(ns, None)
         if joint is None:
-            self._loads[ns] = load
+            self._keep_half(self._loads, ns, load, c.PYLON_WRENCH)
         else:
             self._step(Time(sec=sec, nanosec=nanosec), ns, joint, load)
+
+    def _stamp_ns(self, topic: c.Topic, sec: int, nanosec: int) -> int | None:
+        """The stamp [ns] of a sensor message, or None (rejected, reported) if it is no sample time."""
+        problem = stamp_problem(sec, nanosec)
+        if problem is not None:
+            self.rejections("stamp", f"{topic.name}: {problem}")
+            return None
+        return sec * 1_000_000_000 + nanosec
+
+    def _keep_half(self, halves: dict, ns: int, half, topic: c.Topic) -> None:
+        """Keep a half sample for its partner, within the window: memory is bounded whatever the stamps."""
+        if self._newest_ns >= 0 and ns > self._newest_ns + PAIR_WINDOW_S * 1e9:
+            self.future_halves += 1
+            self.rejections("future_stamp", f"{topic.name} stamped {ns * 1e-9:.3f} s, more than "
+                            f"{PAIR_WINDOW_S:g} s after the newest sample ({self._newest_ns * 1e-9:.3f} s)")
+            return
+        if len(halves) >= MAX_HALVES:
+            del halves[next(iter(halves))]  # the longest waiting
+            self.future_halves += 1
+            self.rejections("future_stamp", f"more than {MAX_HALVES} halves of {topic.name} wait for a partner")
+        halves[ns] = half
 
     def _drop_unpaired(self, ns: int) -> None:
         """Forget halves older than the sample at ``ns``: their other half was lost."""
@@ -234,6 +285,7 @@ class FsmNode(GraphNode):
         if t < self._last_t - RESTART_GAP_S:
             self._plant_restarted(t, stamp)
         self._last_t = max(self._last_t, t)
+        self._newest_ns = max(self._newest_ns, ns)
         angle, velocity, measured = joint
         sample = SensorSample(t, angle, velocity, load, measured)
         pending = controller.pending_impedance
@@ -282,7 +334,7 @@ class FsmNode(GraphNode):
         self.plant_restarts += 1
         message = (f"sample time went back from {self._last_t:.3f} s to {t:.3f} s: plant restarted "
                    f"({self.plant_restarts}); fresh controller on the impedance in force")
-        self._last_rejected, self._last_t = 0, -math.inf
+        self._last_rejected, self._last_t, self._newest_ns = 0, -math.inf, -1
         self.get_logger().warn(message)
         self._publish_fault("plant_restart", message, stamp, DiagnosticStatus.WARN)
         self._publish_phase()
@@ -331,10 +383,19 @@ class FsmNode(GraphNode):
         phase = self.controller.phase
         return c.SAFE_PHASE_NAME if phase is None else phase.name
 
+    def _foreign_publisher(self, message: str) -> None:
+        self.get_logger().error(message)
+        self._publish_fault("foreign_publisher", message, self._stamp_now(), DiagnosticStatus.WARN)
+
     def _health(self) -> tuple[bytes, str, dict]:
         wd = self.watchdog
+        for guard in self.sender_guards:
+            guard.check_graph()
+        foreign = sum(guard.foreign_publishers for guard in self.sender_guards)
         if wd.tripped:
             level, message = DiagnosticStatus.ERROR, "watchdog: no sensor samples, damping-only safe mode"
+        elif foreign:
+            level, message = DiagnosticStatus.WARN, f"{foreign} foreign publisher(s) on its inputs"
         elif self.controller.safe_mode:
             level, message = DiagnosticStatus.WARN, "controller safe mode (no transition within its timeout)"
         else:
@@ -348,6 +409,10 @@ class FsmNode(GraphNode):
             "controller_timeouts": self.controller.timeouts, "sensor_faults": self.controller.sensor_faults,
             "refused_updates": self.refused_updates, "clipped_torques": self.clipped_torques,
             "update_in_force": int(self._index_in_force), "plant_restarts": self.plant_restarts,
+            "foreign_publishers": foreign,
+            "foreign_messages_refused": sum(guard.refused for guard in self.sender_guards),
+            "future_halves_dropped": self.future_halves,
+            **{f"rejected_{kind}": n for kind, n in self.rejections.counts.items()},
         }
 
     def _rejected(self, sample: SensorSample, stamp) -> None:
@@ -370,8 +435,9 @@ class FsmNode(GraphNode):
         index = float(data[12])
         new = data[:12].reshape(4, 3)
         candidate = ImpedanceSet.from_array(new)
-        # Bounds first (their reason is the more fundamental), then the rate limit, then queue.
-        reason = candidate.violation(self.controller.bounds)
+        # The index first (it is reported and kept as the update in force), then the bounds
+        # (their reason is the more fundamental), then the rate limit, then queue.
+        reason = index_problem(index) or candidate.violation(self.controller.bounds)
         if reason is None:
             reason = rate_violation(self.controller.impedance.as_array(), new, self._max_step, self._initial)
         accepted = reason is None
