@@ -1,0 +1,259 @@
+"""The graph under attack (issue 24): a rogue node on the graph's topics, bad messages, a dead controller.
+
+Real node processes over DDS, each test in its own ROS_DOMAIN_ID; the test's
+rclpy node is the attacker (a second publisher on the graph's topics) or,
+where a test says so, stands in for the node whose topic it feeds.
+"""
+
+from __future__ import annotations
+
+import math
+import signal
+import subprocess
+from array import array
+
+import test_graph_bad_input as bad_input
+from test_graph_bad_input import BIN, PEER, Peer, _sample_pair, domain_id, env_for, start, stop
+
+from gait_sim import contract as c
+
+fsm_graph = bad_input.fsm_graph  # fsm_ic alone, fed by the test's peer
+
+ROGUE_TORQUE_NM = 60.0
+
+
+def _values(msg) -> dict[str, str]:
+    return {kv.key: kv.value for kv in msg.status[0].values}
+
+
+def _command(stamp, name: str, efforts: list[float]):
+    msg = c.msg_type(c.TORQUE_COMMAND.type)()
+    msg.header.stamp = stamp
+    msg.name = [name]
+    msg.effort = array("d", efforts)
+    return msg
+
+
+def _just_after(stamp):
+    """A stamp 1 ns after ``stamp``: the newest command the real-time plant would apply."""
+    after = type(stamp)(sec=stamp.sec, nanosec=stamp.nanosec + 1)
+    return after if after.nanosec < 1_000_000_000 else type(stamp)(sec=stamp.sec + 1, nanosec=0)
+
+
+def _graph(domain: int, duration_s: float, *plant_args: str) -> tuple[subprocess.Popen, subprocess.Popen]:
+    env = env_for(domain)
+    fsm = start([str(BIN / "kneesim-fsm-ic"), "--ros-args", "-p", "mode:=realtime"], env)
+    plant = start([str(BIN / "kneesim-plant"), "--ros-args", "-p", "mode:=realtime",
+                   "-p", f"duration_s:={duration_s}", "-p", "stop_on_fall:=false", "-p", "settle_s:=1.0",
+                   "-p", "diagnostics_period_s:=0.2",
+                   *plant_args], env)
+    return fsm, plant
+
+
+def test_a_rogue_node_moves_no_knee_and_is_reported(tmp_path):
+    """Rows 2, 4 and 5: a second node's torque commands, impedance update and forged sensor samples."""
+    domain = domain_id(40)
+    fsm, plant = _graph(domain, 5.0)
+    peer = Peer(domain)  # named bad_input_peer: a node the graph does not expect on any topic
+    try:
+        joints = peer.listen(c.JOINT_STATE)
+        faults = peer.listen(c.FAULT)
+        impedance = peer.listen(c.IMPEDANCE)
+        diagnostics = peer.listen(c.DIAGNOSTICS)
+        pub_command, pub_update = peer.publisher(c.TORQUE_COMMAND), peer.publisher(c.IMPEDANCE_COMMAND)
+        pub_joint, pub_wrench = peer.publisher(c.JOINT_STATE), peer.publisher(c.PYLON_WRENCH)
+        assert peer.spin_until(lambda: len(joints) > 0 and impedance, timeout=60), "the plant did not start"
+        answered = 0
+        attacked = set()
+        while plant.poll() is None:
+            peer.executor.spin_once(timeout_sec=0.001)
+            # Answer every sample first, 1 ns after its stamp: before the fix, the plant applied it.
+            while answered < len(joints):
+                stamp = joints[answered].header.stamp
+                answered += 1
+                name = "evil_joint" if answered % 2 else c.JOINT_NAME
+                pub_command.publish(_command(_just_after(stamp), name, [ROGUE_TORQUE_NM]))
+            t = len(joints) * 1e-3
+            if t > 2.0 and "update" not in attacked:  # a small, valid change of the set in force
+                attacked.add("update")
+                msg = c.msg_type(c.IMPEDANCE_COMMAND.type)()
+                data = list(impedance[0].data[:12])
+                data[0] += 0.1
+                msg.data = array("d", [*data, 7.0])
+                pub_update.publish(msg)
+            if t > 2.5 and "restart" not in attacked:  # a forged plant restart
+                attacked.add("restart")
+                for k in range(1, 30):
+                    joint, wrench = _sample_pair(k * 1e-3, 0.3, 300.0)
+                    pub_joint.publish(joint)
+                    pub_wrench.publish(wrench)
+            if t > 3.0 and "future" not in attacked:  # far-future joint states, without their load
+                attacked.add("future")
+                for k in range(2000):
+                    pub_joint.publish(_sample_pair(1e5 + k * 1e-3, 0.3, 300.0)[0])
+        peer.spin_until(lambda: False, timeout=1.0)
+        assert attacked == {"update", "restart", "future"}, attacked
+        assert fsm.poll() is None
+        rc_fsm, fsm_out = stop(fsm)
+        plant_out = plant.communicate(timeout=30)[0]
+    finally:
+        for proc in (plant, fsm):
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+        peer.close()
+    assert plant.returncode == 0 and rc_fsm == 0, plant_out + fsm_out
+    # No rogue torque reached the physics: the joint state's effort is the torque applied.
+    applied = [m.effort[0] for m in joints]
+    assert len(applied) > 3000
+    assert not [tau for tau in applied if abs(tau - ROGUE_TORQUE_NM) < 1e-9]
+    # Each foreign publisher is reported: on the torque command (plant), the impedance command and the
+    # sensor topics (fsm_ic); the update did not come into force and no restart was taken.
+    reported = {(m.status[0].name, m.status[0].message.split(":")[0]) for m in faults}
+    for node, topic in ((c.PLANT_NODE, c.TORQUE_COMMAND), (c.FSM_NODE, c.IMPEDANCE_COMMAND),
+                        (c.FSM_NODE, c.JOINT_STATE), (c.FSM_NODE, c.PYLON_WRENCH)):
+        assert (f"{node}/foreign_publisher", f"second publisher on {topic.name}") in reported, topic.name
+    names = [m.status[0].name for m in faults]
+    assert "fsm_ic/plant_restart" not in names
+    assert [round(m.data[12]) for m in impedance] == [-1], "the rogue's update came into force"
+    # /diagnostics says so too, with the refused messages counted.
+    plant_health = [_values(m) for m in diagnostics if m.status[0].name == c.PLANT_NODE]
+    fsm_health = [_values(m) for m in diagnostics if m.status[0].name == c.FSM_NODE]
+    assert int(plant_health[-1]["foreign_publishers"]) == 1
+    assert int(plant_health[-1]["foreign_commands_refused"]) > 2000
+    assert int(fsm_health[-1]["foreign_publishers"]) == 3
+    assert int(fsm_health[-1]["foreign_messages_refused"]) >= 2000 + 2 * 29 + 1
+    assert "Traceback" not in fsm_out + plant_out
+
+
+def test_malformed_torque_commands_are_rejected_not_applied():
+    """Row 3: from the expected publisher, a wrong joint name, two efforts or none are refused and reported."""
+    domain = domain_id(41)
+    plant = start([str(BIN / "kneesim-plant"), "--ros-args", "-p", "mode:=realtime", "-p", "duration_s:=3.0",
+                   "-p", "stop_on_fall:=false", "-p", f"wait_for_nodes:={PEER}",
+                   "-p", f"command_publisher:={PEER}", "-p", "settle_s:=0.5",
+                   "-p", "diagnostics_period_s:=0.2"], env_for(domain))
+    peer = Peer(domain)
+    bad = (("evil_joint", [ROGUE_TORQUE_NM]), (c.JOINT_NAME, [ROGUE_TORQUE_NM, ROGUE_TORQUE_NM]),
+           (c.JOINT_NAME, []))
+    try:
+        joints = peer.listen(c.JOINT_STATE)
+        faults = peer.listen(c.FAULT)
+        diagnostics = peer.listen(c.DIAGNOSTICS)
+        pub = peer.publisher(c.TORQUE_COMMAND)
+        answered = 0
+        while plant.poll() is None:
+            peer.executor.spin_once(timeout_sec=0.001)
+            while answered < len(joints):
+                stamp = joints[answered].header.stamp
+                name, efforts = bad[answered % 3]
+                answered += 1
+                pub.publish(_command(stamp, name, efforts))
+        peer.spin_until(lambda: False, timeout=0.5)
+        output = plant.communicate(timeout=30)[0]
+    finally:
+        if plant.poll() is None:
+            plant.kill()
+            plant.wait()
+        peer.close()
+    assert plant.returncode == 0, output
+    applied = [m.effort[0] for m in joints]
+    assert len(applied) > 2000 and answered > 2000
+    assert not [tau for tau in applied if abs(tau) == ROGUE_TORQUE_NM]
+    rejected = [m.status[0].message for m in faults if m.status[0].name == "plant/rejected_torque_command"]
+    assert rejected and any("not [knee_prosthetic]" in r for r in rejected), rejected
+    health = [_values(m) for m in diagnostics if m.status[0].name == c.PLANT_NODE]
+    assert int(health[-1]["rejected_commands"]) >= answered - 500  # the last report is up to 0.2 s old
+    assert "rejected torque command" in output
+
+
+def test_a_nan_update_index_is_refused_and_fsm_ic_lives_on(fsm_graph):
+    """Row 1: 12 valid values and a NaN index crashed fsm_ic at its next health report."""
+    fsm, peer = fsm_graph
+    faults = peer.listen(c.FAULT)
+    impedance = peer.listen(c.IMPEDANCE)
+    diagnostics = peer.listen(c.DIAGNOSTICS)
+    pub = peer.publisher(c.IMPEDANCE_COMMAND)
+    assert peer.spin_until(lambda: pub.get_subscription_count() and impedance)
+    msg = c.msg_type(c.IMPEDANCE_COMMAND.type)()
+    for index in (math.nan, math.inf, 2.5):
+        msg.data = array("d", [*impedance[0].data[:12], index])
+        pub.publish(msg)
+    assert peer.spin_until(lambda: len(faults) >= 3)
+    seen = len(diagnostics)
+    assert peer.spin_until(lambda: len([m for m in diagnostics[seen:] if m.status[0].name == c.FSM_NODE]) >= 2)
+    assert fsm.poll() is None
+    reasons = [m.status[0].message for m in faults]
+    assert reasons[0] == "refused impedance update nan: update index nan is not an integer in 0..2147483647"
+    assert reasons[1].startswith("refused impedance update inf: update index inf")
+    assert reasons[2].startswith("refused impedance update 2: update index 2.5")
+    assert stop(fsm)[0] == 0
+
+
+def test_far_future_halves_are_dropped_within_a_window(fsm_graph):
+    """Row 6: 5,000 joint states stamped far in the future were kept forever; now dropped and counted."""
+    fsm, peer = fsm_graph
+    commands = peer.listen(c.TORQUE_COMMAND)
+    faults = peer.listen(c.FAULT)
+    diagnostics = peer.listen(c.DIAGNOSTICS)
+    pub_joint, pub_wrench = peer.publisher(c.JOINT_STATE), peer.publisher(c.PYLON_WRENCH)
+    assert peer.spin_until(lambda: pub_joint.get_subscription_count() and pub_wrench.get_subscription_count()
+                           and peer.matched(c.TORQUE_COMMAND))
+    k = 0
+    while not commands:  # fsm_ic has a sample: the window starts there
+        k += 1
+        for msg in _sample_pair(k * 1e-3, 0.1, 600.0):
+            msg_pub = pub_joint if msg.__class__.__name__ == "JointState" else pub_wrench
+            msg_pub.publish(msg)
+        assert peer.spin_until(lambda: bool(commands), timeout=0.2) or k < 100
+    for i in range(5000):
+        pub_joint.publish(_sample_pair(1e5 + i * 1e-3, 0.1, 600.0)[0])
+        if i % 100 == 0:
+            peer.executor.spin_once(timeout_sec=0.0)
+
+    def dropped() -> int:
+        health = [_values(m) for m in diagnostics if m.status[0].name == c.FSM_NODE]
+        return int(health[-1].get("future_halves_dropped", -1)) if health else -1
+
+    assert peer.spin_until(lambda: dropped() == 5000, timeout=30), dropped()
+    assert "fsm_ic/rejected_future_stamp" in [m.status[0].name for m in faults]
+    assert fsm.poll() is None
+    assert stop(fsm)[0] == 0
+
+
+def test_without_commands_the_plant_applies_the_damping_only_safe_torque():
+    """Row 7: fsm_ic SIGKILLed; the plant held the last torque. Now: -C omega after the timeout, and a fault."""
+    domain = domain_id(42)
+    env = env_for(domain)
+    fsm = start([str(BIN / "kneesim-fsm-ic")], env)
+    plant = start([str(BIN / "kneesim-plant"), "--ros-args", "-p", "stop_on_fall:=false", "-p", "settle_s:=0.5",
+                   "-p", "command_timeout_s:=0.02", "-p", "controller_lost_s:=0.5"], env)
+    peer = Peer(domain)
+    try:
+        joints = peer.listen(c.JOINT_STATE)
+        faults = peer.listen(c.FAULT)
+        assert peer.spin_until(lambda: len(joints) > 1500, timeout=60), "the plant did not step"
+        fsm.send_signal(signal.SIGKILL)
+        fsm.wait()
+        killed_at = len(joints)
+        assert peer.spin_until(lambda: len(joints) > killed_at + 80, timeout=30)
+        assert plant.poll() is None
+        rc, output = stop(plant)
+    finally:
+        for proc in (plant, fsm):
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+        peer.close()
+    assert rc == 0, output
+    names = [m.status[0].name for m in faults]
+    assert "plant/command_timeout" in names and "plant/controller_lost" in names
+    timeout = next(m.status[0].message for m in faults if m.status[0].name == "plant/command_timeout")
+    assert "safe mode: damping only (0.05 Nms/deg)" in timeout
+    # Each step after the kill (a few samples were in flight) applied -C * omega of the step before (the
+    # plant's own velocity; the published one carries the encoder's noise), not the last command.
+    after = list(zip(joints[killed_at + 5:-1], joints[killed_at + 6:], strict=True))
+    assert len(after) > 60
+    errors = [abs(m.effort[0] + 0.05 * math.degrees(prev.velocity[0])) for prev, m in after]
+    assert max(errors) < 0.5, max(errors)
+    assert len({round(m.effort[0], 6) for _, m in after}) > len(after) // 2  # it follows omega: not held
