@@ -43,6 +43,7 @@ import pytest
 from knee_fsm_ic.impedance import Phase
 from knee_fsm_ic.watchdog import damping_torque
 from kneesim.bag import read_messages
+from std_msgs.msg import MultiArrayDimension
 
 from gait_sim import contract as c
 
@@ -402,25 +403,63 @@ def fuzz_array(rng: np.random.Generator, sizes: tuple[int, ...]) -> array:
     return array("d", [fuzz_value(rng) for _ in range(n)])
 
 
-def fuzz_message(topic: c.Topic, rng: np.random.Generator):
-    msg = c.msg_type(topic.type)()
-    if hasattr(msg, "header"):
+def fuzz_stamp(msg, rng: np.random.Generator) -> None:
+    """A header stamp: mostly a plausible one, else any int32 sec and uint32 nanosec (negative, >= 1e9)."""
+    if rng.random() < 0.7:
         msg.header.stamp.sec = int(rng.integers(0, 100_000))
         msg.header.stamp.nanosec = int(rng.integers(0, 1_000_000_000))
+    else:
+        msg.header.stamp.sec = int(rng.integers(-2**31, 2**31))
+        msg.header.stamp.nanosec = int(rng.integers(0, 2**32))
+    msg.header.frame_id = str(rng.choice(["", c.WRENCH_FRAME, "x" * 300, "évil"]))
+
+
+def fuzz_index(rng: np.random.Generator) -> float:
+    """An index, stamp or version field: an integer now and then, else anything (NaN, inf, fractions)."""
+    if rng.random() < 0.5:
+        return float(rng.integers(-2, 10))
+    return float(rng.choice([math.nan, math.inf, -math.inf, 2.5, -1.0, 2.0**31, 1e300, fuzz_value(rng)]))
+
+
+# Where each Float64MultiArray input carries its index or stamp (the update index of an impedance
+# command and of the set in force, the sample time of an FSM state row, the action's and request's
+# update index, the policy's version).
+INDEX_FIELD = {c.IMPEDANCE_COMMAND.name: 12, c.IMPEDANCE.name: 12, c.FSM_STATE.name: 0, c.PICE_ACTION.name: 0,
+               c.PICE_REQUEST.name: 0, c.PICE_POLICY.name: 0}
+
+
+def fuzz_message(topic: c.Topic, rng: np.random.Generator, valid_impedance: list[float]):
+    """A message of ``topic`` with every field drawn: stamps, frame ids, names, array lengths and values,
+    multi-array layouts, and the index fields (valid values around them now and then, so that a bad
+    index is all that is wrong)."""
+    msg = c.msg_type(topic.type)()
+    if hasattr(msg, "header"):
+        fuzz_stamp(msg, rng)
     if topic.type.endswith("JointState"):
-        msg.name = [c.JOINT_NAME] * int(rng.integers(0, 3))
+        msg.name = [str(rng.choice([c.JOINT_NAME, "evil_joint", ""])) for _ in range(int(rng.integers(0, 3)))]
         msg.position, msg.velocity, msg.effort = (fuzz_array(rng, (0, 1, 1, 2)) for _ in range(3))
     elif topic.type.endswith("WrenchStamped"):
-        msg.wrench.force.z = fuzz_value(rng)
-    else:  # Float64MultiArray: the topic's sizes, with an index-like first value now and then
+        for vector in (msg.wrench.force, msg.wrench.torque):
+            vector.x, vector.y, vector.z = (fuzz_value(rng) for _ in range(3))
+    else:  # Float64MultiArray: the topic's sizes, a random layout, an index field drawn on its own
         sizes = {c.IMPEDANCE_COMMAND.name: (13,), c.IMPEDANCE.name: (13,), c.FSM_STATE.name: (6,),
                  c.PICE_ACTION.name: (13,), c.PICE_POLICY.name: (101,), c.PICE_REQUEST.name: (10, 19, 28)}
         msg.data = fuzz_array(rng, sizes[topic.name])
-        if len(msg.data) and rng.random() < 0.5:
-            msg.data[0] = float(rng.integers(-2, 10))
+        if topic.name in (c.IMPEDANCE_COMMAND.name, c.IMPEDANCE.name) and len(msg.data) == 13 \
+                and rng.random() < 0.5:
+            msg.data[:12] = array("d", valid_impedance)
+        index = INDEX_FIELD[topic.name]
+        if len(msg.data) > index and rng.random() < 0.7:
+            msg.data[index] = fuzz_index(rng)
         if topic.name == c.PICE_REQUEST.name and len(msg.data) > 10 and rng.random() < 0.5:
             for row in range(10, len(msg.data) - 8, 9):
                 msg.data[row] = float(rng.integers(-1, 6))  # sample phases, some out of 0..3
+        if rng.random() < 0.3:
+            msg.layout.dim = [MultiArrayDimension(label=str(rng.choice(["phase", "", "x" * 100])),
+                                                  size=int(rng.integers(0, 2**32)),
+                                                  stride=int(rng.integers(0, 2**32)))
+                              for _ in range(int(rng.integers(0, 4)))]
+            msg.layout.data_offset = int(rng.integers(0, 2**32))
     return msg
 
 
@@ -457,8 +496,12 @@ def test_fuzzing_every_input_topic_and_parameter_kills_no_node_and_every_rejecti
     domain, env = own_domain(90)
     commands = {
         c.PLANT_NODE: [str(BIN / "kneesim-plant"), "--ros-args", "-p", "mode:=realtime", "-p", "rate_hz:=200.0",
-                       "-p", "wait_for_nodes:=''", "-p", "stop_on_fall:=false", "-p", "settle_s:=0.0"],
-        c.FSM_NODE: [str(BIN / "kneesim-fsm-ic"), "--ros-args", "-p", "sample_period_s:=0.005"],
+                       "-p", "wait_for_nodes:=''", "-p", "stop_on_fall:=false", "-p", "settle_s:=0.0",
+                       "-p", "command_publisher:=fuzzer"],
+        # The fuzzer stands in for each input's owner node, so that its messages reach the checks of
+        # their fields (test_graph_attacks: those of any other node are refused before).
+        c.FSM_NODE: [str(BIN / "kneesim-fsm-ic"), "--ros-args", "-p", "sample_period_s:=0.005",
+                     "-p", "sensor_publisher:=fuzzer", "-p", "impedance_publisher:=fuzzer"],
         c.UPDATE_NODE: [str(BIN / "kneesim-impedance-update")],
         c.POLICY_NODE: [str(BIN / "kneesim-policy-server")],
     }
@@ -480,6 +523,9 @@ def test_fuzzing_every_input_topic_and_parameter_kills_no_node_and_every_rejecti
     executor = rclpy.executors.SingleThreadedExecutor(context=context)
     executor.add_node(node)
     rng = np.random.default_rng(8)
+    from knee_fsm_ic.settings import load_controller_config
+
+    valid_impedance = load_controller_config().impedance.to_set().as_array().ravel().tolist()
     refused = dict.fromkeys(commands, 0)
     sent = dict.fromkeys(commands, 0)
     try:
@@ -496,10 +542,10 @@ def test_fuzzing_every_input_topic_and_parameter_kills_no_node_and_every_rejecti
         while time.monotonic() < end:
             name = list(commands)[int(rng.integers(0, len(commands)))]
             topic = inputs[name][int(rng.integers(0, len(inputs[name])))]
-            msg = fuzz_message(topic, rng)
+            msg = fuzz_message(topic, rng, valid_impedance)
             pubs[topic.name].publish(msg)
             if topic is c.JOINT_STATE and rng.random() < 0.5:  # a whole sample: its load half, same stamp
-                wrench = fuzz_message(c.PYLON_WRENCH, rng)
+                wrench = fuzz_message(c.PYLON_WRENCH, rng, valid_impedance)
                 wrench.header.stamp = msg.header.stamp
                 pubs[c.PYLON_WRENCH.name].publish(wrench)
             if rng.random() < 0.1:
@@ -538,7 +584,8 @@ def test_fuzzing_every_input_topic_and_parameter_kills_no_node_and_every_rejecti
         assert text[name].count("refused parameter change") == refused[name], (name, refused[name])
     # The topic rejections, logged (counted; per-sample ones throttled to one line a second).
     assert "rejected torque command" in text[c.PLANT_NODE]
-    for what in ("rejected sample", "refused impedance update", "without a partner"):
+    for what in ("rejected sample", "refused impedance update", "without a partner", "rejected stamp: ",
+                 "is not an integer in 0..2147483647"):
         assert what in text[c.FSM_NODE], what
     for topic in (c.IMPEDANCE, c.FSM_STATE, c.PICE_ACTION, c.PICE_POLICY):
         assert f"malformed {topic.name} message" in text[c.UPDATE_NODE], topic.name
