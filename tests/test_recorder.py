@@ -263,6 +263,24 @@ def test_sigkill_bag_readable_to_last_flushed_chunk(tmp_path: Path, ros_env, pro
     assert "TRUNCATED" in cli.stdout and "Traceback" not in cli.stderr
     assert f"{summary.message_count} messages readable" in cli.stdout
 
+    # kneesim bag recover: summary and metadata.yaml rewritten; mcap's indexed reader (0 messages
+    # before: no summary) and rosbags (which refused the bag) read every message that reached the disk.
+    cli = subprocess.run([sys.executable, "-m", "kneesim.cli", "bag", "recover", str(bag)],
+                         capture_output=True, text=True, timeout=120)
+    assert cli.returncode == 0, cli.stdout + cli.stderr
+    assert f"rewrote {summary.message_count} messages" in cli.stdout
+    recovered = info(bag)
+    assert recovered.complete and recovered.message_count == summary.message_count
+    with (bag / f"{bag.name}.mcap").open("rb") as stream:
+        assert sum(1 for _ in make_reader(stream).iter_messages()) == summary.message_count
+    store = get_typestore(Stores.ROS2_JAZZY)
+    with Reader(bag) as reader:
+        assert reader.message_count == summary.message_count
+        joint_after = [seq_of(conn.topic, store.deserialize_cdr(raw, conn.msgtype))
+                       for conn, _, raw in reader.messages() if conn.topic == c.JOINT_STATE.name]
+    assert joint_after == seqs
+    assert (bag / f"{bag.name}.mcap.truncated").exists()  # the original, kept
+
 
 def _offline_bag(path: Path, chunks: int, per_chunk: int) -> list[int]:
     """A bag of numbered JointStates written in process, ``per_chunk`` to a chunk; the chunk start offsets."""

@@ -520,6 +520,111 @@ def play(bag: str | Path, rate: float = 1.0, topics: Iterable[str] | None = None
             rclpy.try_shutdown()
 
 
+@dataclass
+class RecoverResult:
+    """What :func:`recover` did: messages rewritten per topic, and the original files' new names."""
+
+    path: Path
+    counts: dict[str, int]
+    kept: list[Path]
+    problems: list[str]
+
+
+def _readable_records(file: Path, problems: list[str]) -> Iterator[Any]:
+    """The records of an MCAP file up to where it is cut or damaged, chunks decompressed (mcap's reader)."""
+    from mcap.exceptions import McapError
+    from mcap.stream_reader import StreamReader
+
+    with file.open("rb") as stream:
+        try:
+            yield from StreamReader(stream, emit_chunks=False, validate_crcs=True).records
+        except (McapError, EOFError, struct.error, ValueError, zlib.error, RuntimeError) as error:
+            problems.append(f"{file.name}: read up to offset {stream.tell()} ({type(error).__name__}: {error})")
+
+
+def recover(bag: str | Path) -> RecoverResult:
+    """Rewrite a truncated bag (a recorder killed) as a complete one, as ``ros2 bag reindex`` does.
+
+    Every message that reached the disk in a complete chunk is read with
+    ``mcap``'s stream reader (which stops where the file is cut) and written
+    again with ``rosbags``' writer, which adds the MCAP summary and footer and
+    ``metadata.yaml``; then ``mcap``'s indexed reader, ``rosbags`` and
+    ``ros2 bag`` read the bag. The original files are kept beside it, renamed
+    ``*.mcap.truncated``. A complete bag is left as it is.
+
+    Raises
+    ------
+    BagError
+        The bag is unreadable, or a bare ``.mcap`` file (a rosbag2 directory is needed).
+    """
+    from mcap.records import Channel, Message, Schema
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.rosbag2.metadata import parse_qos
+    from rosbags.typesys import Stores, get_typestore
+
+    path, files, _ = mcap_files(bag)
+    if Path(bag).is_file():
+        raise BagError(f"{bag}: recover needs the bag directory")
+    if info(path).complete:
+        return RecoverResult(path, {}, [], [])
+    store = get_typestore(Stores.ROS2_JAZZY)
+    staging = path.parent / f".{path.name}.recovering"
+    if staging.exists():
+        raise BagError(f"{staging} exists: a recovery was interrupted; remove it and try again")
+    staging.mkdir()
+    counts: dict[str, int] = {}
+    problems: list[str] = []
+    writer = Writer(staging / path.name, version=9, storage_plugin=StoragePlugin.MCAP)
+    writer.open()
+    try:
+        for file in files:
+            schemas: dict[int, str] = {}
+            connections: dict[int, Any] = {}
+            for record in _readable_records(file, problems):
+                if isinstance(record, Schema):
+                    schemas[record.id] = record.name
+                elif isinstance(record, Channel):
+                    qos = record.metadata.get("offered_qos_profiles", "")
+                    connections[record.id] = writer.add_connection(
+                        record.topic, schemas[record.schema_id], typestore=store,
+                        offered_qos_profiles=parse_qos(qos) if qos else [])
+                elif isinstance(record, Message):
+                    connection = connections[record.channel_id]
+                    writer.write(connection, record.log_time, record.data)
+                    counts[connection.topic] = counts.get(connection.topic, 0) + 1
+    finally:
+        writer.close()
+    kept = []
+    for file in files:
+        kept.append(file.with_name(file.name + ".truncated"))
+        file.rename(kept[-1])
+    for new in (staging / path.name).iterdir():
+        new.replace(path / new.name)
+    (staging / path.name).rmdir()
+    staging.rmdir()
+    return RecoverResult(path, counts, kept, problems)
+
+
+def main_recover(bag: str) -> int:
+    """``kneesim bag recover BAG``: 0 recovered (or complete already), 2 unreadable."""
+    try:
+        result = recover(bag)
+    except BagError as error:
+        print(f"kneesim bag recover: {error}", file=sys.stderr)
+        return 2
+    if not result.kept:
+        print(f"{result.path}: complete already, nothing to recover")
+        return 0
+    for problem in result.problems:
+        print(f"  where the original ends: {problem}")
+    print(f"{result.path}: rewrote {sum(result.counts.values())} messages on {len(result.counts)} topics "
+          f"with summary and metadata.yaml; originals kept as "
+          + ", ".join(f.name for f in result.kept))
+    for name, count in sorted(result.counts.items()):
+        print(f"  {name}: {count}")
+    return 0
+
+
 def main_info(bag: str) -> int:
     """``kneesim bag info BAG``: 0 complete, 1 truncated, 2 unreadable."""
     try:
@@ -555,6 +660,8 @@ def main_play(bag: str, rate: float, topics: list[str] | None, clock: bool, wait
 def _cli(args: Any) -> int:
     if args.bag_command == "info":
         return main_info(args.bag)
+    if args.bag_command == "recover":
+        return main_recover(args.bag)
     if args.domain_id is not None:
         import os
 
@@ -565,13 +672,16 @@ def _cli(args: Any) -> int:
 
 
 def add_cli(commands: Any) -> None:
-    """Add ``kneesim bag info|play`` to the CLI's subcommands."""
-    parser = commands.add_parser("bag", help="inspect and replay rosbag2 MCAP bags (info, play)",
+    """Add ``kneesim bag info|recover|play`` to the CLI's subcommands."""
+    parser = commands.add_parser("bag", help="inspect, recover and replay rosbag2 MCAP bags",
                                  description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="bag_command", required=True, metavar="ACTION")
     inf = sub.add_parser("info", help="duration, topics, types, counts; says if the bag is truncated "
                          "(exit 1) or unreadable (exit 2)")
     inf.add_argument("bag", help="bag directory or .mcap file")
+    rec = sub.add_parser("recover", help="rewrite a truncated bag (recorder killed) with its summary and "
+                         "metadata.yaml, as ros2 bag reindex does; the originals are kept as *.truncated")
+    rec.add_argument("bag", help="bag directory")
     ply = sub.add_parser("play", help="republish a bag with its recorded timing")
     ply.add_argument("bag", help="bag directory or .mcap file")
     ply.add_argument("--rate", type=float, default=1.0, help="speed factor; 0 = as fast as possible")
