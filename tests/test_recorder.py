@@ -348,3 +348,72 @@ def test_bad_options_are_refused_by_name(tmp_path: Path, flag: str, value: str) 
     cli = subprocess.run(argv, capture_output=True, text=True, timeout=60)
     assert cli.returncode == 2 and flag in cli.stderr and "Traceback" not in cli.stderr, cli.stderr
     assert not (tmp_path / "bag").exists()  # nothing created for a refused start
+
+
+# Joint states stamped 1, 2, 3, 1, 4 ms (a restart or a forged sample: the fourth goes back).
+BACKWARDS = textwrap.dedent("""
+    import sys, time, rclpy
+    from gait_sim import contract as c
+    from rclpy.duration import Duration
+    rclpy.init()
+    node = rclpy.create_node("test_backwards")
+    JS = c.msg_type(c.JOINT_STATE.type)
+    pub = node.create_publisher(JS, c.JOINT_STATE.name, c.qos_profile(c.JOINT_STATE.qos))
+    end = time.monotonic() + 30
+    while pub.get_subscription_count() == 0:
+        if time.monotonic() > end:
+            sys.exit("no subscriber")
+        time.sleep(0.05)
+    time.sleep(0.5)
+    for k in (1, 2, 3, 1, 4):
+        msg = JS(name=[c.JOINT_NAME], position=[float(k)], velocity=[0.0], effort=[0.0])
+        msg.header.stamp.sec, msg.header.stamp.nanosec = c.stamp_of(k * 1e-3)
+        pub.publish(msg)
+    pub.wait_for_all_acked(Duration(seconds=10))
+    print("sent", flush=True)
+""")
+
+
+def test_stamps_going_backwards_are_recorded_and_marked(tmp_path: Path, ros_env, procs) -> None:
+    bag = tmp_path / "bag"
+    recorder = procs(recorder_args(bag), ros_env, tmp_path / "recorder.log")
+    wait_for_text(tmp_path / "recorder.log", "recording to", recorder)
+    publisher = procs([sys.executable, "-c", BACKWARDS], ros_env, tmp_path / "publisher.log")
+    assert publisher.wait(timeout=60) == 0, (tmp_path / "publisher.log").read_text()
+    time.sleep(0.5)
+    recorder.send_signal(signal.SIGINT)
+    assert recorder.wait(timeout=30) == 0
+    joint = [int(m.position[0]) for _, _, m in read_messages(bag, [c.JOINT_STATE.name])]
+    assert joint == [1, 2, 3, 1, 4]  # recorded as received
+    marks = [m.status[0] for _, _, m in read_messages(bag, ["/recorder/stamp_backwards"])]
+    assert len(marks) == 1
+    values = {kv.key: kv.value for kv in marks[0].values}
+    assert values["topic"] == c.JOINT_STATE.name
+    assert (int(values["stamp_ns"]), int(values["previous_ns"])) == (1_000_000, 3_000_000)
+
+
+def test_a_restarted_recorder_records_into_the_next_part(tmp_path: Path, ros_env, procs) -> None:
+    """The recorder SIGKILLed and started again with the same command line (kneesim launch --restart)."""
+    bag = tmp_path / "bag"
+    first = procs(recorder_args(bag), ros_env, tmp_path / "first.log")
+    wait_for_text(tmp_path / "first.log", "recording to", first)
+    publisher = procs([sys.executable, "-c", PUBLISHER, "6000", "500"], ros_env, tmp_path / "publisher.log")
+    end = time.monotonic() + 30
+    while not any(bag.glob("*.mcap")) or next(bag.glob("*.mcap")).stat().st_size < 20_000:
+        assert time.monotonic() < end and publisher.poll() is None, (tmp_path / "publisher.log").read_text()
+        time.sleep(0.05)
+    first.send_signal(signal.SIGKILL)
+    first.wait(timeout=10)
+    second = procs(recorder_args(bag), ros_env, tmp_path / "second.log")
+    wait_for_text(tmp_path / "second.log", "recording to", second)
+    assert publisher.wait(timeout=60) == 0
+    time.sleep(0.5)
+    second.send_signal(signal.SIGINT)
+    assert second.wait(timeout=30) == 0
+    log = (tmp_path / "second.log").read_text()
+    assert f"{bag} is the bag of a recorder that did not finish; recording the rest into {bag}_part2" in log
+    part2 = tmp_path / "bag_part2"
+    assert info(part2).complete and not info(bag).complete  # the first one is left for bag recover
+    before = [seq_of(t, m) for t, _, m in read_messages(bag, [c.JOINT_STATE.name])]
+    after = [seq_of(t, m) for t, _, m in read_messages(part2, [c.JOINT_STATE.name])]
+    assert before and after and after[-1] == 5999 and before[-1] < after[0]

@@ -14,7 +14,17 @@ operating system. MCAP chunks are self-contained,
 so a recorder killed with SIGKILL leaves a bag readable up to its last flushed
 chunk (``kneesim bag info`` reports it as truncated); the loss is bounded by
 the flush interval. SIGINT and SIGTERM close the bag properly: last chunk,
-MCAP summary and ``metadata.yaml``.
+MCAP summary and ``metadata.yaml``. ``kneesim bag recover BAG`` rewrites a
+killed recorder's bag with its summary and ``metadata.yaml``. A recorder
+started on the ``--output`` of one that was killed (``kneesim launch --restart
+recorder`` restarts it with the same command line) leaves that bag as it is and
+records the rest of the experiment into ``BAG_part2`` (then ``_part3``, ...).
+
+Sample time going backwards on a per-sample topic (a plant restart, a forged or replayed
+message) is recorded as received and marked: each such message adds a
+``/recorder/stamp_backwards`` DiagnosticArray to the bag (written by the
+recorder, not published) naming the topic, the stamp and the one before, and
+is counted on ``/diagnostics``.
 
 Bags are written by ``rosbags`` (rosbag2 format 9, MCAP storage, message
 definitions and type hashes from its ROS 2 Jazzy typestore), which is what
@@ -27,6 +37,7 @@ import argparse
 import os
 import re
 import signal
+import struct
 import sys
 import time
 from functools import partial
@@ -36,16 +47,22 @@ from typing import Any
 import rclpy
 from diagnostic_msgs.msg import DiagnosticStatus
 from gait_sim.contract import DISCOVERY_RANGE, RECORDER_NODE, TOPICS, msg_type, qos_profile
-from gait_sim.node_support import Diagnostics
+from gait_sim.node_support import Diagnostics, diagnostic
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import serialize_message
 from rclpy.signals import SignalHandlerOptions
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 from rosbags.rosbag2 import StoragePlugin, Writer, WriterError
 from rosbags.typesys import Stores, get_typestore
 
 _INFINITE_NS = 2**63 - 1
+STAMP_BACKWARDS = "/recorder/stamp_backwards"  # the recorder's marks in the bag (not published)
+# Whose stamps are checked: the per-sample topics, one publisher each and stamped with the sample
+# time (on /diagnostics or /knee/fault several nodes' clocks interleave).
+_SAMPLE_TOPICS = frozenset(topic.name for topic in TOPICS if topic.rate == "sample")
+_STAMP = {1: struct.Struct("<iI"), 0: struct.Struct(">iI")}  # header.stamp after the CDR encapsulation
 _DRAIN_BATCH = 64  # messages taken per topic and pass of Recorder.drain
 
 
@@ -57,6 +74,19 @@ def default_bag_path(root: str | Path = "bags") -> Path:
     while path.exists():
         path, n = Path(f"{base}_{n}"), n + 1
     return path
+
+
+def _killed_bag(path: Path) -> bool:
+    """True if ``path`` is the bag directory of a recorder that did not close it (no metadata.yaml)."""
+    return path.is_dir() and not (path / "metadata.yaml").exists() and any(path.glob("*.mcap"))
+
+
+def next_part(path: Path) -> Path:
+    """The first ``<path>_part<N>`` (N = 2, 3, ...) that does not exist: where a restarted recorder records."""
+    n = 2
+    while (candidate := path.with_name(f"{path.name}_part{n}")).exists():
+        n += 1
+    return candidate
 
 
 def _qos_time(duration: Any) -> QosTime:
@@ -143,6 +173,9 @@ class Recorder(Node):
         self._buffer: list[tuple[int, int, bytes]] = []  # (receive time ns, connection id, CDR)
         self._buffer_bytes = 0
         self._connections: dict[int, Any] = {}
+        self._last_stamp: dict[int, int] = {}  # connection id of a stamped topic -> its last stamp [ns]
+        self._marks = None  # the bag connection of STAMP_BACKWARDS, once there is a mark
+        self.stamps_backwards: dict[str, int] = {}
         self.bytes_written = 0
         self.chunks_flushed = 0
         # The contract's topics are subscribed at once, with the QoS their publishers
@@ -161,7 +194,8 @@ class Recorder(Node):
         values = {"bag": str(self.bag_path), "topics": len(self._recorded), "messages_written": written,
                   "message_rate_hz": self.diagnostics.rate("written", written),
                   "messages_buffered": len(self._buffer), "bytes_written": self.bytes_written,
-                  "chunks_flushed": self.chunks_flushed}
+                  "chunks_flushed": self.chunks_flushed,
+                  "stamps_backwards": sum(self.stamps_backwards.values())}
         if self._warned:
             return (DiagnosticStatus.WARN, "recording; not recording incompatible publishers of "
                     + ", ".join(sorted(self._warned)), values)
@@ -223,6 +257,8 @@ class Recorder(Node):
             name, msgtype, typestore=self._typestore, offered_qos_profiles=[offered_qos(p) for p in offered])
         self.counts[name] = 0
         self._connections[connection.id] = connection
+        if name in _SAMPLE_TOPICS and next(iter(cls.get_fields_and_field_types()), None) == "header":
+            self._last_stamp[connection.id] = -1
         self._recorded[name] = (connection, self.create_subscription(
             cls, name, partial(self._on_message, connection), subscription_qos(offered, self._queue_depth),
             raw=True))
@@ -230,8 +266,32 @@ class Recorder(Node):
 
     def _on_message(self, connection: Any, data: bytes, info: dict[str, Any]) -> None:
         # The receive time, as rosbag2 records it; the sample time stays in the message.
-        self._buffer.append((info["received_timestamp"], connection.id, data))
+        received = info["received_timestamp"]
+        self._buffer.append((received, connection.id, data))
         self._buffer_bytes += len(data)
+        last = self._last_stamp.get(connection.id)
+        if last is not None and len(data) >= 12:
+            sec, nanosec = _STAMP[data[1] & 1].unpack_from(data, 4)
+            stamp = sec * 1_000_000_000 + nanosec
+            if stamp < last:
+                self._mark_backwards(connection.topic, stamp, last, received)
+            self._last_stamp[connection.id] = stamp
+
+    def _mark_backwards(self, topic: str, stamp: int, last: int, received: int) -> None:
+        """Write a mark beside a message whose sample time is before its predecessor's on the topic."""
+        self.stamps_backwards[topic] = self.stamps_backwards.get(topic, 0) + 1
+        if self._marks is None:
+            self._marks = self._writer.add_connection(STAMP_BACKWARDS, "diagnostic_msgs/msg/DiagnosticArray",
+                                                      typestore=self._typestore)
+            self._connections[self._marks.id] = self._marks
+            self.counts[STAMP_BACKWARDS] = 0
+        message = f"{topic}: stamp {stamp * 1e-9:.9f} s after {last * 1e-9:.9f} s"
+        mark = serialize_message(diagnostic(
+            f"{RECORDER_NODE}/stamp_backwards", message,
+            {"topic": topic, "stamp_ns": stamp, "previous_ns": last,
+             "count": self.stamps_backwards[topic]}, level=DiagnosticStatus.WARN))
+        self._buffer.append((received, self._marks.id, mark))
+        self._buffer_bytes += len(mark)
 
     def drain(self) -> int:
         """Take every message waiting in the subscriptions' queues; the number taken.
@@ -324,8 +384,14 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     bag_path = Path(args.output) if args.output else default_bag_path(args.bags_dir)
     if bag_path.exists():
-        print(f"kneesim-recorder: {bag_path} exists already, not overwriting", file=sys.stderr)
-        return 2
+        if not _killed_bag(bag_path):
+            print(f"kneesim-recorder: {bag_path} exists already, not overwriting", file=sys.stderr)
+            return 2
+        # A recorder restarted after a crash: its bag stays as it is (kneesim bag recover
+        # completes it), this one records the rest of the experiment into the next part.
+        previous, bag_path = bag_path, next_part(bag_path)
+        print(f"kneesim-recorder: {previous} is the bag of a recorder that did not finish; "
+              f"recording the rest into {bag_path}", file=sys.stderr)
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", DISCOVERY_RANGE)
     stop = []
     # Our own handlers: rclpy's would shut the context down before the bag is closed.
