@@ -12,6 +12,18 @@ for the next heel strike; a refused one is logged with its reason and
 reported on ``/knee/fault``. ``/knee/impedance`` (latched) always holds the
 set in force and the index of the update that set it.
 
+Each input is taken only from its owner node: the sensor topics from
+``sensor_publisher`` (the plant), impedance commands from
+``impedance_publisher`` (impedance_update), by the publisher's GID (see
+``node_support.SenderGuard``); another publisher is reported on
+``/knee/fault`` (``fsm_ic/foreign_publisher``) and ``/diagnostics``, and its
+messages are dropped, so a forged sample can neither restart the controller
+nor feed it. A stamp that is no sample time (negative, nanosec >= 1e9) and an
+update index that is not an integer (NaN, inf, a fraction) are rejected and
+reported. Half samples waiting for their partner are kept within
+``PAIR_WINDOW_S`` after the newest sample and ``MAX_HALVES`` at most; the
+dropped ones are counted (``future_halves_dropped``) and reported.
+
 A sample with a NaN or a malformed field is not a crash: the controller
 rejects it (held torque, then 0 Nm, see the controller), the node counts it,
 logs it (throttled) and reports the first of each run of bad samples.
