@@ -8,6 +8,7 @@ where a test says so, stands in for the node whose topic it feeds.
 from __future__ import annotations
 
 import math
+import re
 import signal
 import subprocess
 from array import array
@@ -257,3 +258,70 @@ def test_without_commands_the_plant_applies_the_damping_only_safe_torque():
     errors = [abs(m.effort[0] + 0.05 * math.degrees(prev.velocity[0])) for prev, m in after]
     assert max(errors) < 0.5, max(errors)
     assert len({round(m.effort[0], 6) for _, m in after}) > len(after) // 2  # it follows omega: not held
+
+
+def test_a_restarted_controller_joins_in_the_phase_of_the_sensors_and_ramps_its_torque_in(tmp_path):
+    """Row 8: the restarted fsm_ic started in STF mid-swing and applied -80 Nm for 20 ms."""
+    from gait_sim.sample import SensorSample
+    from gait_sim.subject import load_subject
+    from knee_fsm_ic.controller import phase_from_sensors
+
+    domain = domain_id(43)
+    env = env_for(domain)
+    first = start([str(BIN / "kneesim-fsm-ic")], env)
+    plant = start([str(BIN / "kneesim-plant"), "--ros-args", "-p", "stop_on_fall:=false", "-p", "settle_s:=0.5",
+                   "-p", "command_timeout_s:=0.02"], env)
+    peer = Peer(domain)
+    second = None
+    try:
+        joints, wrenches = peer.listen(c.JOINT_STATE), peer.listen(c.PYLON_WRENCH)
+        commands, faults = peer.listen(c.TORQUE_COMMAND), peer.listen(c.FAULT)
+        assert peer.spin_until(lambda: len(joints) > 1500, timeout=60), "the plant did not step"
+        first.send_signal(signal.SIGKILL)
+        first.wait()
+        killed_at = len(joints)
+        assert peer.spin_until(lambda: len(joints) > killed_at + 20, timeout=30)
+        commands.clear()
+        with open(tmp_path / "fsm.log", "w") as log:
+            second = subprocess.Popen([str(BIN / "kneesim-fsm-ic")], env=env, stdout=log,
+                                      stderr=subprocess.STDOUT)
+        assert peer.spin_until(lambda: len(commands) > 300, timeout=60), len(commands)
+        assert second.poll() is None and plant.poll() is None
+        rc, output = stop(plant)
+    finally:
+        for proc in (plant, first, second):
+            if proc is not None and proc.poll() is None:
+                proc.send_signal(signal.SIGINT)
+                try:
+                    proc.wait(timeout=30)
+                except subprocess.TimeoutExpired:
+                    proc.kill()
+                    proc.wait()
+        peer.close()
+    assert rc == 0, output
+    log = (tmp_path / "fsm.log").read_text()
+    assert "Traceback" not in log, log
+
+    def ns(msg) -> int:
+        return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+
+    joined = [m for m in faults if m.status[0].name == "fsm_ic/joined"]
+    assert len(joined) == 1, [m.status[0].name for m in faults]
+    # The new controller's commands (the dead one's last may still have been on their way to us).
+    commands = [m for m in commands if ns(m) >= ns(joined[0])]
+    torques = [m.effort[0] for m in commands]
+    assert ns(commands[0]) == ns(joined[0])
+    # The phase is the one the sensors of its first sample say, not STF by default.
+    joint = next(m for m in joints if ns(m) == ns(commands[0]))
+    wrench = next(m for m in wrenches if ns(m) == ns(commands[0]))
+    sample = SensorSample(ns(joint) * 1e-9, joint.position[0], joint.velocity[0], wrench.wrench.force.z,
+                          joint.effort[0])
+    expected = phase_from_sensors(sample, load_subject("AB1").body.mass_kg * 9.81)
+    assert _values(joined[0])["phase"] == expected.name
+    # The torque ramps in from 0 Nm: no step beyond the stated 2 Nm per sample until it has caught up
+    # with the controller's (logged with the sample time), and nothing near full scale meanwhile.
+    assert abs(torques[0]) <= 2.0 + 1e-9
+    caught_up_ns = round(float(re.search(r"torque ramped in at t=([0-9.]+) s", log).group(1)) * 1e9)
+    ramp = [0.0] + [tau for m, tau in zip(commands, torques, strict=True) if ns(m) < caught_up_ns - 500_000]
+    assert max(abs(b - a) for a, b in zip(ramp, ramp[1:], strict=False)) <= 2.0 + 1e-9
+    assert max(abs(tau) for tau in torques[:20]) <= 40.0, torques[:20]

@@ -121,6 +121,25 @@ def sample_is_usable(sample: SensorSample, last_t: float | None) -> bool:
     )
 
 
+JOIN_LOADED_FRACTION = 0.2  # of body weight: above it, a sample of a walk joined in progress is stance
+
+
+def phase_from_sensors(sample: SensorSample, body_weight_n: float) -> Phase:
+    """The phase a controller that joins a walk in progress starts in, from one sample.
+
+    Stance if the pylon carries more than ``JOIN_LOADED_FRACTION`` of body
+    weight, swing otherwise; flexion if the knee flexes (velocity >= 0),
+    extension otherwise: STF, STE, SWF or SWE. A fresh trial starts in STF
+    (standing); this is for a controller restarted mid-stride, which would
+    otherwise apply STF's stiff stance impedance to a swinging shank.
+    """
+    loaded = sample.pylon_load > JOIN_LOADED_FRACTION * body_weight_n
+    flexing = sample.knee_velocity >= 0.0
+    if loaded:
+        return Phase.STF if flexing else Phase.STE
+    return Phase.SWF if flexing else Phase.SWE
+
+
 class ImpedanceControllerBase:
     """What every impedance controller of the knee shares.
 
@@ -299,6 +318,12 @@ class FsmImpedanceController(ImpedanceControllerBase):
         if self._last_t is None or self._phase_start is None:
             return 0.0
         return self._last_t - self._phase_start
+
+    def join(self, phase: Phase) -> None:
+        """Start in ``phase`` instead of STF (before the first sample): joining a walk in progress."""
+        if self._last_t is not None:
+            raise RuntimeError("join() is for a controller that has had no sample yet")
+        self._phase = phase
 
     def drain_events(self) -> list[GaitEvent]:
         """All gait events since the last call, oldest first."""

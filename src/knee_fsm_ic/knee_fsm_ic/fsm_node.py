@@ -46,6 +46,14 @@ Safety envelope (:mod:`knee_fsm_ic.watchdog`):
   like an out-of-bounds one (except a return to the initial set, the safety
   reset).
 
+A first sample stamped after ``JOIN_AFTER_S`` means fsm_ic was (re)started on
+a plant already walking: the controller starts in the phase the sensors say
+(``controller.phase_from_sensors``: stance or swing by the load, flexion or
+extension by the knee velocity), not in STF, and the torque ramps in from
+0 Nm by at most ``join_torque_step_nm`` per sample until it meets the
+controller's; reported as ``fsm_ic/joined``. A fresh trial (first sample at
+t = 0.001 s) starts in STF as the in-process loop does.
+
 A sample stamped more than ``RESTART_GAP_S`` before the last one means the
 plant was restarted (a new trial from t = 0): the node starts a fresh
 controller on the impedance in force (a pending update stays pending) and a
@@ -96,7 +104,7 @@ from gait_sim.subject import load_subject
 from std_msgs.msg import String
 
 from gait_sim import contract as c
-from knee_fsm_ic.controller import FsmImpedanceController
+from knee_fsm_ic.controller import FsmImpedanceController, phase_from_sensors
 from knee_fsm_ic.impedance import ImpedanceSet
 from knee_fsm_ic.settings import load_controller_config
 from knee_fsm_ic.watchdog import (
@@ -117,6 +125,8 @@ IDLE_S = 0.05  # longest wait for a sample before the executor gets a turn [s]
 # a stamp far in the future would otherwise be kept forever).
 MAX_HALVES = 2000
 PAIR_WINDOW_S = 1.0
+# A first sample stamped later than this: fsm_ic (re)started on a plant already walking [s].
+JOIN_AFTER_S = 0.1
 
 PARAMS = (
     Param("subject", "AB1", "subject name or YAML path (for the body weight the detector scales loads by)"),
@@ -134,6 +144,8 @@ PARAMS = (
     Param("max_impedance_step", [0.5, 5.0, 0.005],
           "largest change per update of [K Nm/deg, theta_e deg, C Nms/deg]; larger updates are refused"),
     Param("diagnostics_period_s", 1.0, "period of /diagnostics [s of wall time]", range=(0.05, 60.0)),
+    Param("join_torque_step_nm", 2.0, "joining a walk in progress (first sample after JOIN_AFTER_S): the "
+          "torque ramps in from 0 Nm by at most this much per sample [Nm]", range=(0.01, 80.0)),
     Param("sensor_publisher", c.PLANT_NODE, "the only node whose sensor samples are taken ('' = any: "
           "tests and bag replay)"),
     Param("impedance_publisher", c.UPDATE_NODE, "the only node whose impedance commands are taken "
@@ -185,6 +197,8 @@ class FsmNode(GraphNode):
         self._last_stamp = None
         self._last_velocity = 0.0
         self.clipped_torques = 0
+        self._join_step = p["join_torque_step_nm"]
+        self._ramp_from: float | None = None  # while ramping in: the last torque sent [Nm]
 
         self._pub_command = publisher(self, c.TORQUE_COMMAND)
         self._pub_state = publisher(self, c.FSM_STATE)
@@ -300,6 +314,8 @@ class FsmNode(GraphNode):
         self._newest_ns = max(self._newest_ns, ns)
         angle, velocity, measured = joint
         sample = SensorSample(t, angle, velocity, load, measured)
+        if self.samples == 0 and t > JOIN_AFTER_S:
+            self._join(sample, stamp)
         pending = controller.pending_impedance
         watch = self.watchdog.on_sample(t, time.perf_counter())
         torque = controller.step(sample)
@@ -307,6 +323,8 @@ class FsmNode(GraphNode):
             torque = damping_torque(velocity, self.get_parameter("safe_damping_nms_per_deg").value,
                                     controller.torque_limit_nm)
         torque = self._limited(torque)
+        if self._ramp_from is not None:
+            torque = self._ramped(torque, t)
         self.samples += 1
         self._last_stamp, self._last_velocity = stamp, velocity
         if watch is not None:
@@ -332,6 +350,27 @@ class FsmNode(GraphNode):
             self._publish_fault(fault.kind, fault.message, stamp, DiagnosticStatus.ERROR)
         if events or self._phase_shown != phase:
             self._publish_phase()
+
+    def _join(self, sample: SensorSample, stamp) -> None:
+        """fsm_ic started on a walk in progress: the phase from the sensors, the torque ramped in."""
+        phase = phase_from_sensors(sample, self._body_weight)
+        self.controller.join(phase)
+        self._ramp_from = 0.0
+        message = (f"joined a walk in progress at t={sample.t:.3f} s: phase {phase.name} from the sensors "
+                   f"(load {sample.pylon_load:.0f} N, knee velocity {sample.knee_velocity:.2f} rad/s); torque "
+                   f"ramped in from 0 Nm by at most {self._join_step:g} Nm a sample")
+        self.get_logger().warn(message)
+        self._publish_fault("joined", message, stamp, DiagnosticStatus.WARN, phase=phase.name)
+
+    def _ramped(self, torque: float, t: float) -> float:
+        """The torque at most ``join_torque_step_nm`` from the last one sent, until it has caught up."""
+        last = self._ramp_from
+        if abs(torque - last) <= self._join_step:
+            self._ramp_from = None
+            self.get_logger().info(f"torque ramped in at t={t:.3f} s")
+            return torque
+        self._ramp_from = last + math.copysign(self._join_step, torque - last)
+        return self._ramp_from
 
     def _plant_restarted(self, t: float, stamp) -> None:
         """A new trial: a fresh controller on the impedance in force, a fresh watchdog, no old halves."""
