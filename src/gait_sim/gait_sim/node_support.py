@@ -443,6 +443,7 @@ class HotTopics:
                            if isinstance(sub.callback, Guarded)}
         # Messages of publishers the graph does not know yet: (taken at, data, gid, type, callback).
         self._unknown: deque = deque()
+        self._held: set[bytes] = set()  # the publishers of those
         self._looked_up_at = 0.0
         self._wait_set = rclpy_implementation.WaitSet(len(self._subs), 0, 0, 0, 0, 0, node.context.handle)
 
@@ -480,34 +481,37 @@ class HotTopics:
         if taken is None:
             return
         data, gid = taken
-        if self._unknown:  # keep the order of one publisher's messages
-            self._unknown.append((time.monotonic(), data, gid, kind, guarded))
-            self._retry_unknown()
-            return
-        verdict = guarded.guard.accepts(gid)
+        # A publisher with messages held keeps its order: its new ones wait behind them.
+        verdict = None if gid in self._held else guarded.guard.accepts(gid)
         if verdict is None:
             if len(self._unknown) >= UNKNOWN_HOLD:
                 self._unknown.popleft()[4].guard.refused += 1
             self._unknown.append((time.monotonic(), data, gid, kind, guarded))
+            self._held.add(gid)
         elif verdict:
             self._deliver(data, kind, guarded.callback)
 
     def _retry_unknown(self) -> None:
-        """Deliver or refuse the held messages whose publisher the graph knows now, in order."""
+        """Deliver or refuse the held messages whose publisher the graph knows now, each in its order."""
         now = time.monotonic()
         if now - self._looked_up_at < UNKNOWN_RETRY_S:
             return
         self._looked_up_at = now
-        while self._unknown:
-            taken_at, data, gid, kind, guarded = self._unknown[0]
-            verdict = guarded.guard.accepts(gid)
+        verdicts: dict[bytes, bool | None] = {}
+        still = deque()
+        for item in self._unknown:
+            taken_at, data, gid, kind, guarded = item
+            if gid not in verdicts:
+                verdicts[gid] = guarded.guard.accepts(gid)
+            verdict = verdicts[gid]
             if verdict is None and now - taken_at < UNKNOWN_WAIT_S:
-                return
-            self._unknown.popleft()
-            if verdict:
+                still.append(item)
+            elif verdict:
                 self._deliver(data, kind, guarded.callback)
             elif verdict is None:
                 guarded.guard.refused += 1  # never showed up in the graph
+        self._unknown = still
+        self._held = {item[2] for item in still}
 
     @staticmethod
     def _deliver(data: bytes, kind: type, callback: Any) -> None:
