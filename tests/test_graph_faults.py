@@ -531,6 +531,9 @@ def test_fuzzing_every_input_topic_and_parameter_kills_no_node_and_every_rejecti
     try:
         pubs = {t.name: node.create_publisher(c.msg_type(t.type), t.name, c.qos_profile(t.qos))
                 for ts in inputs.values() for t in ts}
+        faults = []
+        node.create_subscription(c.msg_type(c.FAULT.type), c.FAULT.name, faults.append,
+                                 c.qos_profile(c.FAULT.qos))
         clients = {name: node.create_client(SetParameters, f"/{name}/set_parameters") for name in commands}
         end = time.monotonic() + 60
         while not all(cl.service_is_ready() for cl in clients.values()) or \
@@ -560,6 +563,11 @@ def test_fuzzing_every_input_topic_and_parameter_kills_no_node_and_every_rejecti
         for name, future in futures:
             assert future.done(), name
             refused[name] += sum(not r.successful for r in future.result().results)
+        # Every node reported its rejected messages on /knee/fault, with the reason.
+        reported = {m.status[0].name for m in faults}
+        for kind in ("plant/rejected_torque_command", "fsm_ic/rejected_stamp", "fsm_ic/rejected_update",
+                     "impedance_update/rejected_message", "pice_policy_server/rejected_message"):
+            assert kind in reported, (kind, sorted(reported))
         # No node died.
         for name, proc in procs.items():
             assert proc.poll() is None, f"{name} died:\n{logs[name].read_text()[-3000:]}"

@@ -138,9 +138,11 @@ IMPEDANCE_COMMAND = Topic("/knee/impedance_command", "std_msgs/msg/Float64MultiA
                           "impedance_update -> fsm_ic",
                           "layout of /knee/impedance plus a trailing update index; validated against the "
                           "bounds, queued for the next heel strike, refusals logged with the reason", "update")
-FAULT = Topic("/knee/fault", "diagnostic_msgs/msg/DiagnosticArray", Qos(100), "fsm_ic, plant",
-              "faults: timeout, sensor, rejected sample/update, lockstep command timeout, watchdog "
-              "(ERROR tripped, OK recovered), plant_restart, fault_injected/fault_cleared")
+FAULT = Topic("/knee/fault", "diagnostic_msgs/msg/DiagnosticArray", Qos(100),
+              "fsm_ic, plant, impedance_update, pice_policy_server",
+              "faults: timeout, sensor, rejected sample/update/message (with the reason), foreign_publisher, "
+              "command timeout (safe torque), watchdog (ERROR tripped, OK recovered), plant_restart, joined, "
+              "fault_injected/fault_cleared")
 TRUTH_EVENT = Topic("/ground_truth/gait_event", "diagnostic_msgs/msg/DiagnosticArray", Qos(100), "plant",
                     "evaluation only: heel_strike / toe_off of the prosthetic foot, value t", "stride")
 TUNER_UPDATE = Topic("/tuner/update", "diagnostic_msgs/msg/DiagnosticArray", Qos(10, transient_local=True),

@@ -32,8 +32,10 @@ ones, policy version, samples recorded, learning phases.
 from __future__ import annotations
 
 import json
+import math
 import os
 import sys
+import time
 from array import array
 from pathlib import Path
 
@@ -45,6 +47,7 @@ from gait_sim.node_support import (
     Param,
     StartupError,
     declare,
+    diagnostic,
     multiarray,
     publisher,
     run_node,
@@ -96,6 +99,8 @@ class PolicyServerNode(GraphNode):
         self.repeated = 0
         self._pub_action = publisher(self, c.PICE_ACTION)
         self._pub_policy = publisher(self, c.PICE_POLICY)
+        self._pub_fault = publisher(self, c.FAULT)
+        self._fault_reported_at = -math.inf
         subscription(self, c.PICE_REQUEST, self._on_request)
         self.create_service(c.msg_type(c.RETRAIN_SERVICE[1]), c.RETRAIN_SERVICE[0], self._on_retrain)
         self._action = multiarray(c.ACTION_DIMS, leading=1)
@@ -143,7 +148,13 @@ class PolicyServerNode(GraphNode):
             problem = f"sample phase not in 0..3: {rows[:, 0].tolist()[:8]}"
         if problem is not None:
             self.malformed += 1
-            self.get_logger().error(f"malformed {c.PICE_REQUEST.name}: {problem} ({self.malformed} so far)")
+            text = f"malformed {c.PICE_REQUEST.name}: {problem} ({self.malformed} so far)"
+            self.get_logger().error(text)
+            if time.monotonic() - self._fault_reported_at >= 1.0:  # a flood: one fault a second
+                self._fault_reported_at = time.monotonic()
+                self._pub_fault.publish(diagnostic(f"{c.POLICY_NODE}/rejected_message", text,
+                                                   {"topic": c.PICE_REQUEST.name, "rejected": self.malformed},
+                                                   self.get_clock().now().to_msg(), DiagnosticStatus.WARN))
             return
         index, reset, x = int(data[0]), bool(data[1]), data[2:10].reshape(4, 2)
         if index not in self._answered:

@@ -124,6 +124,7 @@ class UpdateNode(GraphNode):
         self._pub_request = publisher(self, c.PICE_REQUEST)
         self._pub_command = publisher(self, c.IMPEDANCE_COMMAND)
         self._pub_update = publisher(self, c.TUNER_UPDATE)
+        self._pub_fault = publisher(self, c.FAULT)
         subscription(self, c.IMPEDANCE, self._on_impedance)
         # The 1 kHz rows are read from their serialised form where fsm_ic's layout allows (see Decoded).
         subscription(self, c.FSM_STATE, Decoded(fsm_state_template(), _row_of, self._on_state))
@@ -155,7 +156,11 @@ class UpdateNode(GraphNode):
         now = time.monotonic()
         if now - self._malformed_logged.get(topic, -math.inf) >= 1.0:
             self._malformed_logged[topic] = now
-            self.get_logger().warn(f"malformed {topic} message ({what}; {self.malformed} so far)")
+            text = f"malformed {topic} message ({what}; {self.malformed} so far)"
+            self.get_logger().warn(text)
+            self._pub_fault.publish(diagnostic(f"{c.UPDATE_NODE}/rejected_message", text,
+                                               {"topic": topic, "rejected": self.malformed},
+                                               self.get_clock().now().to_msg(), DiagnosticStatus.WARN))
 
     def _on_impedance(self, msg) -> None:
         if len(msg.data) != 13 or not np.isfinite(msg.data).all():
