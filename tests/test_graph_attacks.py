@@ -325,3 +325,50 @@ def test_a_restarted_controller_joins_in_the_phase_of_the_sensors_and_ramps_its_
     ramp = [0.0] + [tau for m, tau in zip(commands, torques, strict=True) if ns(m) < caught_up_ns - 500_000]
     assert max(abs(b - a) for a, b in zip(ramp, ramp[1:], strict=False)) <= 2.0 + 1e-9
     assert max(abs(tau) for tau in torques[:20]) <= 40.0, torques[:20]
+
+
+def test_a_restarted_controller_takes_the_impedance_in_force_from_the_latched_commands(tmp_path):
+    """Row 8: the update in force was lost when fsm_ic was restarted; the new one started on the initial set."""
+    from rclpy.node import Node
+
+    domain = domain_id(44)
+    env = env_for(domain)
+    first = start([str(BIN / "kneesim-fsm-ic")], env)
+    plant = start([str(BIN / "kneesim-plant"), "--ros-args", "-p", "stop_on_fall:=false", "-p", "settle_s:=0.5",
+                   "-p", "command_timeout_s:=0.02"], env)
+    peer = Peer(domain)
+    updater = Node(c.UPDATE_NODE, context=peer.context)  # stands in for impedance_update, the owner
+    peer.executor.add_node(updater)
+    second = None
+    try:
+        impedance = peer.listen(c.IMPEDANCE)
+        pub = updater.create_publisher(c.msg_type(c.IMPEDANCE_COMMAND.type), c.IMPEDANCE_COMMAND.name,
+                                       c.qos_profile(c.IMPEDANCE_COMMAND.qos))
+        assert peer.spin_until(lambda: pub.get_subscription_count() and impedance, timeout=60)
+        initial = list(impedance[0].data[:12])
+        update = list(initial)
+        update[0] += 0.3  # STF stiffness, within the rate limit
+        pub.publish(c.msg_type(c.IMPEDANCE_COMMAND.type)(data=array("d", [*update, 3.0])))
+        assert peer.spin_until(lambda: round(impedance[-1].data[12]) == 3, timeout=60), "update 3 not in force"
+        first.send_signal(signal.SIGKILL)
+        first.wait()
+        impedance.clear()
+        with open(tmp_path / "fsm.log", "w") as log:
+            second = subprocess.Popen([str(BIN / "kneesim-fsm-ic")], env=env, stdout=log,
+                                      stderr=subprocess.STDOUT)
+        assert peer.spin_until(lambda: impedance and round(impedance[-1].data[12]) == 3, timeout=60), \
+            [list(m.data) for m in impedance]
+        assert second.poll() is None
+    finally:
+        for proc in (plant, first, second):
+            if proc is not None and proc.poll() is None:
+                proc.send_signal(signal.SIGINT)
+                try:
+                    proc.wait(timeout=30)
+                except subprocess.TimeoutExpired:
+                    proc.kill()
+                    proc.wait()
+        updater.destroy_node()
+        peer.close()
+    assert list(impedance[-1].data[:12]) == update
+    assert "impedance update 3, sent before this start, in force" in (tmp_path / "fsm.log").read_text()

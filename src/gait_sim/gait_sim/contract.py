@@ -134,10 +134,12 @@ GAIT_EVENT = Topic("/knee/gait_event", "diagnostic_msgs/msg/DiagnosticArray", Qo
 IMPEDANCE = Topic("/knee/impedance", "std_msgs/msg/Float64MultiArray", Qos(1, transient_local=True), "fsm_ic",
                   "impedance in force, dims phase(4) x param(3): K [Nm/deg], theta_e [deg], C [Nms/deg], "
                   "then the update index that set it (-1 initial)")
-IMPEDANCE_COMMAND = Topic("/knee/impedance_command", "std_msgs/msg/Float64MultiArray", Qos(10),
-                          "impedance_update -> fsm_ic",
+# transient_local: a restarted fsm_ic receives the recent commands, and so the impedance in force.
+IMPEDANCE_COMMAND = Topic("/knee/impedance_command", "std_msgs/msg/Float64MultiArray",
+                          Qos(10, transient_local=True), "impedance_update -> fsm_ic",
                           "layout of /knee/impedance plus a trailing update index; validated against the "
-                          "bounds, queued for the next heel strike, refusals logged with the reason", "update")
+                          "bounds, queued for the next heel strike, refusals logged with the reason; a "
+                          "restarted fsm_ic puts the latched ones in force at once", "update")
 FAULT = Topic("/knee/fault", "diagnostic_msgs/msg/DiagnosticArray", Qos(100),
               "fsm_ic, plant, impedance_update, pice_policy_server",
               "faults: timeout, sensor, rejected sample/update/message (with the reason), foreign_publisher, "

@@ -242,12 +242,13 @@ class GidTake:
         self._take = functools.partial(rcl.rcl_take_serialized_message, subscription.handle.pointer,
                                        ctypes.byref(self._message), ctypes.byref(self._info), None)
 
-    def take(self) -> tuple[bytes, bytes] | None:
-        """``(serialised message, publisher GID)`` of the next message, or None if none is waiting."""
+    def take(self) -> tuple[bytes, bytes, int] | None:
+        """``(serialised message, publisher GID, source timestamp [ns])`` of the next message, or None."""
         if self._take() != RCL_RET_OK:
             return None
-        message = self._message
-        return ctypes.string_at(message.buffer, message.buffer_length), bytes(self._info.publisher_gid.data)
+        message, info = self._message, self._info
+        return (ctypes.string_at(message.buffer, message.buffer_length), bytes(info.publisher_gid.data),
+                info.source_timestamp)
 
 
 class SenderGuard:
@@ -289,6 +290,9 @@ class SenderGuard:
         self._reported: set[bytes] = set()
         self.refused = 0
         self.foreign_publishers = 0
+        # When the message being delivered was published [ns since the epoch, the publisher's clock]:
+        # a latched topic's history is older than the subscriber.
+        self.source_ns = 0
 
     def accepts(self, gid: bytes) -> bool | None:
         """True if publisher ``gid`` is the expected node's, False (counted) if not, None if the graph
@@ -441,7 +445,7 @@ class HotTopics:
         self._subs = [(sub.handle, sub.msg_type, sub.callback) for sub in subscriptions]
         self._gid_takes = {sub.handle.pointer: GidTake(sub) for sub in subscriptions
                            if isinstance(sub.callback, Guarded)}
-        # Messages of publishers the graph does not know yet: (taken at, data, gid, type, callback).
+        # Messages of publishers the graph does not know yet: (taken at, data, gid, type, callback, source ns).
         self._unknown: deque = deque()
         self._held: set[bytes] = set()  # the publishers of those
         self._looked_up_at = 0.0
@@ -480,15 +484,16 @@ class HotTopics:
         taken = taker.take()
         if taken is None:
             return
-        data, gid = taken
+        data, gid, source_ns = taken
         # A publisher with messages held keeps its order: its new ones wait behind them.
         verdict = None if gid in self._held else guarded.guard.accepts(gid)
         if verdict is None:
             if len(self._unknown) >= UNKNOWN_HOLD:
                 self._unknown.popleft()[4].guard.refused += 1
-            self._unknown.append((time.monotonic(), data, gid, kind, guarded))
+            self._unknown.append((time.monotonic(), data, gid, kind, guarded, source_ns))
             self._held.add(gid)
         elif verdict:
+            guarded.guard.source_ns = source_ns
             self._deliver(data, kind, guarded.callback)
 
     def _retry_unknown(self) -> None:
@@ -500,13 +505,14 @@ class HotTopics:
         verdicts: dict[bytes, bool | None] = {}
         still = deque()
         for item in self._unknown:
-            taken_at, data, gid, kind, guarded = item
+            taken_at, data, gid, kind, guarded, source_ns = item
             if gid not in verdicts:
                 verdicts[gid] = guarded.guard.accepts(gid)
             verdict = verdicts[gid]
             if verdict is None and now - taken_at < UNKNOWN_WAIT_S:
                 still.append(item)
             elif verdict:
+                guarded.guard.source_ns = source_ns
                 self._deliver(data, kind, guarded.callback)
             elif verdict is None:
                 guarded.guard.refused += 1  # never showed up in the graph

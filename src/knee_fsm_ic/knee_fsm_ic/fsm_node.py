@@ -216,12 +216,13 @@ class FsmNode(GraphNode):
                   (c.IMPEDANCE_COMMAND, "impedance_publisher"))
         self.sender_guards = [SenderGuard(self, topic, p[param], self._foreign_publisher)
                               for topic, param in owners]
-        joint_guard, wrench_guard, impedance_guard = self.sender_guards
+        joint_guard, wrench_guard, self._impedance_guard = self.sender_guards
         subscription(self, c.JOINT_STATE, Guarded(joint_guard, Decoded(
             joint_state_template("position", "velocity", "effort"), _joint_state_values, self._on_joint_state)))
         subscription(self, c.PYLON_WRENCH, Guarded(wrench_guard, Decoded(
             pylon_wrench_template(), _wrench_values, self._on_wrench)))
-        subscription(self, c.IMPEDANCE_COMMAND, Guarded(impedance_guard, self._on_impedance_command))
+        subscription(self, c.IMPEDANCE_COMMAND, Guarded(self._impedance_guard, self._on_impedance_command))
+        self._started_ns = time.time_ns()  # commands published before: the latched history
 
         # The per-sample messages go out from serialised templates (see CdrTemplate).
         self._command = joint_state_template("effort")
@@ -492,7 +493,17 @@ class FsmNode(GraphNode):
         if reason is None:
             reason = rate_violation(self.controller.impedance.as_array(), new, self._max_step, self._initial)
         accepted = reason is None
-        if accepted:
+        history = self._impedance_guard.source_ns < self._started_ns
+        if accepted and history:
+            # Published before this fsm_ic started: the latched commands a previous instance
+            # took, oldest first. Each is put in force at once, so the last is the set in force.
+            accepted, reason = self.controller.set_impedance(candidate)
+            if accepted:
+                self._index_in_force = index
+                self.get_logger().info(f"impedance update {index:.0f}, sent before this start, in force")
+                self._publish_impedance()
+                return
+        elif accepted:
             accepted, reason = self.controller.queue_impedance(candidate)
         if not accepted:
             self._refuse(index, reason)
