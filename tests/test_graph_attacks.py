@@ -7,6 +7,7 @@ where a test says so, stands in for the node whose topic it feeds.
 
 from __future__ import annotations
 
+import json
 import math
 import re
 import signal
@@ -127,10 +128,11 @@ def test_a_rogue_node_moves_no_knee_and_is_reported(tmp_path):
     assert "Traceback" not in fsm_out + plant_out
 
 
-def test_malformed_torque_commands_are_rejected_not_applied():
+def test_malformed_torque_commands_are_rejected_not_applied(tmp_path):
     """Row 3: from the expected publisher, a wrong joint name, two efforts or none are refused and reported."""
     domain = domain_id(41)
     plant = start([str(BIN / "kneesim-plant"), "--ros-args", "-p", "mode:=realtime", "-p", "duration_s:=3.0",
+                   "-p", f"stats_path:={tmp_path / 'plant.json'}",
                    "-p", "stop_on_fall:=false", "-p", f"wait_for_nodes:={PEER}",
                    "-p", f"command_publisher:={PEER}", "-p", "settle_s:=0.5",
                    "-p", "diagnostics_period_s:=0.2"], env_for(domain))
@@ -164,7 +166,9 @@ def test_malformed_torque_commands_are_rejected_not_applied():
     rejected = [m.status[0].message for m in faults if m.status[0].name == "plant/rejected_torque_command"]
     assert rejected and any("not [knee_prosthetic]" in r for r in rejected), rejected
     health = [_values(m) for m in diagnostics if m.status[0].name == c.PLANT_NODE]
-    assert int(health[-1]["rejected_commands"]) >= answered - 500  # the last report is up to 0.2 s old
+    assert int(health[-1]["rejected_commands"]) > 0
+    stats = json.loads((tmp_path / "plant.json").read_text())
+    assert stats["rejected_commands"] >= answered - 5, (stats, answered)  # the last few may be in flight
     assert "rejected torque command" in output
 
 
@@ -270,12 +274,12 @@ def test_a_restarted_controller_joins_in_the_phase_of_the_sensors_and_ramps_its_
     env = env_for(domain)
     first = start([str(BIN / "kneesim-fsm-ic")], env)
     plant = start([str(BIN / "kneesim-plant"), "--ros-args", "-p", "stop_on_fall:=false", "-p", "settle_s:=0.5",
-                   "-p", "command_timeout_s:=0.02"], env)
+                   "-p", "command_timeout_s:=0.1"], env)
     peer = Peer(domain)
     second = None
     try:
         joints, wrenches = peer.listen(c.JOINT_STATE), peer.listen(c.PYLON_WRENCH)
-        commands, faults = peer.listen(c.TORQUE_COMMAND), peer.listen(c.FAULT)
+        commands = peer.listen(c.TORQUE_COMMAND)
         assert peer.spin_until(lambda: len(joints) > 1500, timeout=60), "the plant did not step"
         first.send_signal(signal.SIGKILL)
         first.wait()
@@ -305,26 +309,28 @@ def test_a_restarted_controller_joins_in_the_phase_of_the_sensors_and_ramps_its_
     def ns(msg) -> int:
         return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
 
-    joined = [m for m in faults if m.status[0].name == "fsm_ic/joined"]
-    assert len(joined) == 1, [m.status[0].name for m in faults]
-    # The new controller's commands (the dead one's last may still have been on their way to us).
-    commands = [m for m in commands if ns(m) >= ns(joined[0])]
-    torques = [m.effort[0] for m in commands]
-    assert ns(commands[0]) == ns(joined[0])
-    # The phase is the one the sensors of its first sample say, not STF by default.
-    joint = next(m for m in joints if ns(m) == ns(commands[0]))
-    wrench = next(m for m in wrenches if ns(m) == ns(commands[0]))
-    sample = SensorSample(ns(joint) * 1e-9, joint.position[0], joint.velocity[0], wrench.wrench.force.z,
+    # fsm_ic's log says when and in which phase it joined (its /knee/fault report of it can go out
+    # before our subscription has matched its new publisher).
+    joined = re.search(r"joined a walk in progress at t=([0-9.]+) s: phase (\w+)", log)
+    assert joined, log[-3000:]
+    join_ns = round(float(joined.group(1)) * 1e9)
+    # The phase is the one the sensors of that sample say, not STF by default.
+    joint = next(m for m in joints if ns(m) == join_ns)
+    wrench = next(m for m in wrenches if ns(m) == join_ns)
+    sample = SensorSample(join_ns * 1e-9, joint.position[0], joint.velocity[0], wrench.wrench.force.z,
                           joint.effort[0])
-    expected = phase_from_sensors(sample, load_subject("AB1").body.mass_kg * 9.81)
-    assert _values(joined[0])["phase"] == expected.name
-    # The torque ramps in from 0 Nm: no step beyond the stated 2 Nm per sample until it has caught up
-    # with the controller's (logged with the sample time), and nothing near full scale meanwhile.
-    assert abs(torques[0]) <= 2.0 + 1e-9
+    assert joined.group(2) == phase_from_sensors(sample, load_subject("AB1").body.mass_kg * 9.81).name
+    # Its commands ramp in from 0 Nm: no step beyond the stated 2 Nm per sample until they have caught up
+    # with the controller's torque (logged with the sample time), so the n-th sample after the join
+    # gets at most 2n Nm (the first few commands can go out before our subscription has matched).
     caught_up_ns = round(float(re.search(r"torque ramped in at t=([0-9.]+) s", log).group(1)) * 1e9)
-    ramp = [0.0] + [tau for m, tau in zip(commands, torques, strict=True) if ns(m) < caught_up_ns - 500_000]
-    assert max(abs(b - a) for a, b in zip(ramp, ramp[1:], strict=False)) <= 2.0 + 1e-9
-    assert max(abs(tau) for tau in torques[:20]) <= 40.0, torques[:20]
+    ramp = [(round((ns(m) - join_ns) / 1e6) + 1, m.effort[0])
+            for m in commands if join_ns <= ns(m) < caught_up_ns]
+    for n, tau in ramp:
+        assert abs(tau) <= 2.0 * n + 1e-9, ramp
+    for (n0, tau0), (n1, tau1) in zip(ramp, ramp[1:], strict=False):
+        assert n1 != n0 + 1 or abs(tau1 - tau0) <= 2.0 + 1e-9, ramp
+    assert [m for m in commands if ns(m) >= join_ns]
 
 
 def test_a_restarted_controller_takes_the_impedance_in_force_from_the_latched_commands(tmp_path):

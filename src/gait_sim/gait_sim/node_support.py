@@ -260,7 +260,7 @@ class SenderGuard:
     can lag a publisher's first messages by a few ms) is looked up again:
     :class:`HotTopics` holds its messages (up to ``UNKNOWN_HOLD``, for at most
     ``UNKNOWN_WAIT_S``) and delivers or refuses them once it is known. Every other publisher on
-    the topic (another node, a second endpoint of the expected one) is reported
+    the topic (another node's) is reported
     once through ``on_foreign``, when its first message comes or when
     :meth:`check_graph` (called with each /diagnostics) sees it.
 
@@ -319,12 +319,16 @@ class SenderGuard:
         return None
 
     def check_graph(self) -> None:
-        """Report every publisher of the topic that is not the expected node's only one."""
-        infos = [i for i in self._node.get_publishers_info_by_topic(self.topic.name)
-                 if i.node_name != UNKNOWN_NODE_NAME]
-        expected = [i for i in infos if not self.expected_node or i.node_name == self.expected_node]
-        for info in infos:
-            if info not in expected or (len(expected) > 1 and info is not expected[0]):
+        """Report every publisher of the topic that is not the expected node's.
+
+        Two endpoints of the expected node are not reported: a node restarted
+        after a SIGKILL shows beside its dead predecessor until the latter's
+        discovery lease runs out.
+        """
+        if not self.expected_node:
+            return
+        for info in self._node.get_publishers_info_by_topic(self.topic.name):
+            if info.node_name not in (self.expected_node, UNKNOWN_NODE_NAME):
                 self._report(bytes(info.endpoint_gid)[:16], info)
 
     def _report(self, gid: bytes, info: Any) -> None:
