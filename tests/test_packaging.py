@@ -116,6 +116,10 @@ def test_supervision_rule_and_stop_order() -> None:
     assert exit_action(c.FSM_NODE, 2, 0, restart, 5) == SHUTDOWN  # bad parameters
     for name in (c.PLANT_NODE, c.POLICY_NODE, c.RECORDER_NODE):
         assert exit_action(name, 0, 0, restart, 5) == SHUTDOWN  # every node is required
+    # A crashed recorder is restarted even when nobody asked: the experiment goes on (issue 24).
+    assert exit_action(c.RECORDER_NODE, -9, 0, frozenset(), 5) == RESTART
+    assert exit_action(c.RECORDER_NODE, -9, 5, frozenset(), 5) == SHUTDOWN
+    assert exit_action(c.PLANT_NODE, -9, 0, frozenset(), 5) == SHUTDOWN
     # --seconds: the plant ending its sim time is a normal end too, and so is the update node's.
     assert finishers(0) == {c.UPDATE_NODE} and finishers("15") == {c.UPDATE_NODE, c.PLANT_NODE}
     assert exit_action(c.PLANT_NODE, 0, 0, restart, 5, finishers(15)) == FINISH

@@ -134,13 +134,17 @@ GAIT_EVENT = Topic("/knee/gait_event", "diagnostic_msgs/msg/DiagnosticArray", Qo
 IMPEDANCE = Topic("/knee/impedance", "std_msgs/msg/Float64MultiArray", Qos(1, transient_local=True), "fsm_ic",
                   "impedance in force, dims phase(4) x param(3): K [Nm/deg], theta_e [deg], C [Nms/deg], "
                   "then the update index that set it (-1 initial)")
-IMPEDANCE_COMMAND = Topic("/knee/impedance_command", "std_msgs/msg/Float64MultiArray", Qos(10),
-                          "impedance_update -> fsm_ic",
+# transient_local: a restarted fsm_ic receives the recent commands, and so the impedance in force.
+IMPEDANCE_COMMAND = Topic("/knee/impedance_command", "std_msgs/msg/Float64MultiArray",
+                          Qos(10, transient_local=True), "impedance_update -> fsm_ic",
                           "layout of /knee/impedance plus a trailing update index; validated against the "
-                          "bounds, queued for the next heel strike, refusals logged with the reason", "update")
-FAULT = Topic("/knee/fault", "diagnostic_msgs/msg/DiagnosticArray", Qos(100), "fsm_ic, plant",
-              "faults: timeout, sensor, rejected sample/update, lockstep command timeout, watchdog "
-              "(ERROR tripped, OK recovered), plant_restart, fault_injected/fault_cleared")
+                          "bounds, queued for the next heel strike, refusals logged with the reason; a "
+                          "restarted fsm_ic puts the latched ones in force at once", "update")
+FAULT = Topic("/knee/fault", "diagnostic_msgs/msg/DiagnosticArray", Qos(100),
+              "fsm_ic, plant, impedance_update, pice_policy_server",
+              "faults: timeout, sensor, rejected sample/update/message (with the reason), foreign_publisher, "
+              "command timeout (safe torque), watchdog (ERROR tripped, OK recovered), plant_restart, joined, "
+              "fault_injected/fault_cleared")
 TRUTH_EVENT = Topic("/ground_truth/gait_event", "diagnostic_msgs/msg/DiagnosticArray", Qos(100), "plant",
                     "evaluation only: heel_strike / toe_off of the prosthetic foot, value t", "stride")
 TUNER_UPDATE = Topic("/tuner/update", "diagnostic_msgs/msg/DiagnosticArray", Qos(10, transient_local=True),

@@ -12,6 +12,18 @@ for the next heel strike; a refused one is logged with its reason and
 reported on ``/knee/fault``. ``/knee/impedance`` (latched) always holds the
 set in force and the index of the update that set it.
 
+Each input is taken only from its owner node: the sensor topics from
+``sensor_publisher`` (the plant), impedance commands from
+``impedance_publisher`` (impedance_update), by the publisher's GID (see
+``node_support.SenderGuard``); another publisher is reported on
+``/knee/fault`` (``fsm_ic/foreign_publisher``) and ``/diagnostics``, and its
+messages are dropped, so a forged sample can neither restart the controller
+nor feed it. A stamp that is no sample time (negative, nanosec >= 1e9) and an
+update index that is not an integer (NaN, inf, a fraction) are rejected and
+reported. Half samples waiting for their partner are kept within
+``PAIR_WINDOW_S`` after the newest sample and ``MAX_HALVES`` at most; the
+dropped ones are counted (``future_halves_dropped``) and reported.
+
 A sample with a NaN or a malformed field is not a crash: the controller
 rejects it (held torque, then 0 Nm, see the controller), the node counts it,
 logs it (throttled) and reports the first of each run of bad samples.
@@ -33,6 +45,14 @@ Safety envelope (:mod:`knee_fsm_ic.watchdog`):
   ``max_impedance_step`` from the set in force is refused with the reason,
   like an out-of-bounds one (except a return to the initial set, the safety
   reset).
+
+A first sample stamped after ``JOIN_AFTER_S`` means fsm_ic was (re)started on
+a plant already walking: the controller starts in the phase the sensors say
+(``controller.phase_from_sensors``: stance or swing by the load, flexion or
+extension by the knee velocity), not in STF, and the torque ramps in from
+0 Nm by at most ``join_torque_step_nm`` per sample until it meets the
+controller's; reported as ``fsm_ic/joined``. A fresh trial (first sample at
+t = 0.001 s) starts in STF as the in-process loop does.
 
 A sample stamped more than ``RESTART_GAP_S`` before the last one means the
 plant was restarted (a new trial from t = 0): the node starts a fresh
@@ -61,17 +81,22 @@ from gait_sim.node_support import (
     Decoded,
     Diagnostics,
     GraphNode,
+    Guarded,
     HotTopics,
     Param,
+    Rejections,
+    SenderGuard,
     StartupError,
     declare,
     diagnostic,
     fsm_state_template,
+    index_problem,
     joint_state_template,
     multiarray,
     publisher,
     pylon_wrench_template,
     run_node,
+    stamp_problem,
     subscription,
 )
 from gait_sim.sample import SensorSample
@@ -79,7 +104,7 @@ from gait_sim.subject import load_subject
 from std_msgs.msg import String
 
 from gait_sim import contract as c
-from knee_fsm_ic.controller import FsmImpedanceController
+from knee_fsm_ic.controller import FsmImpedanceController, phase_from_sensors
 from knee_fsm_ic.impedance import ImpedanceSet
 from knee_fsm_ic.settings import load_controller_config
 from knee_fsm_ic.watchdog import (
@@ -95,6 +120,13 @@ SERVICE_EVERY = 100  # samples between two turns of the executor (parameter serv
 RESTART_GAP_S = 1.0  # stamps going back by more than this: the plant was restarted [s]
 SERVICE_PERIOD_S = 0.05  # and at least this often [s of wall time] (see node_support.spin_hot)
 IDLE_S = 0.05  # longest wait for a sample before the executor gets a turn [s]
+# Halves of samples waiting for their partner: at most this many, and none stamped more than
+# PAIR_WINDOW_S after the newest complete sample (a bag replayed fast runs a few ms ahead;
+# a stamp far in the future would otherwise be kept forever).
+MAX_HALVES = 2000
+PAIR_WINDOW_S = 1.0
+# A first sample stamped later than this: fsm_ic (re)started on a plant already walking [s].
+JOIN_AFTER_S = 0.1
 
 PARAMS = (
     Param("subject", "AB1", "subject name or YAML path (for the body weight the detector scales loads by)"),
@@ -112,6 +144,12 @@ PARAMS = (
     Param("max_impedance_step", [0.5, 5.0, 0.005],
           "largest change per update of [K Nm/deg, theta_e deg, C Nms/deg]; larger updates are refused"),
     Param("diagnostics_period_s", 1.0, "period of /diagnostics [s of wall time]", range=(0.05, 60.0)),
+    Param("join_torque_step_nm", 2.0, "joining a walk in progress (first sample after JOIN_AFTER_S): the "
+          "torque ramps in from 0 Nm by at most this much per sample [Nm]", range=(0.01, 80.0)),
+    Param("sensor_publisher", c.PLANT_NODE, "the only node whose sensor samples are taken ('' = any: "
+          "tests and bag replay)"),
+    Param("impedance_publisher", c.UPDATE_NODE, "the only node whose impedance commands are taken "
+          "('' = any: tests and tools)"),
 )
 
 
@@ -159,6 +197,8 @@ class FsmNode(GraphNode):
         self._last_stamp = None
         self._last_velocity = 0.0
         self.clipped_torques = 0
+        self._join_step = p["join_torque_step_nm"]
+        self._ramp_from: float | None = None  # while ramping in: the last torque sent [Nm]
 
         self._pub_command = publisher(self, c.TORQUE_COMMAND)
         self._pub_state = publisher(self, c.FSM_STATE)
@@ -168,10 +208,21 @@ class FsmNode(GraphNode):
         self._pub_fault = publisher(self, c.FAULT)
         # The sensor samples are read from their serialised form where the plant's layout
         # allows (see Decoded): deserialising a message object costs more than the controller.
-        subscription(self, c.JOINT_STATE, Decoded(joint_state_template("position", "velocity", "effort"),
-                                                  _joint_state_values, self._on_joint_state))
-        subscription(self, c.PYLON_WRENCH, Decoded(pylon_wrench_template(), _wrench_values, self._on_wrench))
-        subscription(self, c.IMPEDANCE_COMMAND, self._on_impedance_command)
+        # Each input is taken only from the node that owns it (see node_support.SenderGuard): a
+        # forged sample could restart the controller, a forged update retune it.
+        self.rejections = Rejections(self, lambda kind, message: self._publish_fault(
+            kind, message, self._stamp_now(), DiagnosticStatus.WARN))
+        owners = ((c.JOINT_STATE, "sensor_publisher"), (c.PYLON_WRENCH, "sensor_publisher"),
+                  (c.IMPEDANCE_COMMAND, "impedance_publisher"))
+        self.sender_guards = [SenderGuard(self, topic, p[param], self._foreign_publisher)
+                              for topic, param in owners]
+        joint_guard, wrench_guard, self._impedance_guard = self.sender_guards
+        subscription(self, c.JOINT_STATE, Guarded(joint_guard, Decoded(
+            joint_state_template("position", "velocity", "effort"), _joint_state_values, self._on_joint_state)))
+        subscription(self, c.PYLON_WRENCH, Guarded(wrench_guard, Decoded(
+            pylon_wrench_template(), _wrench_values, self._on_wrench)))
+        subscription(self, c.IMPEDANCE_COMMAND, Guarded(self._impedance_guard, self._on_impedance_command))
+        self._started_ns = time.time_ns()  # commands published before: the latched history
 
         # The per-sample messages go out from serialised templates (see CdrTemplate).
         self._command = joint_state_template("effort")
@@ -183,6 +234,8 @@ class FsmNode(GraphNode):
         self._joints: dict[int, list[float]] = {}  # angle, velocity, measured torque
         self._loads: dict[int, float] = {}
         self.unpaired = 0
+        self.future_halves = 0  # dropped: stamped beyond PAIR_WINDOW_S, or beyond MAX_HALVES waiting
+        self._newest_ns = -1  # stamp of the newest complete sample
         self.samples = 0
         self.bad_samples = 0
         self._last_rejected = 0
@@ -198,21 +251,46 @@ class FsmNode(GraphNode):
 
     def _on_joint_state(self, values: tuple) -> None:
         sec, nanosec, *joint = values
-        ns = sec * 1_000_000_000 + nanosec
+        ns = self._stamp_ns(c.JOINT_STATE, sec, nanosec)
+        if ns is None:
+            return
         load = self._loads.pop(ns, None)
         if load is None:
-            self._joints[ns] = joint
+            self._keep_half(self._joints, ns, joint, c.JOINT_STATE)
         else:
             self._step(Time(sec=sec, nanosec=nanosec), ns, joint, load)
 
     def _on_wrench(self, values: tuple) -> None:
         sec, nanosec, load = values
-        ns = sec * 1_000_000_000 + nanosec
+        ns = self._stamp_ns(c.PYLON_WRENCH, sec, nanosec)
+        if ns is None:
+            return
         joint = self._joints.pop(ns, None)
         if joint is None:
-            self._loads[ns] = load
+            self._keep_half(self._loads, ns, load, c.PYLON_WRENCH)
         else:
             self._step(Time(sec=sec, nanosec=nanosec), ns, joint, load)
+
+    def _stamp_ns(self, topic: c.Topic, sec: int, nanosec: int) -> int | None:
+        """The stamp [ns] of a sensor message, or None (rejected, reported) if it is no sample time."""
+        problem = stamp_problem(sec, nanosec)
+        if problem is not None:
+            self.rejections("stamp", f"{topic.name}: {problem}")
+            return None
+        return sec * 1_000_000_000 + nanosec
+
+    def _keep_half(self, halves: dict, ns: int, half, topic: c.Topic) -> None:
+        """Keep a half sample for its partner, within the window: memory is bounded whatever the stamps."""
+        if self._newest_ns >= 0 and ns > self._newest_ns + PAIR_WINDOW_S * 1e9:
+            self.future_halves += 1
+            self.rejections("future_stamp", f"{topic.name} stamped {ns * 1e-9:.3f} s, more than "
+                            f"{PAIR_WINDOW_S:g} s after the newest sample ({self._newest_ns * 1e-9:.3f} s)")
+            return
+        if len(halves) >= MAX_HALVES:
+            del halves[next(iter(halves))]  # the longest waiting
+            self.future_halves += 1
+            self.rejections("future_stamp", f"more than {MAX_HALVES} halves of {topic.name} wait for a partner")
+        halves[ns] = half
 
     def _drop_unpaired(self, ns: int) -> None:
         """Forget halves older than the sample at ``ns``: their other half was lost."""
@@ -234,8 +312,11 @@ class FsmNode(GraphNode):
         if t < self._last_t - RESTART_GAP_S:
             self._plant_restarted(t, stamp)
         self._last_t = max(self._last_t, t)
+        self._newest_ns = max(self._newest_ns, ns)
         angle, velocity, measured = joint
         sample = SensorSample(t, angle, velocity, load, measured)
+        if self.samples == 0 and t > JOIN_AFTER_S:
+            self._join(sample, stamp)
         pending = controller.pending_impedance
         watch = self.watchdog.on_sample(t, time.perf_counter())
         torque = controller.step(sample)
@@ -243,6 +324,8 @@ class FsmNode(GraphNode):
             torque = damping_torque(velocity, self.get_parameter("safe_damping_nms_per_deg").value,
                                     controller.torque_limit_nm)
         torque = self._limited(torque)
+        if self._ramp_from is not None:
+            torque = self._ramped(torque, t)
         self.samples += 1
         self._last_stamp, self._last_velocity = stamp, velocity
         if watch is not None:
@@ -269,6 +352,27 @@ class FsmNode(GraphNode):
         if events or self._phase_shown != phase:
             self._publish_phase()
 
+    def _join(self, sample: SensorSample, stamp) -> None:
+        """fsm_ic started on a walk in progress: the phase from the sensors, the torque ramped in."""
+        phase = phase_from_sensors(sample, self._body_weight)
+        self.controller.join(phase)
+        self._ramp_from = 0.0
+        message = (f"joined a walk in progress at t={sample.t:.3f} s: phase {phase.name} from the sensors "
+                   f"(load {sample.pylon_load:.0f} N, knee velocity {sample.knee_velocity:.2f} rad/s); torque "
+                   f"ramped in from 0 Nm by at most {self._join_step:g} Nm a sample")
+        self.get_logger().warn(message)
+        self._publish_fault("joined", message, stamp, DiagnosticStatus.WARN, phase=phase.name)
+
+    def _ramped(self, torque: float, t: float) -> float:
+        """The torque at most ``join_torque_step_nm`` from the last one sent, until it has caught up."""
+        last = self._ramp_from
+        if abs(torque - last) <= self._join_step:
+            self._ramp_from = None
+            self.get_logger().info(f"torque ramped in at t={t:.3f} s")
+            return torque
+        self._ramp_from = last + math.copysign(self._join_step, torque - last)
+        return self._ramp_from
+
     def _plant_restarted(self, t: float, stamp) -> None:
         """A new trial: a fresh controller on the impedance in force, a fresh watchdog, no old halves."""
         old = self.controller
@@ -282,7 +386,7 @@ class FsmNode(GraphNode):
         self.plant_restarts += 1
         message = (f"sample time went back from {self._last_t:.3f} s to {t:.3f} s: plant restarted "
                    f"({self.plant_restarts}); fresh controller on the impedance in force")
-        self._last_rejected, self._last_t = 0, -math.inf
+        self._last_rejected, self._last_t, self._newest_ns = 0, -math.inf, -1
         self.get_logger().warn(message)
         self._publish_fault("plant_restart", message, stamp, DiagnosticStatus.WARN)
         self._publish_phase()
@@ -331,10 +435,19 @@ class FsmNode(GraphNode):
         phase = self.controller.phase
         return c.SAFE_PHASE_NAME if phase is None else phase.name
 
+    def _foreign_publisher(self, message: str) -> None:
+        self.get_logger().error(message)
+        self._publish_fault("foreign_publisher", message, self._stamp_now(), DiagnosticStatus.WARN)
+
     def _health(self) -> tuple[bytes, str, dict]:
         wd = self.watchdog
+        for guard in self.sender_guards:
+            guard.check_graph()
+        foreign = sum(guard.foreign_publishers for guard in self.sender_guards)
         if wd.tripped:
             level, message = DiagnosticStatus.ERROR, "watchdog: no sensor samples, damping-only safe mode"
+        elif foreign:
+            level, message = DiagnosticStatus.WARN, f"{foreign} foreign publisher(s) on its inputs"
         elif self.controller.safe_mode:
             level, message = DiagnosticStatus.WARN, "controller safe mode (no transition within its timeout)"
         else:
@@ -348,6 +461,10 @@ class FsmNode(GraphNode):
             "controller_timeouts": self.controller.timeouts, "sensor_faults": self.controller.sensor_faults,
             "refused_updates": self.refused_updates, "clipped_torques": self.clipped_torques,
             "update_in_force": int(self._index_in_force), "plant_restarts": self.plant_restarts,
+            "foreign_publishers": foreign,
+            "foreign_messages_refused": sum(guard.refused for guard in self.sender_guards),
+            "future_halves_dropped": self.future_halves,
+            **{f"rejected_{kind}": n for kind, n in self.rejections.counts.items()},
         }
 
     def _rejected(self, sample: SensorSample, stamp) -> None:
@@ -370,12 +487,23 @@ class FsmNode(GraphNode):
         index = float(data[12])
         new = data[:12].reshape(4, 3)
         candidate = ImpedanceSet.from_array(new)
-        # Bounds first (their reason is the more fundamental), then the rate limit, then queue.
-        reason = candidate.violation(self.controller.bounds)
+        # The index first (it is reported and kept as the update in force), then the bounds
+        # (their reason is the more fundamental), then the rate limit, then queue.
+        reason = index_problem(index) or candidate.violation(self.controller.bounds)
         if reason is None:
             reason = rate_violation(self.controller.impedance.as_array(), new, self._max_step, self._initial)
         accepted = reason is None
-        if accepted:
+        history = self._impedance_guard.source_ns < self._started_ns
+        if accepted and history:
+            # Published before this fsm_ic started: the latched commands a previous instance
+            # took, oldest first. Each is put in force at once, so the last is the set in force.
+            accepted, reason = self.controller.set_impedance(candidate)
+            if accepted:
+                self._index_in_force = index
+                self.get_logger().info(f"impedance update {index:.0f}, sent before this start, in force")
+                self._publish_impedance()
+                return
+        elif accepted:
             accepted, reason = self.controller.queue_impedance(candidate)
         if not accepted:
             self._refuse(index, reason)

@@ -16,10 +16,12 @@ the trial finished: it has printed its summary), and the plant ending with 0 aft
 a named node that dies (non-zero exit code or a signal; not exit code 2, bad
 parameters, which a restart cannot mend) is started again with the same
 command line, up to ``--max-restarts`` times, and each restart is reported;
-at the end the supervisor prints the restarts per node. A restarted
-``fsm_ic`` starts from its initial impedance (the next update sets the
-tuned one again) and the plant holds its last command meanwhile, then 0 Nm
-(``controller_lost_s``); a restarted plant starts its trial again from t = 0,
+at the end the supervisor prints the restarts per node. The recorder is
+always restarted when it dies (:data:`ALWAYS_RESTARTED`): it records the rest
+into ``BAG_part2`` and the experiment goes on; ``kneesim bag recover`` gives
+the killed part its summary back. A restarted ``fsm_ic`` joins the walk in the
+phase its sensors show, puts the latched impedance command in force and ramps
+its torque in, while the plant applies damping-only torque; a restarted plant starts its trial again from t = 0,
 which ``fsm_ic`` recognises by the stamps going back and answers with a fresh
 controller on the impedance in force. SIGINT (Ctrl-C) or SIGTERM
 stops the graph: SIGINT to each process group (the plant first, the recorder
@@ -120,6 +122,9 @@ def finishers(seconds: float | str = 0.0) -> frozenset[str]:
 
 
 FINISH, RESTART, SHUTDOWN = "finish", "restart", "shutdown"
+# Restarted on a crash whatever ``restart`` says: losing the recorder must not end an
+# experiment (issue 24); a restarted recorder writes the rest of the run into BAG_part2.
+ALWAYS_RESTARTED = frozenset({c.RECORDER_NODE})
 
 
 def exit_action(name: str, returncode: int, restarts: int, restart: frozenset[str], max_restarts: int,
@@ -127,14 +132,15 @@ def exit_action(name: str, returncode: int, restarts: int, restart: frozenset[st
     """What a launcher does when node ``name`` exits with ``returncode`` (negative: killed by a signal).
 
     FINISH: a finisher (a node name or a set of them) ended with 0, the normal end of a run;
-    RESTART: a node named in ``restart`` died (not 0, not EXIT_BAD_PARAMETERS, which a restart
-    cannot mend) and has been restarted fewer than ``max_restarts`` times; SHUTDOWN otherwise:
-    every node is required, so the graph stops in order.
+    RESTART: a node named in ``restart`` or in :data:`ALWAYS_RESTARTED` died (not 0, not
+    EXIT_BAD_PARAMETERS, which a restart cannot mend) and has been restarted fewer than
+    ``max_restarts`` times; SHUTDOWN otherwise: every node is required, so the graph stops in order.
     """
     finished = name == finisher if isinstance(finisher, str) else finisher is not None and name in finisher
     if finished and returncode == 0:
         return FINISH
-    if (name in restart and returncode not in (0, EXIT_BAD_PARAMETERS) and restarts < max_restarts):
+    if (name in restart | ALWAYS_RESTARTED and returncode not in (0, EXIT_BAD_PARAMETERS)
+            and restarts < max_restarts):
         return RESTART
     return SHUTDOWN
 
