@@ -416,6 +416,75 @@ def test_launch_restarts_a_killed_recorder_and_the_run_goes_on_into_the_next_par
     assert stamps[0] and stamps[1] and stamps[1][0] > stamps[0][0] and stamps[1][-1] > stamps[0][-1] + 1.0
 
 
+def test_retrain_service_on_the_default_launch_trains_on_the_samples_received(tmp_path):
+    """Issue 25: /pice/retrain_offline answers on the default parameters (no offline_data): before any
+    sample with a refusal, then by retraining offline on what the server has received, and the new
+    policy goes out on /pice/policy."""
+    import rclpy
+    from std_msgs.msg import Float64MultiArray
+    from std_srvs.srv import Trigger
+
+    domain, env = own_domain(95)
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=domain)
+    node = rclpy.create_node("retrain_client", context=context)
+    policies: list[np.ndarray] = []
+    node.create_subscription(Float64MultiArray, c.PICE_POLICY.name, lambda m: policies.append(np.array(m.data)),
+                             c.qos_profile(c.PICE_POLICY.qos))
+    actions: list[np.ndarray] = []
+    node.create_subscription(Float64MultiArray, c.PICE_ACTION.name, lambda m: actions.append(np.array(m.data)),
+                             c.qos_profile(c.PICE_ACTION.qos))
+    pub = node.create_publisher(Float64MultiArray, c.PICE_REQUEST.name, c.qos_profile(c.PICE_REQUEST.qos))
+    client = node.create_client(Trigger, c.RETRAIN_SERVICE[0])
+    log_path = tmp_path / "server.log"
+    with open(log_path, "w") as log:
+        proc = subprocess.Popen([str(BIN / "kneesim-policy-server")], env=env, stdout=log,
+                                stderr=subprocess.STDOUT)
+
+    def call() -> Trigger.Response:
+        future = client.call_async(Trigger.Request())
+        rclpy.spin_until_future_complete(node, future, timeout_sec=60)
+        assert future.done(), log_path.read_text()[-2000:]
+        return future.result()
+
+    try:
+        assert client.wait_for_service(timeout_sec=60), log_path.read_text()
+        first = call()
+        assert not first.success and "no samples received yet" in first.message
+        # One request carrying 12 transitions per phase of a linear system, as impedance_update sends them.
+        rng = np.random.default_rng(0)
+        rows = []
+        for phase in range(4):
+            for _ in range(12):
+                x, u = rng.uniform(-1, 1, 2), rng.uniform(-1, 1, 3)
+                x_next = 0.8 * x + 0.3 * u[:2] - 0.1 * u[2]
+                rows += [phase, *x, *u, float(x @ x + 0.01 * u @ u), *x_next]
+        request = Float64MultiArray(data=[0.0, 0.0, *[0.1] * 8, *rows])
+        end = time.monotonic() + 60
+        while pub.get_subscription_count() == 0:
+            assert time.monotonic() < end, "the policy server did not subscribe"
+            time.sleep(0.02)
+        end = time.monotonic() + 60
+        while not (policies and actions):  # the latched policy of start-up; the request answered
+            assert time.monotonic() < end, (len(policies), len(actions), log_path.read_text()[-2000:])
+            pub.publish(request)  # answered once: a repeated index is served from the answers
+            rclpy.spin_once(node, timeout_sec=0.2)
+        second = call()
+        assert second.success, second.message
+        assert "retrained from the 48 samples received so far" in second.message
+        end = time.monotonic() + 30
+        while policies[-1][0] <= policies[0][0]:  # the version, then the Q matrices
+            assert time.monotonic() < end, [p[0] for p in policies]
+            rclpy.spin_once(node, timeout_sec=0.1)
+        assert not np.array_equal(policies[-1][1:], policies[0][1:])
+    finally:
+        proc.send_signal(signal.SIGINT)
+        proc.wait(timeout=30)
+        node.destroy_node()
+        rclpy.shutdown(context=context)
+
+
 # -- issue 8 test 4: fuzz every input topic and parameter of every node -------------------------------
 
 FUZZ_S = 8.0

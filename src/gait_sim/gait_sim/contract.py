@@ -169,7 +169,7 @@ TOPICS = (CLOCK, JOINT_STATE, PYLON_WRENCH, TORQUE_COMMAND, FSM_STATE, PHASE, GA
           IMPEDANCE_COMMAND, FAULT, TRUTH_EVENT, TUNER_UPDATE, PICE_REQUEST, PICE_ACTION, PICE_POLICY,
           DIAGNOSTICS)
 RETRAIN_SERVICE = ("/pice/retrain_offline", "std_srvs/srv/Trigger", "-> pice_policy_server",
-                   "retrain from the configured data")
+                   "retrain offline from offline_data, or else from the samples received so far")
 # What the plant's two sensor topics are called when a bag is replayed into fsm_ic.
 SENSOR_TOPICS = (JOINT_STATE.name, PYLON_WRENCH.name)
 

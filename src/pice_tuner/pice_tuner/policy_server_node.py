@@ -14,7 +14,7 @@ Every policy change is published on latched ``/pice/policy`` (late joiners
 get the current policy). At start-up the bank is random (seeded), loaded from
 ``initial_policy`` or pre-trained offline on ``offline_data``; the
 ``/pice/retrain_offline`` service (std_srvs/Trigger) pre-trains again from
-``offline_data``.
+``offline_data`` or, where none is configured, from every sample received so far.
 
 Persistence: with ``save_path`` set the bank is saved (atomically: a temporary
 file, then a rename) after every answered request, before the answer goes out,
@@ -65,7 +65,8 @@ PARAMS = (
           choices=tuple(PRESETS)),
     Param("seed", 0, "seed of the random initial policies and the exploration noise", range=(0, 2**31 - 1)),
     Param("initial_policy", "", "policy bank .npz to start from ('' = random or offline_data)"),
-    Param("offline_data", "", "pice-samples/1 .npz to pre-train on at start and on retrain_offline"),
+    Param("offline_data", "", "pice-samples/1 .npz to pre-train on at start and on retrain_offline "
+          "('' = retrain_offline trains on the samples received so far)"),
     Param("save_path", "", "save the bank here after every answered request and on exit ('' = do not)"),
     Param("resume", True, "start from save_path (and its answered requests) if it exists"),
 )
@@ -180,19 +181,29 @@ class PolicyServerNode(GraphNode):
         self._pub_action.publish(self._action)
 
     def _on_retrain(self, request, response):
+        """Offline PICE again: on ``offline_data``, or, where none is configured (the default
+        launch), on every sample this server has received so far, collected on first use."""
         path = self.params["offline_data"]
-        if not path:
-            response.success, response.message = False, "no offline_data configured"
-            return response
         try:
-            results = self.bank.pretrain(SampleSet.load(path))
+            if path:
+                data, source = SampleSet.load(path), path
+            else:
+                data = self.bank.training_data()
+                source = f"the {len(data)} samples received so far"
         except (OSError, ValueError) as error:
             response.success, response.message = False, f"{path}: {error}"
             self.get_logger().error(response.message)
             return response
+        if len(data.filter_valid()[0]) == 0:
+            response.success = False
+            response.message = "no offline_data configured and no samples received yet: nothing to train on"
+            return response
+        results = self.bank.pretrain(data)
+        if self._save is not None:
+            self._persist()
         self._publish_policy()
         response.success = True
-        response.message = (f"retrained from {path}: iterations per phase "
+        response.message = (f"retrained from {source}: iterations per phase "
                             f"{[r.iterations for r in results]}, version {self.bank.version}")
         self.get_logger().info(response.message)
         return response
