@@ -4,7 +4,7 @@ One lockstep run of ``kneesim launch --updates 10`` (plant, fsm_ic,
 impedance_update, pice_policy_server, recorder) is watched by an independent
 plain-rclpy subscriber process (``tests/graph_probe.py``) and then compared
 with the in-process fast path (``kneesim.tuning.run_trial``) and replayed from
-its first ``REPLAY_S`` seconds of bag into a fresh ``fsm_ic``. Each run has its own
+its first ``REPLAY_SIM_S`` seconds of walking into a fresh ``fsm_ic``. Each run has its own
 ``ROS_DOMAIN_ID``.
 """
 
@@ -28,7 +28,7 @@ from gait_sim import contract as c
 
 UPDATES = 10
 SEED = 0
-REPLAY_S = 20.0  # of bag (wall-clock) time: ~12 strides, replayed at rate 1
+REPLAY_SIM_S = 12.0  # of simulated walking (~9 strides), replayed at rate 1
 PROBE = Path(__file__).parent / "graph_probe.py"
 BIN = Path(sys.executable).parent
 SAMPLE_TOPICS = [t.name for t in c.TOPICS if t.rate == "sample"]
@@ -192,6 +192,22 @@ def test_graph_and_in_process_trial_make_the_same_updates(graph_run):
     assert [r.end_reason for r in trial.updates] == [""] * (UPDATES - 1) + ["cap"]
 
 
+def bag_seconds_until(bag: Path, sim_s: float) -> float:
+    """Bag (wall-clock) seconds from the bag's start to the first joint state stamped ``sim_s``.
+
+    The bag's clock is the recorder's wall clock, so how much walking a window of it holds
+    depends on how fast the graph ran (0.3x to 2x real time on the same 2-core machine); the
+    replay asks for a window of walking instead.
+    """
+    from kneesim.bag import info, read_messages
+
+    start = info(bag).start_ns
+    for _, log_ns, msg in read_messages(bag, [c.JOINT_STATE.name]):
+        if msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec >= sim_s:
+            return (log_ns - start) * 1e-9
+    raise AssertionError(f"{bag} holds less than {sim_s} s of walking")
+
+
 def test_replaying_the_sensor_topics_reproduces_the_phase_sequence(graph_run, tmp_path):
     assert graph_run.bag is not None and graph_run.bag.exists(), graph_run.output[-2000:]
     env = ros_env(domain_id(1))
@@ -208,7 +224,8 @@ def test_replaying_the_sensor_topics_reproduces_the_phase_sequence(graph_run, tm
         # (stop 15) the probe missed fsm_ic's first 1.6 s of answers, as if it matched late.
         wait_for_publishers(progress, [c.GAIT_EVENT.name, c.FSM_STATE.name])
         play = subprocess.run([str(BIN / "kneesim"), "bag", "play", str(graph_run.bag), "--rate", "1",
-                               "--playback-duration", str(REPLAY_S), "--topics", *c.SENSOR_TOPICS,
+                               "--playback-duration", str(bag_seconds_until(graph_run.bag, REPLAY_SIM_S)),
+                               "--topics", *c.SENSOR_TOPICS,
                                "--wait-for-subscribers", "20", "--delay", "1"],
                               env=env, capture_output=True, text=True, timeout=600)
         played = dict(re.findall(r"^  (\S+): (\d+)$", play.stdout, re.MULTILINE))

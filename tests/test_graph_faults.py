@@ -405,7 +405,8 @@ def test_launch_restarts_a_killed_recorder_and_the_run_goes_on_into_the_next_par
             launch.send_signal(signal.SIGINT)
             launch.wait(timeout=60)
     output = log_path.read_text()
-    assert "tuning summary: 2 updates" in output and "recorder 1" in output
+    assert "tuning summary: 2 updates" in output and "[launch] restarts: " in output and "recorder 1" in output
+    assert "bag (after a recorder restart): " in output
     (first,) = [p for p in (tmp_path / "bags").iterdir() if not p.name.endswith("_part2")]
     second = first.with_name(first.name + "_part2")
     assert info(second).complete and not info(first).complete

@@ -104,6 +104,8 @@ class Budget:
         Evaluation episodes per trained DRL agent (the thesis: 50).
     matrix_subjects : tuple of str, optional
         Subjects of ``subject-matrix`` (default: every shipped subject).
+    profile_s : float
+        Simulated seconds walked for each Fig. 5 knee profile (the first two strides are dropped).
     start_strides : int
         Strides walked per candidate of a subject's own start (``kneesim.subject_start``).
     """
@@ -117,12 +119,13 @@ class Budget:
     drl_steps: int = 200_000
     drl_eval_episodes: int = 50
     matrix_subjects: tuple[str, ...] | None = None
+    profile_s: float = 14.0
     start_strides: int = 15
 
 
 QUICK = Budget(max_updates=3, offline_samples=4, data_sizes=(2, 4), collect_updates=6,
                collect_max_trials=2, feasible_tries=12, drl_steps=600, drl_eval_episodes=2,
-               matrix_subjects=("AB1", "TF1"), start_strides=4)
+               matrix_subjects=("TF1",), start_strides=4, profile_s=5.0)
 
 
 @dataclass(frozen=True)
@@ -332,7 +335,7 @@ def tune_task(spec: dict[str, Any]) -> dict[str, Any]:
             row[f"succeeded_{name}"] = int(last.phase_succeeded[p])
     out = {"row": row, "series": series}
     if spec.get("profiles") and trial.updates:
-        out["profiles"] = _profiles(spec, {"initial": trial.initial_impedance,
+        out["profiles"] = _profiles(spec, spec["profile_s"], {"initial": trial.initial_impedance,
                                            "final": trial.updates[-1].impedance})
     if isinstance(bank, PolicyBank):
         out["H"] = bank.snapshot()
@@ -340,7 +343,7 @@ def tune_task(spec: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-def _profiles(spec: dict[str, Any], impedances: dict[str, np.ndarray], seconds: float = 14.0):
+def _profiles(spec: dict[str, Any], seconds: float, impedances: dict[str, np.ndarray]):
     """Fig. 5: knee angle over the gait cycle, mean and SD over strides, per impedance.
 
     Walks ``seconds`` with the reference controller on the trial's plant seed;
@@ -637,12 +640,13 @@ def offline_data_size(ctx: Context) -> Outcome:
                    extra={"sizes": list(b.data_sizes), "means": means})
 
 
-def _pretrained_vs_random(ctx: Context, blocks: list[tuple[str, str]], name: str):
+def _pretrained_vs_random(ctx: Context, blocks: list[tuple[str, str]], name: str, profiles: bool = False):
     """Per block (subject, task): a random feasible start and two online trials from it.
 
     One trial from random initial policies, one from policies pre-trained offline on
     ``offline_samples`` per phase collected on the block's subject and task. Returns
-    the rows, timing, per-update series, Fig. 5 profiles and the collections.
+    the rows, timing, per-update series, Fig. 5 profiles (``profiles``: of the
+    pre-trained trials, before and after) and the collections.
     """
     b = ctx.budget
     cells = sorted(set(blocks))
@@ -671,7 +675,7 @@ def _pretrained_vs_random(ctx: Context, blocks: list[tuple[str, str]], name: str
                         "initial": start["impedance"], "max_updates": b.max_updates, "targets": ctx.targets,
                         "preset": ctx.preset}
                 if condition == "pretrained":
-                    spec.update(H=pre[subject, task]["H"], profiles=True,
+                    spec.update(H=pre[subject, task]["H"], profiles=profiles, profile_s=b.profile_s,
                                 data=_first_per_phase(pre[subject, task]["data"], b.offline_samples))
                 tasks.append((tune_task, spec))
     results = iter(ctx.backend.map(tasks, desc=f"{name}: trials"))
@@ -692,7 +696,8 @@ def online_vs_pretrained(ctx: Context) -> Outcome:
     b = ctx.budget
     blocks = ([("AB1", "treadmill")] * ctx.trials + [("TF1", "treadmill")] * max(1, ctx.trials // 3))
     subjects = sorted({s for s, _ in blocks})
-    rows, timing, series, profiles, collections = _pretrained_vs_random(ctx, blocks, "online-vs-pretrained")
+    rows, timing, series, profiles, collections = _pretrained_vs_random(ctx, blocks, "online-vs-pretrained",
+                                                                        profiles=True)
     pre = {s: collections[s, "treadmill"] for s in subjects}
     ok = {c: [r for r in rows if r["condition"] == c and not r["error"]] for c in ("pretrained", "random")}
     succ = {c: [r for r in ok[c] if r["success"]] for c in ok}

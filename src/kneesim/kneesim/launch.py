@@ -312,10 +312,13 @@ def launch(args: argparse.Namespace) -> int:
         return 2
     supervisor = Supervisor(nodes, graph_env(args.domain_id), restart, args.max_restarts)
     code = supervisor.run(finishers(args.seconds))
-    if restart:
+    if restart or any(supervisor.restarts.values()):
         print(supervisor.report(), flush=True)
     if bag_path is not None:
-        print(f"bag: {bag_path}", flush=True)
+        # A restarted recorder records the rest of the run into BAG_part2, _part3, ...
+        parts = sorted(bag_path.parent.glob(f"{bag_path.name}_part*"),
+                       key=lambda part: int(part.name.rsplit("part", 1)[1]))
+        print(f"bag: {bag_path}" + "".join(f"\nbag (after a recorder restart): {p}" for p in parts), flush=True)
     return code
 
 
