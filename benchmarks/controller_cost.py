@@ -19,11 +19,11 @@ import argparse
 import time
 
 from gait_sim.plant import Plant
-from gait_sim.sample import GroundTruth, SensorSample
 from gait_sim.subject import load_subject, load_task
 from knee_fsm_ic.controller import FsmImpedanceController
 from knee_fsm_ic.reference import GroundTruthPhaseController
 from knee_fsm_ic.settings import load_controller_config
+from kneesim_core.sample import GroundTruth, SensorSample
 
 CONTROLLERS = ("ds", "threshold", "reference")
 

@@ -32,7 +32,7 @@ from pathlib import Path
 
 from kneesim.launch import NODE_NAMES, Supervisor, graph_commands, graph_env
 
-from gait_sim import contract as c
+from kneesim_core import contract as c
 
 # Node sets of the lockstep runs: name -> the nodes started besides the plant.
 PAIR = (c.FSM_NODE,)

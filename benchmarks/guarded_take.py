@@ -1,7 +1,7 @@
 """Benchmark: what checking each message's publisher (issue 24) costs a 1 kHz subscriber.
 
 The plant takes /knee/torque_command and fsm_ic its sensor topics through
-``node_support.HotTopics``; a :class:`~gait_sim.node_support.Guarded`
+``node_support.HotTopics``; a :class:`~kneesim_core.node_support.Guarded`
 subscription is taken with ``rcl_take_serialized_message`` (through ctypes,
 for the publisher's GID) and the GID looked up in ``SenderGuard``'s table,
 instead of rclpy's ``take_message``. This publishes ``--messages`` joint
@@ -23,10 +23,17 @@ import statistics
 import time
 
 import rclpy
-from gait_sim.node_support import Decoded, Guarded, HotTopics, SenderGuard, joint_state_template, subscription
+from kneesim_core.node_support import (
+    Decoded,
+    Guarded,
+    HotTopics,
+    SenderGuard,
+    joint_state_template,
+    subscription,
+)
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from gait_sim import contract as c
+from kneesim_core import contract as c
 
 
 def main() -> None:

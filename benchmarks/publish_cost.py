@@ -3,7 +3,7 @@
 For each per-sample message of the graph (the joint state, the pylon wrench,
 the torque command, the /knee/fsm/state row) this times ``publish`` of the
 message object, as rclpy converts and serialises it, against ``publish`` of
-the bytes a :class:`gait_sim.node_support.CdrTemplate` packs, with 0 and then
+the bytes a :class:`kneesim_core.node_support.CdrTemplate` packs, with 0 and then
 1 subscriber process (typed, as fsm_ic and the plant subscribe). One message
 goes out per millisecond, as in the loop, so the subscriber keeps up; each row
 prints the median time of the ``publish`` call alone (not the setting of the
@@ -25,16 +25,21 @@ import time
 from array import array
 
 import rclpy
-from gait_sim.node_support import fsm_state_template, joint_state_template, multiarray, pylon_wrench_template
+from kneesim_core.node_support import (
+    fsm_state_template,
+    joint_state_template,
+    multiarray,
+    pylon_wrench_template,
+)
 
-from gait_sim import contract as c
+from kneesim_core import contract as c
 
 TOPIC_PREFIX = "/bench_publish"
 PERIOD_S = 0.001
 SUBSCRIBER = textwrap.dedent("""
     import sys, rclpy
     from rclpy.executors import ExternalShutdownException
-    from gait_sim import contract as c
+    from kneesim_core import contract as c
     rclpy.init()
     node = rclpy.create_node("bench_subscriber")
     for topic in (c.JOINT_STATE, c.PYLON_WRENCH, c.FSM_STATE):

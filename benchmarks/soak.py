@@ -44,7 +44,7 @@ import numpy as np
 from kneesim.bag import info, read_messages
 from kneesim.launch import Supervisor, graph_commands, graph_env
 
-from gait_sim import contract as c
+from kneesim_core import contract as c
 
 WARMUP_S = 60.0  # memory growth is measured from here: start-up allocations are not growth
 

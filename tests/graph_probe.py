@@ -1,7 +1,7 @@
 """An independent plain-rclpy subscriber of every contract topic, for the graph tests.
 
 Run as a process (``python tests/graph_probe.py --out FILE``): it subscribes
-each topic of :data:`gait_sim.contract.TOPICS` with the contract's type and
+each topic of :data:`kneesim_core.contract.TOPICS` with the contract's type and
 QoS, prints ``ready`` once subscribed, with ``--progress FILE`` rewrites FILE twice
 a second with its message counts and the number of publishers each subscription
 has matched, and on SIGINT/SIGTERM writes JSON with,
@@ -20,13 +20,13 @@ import sys
 from pathlib import Path
 
 import rclpy
-from gait_sim.node_support import HotTopics, spin_hot
+from kneesim_core.node_support import HotTopics, spin_hot
 from rclpy.clock import Clock, ClockType
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
-from gait_sim import contract as c
+from kneesim_core import contract as c
 
 
 class Probe(Node):

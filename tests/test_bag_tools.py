@@ -21,7 +21,7 @@ from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, Qo
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
-from gait_sim import contract as c
+from kneesim_core import contract as c
 
 _domains = itertools.count()
 
@@ -29,7 +29,7 @@ _domains = itertools.count()
 # the receive times [ns] and contents once `expected` messages came or after `timeout`.
 SUBSCRIBER = textwrap.dedent("""
     import json, sys, time, rclpy
-    from gait_sim import contract as c
+    from kneesim_core import contract as c
     expected, timeout, names = int(sys.argv[1]), float(sys.argv[2]), sys.argv[3:]
     rclpy.init()
     node = rclpy.create_node("test_subscriber")
@@ -56,7 +56,7 @@ SUBSCRIBER = textwrap.dedent("""
 # Publishes /knee/joint_state at rate_1 and /knee/fsm/state at rate_2 for `seconds`.
 RATE_PUBLISHER = textwrap.dedent("""
     import sys, time, rclpy
-    from gait_sim import contract as c
+    from kneesim_core import contract as c
     rate_1, rate_2, seconds = map(float, sys.argv[1:4])
     rclpy.init()
     node = rclpy.create_node("test_rate_publisher")

@@ -21,11 +21,11 @@ from kneesim.bag import info, main_plot, read_messages
 from kneesim.bag_plot import walk_log_from_bag
 from kneesim.launch import NodeProcess, Supervisor, graph_definition
 
-from gait_sim import contract as c
+from kneesim_core import contract as c
 
 ROOT = Path(__file__).resolve().parents[1]
 COLCON = Path(sys.executable).parent / "colcon"
-PACKAGES = ["gait_sim", "knee_fsm_ic", "pice_tuner", "drl_agents", "kneesim", "kneesim_bringup"]
+PACKAGES = ["kneesim_core", "gait_sim", "knee_fsm_ic", "pice_tuner", "drl_agents", "kneesim", "kneesim_bringup"]
 RUN_S = 6.0  # of lockstep sim time: 6,000 plant samples, five strides
 
 
@@ -59,9 +59,10 @@ def test_package_xml_dependencies_order_the_build() -> None:
     graph = subprocess.run([str(COLCON), "graph", "--base-paths", "../src", "src", "--dot"],
                            cwd=ROOT / "ros_ws", capture_output=True, text=True, check=True).stdout
     # Each package comes after the kneesim packages it imports.
-    for package, needs in {"knee_fsm_ic": ["gait_sim"], "pice_tuner": ["gait_sim", "knee_fsm_ic"],
-                           "drl_agents": ["gait_sim"],
-                           "kneesim": ["gait_sim", "knee_fsm_ic", "pice_tuner", "drl_agents"],
+    for package, needs in {"gait_sim": ["kneesim_core"], "knee_fsm_ic": ["kneesim_core", "gait_sim"],
+                           "pice_tuner": ["kneesim_core", "gait_sim", "knee_fsm_ic"],
+                           "drl_agents": ["kneesim_core", "gait_sim"],
+                           "kneesim": ["kneesim_core", "gait_sim", "knee_fsm_ic", "pice_tuner", "drl_agents"],
                            "kneesim_bringup": ["kneesim", "gait_sim", "knee_fsm_ic", "pice_tuner"]}.items():
         for need in needs:
             assert order.index(need) < order.index(package), (need, package)

@@ -6,10 +6,10 @@ import math
 
 import numpy as np
 import pytest
-from gait_sim.config import ConfigError
 from gait_sim.faults import FaultInjector, FaultSpec, fault_from_mapping, load_faults
-from gait_sim.sample import SensorSample
 from knee_fsm_ic.watchdog import RECOVERED, TRIPPED, SampleWatchdog, damping_torque, rate_violation
+from kneesim_core.config import ConfigError
+from kneesim_core.sample import SensorSample
 
 PERIOD = 1e-3
 

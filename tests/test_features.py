@@ -6,7 +6,6 @@ from dataclasses import astuple
 
 import numpy as np
 import pytest
-from gait_sim.config import ConfigError
 from gait_sim.subject import gait_timing, load_task
 from knee_fsm_ic.features import (
     StrideFeatureTracker,
@@ -17,6 +16,7 @@ from knee_fsm_ic.features import (
 )
 from knee_fsm_ic.impedance import Phase
 from knee_fsm_ic.reference import synthetic_gait
+from kneesim_core.config import ConfigError
 
 WINTER_P = np.array([16.3, 5.2, 66.6, -3.0])
 WINTER_D = np.array([0.14, 0.25, 0.32, 0.26])

@@ -8,13 +8,13 @@ import timeit
 import numpy as np
 import pytest
 import yaml
-from gait_sim.config import ConfigError
-from gait_sim.sample import GroundTruth, SensorSample
 from knee_fsm_ic.controller import FsmImpedanceController
 from knee_fsm_ic.evidence import MassAssignment
 from knee_fsm_ic.impedance import ImpedanceSet, Phase, PhaseImpedance, impedance_torque
 from knee_fsm_ic.reference import PEAK_HYSTERESIS_DEG, GroundTruthPhaseController, synthetic_gait
 from knee_fsm_ic.settings import DEFAULT_CONFIG_PATH, load_controller_config
+from kneesim_core.config import ConfigError
+from kneesim_core.sample import GroundTruth, SensorSample
 
 BODY_WEIGHT_N = 700.0
 

@@ -6,7 +6,6 @@ import math
 
 import numpy as np
 import pytest
-from gait_sim.sample import SensorSample
 from knee_fsm_ic.controller import FsmImpedanceController
 from knee_fsm_ic.detectors import (
     DempsterShaferDetector,
@@ -19,6 +18,7 @@ from knee_fsm_ic.impedance import Phase
 from knee_fsm_ic.reference import SyntheticGait, stance_load_profile, synthetic_gait
 from knee_fsm_ic.settings import load_controller_config
 from kneesim.walk import match_events
+from kneesim_core.sample import SensorSample
 
 BODY_WEIGHT_N = 700.0
 MATCH_TOLERANCE_S = 0.06  # 5 % of a 1.2 s stride

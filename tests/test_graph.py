@@ -24,7 +24,7 @@ import numpy as np
 import pytest
 
 import knee_fsm_ic
-from gait_sim import contract as c
+from kneesim_core import contract as c
 
 UPDATES = 10
 SEED = 0

@@ -17,7 +17,7 @@ from array import array
 import test_graph_bad_input as bad_input
 from test_graph_bad_input import BIN, PEER, Peer, _sample_pair, domain_id, env_for, start, stop
 
-from gait_sim import contract as c
+from kneesim_core import contract as c
 
 fsm_graph = bad_input.fsm_graph  # fsm_ic alone, fed by the test's peer
 
@@ -266,9 +266,9 @@ def test_without_commands_the_plant_applies_the_damping_only_safe_torque():
 
 def test_a_restarted_controller_joins_in_the_phase_of_the_sensors_and_ramps_its_torque_in(tmp_path):
     """Row 8: the restarted fsm_ic started in STF mid-swing and applied -80 Nm for 20 ms."""
-    from gait_sim.sample import SensorSample
     from gait_sim.subject import load_subject
     from knee_fsm_ic.controller import phase_from_sensors
+    from kneesim_core.sample import SensorSample
 
     domain = domain_id(43)
     env = env_for(domain)

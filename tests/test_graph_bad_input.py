@@ -17,12 +17,12 @@ from pathlib import Path
 
 import pytest
 import rclpy
-from gait_sim.node_support import EXIT_BAD_PARAMETERS
+from kneesim_core.node_support import EXIT_BAD_PARAMETERS
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
 from rclpy.node import Node
 
-from gait_sim import contract as c
+from kneesim_core import contract as c
 
 BIN = Path(sys.executable).parent
 PEER = "bad_input_peer"

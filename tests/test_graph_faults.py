@@ -45,7 +45,7 @@ from knee_fsm_ic.watchdog import damping_torque
 from kneesim.bag import info, read_messages, recover
 from std_msgs.msg import MultiArrayDimension
 
-from gait_sim import contract as c
+from kneesim_core import contract as c
 
 BIN = Path(sys.executable).parent
 _domains = itertools.count()

@@ -7,7 +7,7 @@ from array import array
 
 import numpy as np
 import pytest
-from gait_sim.node_support import (
+from kneesim_core.node_support import (
     CdrTemplate,
     Decoded,
     fsm_state_template,
@@ -17,7 +17,7 @@ from gait_sim.node_support import (
 from rclpy.serialization import deserialize_message, serialize_message
 from rosbags.typesys import Stores, get_typestore
 
-from gait_sim import contract as c
+from kneesim_core import contract as c
 
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 STAMPS = [(0, 0), (12, 999_999_999), (2**31 - 1, 1), (1_800, 500_000_000)]

@@ -29,7 +29,7 @@ from kneesim.launch import (
 )
 from rosbags.typesys.base import Nodetype
 
-from gait_sim import contract as c
+from kneesim_core import contract as c
 
 ROOT = Path(__file__).resolve().parents[1]
 LAUNCH_FILE = ROOT / "ros_ws/src/kneesim_bringup/launch/graph.launch.py"
@@ -209,3 +209,8 @@ def test_foxglove_layout_shows_the_contract_topics() -> None:
         return {node} if isinstance(node, str) else leaves(node["first"]) | leaves(node["second"])
 
     assert leaves(layout["layout"]) == set(layout["configById"])
+
+
+def test_readme_contract_table_is_the_contracts() -> None:
+    """The README's topic table is ``python -m kneesim_core.contract --markdown``, never a hand copy."""
+    assert c.markdown_table() in (ROOT / "README.md").read_text()

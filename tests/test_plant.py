@@ -6,7 +6,6 @@ import math
 
 import numpy as np
 import pytest
-from gait_sim.config import ConfigError
 from gait_sim.human import HIP_PRE_SWING_GAIN, PRE_SWING_GAIN, HumanModel
 from gait_sim.plant import Plant
 from gait_sim.reference_gait import reference_gait
@@ -15,6 +14,7 @@ from knee_fsm_ic.features import average_features, load_targets
 from knee_fsm_ic.impedance import ImpedanceSet
 from kneesim.tuning import random_feasible_impedance
 from kneesim.walk import DEFAULT_IMPEDANCE, stride_table, walk
+from kneesim_core.config import ConfigError
 
 SUBJECTS = ["AB1", "AB2", "TF1", "TF2"]
 TASKS = ["treadmill", "level_ground"]
@@ -181,8 +181,8 @@ def test_malformed_subject_names_the_field(tmp_path) -> None:
     with pytest.raises(ConfigError, match="unknown subject 'XY9'"):
         load_subject("XY9")
     with pytest.raises(ConfigError, match="speed_drift_sd_m_s"):
-        from gait_sim.config import validate_mapping
         from gait_sim.subject import Task
+        from kneesim_core.config import validate_mapping
 
         validate_mapping(Task, {"kind": "treadmill", "speed_m_s": 0.6, "speed_drift_sd_m_s": 0.1})
 

@@ -14,9 +14,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import yaml
-from gait_sim.config import ConfigError
 from gait_sim.population import POPULATION_PATH, load_population, sample_subjects, write_subjects
 from gait_sim.subject import load_subject
+from kneesim_core.config import ConfigError
 
 from kneesim import cli
 

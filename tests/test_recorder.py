@@ -26,7 +26,7 @@ from mcap.reader import make_reader
 from rosbags.rosbag2 import Reader, StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
-from gait_sim import contract as c
+from kneesim_core import contract as c
 
 FLUSH_S = 0.2
 _domains = itertools.count()
@@ -35,7 +35,7 @@ _domains = itertools.count()
 # recorder is matched on all of them; the sequence number k is in every message.
 PUBLISHER = textwrap.dedent("""
     import json, sys, time, rclpy
-    from gait_sim import contract as c
+    from kneesim_core import contract as c
     from rclpy.duration import Duration
     n, rate = int(sys.argv[1]), float(sys.argv[2])
     rclpy.init()
@@ -85,7 +85,7 @@ PUBLISHER = textwrap.dedent("""
 # The latched phase topic, published once and held until the process is killed.
 LATCHED = textwrap.dedent("""
     import time, rclpy
-    from gait_sim import contract as c
+    from kneesim_core import contract as c
     rclpy.init()
     node = rclpy.create_node("test_latched")
     pub = node.create_publisher(c.msg_type(c.PHASE.type), c.PHASE.name, c.qos_profile(c.PHASE.qos))
@@ -357,7 +357,7 @@ def test_bad_options_are_refused_by_name(tmp_path: Path, flag: str, value: str) 
 # Joint states stamped 1, 2, 3, 1, 4 ms (a restart or a forged sample: the fourth goes back).
 BACKWARDS = textwrap.dedent("""
     import sys, time, rclpy
-    from gait_sim import contract as c
+    from kneesim_core import contract as c
     from rclpy.duration import Duration
     rclpy.init()
     node = rclpy.create_node("test_backwards")

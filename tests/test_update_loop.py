@@ -12,9 +12,9 @@ import math
 
 import numpy as np
 import pytest
-from gait_sim.config import ConfigError
 from knee_fsm_ic.features import StrideFeatures, Targets
 from knee_fsm_ic.impedance import ImpedanceBounds, ImpedanceSet
+from kneesim_core.config import ConfigError
 from pice_tuner.config import load_tuner_config
 from pice_tuner.policy_bank import PolicyBank
 from pice_tuner.samples import SampleSet

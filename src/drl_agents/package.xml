@@ -6,6 +6,7 @@
   <description>kneesim: deep-RL agents walking with a transfemoral prosthesis.</description>
   <maintainer email="dev@kneesim.invalid">kneesim developers</maintainer>
   <license>Apache-2.0</license>
+  <exec_depend>kneesim_core</exec_depend>
   <exec_depend>gait_sim</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>

@@ -6,6 +6,7 @@
   <description>kneesim: pybullet human-prosthesis plant.</description>
   <maintainer email="dev@kneesim.invalid">kneesim developers</maintainer>
   <license>Apache-2.0</license>
+  <exec_depend>kneesim_core</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>

@@ -10,6 +10,7 @@
   <exec_depend>knee_fsm_ic</exec_depend>
   <exec_depend>pice_tuner</exec_depend>
   <exec_depend>drl_agents</exec_depend>
+  <exec_depend>kneesim_core</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>std_msgs</exec_depend>

@@ -8,6 +8,7 @@
   <license>Apache-2.0</license>
   <exec_depend>gait_sim</exec_depend>
   <exec_depend>knee_fsm_ic</exec_depend>
+  <exec_depend>kneesim_core</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>

@@ -57,9 +57,9 @@ from typing import Any, Literal
 import gymnasium as gym
 import numpy as np
 import pybullet
-from gait_sim.config import StrictModel, load_model, validate_mapping
 from gait_sim.plant import FALL_HEIGHT_FRACTION, SOLE_DAMPING_NS_PER_M, SOLE_STIFFNESS_N_PER_M
 from gait_sim.subject import anthropometry, load_subject
+from kneesim_core.config import StrictModel, load_model, validate_mapping
 from pybullet_utils.bullet_client import BulletClient
 from pydantic import Field
 

@@ -41,7 +41,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from gait_sim.config import StrictModel
+from kneesim_core.config import StrictModel
 from pydantic import Field
 from stable_baselines3.common.vec_env import VecEnv
 from torch import nn

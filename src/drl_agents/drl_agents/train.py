@@ -36,7 +36,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 import yaml
-from gait_sim.config import StrictModel, load_model, validate_mapping
+from kneesim_core.config import StrictModel, load_model, validate_mapping
 from pydantic import Field
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv

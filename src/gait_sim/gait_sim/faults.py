@@ -34,10 +34,9 @@ from pathlib import Path
 from typing import Literal
 
 import numpy as np
+from kneesim_core.config import StrictModel, load_model, validate_mapping
+from kneesim_core.sample import SensorSample
 from pydantic import Field, model_validator
-
-from gait_sim.config import StrictModel, load_model, validate_mapping
-from gait_sim.sample import SensorSample
 
 FaultKind = Literal["load_dropout", "load_bias", "load_drift", "encoder_noise", "encoder_frozen",
                     "encoder_spikes", "latency", "torque_saturation", "weak_motor"]
@@ -81,7 +80,7 @@ class FaultsConfig(StrictModel):
 
 
 def load_faults(path: str | Path) -> tuple[FaultSpec, ...]:
-    """Read and validate a fault YAML file; raises :class:`gait_sim.config.ConfigError` naming the field."""
+    """Read and validate a fault YAML file; raises :class:`kneesim_core.config.ConfigError` naming the field."""
     return load_model(FaultsConfig, path).faults
 
 

@@ -17,12 +17,12 @@ from pathlib import Path
 
 import numpy as np
 import pybullet
+from kneesim_core.sample import GroundTruth, SensorSample
 from pybullet_utils.bullet_client import BulletClient
 
 from gait_sim.human import PULL_OFF_NM_PER_KG, HumanModel
 from gait_sim.model import JOINTS, TRUNK_JOINT, build_urdf
 from gait_sim.person import ReactiveGains, ReactivePerson
-from gait_sim.sample import GroundTruth, SensorSample
 from gait_sim.subject import Anthropometry, Subject, Task, anthropometry
 
 DEFAULT_DT_S = 0.001

@@ -66,13 +66,8 @@ import numpy as np
 import rclpy
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticStatus
-from rcl_interfaces.msg import SetParametersResult
-from rclpy.executors import Executor
-
-from gait_sim import contract as c
-from gait_sim.config import ConfigError
-from gait_sim.faults import FAULT_KINDS, FaultInjector, fault_from_mapping, load_faults
-from gait_sim.node_support import (
+from kneesim_core.config import ConfigError
+from kneesim_core.node_support import (
     EXIT_ERROR,
     EXIT_OK,
     Decoded,
@@ -92,8 +87,13 @@ from gait_sim.node_support import (
     stamp_problem,
     subscription,
 )
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.executors import Executor
+
+from gait_sim.faults import FAULT_KINDS, FaultInjector, fault_from_mapping, load_faults
 from gait_sim.plant import Plant
 from gait_sim.subject import load_subject, load_task
+from kneesim_core import contract as c
 
 SERVICE_EVERY = 100  # samples between two turns of the executor (parameter services, diagnostics) ...
 SERVICE_PERIOD_S = 0.05  # ... and at least this often [s of wall time] (see node_support.spin_hot)

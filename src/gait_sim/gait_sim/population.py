@@ -23,9 +23,9 @@ from typing import Annotated, Any, Literal
 
 import numpy as np
 import yaml
+from kneesim_core.config import ConfigError, StrictModel, load_model
 from pydantic import Field, model_validator
 
-from gait_sim.config import ConfigError, StrictModel, load_model
 from gait_sim.subject import Subject, load_subject
 
 POPULATION_PATH = Path(str(resources.files("gait_sim") / "config" / "population.yaml"))

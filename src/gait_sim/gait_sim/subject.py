@@ -15,9 +15,8 @@ from pathlib import Path
 from typing import Literal
 
 import numpy as np
+from kneesim_core.config import ConfigError, StrictModel, load_model
 from pydantic import Field, model_validator
-
-from gait_sim.config import ConfigError, StrictModel, load_model
 
 CONFIG_DIR = resources.files("gait_sim") / "config"
 

@@ -34,7 +34,7 @@ import math
 from collections import deque
 from dataclasses import dataclass
 
-from gait_sim.sample import SensorSample
+from kneesim_core.sample import SensorSample
 
 from knee_fsm_ic.detectors import (
     PhaseContext,

@@ -29,7 +29,7 @@ import math
 from dataclasses import dataclass
 from typing import NamedTuple, Protocol
 
-from gait_sim.sample import SensorSample
+from kneesim_core.sample import SensorSample
 
 from knee_fsm_ic.evidence import MassAssignment, Masses, dempster, ramp_masses
 from knee_fsm_ic.impedance import Phase

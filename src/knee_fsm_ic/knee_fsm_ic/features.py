@@ -36,7 +36,7 @@ from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
-from gait_sim.config import ConfigError, StrictModel, load_model
+from kneesim_core.config import ConfigError, StrictModel, load_model
 from pydantic import Field, model_validator
 from scipy.interpolate import CubicSpline
 
@@ -383,7 +383,7 @@ def load_targets(task: str, path: str | Path | None = None) -> Targets:
 
     Raises
     ------
-    gait_sim.config.ConfigError
+    kneesim_core.config.ConfigError
         If the file is invalid or has no such task.
     """
     path = DEFAULT_TARGETS_PATH if path is None else Path(path)

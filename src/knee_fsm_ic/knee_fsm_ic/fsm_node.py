@@ -76,7 +76,8 @@ import numpy as np
 import rclpy
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticStatus
-from gait_sim.node_support import (
+from gait_sim.subject import load_subject
+from kneesim_core.node_support import (
     EXIT_OK,
     Decoded,
     Diagnostics,
@@ -99,11 +100,9 @@ from gait_sim.node_support import (
     stamp_problem,
     subscription,
 )
-from gait_sim.sample import SensorSample
-from gait_sim.subject import load_subject
+from kneesim_core.sample import SensorSample
 from std_msgs.msg import String
 
-from gait_sim import contract as c
 from knee_fsm_ic.controller import FsmImpedanceController, phase_from_sensors
 from knee_fsm_ic.impedance import ImpedanceSet
 from knee_fsm_ic.settings import load_controller_config
@@ -115,6 +114,7 @@ from knee_fsm_ic.watchdog import (
     damping_torque,
     rate_violation,
 )
+from kneesim_core import contract as c
 
 SERVICE_EVERY = 100  # samples between two turns of the executor (parameter services, diagnostics)
 RESTART_GAP_S = 1.0  # stamps going back by more than this: the plant was restarted [s]

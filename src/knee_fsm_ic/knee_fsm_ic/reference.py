@@ -16,7 +16,7 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
-from gait_sim.sample import GroundTruth, SensorSample
+from kneesim_core.sample import GroundTruth, SensorSample
 
 from knee_fsm_ic.controller import ImpedanceControllerBase
 from knee_fsm_ic.detectors import VelocityEstimator

@@ -3,7 +3,7 @@
 Every number the controller uses lives in the YAML file and is checked here:
 units are in the field names (``_deg``, ``_deg_s``, ``_s``, ``_nm``,
 ``_fraction``), unknown keys and out-of-range values are refused with a
-:class:`gait_sim.config.ConfigError` naming the field. The impedance defaults
+:class:`kneesim_core.config.ConfigError` naming the field. The impedance defaults
 are plausible values from other labs' powered knees (pice-parameters.md),
 meant to be retuned against the plant, not constants of the method.
 """
@@ -13,7 +13,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Annotated, Literal
 
-from gait_sim.config import StrictModel, load_model
+from kneesim_core.config import StrictModel, load_model
 from pydantic import ConfigDict, Field, model_validator
 
 from knee_fsm_ic.impedance import ImpedanceBounds, ImpedanceSet, PhaseImpedance
@@ -275,7 +275,7 @@ def load_controller_config(path: str | Path | None = None) -> ControllerConfig:
 
     Raises
     ------
-    gait_sim.config.ConfigError
+    kneesim_core.config.ConfigError
         If the file cannot be read or a field is missing, unknown, of the wrong
         type or out of range; the message names the file and the field.
     """

@@ -396,7 +396,7 @@ def replay_qos(topic: str, offered: str, fallback_depth: int = 1000) -> Any:
     """QoS to replay ``topic`` with: the contract's for a graph topic (a deep queue if
     volatile, its own depth if latched, which discovery does not record), else
     :func:`qos_from_offered`."""
-    from gait_sim.contract import TOPICS, Qos, qos_profile
+    from kneesim_core.contract import TOPICS, Qos, qos_profile
 
     spec = next((t.qos for t in TOPICS if t.name == topic), None)
     if spec is None:
@@ -455,7 +455,7 @@ def play(bag: str | Path, rate: float = 1.0, topics: Iterable[str] | None = None
         rclpy context initialised here).
     """
     import rclpy
-    from gait_sim.contract import msg_type
+    from kneesim_core.contract import msg_type
     from rclpy.duration import Duration
     from rclpy.qos import DurabilityPolicy
     from rclpy.signals import SignalHandlerOptions
@@ -480,7 +480,7 @@ def play(bag: str | Path, rate: float = 1.0, topics: Iterable[str] | None = None
                       for name, t in summary.topics.items() if name in selected}
         clock_pub = None
         if clock:
-            from gait_sim.contract import CLOCK, qos_profile
+            from kneesim_core.contract import CLOCK, qos_profile
             from rosgraph_msgs.msg import Clock
 
             clock_pub = node.create_publisher(Clock, CLOCK.name, qos_profile(CLOCK.qos))
@@ -672,7 +672,7 @@ def main_play(bag: str, rate: float, topics: list[str] | None, clock: bool, wait
 
 def main_plot(bag: str, out: str | None, task: str) -> int:
     """``kneesim bag plot BAG``: 0 written, 2 unreadable bag or unknown task."""
-    from gait_sim.config import ConfigError
+    from kneesim_core.config import ConfigError
 
     from kneesim.bag_plot import plot_bag
 

@@ -23,10 +23,10 @@ import numpy as np
 from knee_fsm_ic.features import StrideFeatureTracker, load_targets
 from knee_fsm_ic.impedance import Phase
 
-from gait_sim import contract as c
 from kneesim.bag import BagError, read_messages
 from kneesim.plots import save_figure
 from kneesim.walk import WalkLog, plot_features, plot_walk
+from kneesim_core import contract as c
 
 PARAMETERS = (("K", "K (Nm/deg)"), ("theta_e", "theta_e (deg)"), ("C", "C (Nms/deg)"))
 

@@ -11,9 +11,9 @@ import numpy as np
 
 
 def _walk(args: argparse.Namespace) -> int:
-    from gait_sim.config import ConfigError
     from gait_sim.subject import file_label
     from knee_fsm_ic.features import load_targets
+    from kneesim_core.config import ConfigError
     from tqdm import tqdm
 
     from kneesim.walk import detection_report, plot_features, plot_walk, stride_table, walk

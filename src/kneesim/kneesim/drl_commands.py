@@ -49,7 +49,7 @@ def _missing_extra(command: str, error: ModuleNotFoundError) -> int:
 
 
 def _train(args: argparse.Namespace) -> int:
-    from gait_sim.config import ConfigError
+    from kneesim_core.config import ConfigError
 
     try:
         import torch
@@ -77,7 +77,7 @@ def _train(args: argparse.Namespace) -> int:
 
 
 def _eval(args: argparse.Namespace) -> int:
-    from gait_sim.config import ConfigError
+    from kneesim_core.config import ConfigError
 
     try:
         import torch

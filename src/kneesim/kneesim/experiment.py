@@ -1066,7 +1066,7 @@ def _check(results_dir: Path) -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from gait_sim.config import ConfigError
+    from kneesim_core.config import ConfigError
 
     if args.name == "check":
         return _check(Path(args.out))

@@ -43,11 +43,11 @@ from dataclasses import dataclass
 from datetime import datetime
 from pathlib import Path
 
-from gait_sim import contract as c
+from kneesim_core import contract as c
 
 GRACE_S = 5.0  # SIGINT -> SIGTERM -> SIGKILL steps
 PLANT_STOP_S = 1.0  # the most time the plant gets after its SIGINT before the other nodes get theirs
-EXIT_BAD_PARAMETERS = 2  # gait_sim.node_support: a node that cannot start with its parameters
+EXIT_BAD_PARAMETERS = 2  # kneesim_core.node_support: a node that cannot start with its parameters
 NODE_NAMES = (c.PLANT_NODE, c.FSM_NODE, c.UPDATE_NODE, c.POLICY_NODE, c.RECORDER_NODE)
 
 

@@ -2,8 +2,9 @@
 
 Every experiment report records a :func:`provenance`: the commit, the date, the
 machine's core count, the tuner preset and a :func:`fingerprint` of the code and
-configuration it ran on, per component (plant, controller, tuner, experiment
-driver, deep-RL agents). ``kneesim experiment check`` compares the recorded
+configuration it ran on, per component (the core they share: contract, samples,
+config loading; plant, controller, tuner, experiment driver, deep-RL agents).
+``kneesim experiment check`` compares the recorded
 fingerprints with the current tree's (:func:`stale_components`), so a result
 whose plant, controller or tuner has changed since it was produced is reported
 as out of date, naming what changed.
@@ -29,6 +30,7 @@ from typing import Any
 # packages. ROS node modules (``*_node.py``) are left out: a result computed in process does
 # not depend on how the graph wires the same objects to ROS.
 COMPONENTS: dict[str, tuple[str, tuple[str, ...]]] = {
+    "core": ("kneesim_core", ()),
     "plant": ("gait_sim", ()),
     "controller": ("knee_fsm_ic", ()),
     "tuner": ("pice_tuner", ()),

@@ -46,8 +46,8 @@ from typing import Any
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticStatus
-from gait_sim.contract import DISCOVERY_RANGE, RECORDER_NODE, TOPICS, msg_type, qos_profile
-from gait_sim.node_support import Diagnostics, diagnostic
+from kneesim_core.contract import DISCOVERY_RANGE, RECORDER_NODE, TOPICS, msg_type, qos_profile
+from kneesim_core.node_support import Diagnostics, diagnostic
 from rclpy.clock import Clock, ClockType
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node

@@ -10,8 +10,8 @@ import sys
 
 
 def _sample(args: argparse.Namespace) -> int:
-    from gait_sim.config import ConfigError
     from gait_sim.population import load_population, sample_subjects, write_subjects
+    from kneesim_core.config import ConfigError
 
     try:
         population = load_population(args.population)

@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 import yaml
-from gait_sim.contract import DISCOVERY_RANGE
+from kneesim_core.contract import DISCOVERY_RANGE
 
 
 def to_plain(msg: Any) -> Any:
@@ -146,7 +146,7 @@ def list_topics(wait_s: float = 3.0, domain_id: int | None = None) -> list[tuple
 def echo(topic: str, count: int | None = None, wait_s: float = 5.0, domain_id: int | None = None,
          out: Any = sys.stdout) -> int:
     """Print ``count`` messages of ``topic`` (default: until Ctrl-C); the number printed."""
-    from gait_sim.contract import msg_type
+    from kneesim_core.contract import msg_type
 
     from kneesim.recorder_node import subscription_qos
 
@@ -179,7 +179,7 @@ def hz(topic: str, window_s: float = 5.0, duration_s: float | None = None, wait_
     The window ``window_s`` is of the same clock; a clock that goes back (a restarted plant)
     starts the window afresh.
     """
-    from gait_sim.contract import msg_type
+    from kneesim_core.contract import msg_type
 
     from kneesim.recorder_node import subscription_qos
 

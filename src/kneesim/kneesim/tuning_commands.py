@@ -62,8 +62,8 @@ def _format_update(r, events) -> str:
 
 
 def _tune(args: argparse.Namespace) -> int:
-    from gait_sim.config import ConfigError
     from gait_sim.subject import file_label
+    from kneesim_core.config import ConfigError
     from pice_tuner.policy_bank import PolicyBank
 
     from kneesim.tuning import run_trial
@@ -108,7 +108,7 @@ def _tune(args: argparse.Namespace) -> int:
 
 
 def _collect(args: argparse.Namespace) -> int:
-    from gait_sim.config import ConfigError
+    from kneesim_core.config import ConfigError
     from pice_tuner.policy_bank import PolicyBank
     from pice_tuner.samples import SampleSet
 
@@ -148,7 +148,7 @@ def _collect(args: argparse.Namespace) -> int:
 
 
 def _train_offline(args: argparse.Namespace) -> int:
-    from gait_sim.config import ConfigError
+    from kneesim_core.config import ConfigError
     from pice_tuner.config import load_tuner_config
     from pice_tuner.policy_bank import PolicyBank
     from pice_tuner.samples import SampleSet

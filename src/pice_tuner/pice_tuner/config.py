@@ -5,7 +5,7 @@ stated parameters (``config/tuner.yaml``, the default), and ``calibrated``, the
 project's changes (``config/tuner-calibrated.yaml``), each deviation justified
 in that file by a measurement. Every number of the tuner lives in the YAML file and is checked here; unknown
 keys and out-of-range values are refused with a
-:class:`gait_sim.config.ConfigError` that names the file and the field. Which
+:class:`kneesim_core.config.ConfigError` that names the file and the field. Which
 values the seed printed, which come from the lab's code and which are inferred
 is said next to each value in the YAML file (and in pice-parameters.md).
 """
@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Literal
 
 import numpy as np
-from gait_sim.config import ConfigError, StrictModel, load_model
+from kneesim_core.config import ConfigError, StrictModel, load_model
 from pydantic import Field, PositiveFloat, PositiveInt, model_validator
 
 from pice_tuner.pice import OnlineConfig, PiceConfig
@@ -167,7 +167,7 @@ def load_tuner_config(path: str | Path | None = None, preset: str | None = None)
 
     Raises
     ------
-    gait_sim.config.ConfigError
+    kneesim_core.config.ConfigError
         If the file is missing, not YAML or invalid (the message names the
         field), if the preset is unknown, or if both a path and a preset are given.
     """

@@ -41,7 +41,7 @@ from pathlib import Path
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
-from gait_sim.node_support import (
+from kneesim_core.node_support import (
     Diagnostics,
     GraphNode,
     Param,
@@ -54,7 +54,7 @@ from gait_sim.node_support import (
     subscription,
 )
 
-from gait_sim import contract as c
+from kneesim_core import contract as c
 from pice_tuner.config import PRESETS, load_tuner_config
 from pice_tuner.policy_bank import PolicyBank
 from pice_tuner.samples import Sample, SampleSet

@@ -51,7 +51,10 @@ from typing import Any
 import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticStatus
-from gait_sim.node_support import (
+from knee_fsm_ic.features import StrideFeatureTracker, load_targets
+from knee_fsm_ic.impedance import ImpedanceSet, Phase
+from knee_fsm_ic.settings import load_controller_config
+from kneesim_core.node_support import (
     EXIT_OK,
     Decoded,
     Diagnostics,
@@ -66,13 +69,10 @@ from gait_sim.node_support import (
     spin_hot,
     subscription,
 )
-from knee_fsm_ic.features import StrideFeatureTracker, load_targets
-from knee_fsm_ic.impedance import ImpedanceSet, Phase
-from knee_fsm_ic.settings import load_controller_config
 from rclpy.clock import Clock, ClockType
 from rclpy.executors import Executor
 
-from gait_sim import contract as c
+from kneesim_core import contract as c
 from pice_tuner.config import PRESETS, load_tuner_config
 from pice_tuner.pice import GreedyPolicy
 from pice_tuner.update_loop import ImpedanceUpdateLoop, UpdateRequest, UpdateResult

@@ -1,7 +1,7 @@
 """The ROS graph's contract: topic names, message types, QoS, array layouts and units.
 
 Every node, tool and test of the graph takes its names from here, and the
-README table is generated from :data:`TOPICS` (``python -m gait_sim.contract
+README table is generated from :data:`TOPICS` (``python -m kneesim_core.contract
 --markdown``). This module imports no rclpy at module level, so that plain
 Python code (the fast in-process loop, bag tools) can use the layouts too:
 message types are named as strings and resolved by :func:`msg_type`, and QoS
@@ -225,7 +225,8 @@ def markdown_table() -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m gait_sim.contract", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="python -m kneesim_core.contract",
+                                     description=__doc__.splitlines()[0])
     parser.add_argument("--markdown", action="store_true", help="print the README table")
     args = parser.parse_args(argv)
     if args.markdown:

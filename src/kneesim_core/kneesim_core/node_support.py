@@ -1,7 +1,7 @@
 """What every node of the graph shares: parameters with descriptors, start-up and shutdown.
 
 Node-side code (imports rclpy); the names, types and QoS come from
-:mod:`gait_sim.contract`.
+:mod:`kneesim_core.contract`.
 
 A node's ``main`` is ``run_node(MyNode)``: it initialises rclpy with the
 command line (``--ros-args --params-file FILE``), builds the node and spins it
@@ -41,8 +41,8 @@ from rosbags.serde import SerdeError
 from rosbags.typesys import Stores, get_typestore
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
-from gait_sim.config import ConfigError
-from gait_sim.contract import (
+from kneesim_core.config import ConfigError
+from kneesim_core.contract import (
     DIAGNOSTICS,
     FSM_STATE_FIELDS,
     JOINT_NAME,
