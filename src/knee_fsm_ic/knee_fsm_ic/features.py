@@ -37,6 +37,7 @@ from pathlib import Path
 
 import numpy as np
 from kneesim_core.config import ConfigError, StrictModel, load_model
+from kneesim_core.phases import N_PHASES
 from pydantic import Field, model_validator
 from scipy.interpolate import CubicSpline
 
@@ -176,7 +177,7 @@ def extract_features(
     starts = np.flatnonzero(np.r_[True, labels[1:] != labels[:-1]])
     runs = [Phase(int(v)) if int(v) in Phase._value2member_map_ else None for v in labels[starts]]
     reason = _order_problem(runs)
-    times, angles = [math.nan] * 4, [math.nan] * 4
+    times, angles = [math.nan] * N_PHASES, [math.nan] * N_PHASES
     for phase, is_max in zip(_PHASE_ORDER, _IS_MAXIMUM, strict=True):
         index = np.flatnonzero(labels == phase)
         if index.size:
@@ -322,7 +323,7 @@ def average_features(strides: Sequence[StrideFeatures]) -> tuple[np.ndarray, np.
     """
     valid = [s for s in strides if s.valid]
     if not valid:
-        return np.full(4, np.nan), np.full(4, np.nan), 0
+        return np.full(N_PHASES, np.nan), np.full(N_PHASES, np.nan), 0
     P = np.mean([s.peak_angle_deg for s in valid], axis=0)
     D = np.mean([s.duration_fraction for s in valid], axis=0)
     return P, D, len(valid)
@@ -480,7 +481,7 @@ class NormativeKneeCurve:
         """
         x = np.arange(0.0, 100.0, resolution)
         y = self._spline(x)
-        percent, angle = np.empty(4), np.empty(4)
+        percent, angle = np.empty(N_PHASES), np.empty(N_PHASES)
         windows = ((0.0, 30.0), (20.0, 55.0), (55.0, 85.0), (80.0, 100.0))
         for i, ((low, high), is_max) in enumerate(zip(windows, _IS_MAXIMUM, strict=True)):
             inside = np.flatnonzero((x >= low) & (x < high))

@@ -100,6 +100,7 @@ from kneesim_core.node_support import (
     stamp_problem,
     subscription,
 )
+from kneesim_core.phases import IMPEDANCE_SHAPE, IMPEDANCE_SIZE
 from kneesim_core.sample import SensorSample
 from std_msgs.msg import String
 
@@ -181,12 +182,14 @@ class FsmNode(GraphNode):
             "initial_impedance", config.impedance.to_set().as_array().ravel().tolist(),
             "impedance at start, 12 values phase-major [K Nm/deg, theta_e deg, C Nms/deg] x STF..SWE "
             "(default: the controller config's)"),))["initial_impedance"]
-        if len(initial) != 12:
-            raise StartupError(f"parameter initial_impedance: 12 values needed, got {len(initial)}")
-        accepted, reason = self.controller.set_impedance(ImpedanceSet.from_array(np.reshape(initial, (4, 3))))
+        if len(initial) != IMPEDANCE_SIZE:
+            raise StartupError(f"parameter initial_impedance: {IMPEDANCE_SIZE} values needed, "
+                               f"got {len(initial)}")
+        initial_set = ImpedanceSet.from_array(np.reshape(initial, IMPEDANCE_SHAPE))
+        accepted, reason = self.controller.set_impedance(initial_set)
         if not accepted:
             raise StartupError(f"parameter initial_impedance: {reason}")
-        self._initial = np.reshape(np.asarray(initial, dtype=float), (4, 3))
+        self._initial = np.reshape(np.asarray(initial, dtype=float), IMPEDANCE_SHAPE)
         step = self._max_step = np.asarray(p["max_impedance_step"], dtype=float)
         if step.shape != (3,) or not (np.isfinite(step).all() and (step > 0).all()):
             raise StartupError(f"parameter max_impedance_step: 3 finite values > 0 needed, got {step}")
@@ -484,8 +487,8 @@ class FsmNode(GraphNode):
         if data.size != 13:
             self._refuse(math.nan, f"expected 13 values (4x3 impedance + update index), got {data.size}")
             return
-        index = float(data[12])
-        new = data[:12].reshape(4, 3)
+        index = float(data[IMPEDANCE_SIZE])
+        new = data[:IMPEDANCE_SIZE].reshape(IMPEDANCE_SHAPE)
         candidate = ImpedanceSet.from_array(new)
         # The index first (it is reported and kept as the update in force), then the bounds
         # (their reason is the more fundamental), then the rate limit, then queue.

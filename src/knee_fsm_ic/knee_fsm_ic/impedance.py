@@ -10,27 +10,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from enum import IntEnum
 
 import numpy as np
+from kneesim_core.phases import IMPEDANCE_SHAPE, Phase
+from kneesim_core.phases import PHASE_NAMES as PHASE_NAMES  # re-exported for the controller's modules
 
 DEFAULT_TORQUE_LIMIT_NM = 80.0  # the seed's device: DC motor + ball screw, 80 Nm peak
-
-
-class Phase(IntEnum):
-    """The four FSM phases, in the only order they may occur."""
-
-    STF = 0  # stance flexion
-    STE = 1  # stance extension
-    SWF = 2  # swing flexion
-    SWE = 3  # swing extension
-
-    def next(self) -> Phase:
-        return Phase((self + 1) % 4)
-
-
-# "STF", "STE", "SWF", "SWE": the phases' names in order, for tables, plots and CSV columns.
-PHASE_NAMES = tuple(phase.name for phase in Phase)
 
 
 @dataclass(frozen=True, slots=True)
@@ -103,8 +88,8 @@ class ImpedanceSet:
     def from_array(cls, values: np.ndarray) -> ImpedanceSet:
         """Inverse of :meth:`as_array`; ``values`` has shape (4, 3)."""
         values = np.asarray(values, dtype=float)
-        if values.shape != (4, 3):
-            raise ValueError(f"impedance array must have shape (4, 3), got {values.shape}")
+        if values.shape != IMPEDANCE_SHAPE:
+            raise ValueError(f"impedance array must have shape {IMPEDANCE_SHAPE}, got {values.shape}")
         return cls(tuple(PhaseImpedance(*map(float, row)) for row in values))  # type: ignore[arg-type]
 
     def violation(self, bounds: ImpedanceBounds) -> str | None:

@@ -14,7 +14,8 @@ from pathlib import Path
 from typing import Annotated, Literal
 
 from kneesim_core.config import StrictModel, load_model
-from pydantic import ConfigDict, Field, model_validator
+from kneesim_core.phases import PHASE_NAMES
+from pydantic import ConfigDict, Field, RootModel, model_validator
 
 from knee_fsm_ic.impedance import ImpedanceBounds, ImpedanceSet, PhaseImpedance
 
@@ -45,18 +46,21 @@ class PhaseImpedanceSettings(Settings):
         )
 
 
-class ImpedanceSettings(Settings):
-    """The twelve impedance parameters, one block per phase."""
+class ImpedanceSettings(RootModel[dict[str, PhaseImpedanceSettings]]):
+    """The twelve impedance parameters: one block per phase, keyed by the phase's name in
+    lower case (``stf``, ``ste``, ``swf``, ``swe``: :data:`kneesim_core.phases.PHASE_NAMES`)."""
 
-    stf: PhaseImpedanceSettings
-    ste: PhaseImpedanceSettings
-    swf: PhaseImpedanceSettings
-    swe: PhaseImpedanceSettings
+    @model_validator(mode="after")
+    def _one_block_per_phase(self) -> ImpedanceSettings:
+        expected = [name.lower() for name in PHASE_NAMES]
+        missing = [k for k in expected if k not in self.root]
+        unknown = [k for k in self.root if k not in expected]
+        if missing or unknown:
+            raise ValueError(f"one block per phase {expected}: missing {missing}, unknown {unknown}")
+        return self
 
     def to_set(self) -> ImpedanceSet:
-        return ImpedanceSet(
-            tuple(p.to_impedance() for p in (self.stf, self.ste, self.swf, self.swe))
-        )  # type: ignore[arg-type]
+        return ImpedanceSet(tuple(self.root[name.lower()].to_impedance() for name in PHASE_NAMES))
 
 
 class BoundsSettings(Settings):

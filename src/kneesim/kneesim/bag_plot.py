@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 from knee_fsm_ic.features import StrideFeatureTracker, load_targets
 from knee_fsm_ic.impedance import Phase
+from kneesim_core.phases import IMPEDANCE_SHAPE, IMPEDANCE_SIZE
 
 from kneesim.bag import BagError, read_messages
 from kneesim.plots import save_figure
@@ -73,8 +74,9 @@ def walk_log_from_bag(bag: str | Path) -> tuple[WalkLog, list[tuple[int, np.ndar
                 if status.message in ("heel_strike", "toe_off") and "t" in values:
                     (log.heel_strikes if status.message == "heel_strike" else log.toe_offs).append(
                         float(values["t"]))
-        elif topic == c.IMPEDANCE.name and len(msg.data) == 13:
-            impedance.append((int(msg.data[12]), np.asarray(msg.data[:12], dtype=float).reshape(4, 3)))
+        elif topic == c.IMPEDANCE.name and len(msg.data) == IMPEDANCE_SIZE + 1:
+            impedance.append((int(msg.data[IMPEDANCE_SIZE]),
+                              np.asarray(msg.data[:IMPEDANCE_SIZE], dtype=float).reshape(IMPEDANCE_SHAPE)))
     if not log.t:
         raise BagError(f"{bag}: no {c.FSM_STATE.name} samples (recorded without fsm_ic?)")
     return log, impedance

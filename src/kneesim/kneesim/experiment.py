@@ -73,6 +73,7 @@ from typing import Any
 import numpy as np
 from gait_sim.subject import subject_paths
 from knee_fsm_ic.impedance import PHASE_NAMES
+from kneesim_core.phases import N_PHASES
 from pice_tuner.config import PRESETS
 
 from kneesim import provenance
@@ -168,7 +169,7 @@ def collect_task(spec: dict[str, Any]) -> dict[str, Any]:
             updates_per_trial=spec["updates"], max_trials=spec["max_trials"], config=config,
             targets_path=spec["targets"],
         )
-    counts = [len(data.for_phase(p)) for p in range(4)]
+    counts = [len(data.for_phase(p)) for p in range(N_PHASES)]
     if min(counts) < spec["n_samples"]:
         raise RuntimeError(f"{len(trials)} collection trials gave {counts} samples per phase, "
                            f"need {spec['n_samples']} (every update a safety reset?)")
@@ -199,7 +200,7 @@ def _collect_from_default(spec: dict[str, Any], config):
         trials.append(run_trial(spec["subject"], spec["task"], s, PolicyBank(config, seed=s), DEFAULT_IMPEDANCE,
                                 max_updates=spec["updates"], config=config, targets=targets))
         data = data.concatenate(trials[-1].samples())
-        if min(len(data.for_phase(p)) for p in range(4)) >= spec["n_samples"]:
+        if min(len(data.for_phase(p)) for p in range(N_PHASES)) >= spec["n_samples"]:
             break
     return data, trials
 
@@ -208,7 +209,7 @@ def _first_per_phase(data, n: int):
     """The first ``n`` samples of each phase (nested subsets of one collection)."""
     from pice_tuner.samples import SampleSet
 
-    keep = np.concatenate([np.flatnonzero(data.phase == p)[:n] for p in range(4)])
+    keep = np.concatenate([np.flatnonzero(data.phase == p)[:n] for p in range(N_PHASES)])
     keep.sort()
     return SampleSet(data.phase[keep], data.x[keep], data.u[keep], data.g[keep], data.x_next[keep],
                      meta=dict(data.meta))
@@ -260,7 +261,7 @@ class FrozenPolicies:
         from pice_tuner.pice import make_policy
 
         pice = _config(preset).pice_config()
-        self._policies = [make_policy(H[p], pice) for p in range(4)]
+        self._policies = [make_policy(H[p], pice) for p in range(N_PHASES)]
 
     def record(self, phase: int, sample, reset: bool = False) -> None:
         return None
@@ -294,7 +295,7 @@ def tune_task(spec: dict[str, Any]) -> dict[str, Any]:
 
     def progress(result, events) -> None:
         updated = {p for p, e in events if e.kind == "update"}
-        learning = bank.learning if isinstance(bank, PolicyBank) else np.zeros(4, bool)
+        learning = bank.learning if isinstance(bank, PolicyBank) else np.zeros(N_PHASES, bool)
         row: dict[str, Any] = {"update": result.index, "t_s": result.t, "reset": int(result.reset),
                                "reset_reason": result.reset_reason, "end_reason": result.end_reason}
         for p, name in enumerate(PHASE_NAMES):
@@ -312,8 +313,8 @@ def tune_task(spec: dict[str, Any]) -> dict[str, Any]:
     trial = run_trial(spec["subject"], spec["task"], seed, bank, spec["initial"],
                       max_updates=spec["max_updates"], progress=progress, config=config,
                       targets=targets)
-    counts = [sum(1 for _, p, e in trial.events if p == q and e.kind == "update") for q in range(4)]
-    succeeded = trial.updates[-1].phase_succeeded if trial.updates else np.zeros(4, bool)
+    counts = [sum(1 for _, p, e in trial.events if p == q and e.kind == "update") for q in range(N_PHASES)]
+    succeeded = trial.updates[-1].phase_succeeded if trial.updates else np.zeros(N_PHASES, bool)
     row = {"success": int(trial.success), "end_reason": trial.end_reason, "n_updates": trial.n_updates,
            "resets": trial.resets, "missing_phase_resets": trial.counters.missing_phase_resets,
            "fell_at_s": trial.fell_at, "sim_time_s": round(trial.sim_time_s, 3),
@@ -621,7 +622,7 @@ def offline_data_size(ctx: Context) -> Outcome:
                    trend, "mean phases succeeded never drops with more data and ends above its start"),
         Comparison(f"phases reaching success with {n_max} samples", "4",
                    f"{_num(means[-1], 2)} mean",
-                   bool(means) and means[-1] == 4.0, "all trials succeed in all 4 phases"),
+                   bool(means) and means[-1] == N_PHASES, "all trials succeed in every phase"),
     ]
     setup = {"subject / task": "AB1 treadmill", "data sizes": list(b.data_sizes),
              "trials per size": ctx.trials, "update cap": b.max_updates,

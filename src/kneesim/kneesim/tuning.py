@@ -50,6 +50,7 @@ from knee_fsm_ic.features import (
 from knee_fsm_ic.impedance import PHASE_NAMES, ImpedanceSet
 from knee_fsm_ic.reference import GroundTruthPhaseController
 from knee_fsm_ic.settings import load_controller_config
+from kneesim_core.phases import N_PHASES
 from pice_tuner.config import TunerConfig, load_tuner_config
 from pice_tuner.pice import OnlineEvent
 from pice_tuner.policy_bank import PolicyBank
@@ -435,7 +436,7 @@ def collect_samples(
                           targets=targets)
         trials.append(trial)
         data = data.concatenate(trial.samples())
-        if min(len(data.for_phase(p)) for p in range(4)) >= n_samples:
+        if min(len(data.for_phase(p)) for p in range(N_PHASES)) >= n_samples:
             break
     meta = {"subject": subject, "task": task, "created_by": "kneesim.tuning.collect_samples",
             "scaling": {"peak_error_deg": config.scaling.peak_error_deg,

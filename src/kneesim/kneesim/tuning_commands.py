@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 from knee_fsm_ic.impedance import PHASE_NAMES
+from kneesim_core.phases import N_PHASES
 
 from kneesim.plots import save_figure
 
@@ -189,7 +190,7 @@ def plot_trial(trial, targets, config, out: Path, stem: str) -> list[Path]:
             axes, (loop.tolerance_peak_deg, loop.tolerance_duration_fraction), (1, 100),
             ("peak error (deg)", "duration error (% cycle)"), strict=True)):
         ax.axhspan(-tol * scale, tol * scale, color="0.85", label="tolerated errors")
-        for p in range(4):
+        for p in range(N_PHASES):
             ax.plot(k, errors[:, p, j] * scale, label=PHASE_NAMES[p])
         ax.set_ylabel(unit)
     axes[0].legend(fontsize=8, ncol=5)
@@ -198,7 +199,7 @@ def plot_trial(trial, targets, config, out: Path, stem: str) -> list[Path]:
     paths.append(_save(fig, out / f"tune_errors_{stem}.png"))
 
     fig, axes = plt.subplots(3, 4, figsize=(11, 6), sharex=True)
-    for p in range(4):
+    for p in range(N_PHASES):
         for j, name in enumerate(("K (Nm/deg)", "theta_e (deg)", "C (Nms/deg)")):
             axes[j, p].plot(k, impedance[:, p, j])
             axes[j, p].set_ylabel(name) if p == 0 else None
@@ -207,8 +208,8 @@ def plot_trial(trial, targets, config, out: Path, stem: str) -> list[Path]:
     fig.suptitle(f"{stem}: impedance per phase")
     paths.append(_save(fig, out / f"tune_impedance_{stem}.png"))
 
-    fig, axes = plt.subplots(4, 1, figsize=(7, 7), sharex=True)
-    for p in range(4):
+    fig, axes = plt.subplots(N_PHASES, 1, figsize=(7, 7), sharex=True)
+    for p in range(N_PHASES):
         peak = cost[:, p].max() if len(cost) else 1.0
         axes[p].plot(k, cost[:, p] / peak if peak > 0 else cost[:, p])
         axes[p].axhline(config.online.eps_b / peak if peak > 0 else 0, color="0.5", ls="--",

@@ -24,6 +24,8 @@ import sys
 from dataclasses import dataclass
 from typing import Any
 
+from kneesim_core.phases import N_PARAMS, N_PHASES, STATE_DIM
+
 # Node names (and the console scripts that start them, see pyproject.toml).
 PLANT_NODE = "plant"
 FSM_NODE = "fsm_ic"
@@ -36,24 +38,23 @@ WRENCH_FRAME = "pylon"
 DEFAULT_RATE_HZ = 1000.0
 DISCOVERY_RANGE = "LOCALHOST"  # ROS_AUTOMATIC_DISCOVERY_RANGE default of every process we start
 
-PHASE_NAMES = ("STF", "STE", "SWF", "SWE")
 SAFE_PHASE_NAME = "SAFE"
 SAFE_PHASE_CODE = -1  # the phase field of /knee/fsm/state in safe mode
 
 # /knee/fsm/state: one sample per message, in this order.
 FSM_STATE_FIELDS = ("stamp_s", "knee_angle_rad", "knee_velocity_rad_s", "pylon_load_n", "torque_nm", "phase")
 # /knee/impedance and /knee/impedance_command: phase-major (4 x 3), then (command only) the update index.
-IMPEDANCE_DIMS = (("phase", 4), ("param", 3))
+IMPEDANCE_DIMS = (("phase", N_PHASES), ("param", N_PARAMS))
 IMPEDANCE_PARAMS = ("K_nm_per_deg", "theta_e_deg", "C_nms_per_deg")
 # /pice/action: [update index, u (4 x 3)], u the per-phase increments of [K, theta_e, C].
-ACTION_DIMS = (("phase", 4), ("param", 3))
+ACTION_DIMS = (("phase", N_PHASES), ("param", N_PARAMS))
 # /pice/request: [update index, reset (0/1), x (4 x 2), samples (n x 9)], a sample being
 # [phase, x (2), u (3), g, x_next (2)] of one completed transition; reset tells the policy
 # server that the update is a safety reset (PolicyBank.record(..., reset=...)).
-STATE_DIMS = (("phase", 4), ("feature", 2))
+STATE_DIMS = (("phase", N_PHASES), ("feature", STATE_DIM))
 SAMPLE_FIELDS = ("phase", "x0", "x1", "u_K", "u_theta_e", "u_C", "g", "x_next0", "x_next1")
 # /pice/policy: [version, H (4 x 5 x 5)].
-POLICY_DIMS = (("phase", 4), ("row", 5), ("col", 5))
+POLICY_DIMS = (("phase", N_PHASES), ("row", STATE_DIM + N_PARAMS), ("col", STATE_DIM + N_PARAMS))
 
 GAIT_EVENT_STATUS = "fsm_ic/gait_event"
 TRUTH_EVENT_STATUS = "plant/ground_truth"

@@ -44,6 +44,7 @@ import os
 from typing import Any
 
 import numpy as np
+from kneesim_core.phases import N_PHASES
 from numpy.typing import ArrayLike
 
 from pice_tuner.config import TunerConfig, load_tuner_config
@@ -52,7 +53,6 @@ from pice_tuner.qfunction import min_eigenvalue
 from pice_tuner.samples import Sample, SampleSet
 
 FORMAT = "pice-policies/1"
-N_PHASES = 4
 _DATA_FIELDS = ("phase", "x", "u", "g", "x_next")
 
 

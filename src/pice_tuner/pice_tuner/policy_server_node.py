@@ -53,6 +53,7 @@ from kneesim_core.node_support import (
     run_node,
     subscription,
 )
+from kneesim_core.phases import N_PHASES, STATE_DIM
 
 from kneesim_core import contract as c
 from pice_tuner.config import PRESETS, load_tuner_config
@@ -71,6 +72,7 @@ PARAMS = (
     Param("resume", True, "start from save_path (and its answered requests) if it exists"),
 )
 _WIDTH = len(c.SAMPLE_FIELDS)
+_REQUEST_HEAD = 2 + N_PHASES * STATE_DIM  # /pice/request: update index, reset, then x per phase
 
 
 class PolicyServerNode(GraphNode):
@@ -140,16 +142,18 @@ class PolicyServerNode(GraphNode):
 
     def _on_request(self, msg) -> None:
         data = np.asarray(msg.data, dtype=float)
-        n = (data.size - 10) // _WIDTH
-        rows = data[10:].reshape(-1, _WIDTH) if data.size >= 10 and (data.size - 10) % _WIDTH == 0 else None
+        head = _REQUEST_HEAD
+        n = (data.size - head) // _WIDTH
+        fits = data.size >= head and (data.size - head) % _WIDTH == 0
+        rows = data[head:].reshape(-1, _WIDTH) if fits else None
         problem = None
         if rows is None or n < 0:
             problem = f"{data.size} values"
-        elif not np.isfinite(data[:10]).all():
+        elif not np.isfinite(data[:head]).all():
             problem = "non-finite index, reset or state"
         elif data[0] != round(data[0]) or abs(data[0]) > 2**31:
             problem = f"update index {data[0]} is not an integer"
-        elif len(rows) and not np.isin(rows[:, 0], (0.0, 1.0, 2.0, 3.0)).all():
+        elif len(rows) and not np.isin(rows[:, 0], range(N_PHASES)).all():
             problem = f"sample phase not in 0..3: {rows[:, 0].tolist()[:8]}"
         if problem is not None:
             self.malformed += 1
@@ -161,14 +165,14 @@ class PolicyServerNode(GraphNode):
                                                    {"topic": c.PICE_REQUEST.name, "rejected": self.malformed},
                                                    self.get_clock().now().to_msg(), DiagnosticStatus.WARN))
             return
-        index, reset, x = int(data[0]), bool(data[1]), data[2:10].reshape(4, 2)
+        index, reset, x = int(data[0]), bool(data[1]), data[2:head].reshape(N_PHASES, STATE_DIM)
         if index not in self._answered:
             version = self.bank.version
             for row in rows:
                 phase = int(row[0])
                 sample = Sample(phase, row[1:3].copy(), row[3:6].copy(), float(row[6]), row[7:9].copy())
                 self.bank.record(phase, sample, reset=reset)
-            u = np.array([self.bank.act(phase, x[phase]) for phase in range(4)])
+            u = np.array([self.bank.act(phase, x[phase]) for phase in range(N_PHASES)])
             self._answered[index] = array("d", [float(index), *u.ravel()])
             self.served += 1
             if self._save is not None:

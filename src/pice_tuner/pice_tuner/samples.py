@@ -35,11 +35,11 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from kneesim_core.phases import N_PHASES
 from numpy.typing import ArrayLike, NDArray
 
 STATE_DIM = 2
 ACTION_DIM = 3
-N_PHASES = 4  # knee_fsm_ic.impedance.Phase: STF, STE, SWF, SWE
 FORMAT = "pice-samples/1"
 
 _FLOAT_FIELDS = ("x", "u", "g", "x_next")

@@ -84,6 +84,7 @@ from typing import TYPE_CHECKING, Protocol
 import numpy as np
 from knee_fsm_ic.features import StrideFeatures, Targets, average_features
 from knee_fsm_ic.impedance import ImpedanceBounds, ImpedanceSet, PhaseImpedance
+from kneesim_core.phases import IMPEDANCE_SHAPE, N_PHASES, PHASE_NAMES, STATE_DIM
 from numpy.typing import ArrayLike
 
 from pice_tuner.config import TunerConfig
@@ -95,8 +96,6 @@ if TYPE_CHECKING:
 
 logger = logging.getLogger(__name__)
 
-N_PHASES = 4
-PHASE_NAMES = ("STF", "STE", "SWF", "SWE")
 # Why a trial ended: all phases succeeded; the update cap; a safety event under the initial
 # impedance; the person fell; the simulated-time guard (no complete window any more).
 END_REASONS = ("success", "cap", "infeasible", "fall", "guard")
@@ -197,7 +196,7 @@ class UpdateResult:
     success: bool
     finished: bool
     samples: list[tuple[int, Sample]]
-    errors: np.ndarray = field(default_factory=lambda: np.full((N_PHASES, 2), np.nan))
+    errors: np.ndarray = field(default_factory=lambda: np.full((N_PHASES, STATE_DIM), np.nan))
     in_target: np.ndarray = field(default_factory=lambda: np.zeros(N_PHASES, bool))
     phase_succeeded: np.ndarray = field(default_factory=lambda: np.zeros(N_PHASES, bool))
     bound_clips: int = 0
@@ -383,8 +382,8 @@ class ImpedanceUpdateLoop:
         if self._pending is None or request is not self._pending:
             raise ValueError(f"update {request.index} is not the pending request")
         u = np.array(actions, dtype=float)
-        if u.shape != (N_PHASES, 3):
-            raise ValueError(f"actions must have shape (4, 3), got {u.shape}")
+        if u.shape != IMPEDANCE_SHAPE:
+            raise ValueError(f"actions must have shape {IMPEDANCE_SHAPE}, got {u.shape}")
         bad = ~np.isfinite(u).all(axis=1)
         if request.reset:
             u[bad] = 0.0  # not applied anyway; a missing phase has no state to act on

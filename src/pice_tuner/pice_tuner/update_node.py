@@ -69,6 +69,7 @@ from kneesim_core.node_support import (
     spin_hot,
     subscription,
 )
+from kneesim_core.phases import IMPEDANCE_SHAPE, IMPEDANCE_SIZE, N_PARAMS, N_PHASES
 from rclpy.clock import Clock, ClockType
 from rclpy.executors import Executor
 
@@ -149,15 +150,16 @@ class UpdateNode(GraphNode):
     def _on_policy(self, msg) -> None:
         data = np.asarray(msg.data, dtype=float)
         n = self.config.pice_config().n_x + self.config.pice_config().n_u
-        if data.size != 1 + 4 * n * n or not np.isfinite(data).all():
-            self._malformed(c.PICE_POLICY.name, f"{data.size} values, {1 + 4 * n * n} finite needed")
+        if data.size != 1 + N_PHASES * n * n or not np.isfinite(data).all():
+            self._malformed(c.PICE_POLICY.name, f"{data.size} values, {1 + N_PHASES * n * n} finite needed")
             return
         pice = self.config.pice_config()
-        H = data[1:].reshape(4, n, n)
+        H = data[1:].reshape(N_PHASES, n, n)
         if min(np.linalg.eigvalsh(0.5 * (h + h.T)).min() for h in H) < -1e-9:
             self._malformed(c.PICE_POLICY.name, "a Q matrix is not positive semi-definite")
             return
-        self._policies = [GreedyPolicy(H[p], pice.n_x, pice.action_low, pice.action_high) for p in range(4)]
+        self._policies = [GreedyPolicy(H[p], pice.n_x, pice.action_low, pice.action_high)
+                          for p in range(N_PHASES)]
         self.policy_version = int(data[0])
         self._resend()
 
@@ -180,11 +182,12 @@ class UpdateNode(GraphNode):
             return
         if self.loop is not None:
             return
-        reason = ImpedanceSet.from_array(np.asarray(msg.data[:12]).reshape(4, 3)).violation(self.bounds)
+        received = np.asarray(msg.data[:IMPEDANCE_SIZE]).reshape(IMPEDANCE_SHAPE)
+        reason = ImpedanceSet.from_array(received).violation(self.bounds)
         if reason is not None:
             self._malformed(c.IMPEDANCE.name, f"initial impedance out of bounds: {reason}")
             return
-        initial = ImpedanceSet.from_array(np.asarray(msg.data[:12]).reshape(4, 3))
+        initial = ImpedanceSet.from_array(np.asarray(msg.data[:IMPEDANCE_SIZE]).reshape(IMPEDANCE_SHAPE))
         self.loop = ImpedanceUpdateLoop(self.config, self.targets, initial, self.bounds)
         self.get_logger().info(f"initial impedance from {c.FSM_NODE}: {initial.as_array().tolist()}")
 
@@ -216,7 +219,7 @@ class UpdateNode(GraphNode):
             # A phase missing from most strides: a safety reset with no state to act on and no
             # samples, so nothing for the policy server (which refuses a non-finite state).
             self._request = request
-            self._complete(request, np.zeros((4, 3)))
+            self._complete(request, np.zeros(IMPEDANCE_SHAPE))
             return
         rows = [[phase, *s.x, *s.u, s.g, *s.x_next] for phase, s in request.samples]
         msg = multiarray(c.STATE_DIMS, leading=2, extra=len(rows) * len(c.SAMPLE_FIELDS))
@@ -240,7 +243,8 @@ class UpdateNode(GraphNode):
                 self.get_logger().warn(f"update {request.index}: {why}, and no policy is known yet; waiting")
             return
         x = np.asarray(request.x, dtype=float)
-        u = np.array([self._policies[p](x[p]) if np.isfinite(x[p]).all() else np.zeros(3) for p in range(4)])
+        u = np.array([self._policies[p](x[p]) if np.isfinite(x[p]).all() else np.zeros(N_PARAMS)
+                      for p in range(N_PHASES)])
         self._unsent[request.index] = self._request_msg
         self.local_updates += 1
         self.get_logger().warn(f"update {request.index}: {why}; acting locally with policy version "
@@ -272,7 +276,7 @@ class UpdateNode(GraphNode):
             return
         if request is None or data.size != 13 or data[0] != request.index:
             return  # not an answer to the open request (late duplicate or malformed)
-        self._complete(request, data[1:].reshape(4, 3))
+        self._complete(request, data[1:].reshape(IMPEDANCE_SHAPE))
 
     def _complete(self, request: UpdateRequest, u: np.ndarray) -> None:
         self._request = None
