@@ -3,7 +3,7 @@
 Every number the controller uses lives in the YAML file and is checked here:
 units are in the field names (``_deg``, ``_deg_s``, ``_s``, ``_nm``,
 ``_fraction``), unknown keys and out-of-range values are refused with a
-:class:`gait_sim.config.ConfigError` naming the field. The impedance defaults
+:class:`kneesim_core.config.ConfigError` naming the field. The impedance defaults
 are plausible values from other labs' powered knees (pice-parameters.md),
 meant to be retuned against the plant, not constants of the method.
 """
@@ -13,8 +13,9 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Annotated, Literal
 
-from gait_sim.config import StrictModel, load_model
-from pydantic import ConfigDict, Field, model_validator
+from kneesim_core.config import StrictModel, load_model
+from kneesim_core.phases import PHASE_NAMES
+from pydantic import ConfigDict, Field, RootModel, model_validator
 
 from knee_fsm_ic.impedance import ImpedanceBounds, ImpedanceSet, PhaseImpedance
 
@@ -45,18 +46,21 @@ class PhaseImpedanceSettings(Settings):
         )
 
 
-class ImpedanceSettings(Settings):
-    """The twelve impedance parameters, one block per phase."""
+class ImpedanceSettings(RootModel[dict[str, PhaseImpedanceSettings]]):
+    """The twelve impedance parameters: one block per phase, keyed by the phase's name in
+    lower case (``stf``, ``ste``, ``swf``, ``swe``: :data:`kneesim_core.phases.PHASE_NAMES`)."""
 
-    stf: PhaseImpedanceSettings
-    ste: PhaseImpedanceSettings
-    swf: PhaseImpedanceSettings
-    swe: PhaseImpedanceSettings
+    @model_validator(mode="after")
+    def _one_block_per_phase(self) -> ImpedanceSettings:
+        expected = [name.lower() for name in PHASE_NAMES]
+        missing = [k for k in expected if k not in self.root]
+        unknown = [k for k in self.root if k not in expected]
+        if missing or unknown:
+            raise ValueError(f"one block per phase {expected}: missing {missing}, unknown {unknown}")
+        return self
 
     def to_set(self) -> ImpedanceSet:
-        return ImpedanceSet(
-            tuple(p.to_impedance() for p in (self.stf, self.ste, self.swf, self.swe))
-        )  # type: ignore[arg-type]
+        return ImpedanceSet(tuple(self.root[name.lower()].to_impedance() for name in PHASE_NAMES))
 
 
 class BoundsSettings(Settings):
@@ -275,7 +279,7 @@ def load_controller_config(path: str | Path | None = None) -> ControllerConfig:
 
     Raises
     ------
-    gait_sim.config.ConfigError
+    kneesim_core.config.ConfigError
         If the file cannot be read or a field is missing, unknown, of the wrong
         type or out of range; the message names the file and the field.
     """
