@@ -422,6 +422,7 @@ def test_retrain_service_on_the_default_launch_trains_on_the_samples_received(tm
     sample with a refusal, then by retraining offline on what the server has received, and the new
     policy goes out on /pice/policy."""
     import rclpy
+    import rclpy.executors
     from std_msgs.msg import Float64MultiArray
     from std_srvs.srv import Trigger
 
@@ -430,6 +431,8 @@ def test_retrain_service_on_the_default_launch_trains_on_the_samples_received(tm
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=domain)
     node = rclpy.create_node("retrain_client", context=context)
+    executor = rclpy.executors.SingleThreadedExecutor(context=context)
+    executor.add_node(node)
     policies: list[np.ndarray] = []
     node.create_subscription(Float64MultiArray, c.PICE_POLICY.name, lambda m: policies.append(np.array(m.data)),
                              c.qos_profile(c.PICE_POLICY.qos))
@@ -445,7 +448,7 @@ def test_retrain_service_on_the_default_launch_trains_on_the_samples_received(tm
 
     def call() -> Trigger.Response:
         future = client.call_async(Trigger.Request())
-        rclpy.spin_until_future_complete(node, future, timeout_sec=60)
+        executor.spin_until_future_complete(future, timeout_sec=60)
         assert future.done(), log_path.read_text()[-2000:]
         return future.result()
 
@@ -470,18 +473,19 @@ def test_retrain_service_on_the_default_launch_trains_on_the_samples_received(tm
         while not (policies and actions):  # the latched policy of start-up; the request answered
             assert time.monotonic() < end, (len(policies), len(actions), log_path.read_text()[-2000:])
             pub.publish(request)  # answered once: a repeated index is served from the answers
-            rclpy.spin_once(node, timeout_sec=0.2)
+            executor.spin_once(timeout_sec=0.2)
         second = call()
         assert second.success, second.message
         assert "retrained from the 48 samples received so far" in second.message
         end = time.monotonic() + 30
         while policies[-1][0] <= policies[0][0]:  # the version, then the Q matrices
             assert time.monotonic() < end, [p[0] for p in policies]
-            rclpy.spin_once(node, timeout_sec=0.1)
+            executor.spin_once(timeout_sec=0.1)
         assert not np.array_equal(policies[-1][1:], policies[0][1:])
     finally:
         proc.send_signal(signal.SIGINT)
         proc.wait(timeout=30)
+        executor.shutdown()
         node.destroy_node()
         rclpy.shutdown(context=context)
 
