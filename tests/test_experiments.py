@@ -32,10 +32,9 @@ def read_csv(path: Path) -> list[dict[str, str]]:
 
 
 @pytest.fixture(scope="module")
-def data_size_one_worker(tmp_path_factory) -> Path:
-    out = tmp_path_factory.mktemp("data_size_w1")
-    run_experiment("offline-data-size", out, trials=1, workers=1, seed=3, quick=True, initial="default")
-    return out
+def data_size_one_worker(quick_all) -> Path:
+    """``all --quick``'s offline-data-size run: one worker, trials 1, seed 0, seed preset."""
+    return quick_all[0] / "results" / "seed" / "offline-data-size"
 
 
 def _table_rows(report: str) -> int:
@@ -67,10 +66,9 @@ def test_failed_task_is_a_row_and_order_is_kept():
     assert run_task(_boom, {"i": 5})["error"] == "RuntimeError: trial 5 broke"
 
 
-def test_offline_convergence_via_cli(tmp_path):
-    out = tmp_path / "conv"
-    assert cli.main(["experiment", "offline-convergence", "--quick", "--trials", "1", "--seed", "1",
-                     "--out", str(out), "--initial", "default"]) == 0
+def test_offline_convergence_via_cli(quick_all):
+    """From ``kneesim experiment all --quick``'s run of it (the command line, trials 1, seed 0)."""
+    out = quick_all[0] / "results" / "seed" / "offline-convergence"
     rows = read_csv(out / "trials.csv")
     assert list(rows[0]) == ["trial", "seed", "phase", "samples", "iterations", "converged",
                              "final_distance", "error"]
@@ -116,13 +114,13 @@ def test_data_size_frozen_policies_are_consistent(data_size_one_worker):
 
 
 def test_two_workers_give_identical_csvs(tmp_path, data_size_one_worker):
-    run_experiment("offline-data-size", tmp_path, trials=1, workers=2, seed=3, quick=True, initial="default")
+    run_experiment("offline-data-size", tmp_path, trials=1, workers=2, seed=0, quick=True, initial="default")
     for name in ("trials.csv", "updates.csv"):
         assert (tmp_path / name).read_text() == (data_size_one_worker / name).read_text()
 
 
 def test_ray_local_instance_gives_identical_csvs(tmp_path, data_size_one_worker):
-    run_experiment("offline-data-size", tmp_path, trials=1, workers=2, seed=3, quick=True, initial="default",
+    run_experiment("offline-data-size", tmp_path, trials=1, workers=2, seed=0, quick=True, initial="default",
                    ray="local")
     for name in ("trials.csv", "updates.csv"):
         assert (tmp_path / name).read_text() == (data_size_one_worker / name).read_text()
