@@ -287,8 +287,10 @@ def test_a_restarted_controller_joins_in_the_phase_of_the_sensors_and_ramps_its_
         assert peer.spin_until(lambda: len(joints) > killed_at + 20, timeout=30)
         commands.clear()
         with open(tmp_path / "fsm.log", "w") as log:
-            second = subprocess.Popen([str(BIN / "kneesim-fsm-ic")], env=env, stdout=log,
-                                      stderr=subprocess.STDOUT)
+            # Unbuffered: the join line is read from this log, whatever way the node ends.
+            second = subprocess.Popen([str(BIN / "kneesim-fsm-ic")], stdout=log, stderr=subprocess.STDOUT,
+                                      env={**env, "RCUTILS_LOGGING_BUFFERED_STREAM": "0",
+                                           "PYTHONUNBUFFERED": "1"})
         assert peer.spin_until(lambda: len(commands) > 300, timeout=60), len(commands)
         assert second.poll() is None and plant.poll() is None
         rc, output = stop(plant)
