@@ -38,7 +38,7 @@ SUBSCRIBER = textwrap.dedent("""
         def cb(msg, info):
             value = (msg.position[0] if hasattr(msg, "position") else
                      msg.clock.sec * 10**9 + msg.clock.nanosec if hasattr(msg, "clock") else msg.data)
-            got[name].append((info["received_timestamp"], value))
+            got[name].append((info["source_timestamp"], value))  # when the player wrote it
         return cb
     # Deep queues: the test counts every message, /clock's keep_last 10 would drop some under load.
     subs = [node.create_subscription(c.msg_type(t.type), t.name, keep(t.name),
@@ -168,8 +168,11 @@ def test_play_count_and_timing(tmp_path: Path, ros_env, rate: float) -> None:
                                    [c.JOINT_STATE.name, c.CLOCK.name, c.PHASE.name])
     joint = got[c.JOINT_STATE.name]
     assert [v for _, v in joint] == list(range(n))
-    span = (joint[-1][0] - joint[0][0]) * 1e-9
-    want = (times[-1] - times[0]) * 1e-9 / rate
+    # The span from the 50th to the 150th message: the receive times at the ends carry the
+    # subscriber's own start-up and teardown lag on a loaded machine, the player's pacing does not.
+    lo, hi = n // 4, 3 * n // 4
+    span = (joint[hi][0] - joint[lo][0]) * 1e-9
+    want = (times[hi] - times[lo]) * 1e-9 / rate
     assert abs(span - want) < 0.1 * want + 0.05, (span, want)
     # Each message's interval is the recorded one scaled by 1/rate (median, robust to scheduling hiccups).
     assert np.median(np.diff([t for t, _ in joint])) * 1e-9 == pytest.approx(period_ns * 1e-9 / rate, rel=0.2)

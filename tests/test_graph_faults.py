@@ -391,7 +391,9 @@ def test_launch_restarts_a_killed_recorder_and_the_run_goes_on_into_the_next_par
     domain, _ = own_domain(85)
     log_path = tmp_path / "launch.log"
     with open(log_path, "w") as log:
-        launch = subprocess.Popen([str(BIN / "kneesim"), "launch", "--updates", "2", "--bag-dir",
+        # Three updates, the kill at the first: eight strides (about 9 s) are left after the kill, so a
+        # restarted recorder that takes a few seconds to start on a loaded machine still records some.
+        launch = subprocess.Popen([str(BIN / "kneesim"), "launch", "--updates", "3", "--bag-dir",
                                    str(tmp_path / "bags"), "--domain-id", str(domain)],
                                   stdout=log, stderr=subprocess.STDOUT,
                                   env={**os.environ, "PYTHONUNBUFFERED": "1"})
@@ -405,7 +407,7 @@ def test_launch_restarts_a_killed_recorder_and_the_run_goes_on_into_the_next_par
             launch.send_signal(signal.SIGINT)
             launch.wait(timeout=60)
     output = log_path.read_text()
-    assert "tuning summary: 2 updates" in output and "[launch] restarts: " in output and "recorder 1" in output
+    assert "tuning summary: 3 updates" in output and "[launch] restarts: " in output and "recorder 1" in output
     assert "bag (after a recorder restart): " in output
     (first,) = [p for p in (tmp_path / "bags").iterdir() if not p.name.endswith("_part2")]
     second = first.with_name(first.name + "_part2")
