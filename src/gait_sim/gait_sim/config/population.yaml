@@ -7,10 +7,10 @@
 # literature and marked "(literature, not in shared/reference)"; check it before relying on it.
 #
 # Checked against shared/reference (normative-gait.md, pice-parameters.md, gait-models.md) on
-# 2026-12-20 (issue 23): each source below ends with a bracket saying what those files support:
-# [ref: FILE] the value or its basis is there; [ref: partly, FILE] only the part named is there;
-# [ref: none] nothing in them supports it (a literature value quoted from memory, or a choice of
-# ours; unverified). No value was found contradicted by them, so none was changed. Winter's
+# 2026-12-20 (issue 23): each drawn value's source ends with a bracket saying what those files
+# support: [ref: partly, FILE] only the part named is there; [ref: none] nothing in them supports
+# it (a literature value quoted from memory, or a choice of ours; unverified). None is fully
+# supported. No value was found contradicted by them, so none was changed. Winter's
 # anthropometry (normative-gait.md) fixes segment fractions, not the population's spread.
 # Truncation bounds ("low"/"high" of a normal) are rejection bounds: a draw outside is drawn
 # again, so the distribution inside keeps its shape.
