@@ -11,9 +11,9 @@ true model (long-horizon MPC):
 - cost: the greedy policy's noise-free closed-loop discounted cost over the
   optimum's, from the same 16 initial states;
 - gain error: ||K - K_lqr|| / ||K_lqr|| of the unconstrained gain, where the
-  box is inactive (noise-free systems only: with process noise the quadratic
-  basis, which has no constant, cannot fit the noise's constant cost, so the
-  LSTD answer is not the LQR gain).
+  box is inactive (noise-free systems only: with process noise, 15-135 samples
+  do not pin the gain to that precision with or without a constant in the
+  basis; benchmarks/pice_noise_gain.py measures it).
 
 The goals of issue 20: ended on >= 95 % of systems, cost <= 1.1x on >= 90 %,
 gain error <= 1e-6 on the noise-free box-inactive systems.
@@ -22,14 +22,18 @@ Rows: the paper's schedule; exact evaluation with plain policy iteration (to the
 cap, last iterate); the seed preset (config/tuner.yaml: exact evaluation, an
 exact cycle ends in its member of lowest Q estimate); the calibrated preset
 (config/tuner-calibrated.yaml) and that preset with each of its solver changes
-undone in turn; and, for scale, the unconstrained LQR gain clipped to the box
-(true model, not learned). Two online rows run each preset's Algorithm 2 on the
-true system for 135 updates from the identity (9 batches of 15); their first
+undone in turn (its cycle_tol of 0.2 also at 0, 0.05 and 0.5); and, for scale,
+the unconstrained LQR gain clipped to the box (true model, not learned). Two
+online rows run each preset's Algorithm 2 on the true system for 135 updates
+from the identity (9 batches of 15); their first
 column is the share that stopped early ("s"), the cost is the final policy's;
 each is also run without the early stop (its eps_b is the plant's, and it can
 stop the first batch of a system whose state box is small).
 
-Run: .venv/bin/python benchmarks/pice_lqr.py [--systems 60] [--first 0] [--detail]
+Every column is given for two sets of systems, side by side: 0-59, on which the
+solver options were chosen, and 60-119, held out (never used for a choice).
+
+Run: .venv/bin/python benchmarks/pice_lqr.py [--systems 60] [--sets 0 60] [--detail]
 """
 
 from __future__ import annotations
@@ -55,6 +59,8 @@ METHODS = {
     "calibrated preset": CALIBRATED,
     "  calibrated, H PSD": dataclasses.replace(CALIBRATED, cost_floor=False),
     "  calibrated, cycle_tol 0": dataclasses.replace(CALIBRATED, cycle_tol=0.0),
+    "  calibrated, cycle_tol 0.05": dataclasses.replace(CALIBRATED, cycle_tol=0.05),
+    "  calibrated, cycle_tol 0.5": dataclasses.replace(CALIBRATED, cycle_tol=0.5),
     "  calibrated, Q estimate": dataclasses.replace(CALIBRATED, cycle_estimate="q"),
 }
 
@@ -102,47 +108,73 @@ def online_score(system: LqSystem, tuner, early_stop: bool = True) -> dict:
             "updates": sum(e.kind == "update" for e in learner.events)}
 
 
+def shares(rows: list[dict], key: str, test) -> str:
+    """One share per system set, side by side: "95% 92%"."""
+    return " ".join(f"{100 * np.mean([test(r[key]) for r in group]):3.0f}%" for group in rows)
+
+
+def max_gain_error(systems: list[LqSystem], rows: list[dict]) -> float:
+    """Largest gain error over the noise-free box-inactive systems (NaN if none)."""
+    return max((r["gain"] for s, r in zip(systems, rows, strict=True) if not s.box_active and s.noise == 0),
+               default=float("nan"))
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--systems", type=int, default=60)
-    parser.add_argument("--first", type=int, default=0, help="index of the first system")
+    parser.add_argument("--systems", type=int, default=60, help="systems per set")
+    parser.add_argument("--sets", type=int, nargs="+", default=[0, 60],
+                        help="index of each set's first system (0: chosen on, 60: held out)")
     parser.add_argument("--detail", action="store_true", help="one line per system and method")
     args = parser.parse_args()
     t0 = time.perf_counter()
-    systems = [make_system(i) for i in range(args.first, args.first + args.systems)]
-    print(f"{len(systems)} systems (optimum by MPC in {time.perf_counter() - t0:.1f} s); "
-          f"box active on {sum(s.box_active for s in systems)}, "
-          f"noise-free box-inactive {sum(not s.box_active and s.noise == 0 for s in systems)}")
-    print(f"{'method':<28} {'ended<=10':>10} {'cost<=1.1x':>11} {'median cost':>12} "
-          f"{'worst cost':>11} {'max gain err':>13} {'iters med/max':>14} {'s/system':>9}")
+    sets = [[make_system(i) for i in range(first, first + args.systems)] for first in args.sets]
+    systems = [s for group in sets for s in group]
+    print(f"sets of {args.systems} systems from " + ", ".join(f"#{f}" for f in args.sets)
+          + f" (optimum by MPC in {time.perf_counter() - t0:.1f} s); box active on "
+          + "/".join(str(sum(s.box_active for s in g)) for g in sets)
+          + ", noise-free box-inactive "
+          + "/".join(str(sum(not s.box_active and s.noise == 0 for s in g)) for g in sets))
+    print("each column: one value per set; median and worst cost over all systems")
+    width = 5 * len(sets)
+    print(f"{'method':<28} {'ended<=10':>{width}} {'cost<=1.1x':>{width}} {'median cost':>12} "
+          f"{'worst cost':>11} {'max gain err':>{7 * len(sets) + 2}} {'iters med/max':>14} "
+          f"{'s/system':>9}")
+
+    def grouped(rows: list[dict]) -> list[list[dict]]:
+        starts = np.cumsum([0] + [len(g) for g in sets])
+        return [rows[a:b] for a, b in itertools.pairwise(starts)]
+
     for label, solver in METHODS.items():
         rows = [score(s, solver) for s in systems]
         if args.detail:
             for s, r in zip(systems, rows, strict=True):
-                print(f"  #{s.index:02d} rho {s.spectral_radius:.2f} noise {s.noise:.2f} "
+                print(f"  #{s.index:03d} rho {s.spectral_radius:.2f} noise {s.noise:.2f} "
                       f"n {len(s.samples):3d} R_a {s.config.r_a_diag[0]:.0e} "
                       f"{'active  ' if s.box_active else 'inactive'} iters {r['iterations']:2d} "
                       f"ended {r['ended']!s:5} cost {r['ratio']:.4g} gain {r['gain']:.2e}")
-        ended = np.mean([r["ended"] for r in rows])
         ratios = np.array([r["ratio"] for r in rows])
-        gains = [r["gain"] for s, r in zip(systems, rows, strict=True)
-                 if not s.box_active and s.noise == 0]
+        gains = " ".join(f"{max_gain_error(g, gr):7.1e}" for g, gr in zip(sets, grouped(rows), strict=True))
         iterations = [r["iterations"] for r in rows]
-        print(f"{label:<28} {100 * ended:9.0f}% {100 * np.mean(ratios <= 1.1):10.0f}% "
-              f"{np.median(ratios):12.4f} {np.max(ratios):11.3g} {max(gains):13.1e} "
+        print(f"{label:<28} {shares(grouped(rows), 'ended', bool):>{width}} "
+              f"{shares(grouped(rows), 'ratio', lambda v: v <= 1.1):>{width}} "
+              f"{np.median(ratios):12.4f} {np.max(ratios):11.3g} {gains:>{7 * len(sets) + 2}} "
               f"{np.median(iterations):7.0f}/{max(iterations):<6d} "
               f"{np.mean([r['seconds'] for r in rows]):9.3f}")
     for (label, tuner), early_stop in itertools.product(ONLINE.items(), (True, False)):
         rows = [online_score(s, tuner, early_stop) for s in systems]
         label = label if early_stop else f"  {label[8:-7]}, no early stop"
         ratios = np.array([r["ratio"] for r in rows])
-        print(f"{label:<28} {100 * np.mean([r['stopped'] for r in rows]):8.0f}%s "
-              f"{100 * np.mean(ratios <= 1.1):10.0f}% {np.median(ratios):12.4f} {np.max(ratios):11.3g} "
-              f"{'':>13} {np.median([r['updates'] for r in rows]):7.0f} updates")
-    clipped = np.array([s.closed_loop_cost(lambda x, s=s: np.clip(x @ s.K_lqr.T, -1.0, 1.0))
-                        / s.optimal_cost for s in systems])
-    print(f"{'clipped LQR (true model)':<28} {'':>10} {100 * np.mean(clipped <= 1.1):10.0f}% "
-          f"{np.median(clipped):12.4f} {np.max(clipped):11.3g}")
+        stopped = shares(grouped(rows), "stopped", bool).replace("%", "%s")
+        print(f"{label:<28} {stopped:>{width}} "
+              f"{shares(grouped(rows), 'ratio', lambda v: v <= 1.1):>{width}} "
+              f"{np.median(ratios):12.4f} {np.max(ratios):11.3g} {'':>{7 * len(sets) + 2}} "
+              f"{np.median([r['updates'] for r in rows]):7.0f} updates")
+    clipped = [{"ratio": s.closed_loop_cost(lambda x, s=s: np.clip(x @ s.K_lqr.T, -1.0, 1.0))
+                / s.optimal_cost} for s in systems]
+    ratios = np.array([r["ratio"] for r in clipped])
+    print(f"{'clipped LQR (true model)':<28} {'':>{width}} "
+          f"{shares(grouped(clipped), 'ratio', lambda v: v <= 1.1):>{width}} "
+          f"{np.median(ratios):12.4f} {np.max(ratios):11.3g}")
 
 
 if __name__ == "__main__":

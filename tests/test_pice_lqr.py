@@ -3,7 +3,8 @@
 The systems, their optimum (long-horizon MPC with the true model) and the
 scores are those of benchmarks/pice_lqr.py, which runs 60 of them; here a few
 that cover an inactive box with R_a = 1e-5 and 1e-2, an active box with and
-without process noise, one that cycles, and the seed preset's 2-cycle (system 20).
+without process noise, one that cycles, the seed preset's 2-cycle (system 20),
+and one whose near-cycle the calibrated cycle_tol ends in time (system 36).
 """
 
 from __future__ import annotations
@@ -61,3 +62,15 @@ def test_a_two_cycle_ends_in_its_cheaper_member():
     assert len(result.cycle) == 2 and not result.converged
     assert max(costs) > (1 + 1e-4) * min(costs)
     assert lq.closed_loop_cost(result.policy.batch) == pytest.approx(min(costs), rel=1e-5)
+
+
+def test_the_calibrated_cycle_tolerance_ends_a_near_cycle_within_ten_iterations():
+    lq = system(36)  # box active, noise-free, 15 samples: the iterates close in on a 2-cycle
+    config = calibrated(lq)
+    assert config.cycle_tol == 0.2
+    result = train_offline(lq.samples, config=config)
+    assert result.cycle and result.iterations <= 10
+    assert lq.closed_loop_cost(result.policy.batch) <= 1.1 * lq.optimal_cost
+    # The tolerance the preset had before (0.05) waits past the benchmark's 10 iterations.
+    tighter = train_offline(lq.samples, config=dataclasses.replace(config, cycle_tol=0.05))
+    assert tighter.iterations > 10

@@ -98,8 +98,8 @@ class PiceConfig:
         A revisit is ||H_(i+1) - H_j||_F <= max(eps_a, cycle_tol ||H_(i+1) -
         H_i||_F) for some 1 <= j < i (H_0, the initial guess, is no policy's
         Q). 0 (default) asks for an exact repeat; the iterates approach a cycle
-        geometrically, and 0.05 finds it 5-20 iterations earlier with the same
-        members (benchmarks/pice_lqr.py).
+        geometrically, and 0.05-0.2 finds it 5-20 iterations earlier with the
+        same members (benchmarks/pice_lqr.py; the calibrated preset uses 0.2).
     cycle_estimate : {"q", "model"}
         Cost estimate that picks a cycle's member: "q" (default), the mean of
         Q_pi(x, pi(x)) over the data's states from the policy's own evaluation

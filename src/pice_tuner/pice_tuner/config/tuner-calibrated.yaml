@@ -12,15 +12,22 @@ pice:
   evaluation: exact                # exact (LSTD + certified constrained solve) | paper (eq. 20-22)
   cycle_rule: best
   # Deviations of the solver, measured by benchmarks/pice_lqr.py on 60 seeded 2x3 linear
-  # systems against their box-constrained optimum (synthetic, not the plant); each figure
-  # is this preset with that one change undone, "ended" = converged or cycle resolved
-  # within 10 iterations, "cost" = closed loop within 1.1x the optimum:
-  cost_floor: true                 # H - blkdiag(R_s, R_a) PSD: ended 90 %, cost 97 %;
-                                   # with H PSD (the seed's E) 72 % and 80 %
-  cycle_tol: 0.05                  # near-repeats end a cycle: ended 90 %, against 73 %
-                                   # waiting for an exact repeat (cost 97 % either way)
+  # systems (0-59) against their box-constrained optimum (synthetic, not the plant); each
+  # figure is this preset with that one change undone, "ended" = converged or cycle
+  # resolved within 10 iterations, "cost" = closed loop within 1.1x the optimum. This
+  # preset: ended 95 %, cost 97 %; on the held-out systems 60-119, never used for a
+  # choice, ended 92 %, cost 92 % (the goal, ended >= 95 %, is missed there).
+  cost_floor: true                 # H - blkdiag(R_s, R_a) PSD, against H PSD (the seed's
+                                   # E): ended 95 % / 82 %, cost 97 % / 75 %
+  cycle_tol: 0.2                   # near-repeats end a cycle: ended 95 %, against 73 %
+                                   # waiting for an exact repeat (cost 97 % either way).
+                                   # The smallest of 0.05, 0.1, 0.15, 0.2, 0.3, 0.5, 0.7,
+                                   # 1.0 that ends >= 95 % on systems 0-59: 0.05 ended
+                                   # 90 %; 0.3 and above 97-98 % but cost 95 %, and 0.5
+                                   # stops system 25 in a false early cycle at 13x the
+                                   # optimum
   cycle_estimate: model            # a cycle's member by its cost on a linear model fitted to
-                                   # the data: cost 97 %, against 95 % by the policy's own Q
+                                   # the data: cost 97 %, against 93 % by the policy's own Q
 
 online:
   batch_size: 15                   # N_b (printed in the seed)
