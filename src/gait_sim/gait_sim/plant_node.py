@@ -91,7 +91,7 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.executors import Executor
 
 from gait_sim.faults import FAULT_KINDS, FaultInjector, fault_from_mapping, load_faults
-from gait_sim.plant import Plant
+from gait_sim.plant import PERSONS, Plant
 from gait_sim.subject import load_subject, load_task
 from kneesim_core import contract as c
 
@@ -101,6 +101,8 @@ PARAMS = (
     Param("subject", "AB1", "subject name (AB1, AB2, TF1, TF2) or subject YAML path"),
     Param("task", "treadmill", "walking task", choices=("treadmill", "level_ground")),
     Param("seed", 0, "seed of stride variability and sensor noise", range=(0, 2**31 - 1)),
+    Param("person", "scripted", "who walks: scripted (reference-stride playback) or reactive "
+          "(gait_sim.person, walks by physics; issue 19, not yet a stable gait)", choices=PERSONS),
     Param("mode", "lockstep", "lockstep (wait for each command) or realtime (wall-clock paced)",
           choices=("lockstep", "realtime")),
     Param("rate_hz", c.DEFAULT_RATE_HZ, "sample rate [Hz]; the physics step is 1 / rate_hz",
@@ -200,7 +202,7 @@ class PlantNode(GraphNode):
         p = declare(self, PARAMS)
         self.params = p
         subject, task = load_subject(p["subject"]), load_task(p["task"])  # ConfigError: exit 2
-        self.plant = Plant(subject, task, seed=p["seed"], dt=1.0 / p["rate_hz"])
+        self.plant = Plant(subject, task, seed=p["seed"], dt=1.0 / p["rate_hz"], person=p["person"])
         self.period_s = self.plant.dt
         self._half_period_ns = round(self.period_s * 5e8)
         self._clock_decimation = p["clock_decimation"]
@@ -418,8 +420,8 @@ class PlantNode(GraphNode):
         if not self._wait_for_graph(executor):
             return EXIT_ERROR if rclpy.ok() else EXIT_OK  # timed out, or shut down while waiting
         mode = self.params["mode"]
-        self.get_logger().info(f"stepping {self.plant.subject.name} on {self.plant.task.kind}, {mode}, "
-                               f"{1.0 / self.period_s:g} Hz")
+        self.get_logger().info(f"stepping {self.plant.subject.name} on {self.plant.task.kind}, "
+                               f"{self.plant.person} person, {mode}, {1.0 / self.period_s:g} Hz")
         steps = round(self.params["duration_s"] / self.period_s) or None
         self._started = self._last_command_at = self._turn = time.perf_counter()
         torque = 0.0
