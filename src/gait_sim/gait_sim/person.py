@@ -22,6 +22,15 @@ balance controller (Yin, Loken and van de Panne 2007; notes and parameters in
 * The sound knee and ankle are PD joints with per-state targets (a flexing then
   extending swing knee, a dorsiflexed swing ankle, a push-off in pre-swing). The
   prosthetic knee is the device's; the prosthetic ankle is passive.
+* **Guards the prosthetic knee with the residual hip.** In prosthetic stance, a knee flexed
+  beyond :attr:`ReactiveGains.knee_guard_from` adds a residual-hip extension torque
+  ``knee_guard * (knee - knee_guard_from)``: transfemoral users stabilise the knee so, by
+  hip extension in early stance (the thigh pulled back with the foot fixed extends the
+  knee). Off (0) in the defaults; benchmarks/fit_reactive_person.py searches it.
+* **Shifts its weight before lifting the trailing sound leg** (optional): for
+  :attr:`ReactiveGains.weight_shift_s` after the prosthetic foot lands, the trailing sound
+  knee and ankle keep their stance targets instead of flexing and pushing off at once.
+  Off (0) in the defaults: held 0.05-0.3 s it fell sooner on AB1's treadmill walk (seeds 0-3).
 * Hip torques saturate at the person's strength: :attr:`ReactiveGains.hip_strength_nm_per_kg`
   of body mass for the sound hip, times the residual limb's length fraction for a
   transfemoral residual hip (a shorter lever and less muscle).
@@ -86,6 +95,9 @@ class ReactiveGains:
     ankle_stiffness: float = 9.545
     ankle_damping_time: float = 0.02
     hip_strength_nm_per_kg: float = 2.5
+    weight_shift_s: float = 0.0  # [s] trailing sound knee and ankle held at stance after the other foot lands
+    knee_guard: float = 0.0  # [Nm/rad/kg] residual-hip extension per rad of stance-knee flexion
+    knee_guard_from: float = 0.26  # prosthetic knee flexion [rad] above which the hip guards it
     contact_on_n: float = 50.0
     contact_off_n: float = 20.0
 
@@ -123,6 +135,7 @@ class ReactivePerson:
         self._kd_knee = self._kp_knee * g.knee_damping_time
         self._kp_ankle = g.ankle_stiffness * mass_kg
         self._kd_ankle = self._kp_ankle * g.ankle_damping_time
+        self._knee_guard = g.knee_guard * mass_kg
         sound_strength = g.hip_strength_nm_per_kg * mass_kg
         self.hip_strength = (sound_strength, sound_strength * residual_length_fraction)
         self.reset()
@@ -178,6 +191,8 @@ class ReactivePerson:
         # A stance foot off the ground (a bounce) cannot carry the trunk's torque: the hip
         # would whip the unloaded leg back. It only damps until the foot is down again.
         hip[stance] = trunk - pd if self.contact[stance] else -self._kd_hip * hip_rates[stance]
+        if stance == self.PROSTHETIC and self.contact[stance] and knees[1] > g.knee_guard_from:
+            hip[stance] -= self._knee_guard * (knees[1] - g.knee_guard_from)
         for leg in (0, 1):
             limit = self.hip_strength[leg]
             hip[leg] = min(max(hip[leg], -limit), limit)
@@ -187,7 +202,9 @@ class ReactivePerson:
             knee_target = g.swing_knee_early if timer[0] < g.early_swing_s else g.swing_knee_late
             ankle_target = g.swing_ankle
         elif sound is LegState.PRE_SWING:
-            knee_target, ankle_target = g.swing_knee_early, g.push_off_ankle
+            shifting = timer[0] < g.weight_shift_s
+            knee_target = g.stance_knee if shifting else g.swing_knee_early
+            ankle_target = g.stance_ankle if shifting else g.push_off_ankle
         elif state[1] is LegState.SWING and timer[1] < g.vault_s:
             # Vaulting: the sound ankle rises on its toes while the prosthesis swings, the
             # clearance a transfemoral user gains so (a planar model cannot hike the hip).
