@@ -3,18 +3,25 @@
 Measured on AB1's treadmill walk with the FSM at kneesim.walk.PUBLISHED_IMPEDANCE. The
 reactive person does not meet issue 19's acceptance yet (benchmarks/plant_physiology.py):
 what is asserted here is what it does today, and the invariants the issue asks for.
-Its walk is fragile: seed 0 (the sensor noise the FSM reads) walks 13.1 s, seeds 1-4 3.1,
-1.3, 8.6 and 9.0 s, so a change anywhere in the closed loop may shorten seed 0's walk too;
-re-measure then, and do not lower the bar without saying so.
+With the default gains the walk is fragile: seed 0 (the sensor noise the FSM reads) walks
+13.1 s, seeds 1-4 3.1, 1.3, 8.6 and 9.0 s, so a change anywhere in the closed loop may shorten
+seed 0's walk too; re-measure then, and do not lower the bar without saying so.
+gait_sim.person.AB1_TREADMILL_GAINS (a CMA-ES search, benchmarks/fit_reactive_person.py) walks
+AB1's treadmill 30 s on seeds 0-4 (re-measured 2026-12-20: every seed 30 s, strides
+1.52 s, prosthetic stance 0.315 of the stride); the test below asserts 20 s on two seeds.
 """
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
+from gait_sim.person import AB1_TREADMILL_GAINS, LegState
 from gait_sim.plant import Plant
 from gait_sim.subject import load_subject, load_task
-from kneesim.walk import walk
+from knee_fsm_ic.controller import FsmImpedanceController
+from knee_fsm_ic.impedance import ImpedanceSet
+from knee_fsm_ic.settings import load_controller_config
+from kneesim.walk import PUBLISHED_IMPEDANCE, walk
 
 SLIDE_Z = 1  # the pelvis link hangs from this joint; its reaction holds the pelvis's pitch
 
@@ -91,3 +98,25 @@ def test_the_scripted_person_holds_its_trunk() -> None:
 def test_bad_person_is_refused() -> None:
     with pytest.raises(ValueError, match="person must be one of scripted, reactive"):
         Plant(load_subject("AB1"), load_task("treadmill"), person="puppet")
+
+
+@pytest.mark.parametrize("seed", [1, 4])
+def test_the_searched_gains_walk_twenty_seconds_on_other_seeds(seed: int) -> None:
+    """The defaults fall after 3.1 s (seed 1) and 9.0 s (seed 4); the searched gains walk on."""
+    plant = Plant(load_subject("AB1"), load_task("treadmill"), seed=seed, person="reactive",
+                  reactive_gains=AB1_TREADMILL_GAINS)
+    controller = FsmImpedanceController(load_controller_config(), body_weight_n=plant.body_weight)
+    assert controller.set_impedance(ImpedanceSet.from_array(PUBLISHED_IMPEDANCE))[0]
+    strikes, previous, torque = [], LegState.STANCE, 0.0
+    for _ in range(20000):
+        torque = controller.step(plant.step(torque))
+        assert not plant.truth.fallen, f"fell at {plant.t:.2f} s"
+        state = plant._person.state[1]
+        if state is LegState.STANCE and previous is not LegState.STANCE:
+            strikes.append(plant.t)
+        previous = state
+    plant.close()
+    # Regular strides (measured 1.52 s, CV 3 %), near the normative 1.3-1.4 s at 0.6 m/s.
+    strides = np.diff(strikes[2:])
+    assert 9 <= strides.size <= 12, strides  # 20 s of 1.5 s strides, less gait initiation
+    assert 1.35 < strides.mean() < 1.7 and strides.std() / strides.mean() < 0.1, strides

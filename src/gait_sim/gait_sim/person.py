@@ -102,6 +102,26 @@ class ReactiveGains:
     contact_off_n: float = 20.0
 
 
+# The first seed-robust basin: AB1 on the treadmill walks 30 s without a fall on noise seeds
+# 0-4, and 120 s on seeds 0 and 1 (the defaults: 13.1, 3.1, 1.3, 8.6, 9.0 s), stride 1.52 s,
+# CV 3.2 %. It is not a physiological gait: the prosthetic stance lasts 0.31 of the stride
+# (goal 0.58-0.70), the swing peak is 18 deg, the sound foot lands at 3.9 BW and the handrail
+# carries 77 N (benchmarks/plant_physiology.py --reactive-gains ab1_treadmill), and every
+# other subject and task falls within 0.8-3 s. Found on 2026-12-20 by
+#   benchmarks/fit_reactive_person.py --out fit1.json  (best of 12 generations: generation 2)
+#   benchmarks/fit_reactive_person.py --out fit2.json --start fit1.json --sigma 0.5
+# (its default cases: AB1 treadmill seeds 0-2 and TF1 treadmill seed 0, 20 s; cost 1.055 at
+# the defaults, 0.564 here, generation 1 of the second run), rounded to 4 decimals, which
+# still walks. The first run searched 20 gains (weight_shift_s came after), so a rerun takes
+# another path.
+AB1_TREADMILL_GAINS = ReactiveGains(
+    lean_target=0.0409, trunk_stiffness=8.5175, trunk_damping_time=0.1788, swing_hip=0.4183,
+    c_d=0.1126, c_v=0.3797, hip_stiffness=10.8603, hip_damping_time=0.1705, pre_swing_hip_gain=0.3563,
+    min_swing_s=0.2653, early_swing_s=0.3736, stance_knee=0.2304, swing_knee_early=1.2105,
+    knee_stiffness=4.933, push_off_ankle=-0.2083, vault_ankle=-0.2654, vault_s=0.3417,
+    swing_ankle=0.3979, ankle_stiffness=12.4241, weight_shift_s=0.0012, knee_guard=5.4629,
+)
+
 class ReactivePerson:
     """The person's controller: joint torques from the body's state, once per step.
 
