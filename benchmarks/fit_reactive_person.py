@@ -15,7 +15,10 @@ features or PICE outcomes enters the cost.
 
 The search runs in one process (the machine is shared) and checkpoints after every
 generation: ``--out`` (JSON: the best gains, their cost and per-case walks) and
-``--out``.pkl (CMA-ES's state). Run it again with the same ``--out`` to resume.
+``--out``.pkl (CMA-ES's state). Run it again with the same ``--out`` to resume;
+``--start`` another checkpoint's JSON to search around its best gains. The cost has no
+gradient below a stance fraction of 0.48 (the cap of its stance term): a search that starts
+there (gait_sim.person.AB1_TREADMILL_GAINS, 0.315) is not pulled towards longer stances.
 
 Run: timeout 900 .venv/bin/python benchmarks/fit_reactive_person.py --out /tmp/fit.json
 """
