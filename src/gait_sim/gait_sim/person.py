@@ -22,6 +22,15 @@ balance controller (Yin, Loken and van de Panne 2007; notes and parameters in
 * The sound knee and ankle are PD joints with per-state targets (a flexing then
   extending swing knee, a dorsiflexed swing ankle, a push-off in pre-swing). The
   prosthetic knee is the device's; the prosthetic ankle is passive.
+* **Guards the prosthetic knee with the residual hip.** In prosthetic stance, a knee flexed
+  beyond :attr:`ReactiveGains.knee_guard_from` adds a residual-hip extension torque
+  ``knee_guard * (knee - knee_guard_from)``: transfemoral users stabilise the knee so, by
+  hip extension in early stance (the thigh pulled back with the foot fixed extends the
+  knee). Off (0) in the defaults; benchmarks/fit_reactive_person.py searches it.
+* **Shifts its weight before lifting the trailing sound leg** (optional): for
+  :attr:`ReactiveGains.weight_shift_s` after the prosthetic foot lands, the trailing sound
+  knee and ankle keep their stance targets instead of flexing and pushing off at once.
+  Off (0) in the defaults: held 0.05-0.3 s it fell sooner on AB1's treadmill walk (seeds 0-3).
 * Hip torques saturate at the person's strength: :attr:`ReactiveGains.hip_strength_nm_per_kg`
   of body mass for the sound hip, times the residual limb's length fraction for a
   transfemoral residual hip (a shorter lever and less muscle).
@@ -86,9 +95,32 @@ class ReactiveGains:
     ankle_stiffness: float = 9.545
     ankle_damping_time: float = 0.02
     hip_strength_nm_per_kg: float = 2.5
+    weight_shift_s: float = 0.0  # [s] trailing sound knee and ankle held at stance after the other foot lands
+    knee_guard: float = 0.0  # [Nm/rad/kg] residual-hip extension per rad of stance-knee flexion
+    knee_guard_from: float = 0.26  # prosthetic knee flexion [rad] above which the hip guards it
     contact_on_n: float = 50.0
     contact_off_n: float = 20.0
 
+
+# The first seed-robust basin: AB1 on the treadmill walks 30 s without a fall on noise seeds
+# 0-4, and 120 s on seeds 0 and 1 (the defaults: 13.1, 3.1, 1.3, 8.6, 9.0 s), stride 1.52 s,
+# CV 3.2 %. It is not a physiological gait: the prosthetic stance lasts 0.31 of the stride
+# (goal 0.58-0.70), the swing peak is 18 deg, the sound foot lands at 3.9 BW and the handrail
+# carries 77 N (benchmarks/plant_physiology.py --reactive-gains ab1_treadmill), and every
+# other subject and task falls within 0.8-3 s. Found on 2026-12-20 by
+#   benchmarks/fit_reactive_person.py --out fit1.json  (best of 12 generations: generation 2)
+#   benchmarks/fit_reactive_person.py --out fit2.json --start fit1.json --sigma 0.5
+# (its default cases: AB1 treadmill seeds 0-2 and TF1 treadmill seed 0, 20 s; cost 1.055 at
+# the defaults, 0.564 here, generation 1 of the second run), rounded to 4 decimals, which
+# still walks. The first run searched 20 gains (weight_shift_s came after), so a rerun takes
+# another path.
+AB1_TREADMILL_GAINS = ReactiveGains(
+    lean_target=0.0409, trunk_stiffness=8.5175, trunk_damping_time=0.1788, swing_hip=0.4183,
+    c_d=0.1126, c_v=0.3797, hip_stiffness=10.8603, hip_damping_time=0.1705, pre_swing_hip_gain=0.3563,
+    min_swing_s=0.2653, early_swing_s=0.3736, stance_knee=0.2304, swing_knee_early=1.2105,
+    knee_stiffness=4.933, push_off_ankle=-0.2083, vault_ankle=-0.2654, vault_s=0.3417,
+    swing_ankle=0.3979, ankle_stiffness=12.4241, weight_shift_s=0.0012, knee_guard=5.4629,
+)
 
 class ReactivePerson:
     """The person's controller: joint torques from the body's state, once per step.
@@ -123,6 +155,7 @@ class ReactivePerson:
         self._kd_knee = self._kp_knee * g.knee_damping_time
         self._kp_ankle = g.ankle_stiffness * mass_kg
         self._kd_ankle = self._kp_ankle * g.ankle_damping_time
+        self._knee_guard = g.knee_guard * mass_kg
         sound_strength = g.hip_strength_nm_per_kg * mass_kg
         self.hip_strength = (sound_strength, sound_strength * residual_length_fraction)
         self.reset()
@@ -178,6 +211,8 @@ class ReactivePerson:
         # A stance foot off the ground (a bounce) cannot carry the trunk's torque: the hip
         # would whip the unloaded leg back. It only damps until the foot is down again.
         hip[stance] = trunk - pd if self.contact[stance] else -self._kd_hip * hip_rates[stance]
+        if stance == self.PROSTHETIC and self.contact[stance] and knees[1] > g.knee_guard_from:
+            hip[stance] -= self._knee_guard * (knees[1] - g.knee_guard_from)
         for leg in (0, 1):
             limit = self.hip_strength[leg]
             hip[leg] = min(max(hip[leg], -limit), limit)
@@ -187,7 +222,9 @@ class ReactivePerson:
             knee_target = g.swing_knee_early if timer[0] < g.early_swing_s else g.swing_knee_late
             ankle_target = g.swing_ankle
         elif sound is LegState.PRE_SWING:
-            knee_target, ankle_target = g.swing_knee_early, g.push_off_ankle
+            shifting = timer[0] < g.weight_shift_s
+            knee_target = g.stance_knee if shifting else g.swing_knee_early
+            ankle_target = g.stance_ankle if shifting else g.push_off_ankle
         elif state[1] is LegState.SWING and timer[1] < g.vault_s:
             # Vaulting: the sound ankle rises on its toes while the prosthesis swings, the
             # clearance a transfemoral user gains so (a planar model cannot hike the hip).
