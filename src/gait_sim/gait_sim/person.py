@@ -122,6 +122,7 @@ AB1_TREADMILL_GAINS = ReactiveGains(
     swing_ankle=0.3979, ankle_stiffness=12.4241, weight_shift_s=0.0012, knee_guard=5.4629,
 )
 
+
 class ReactivePerson:
     """The person's controller: joint torques from the body's state, once per step.
 
