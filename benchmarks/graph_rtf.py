@@ -18,6 +18,13 @@ plant run a fixed simulated time and reads the plant's loop statistics:
 Usage::
 
     python benchmarks/graph_rtf.py [--lockstep-seconds 30] [--realtime-seconds 300] [--no-bag] [--attribute]
+    python benchmarks/graph_rtf.py --variants [--repeat 2] [--lockstep-seconds 10] [--realtime-seconds 30]
+
+``--variants`` compares the pair's process set-ups (``kneesim launch --compose``
+and ``kneesim-loop-pair``'s options) in rounds, each variant once a round:
+lockstep RTF of the pair alone and of the full graph, over the separate
+pair's of the same round, and the realtime full graph's late commands (a
+command not back before the next tick) as a fraction of the samples.
 """
 
 from __future__ import annotations
@@ -42,25 +49,75 @@ ATTRIBUTION = {"pair+recorder": (c.FSM_NODE, c.RECORDER_NODE),
 
 
 def run_graph(mode: str, seconds: float, name: str, others: tuple[str, ...], record: bool, domain: int,
-              out: Path) -> dict:
+              out: Path, compose: bool = False, pair_options: tuple[str, ...] = ()) -> dict:
     """Run the plant and the nodes ``others`` for ``seconds`` of sim time; the plant's statistics.
 
-    The recorder is left out when ``record`` is false.
+    The recorder is left out when ``record`` is false. ``compose``: plant and fsm_ic in one
+    process (``kneesim launch --compose``), started with ``pair_options`` (``kneesim-loop-pair``'s).
     """
-    args = argparse.Namespace(subject="AB1", task="treadmill", mode=mode, updates=0, seed=0)
+    args = argparse.Namespace(subject="AB1", task="treadmill", mode=mode, updates=0, seed=0, compose=compose)
     record = record and c.RECORDER_NODE in others
     commands = graph_commands(args, out / f"bag_{mode}_{name}" if record else None)
     commands = [n for n in commands if n.name == c.PLANT_NODE or n.name in others]
     stats = out / f"stats_{mode}_{name}.json"
-    started = [n.name for n in commands if n.name != c.PLANT_NODE]
+    started = [n.name for n in commands if n.name != c.PLANT_NODE] + ([c.FSM_NODE] if compose else [])
+    node = f"{c.PLANT_NODE}:" if compose else ""
     for n in commands:
         if n.name == c.PLANT_NODE:
-            n.argv += ["-p", f"duration_s:={seconds}", "-p", f"stats_path:={stats}",
-                       "-p", f"wait_for_nodes:={','.join(started)}"]
+            n.argv[1:1] = pair_options
+            n.argv += ["-p", f"{node}duration_s:={seconds}", "-p", f"{node}stats_path:={stats}",
+                       "-p", f"{node}wait_for_nodes:={','.join(started)}"]
     code = Supervisor(commands, graph_env(domain)).run(finisher=c.PLANT_NODE)
     if not stats.exists():
         raise RuntimeError(f"{mode} {name} graph failed (exit {code}) before the plant ran")
     return {**json.loads(stats.read_text()), "exit": code}
+
+
+# --variants: the pair's process set-ups compared, interleaved, in one invocation.
+VARIANTS = {
+    "separate": (False, ()),
+    "composed": (True, ()),
+    "composed+gc_freeze": (True, ("--gc", "freeze")),
+    "composed+events": (True, ("--executor", "events")),
+}
+
+
+def compare_variants(args: argparse.Namespace, out: Path) -> int:
+    """Each variant in lockstep (pair alone, then the full graph) and realtime (full graph), ``--repeat``
+    rounds interleaved; lockstep RTF over the separate pair's of the same round, late-command fraction."""
+    rows = []
+    for round_ in range(args.repeat):
+        for variant, (compose, options) in VARIANTS.items():
+            for mode, graph, others, seconds in (("lockstep", "pair", PAIR, args.lockstep_seconds),
+                                                 ("lockstep", "full", ALL, args.lockstep_seconds),
+                                                 ("realtime", "full", ALL, args.realtime_seconds)):
+                if seconds <= 0:
+                    continue
+                name = f"{graph}_{variant}_{round_}"
+                try:
+                    stats = run_graph(mode, seconds, name, others, not args.no_bag, args.domain_id, out,
+                                      compose, options)
+                except RuntimeError as error:
+                    stats = {"error": str(error)}
+                rows.append({"round": round_, "variant": variant, "mode": mode, "graph": graph,
+                             "load": os.getloadavg()[0], **stats})
+    print(f"{'round':>5s} {'variant':20s} {'run':14s} {'RTF':>6s} {'/sep.pair':>9s} {'late %':>7s} "
+          f"{'p99 ms':>7s} {'timeouts':>8s} {'load':>5s}")
+    for row in rows:
+        run = f"{row['mode']} {row['graph']}"
+        if "error" in row:
+            print(f"{row['round']:5d} {row['variant']:20s} {run:14s} {row['error']}")
+            continue
+        base = next((r for r in rows if r["round"] == row["round"] and r["variant"] == "separate"
+                     and r["mode"] == "lockstep" and r["graph"] == "pair" and "rtf" in r), None)
+        ratio = row["rtf"] / base["rtf"] if base and row["mode"] == "lockstep" else math.nan
+        realtime = row["mode"] == "realtime"
+        late = 100.0 * row["missed_deadlines"] / max(row["samples"], 1) if realtime else math.nan
+        print(f"{row['round']:5d} {row['variant']:20s} {run:14s} {row['rtf']:6.2f} "
+              f"{ratio:9.2f} {late:7.2f} {row['latency_p99_ms']:7.3f} {row['command_timeouts']:8d} "
+              f"{row['load']:5.2f}")
+    print(json.dumps(rows, indent=2))
+    return 0
 
 
 def main() -> int:
@@ -71,11 +128,17 @@ def main() -> int:
     parser.add_argument("--no-bag", action="store_true", help="do not start the recorder")
     parser.add_argument("--attribute", action="store_true",
                         help="lockstep also with the pair plus each listening node group alone")
+    parser.add_argument("--variants", action="store_true",
+                        help="compare the pair's set-ups (separate processes, composed, composed with "
+                        "gc.freeze, composed with the EventsExecutor), interleaved")
+    parser.add_argument("--repeat", type=int, default=2, help="--variants: rounds")
     parser.add_argument("--domain-id", type=int, default=90 + os.getpid() % 10)
     args = parser.parse_args()
     results = {}
     with tempfile.TemporaryDirectory() as folder:
         out = Path(folder)
+        if args.variants:
+            return compare_variants(args, out)
         runs = [("lockstep", "pair", PAIR, args.lockstep_seconds)]
         if args.attribute:
             runs += [("lockstep", name, others, args.lockstep_seconds) for name, others in ATTRIBUTION.items()]

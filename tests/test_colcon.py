@@ -76,6 +76,8 @@ def test_install_space_holds_what_the_launch_file_resolves(workspace: Path) -> N
         assert os.access(workspace / spec.package / "lib" / spec.package / spec.executable, os.X_OK), spec.name
         if spec.params_file is not None:
             assert (workspace / spec.package / "share" / spec.package / "config" / spec.params_file).is_file()
+    pair = graph_definition("AB1", "treadmill", "lockstep", 0, 0, "bag", compose=True)[-1]
+    assert os.access(workspace / pair.package / "lib" / pair.package / pair.executable, os.X_OK)
     # The nodes read the subject YAMLs as package data, next to their modules.
     assert [p.name for p in (workspace / "gait_sim/lib").rglob("gait_sim/config/subjects/*.yaml")]
 

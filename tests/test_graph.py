@@ -27,6 +27,7 @@ import knee_fsm_ic
 from kneesim_core import contract as c
 
 UPDATES = 10
+COMPOSED_UPDATES = 3  # of the composed pair's run (--compose), compared with the first of UPDATES
 SEED = 0
 REPLAY_SIM_S = 12.0  # of simulated walking (~9 strides), replayed at rate 1
 PROBE = Path(__file__).parent / "graph_probe.py"
@@ -190,6 +191,37 @@ def test_graph_and_in_process_trial_make_the_same_updates(graph_run):
     assert [s["reset_reason"] for s in summaries] == [r.reset_reason for r in trial.updates]
     assert [s["end_reason"] for s in summaries] == [""] * UPDATES
     assert [r.end_reason for r in trial.updates] == [""] * (UPDATES - 1) + ["cap"]
+
+
+def test_composed_pair_makes_the_same_updates_as_separate_processes_and_the_fast_path(graph_run, tmp_path):
+    """``kneesim launch --compose``: plant and fsm_ic as two nodes of one process, on one executor.
+
+    Same seed, same nodes by name (the plant waits for fsm_ic by name, the
+    others for both): the updates, their times and their resets are those of the
+    separate-process graph (``graph_run``), which are the fast path's
+    (``test_graph_and_in_process_trial_make_the_same_updates``), bit for bit.
+    """
+    assert graph_run.rc == 0, graph_run.output[-3000:]
+    env = ros_env(domain_id(2))
+    probe = start_probe(tmp_path / "composed.json", env, [c.IMPEDANCE_COMMAND.name, c.TUNER_UPDATE.name,
+                                                          c.FAULT.name])
+    try:
+        launch = subprocess.run(
+            [str(BIN / "kneesim"), "launch", "--compose", "--updates", str(COMPOSED_UPDATES),
+             "--seed", str(SEED), "--no-bag"], env=env, capture_output=True, text=True, timeout=300)
+    finally:
+        composed = stop_probe(probe, tmp_path / "composed.json")
+    output = launch.stdout + launch.stderr
+    assert launch.returncode == 0, output[-3000:]
+    assert f"tuning summary: {COMPOSED_UPDATES} updates" in output
+    updates = np.array(composed["data"][c.IMPEDANCE_COMMAND.name])
+    separate = np.array(graph_run.probe["data"][c.IMPEDANCE_COMMAND.name])[:COMPOSED_UPDATES]
+    assert updates.shape == (COMPOSED_UPDATES, 13)
+    np.testing.assert_array_equal(updates, separate)
+    summaries = composed["data"][c.TUNER_UPDATE.name]
+    separate_summaries = graph_run.probe["data"][c.TUNER_UPDATE.name][:COMPOSED_UPDATES]
+    assert [(s["t"], s["reset"]) for s in summaries] == [(s["t"], s["reset"]) for s in separate_summaries]
+    assert composed["counts"][c.FAULT.name] == 0, composed["data"][c.FAULT.name]
 
 
 def bag_seconds_until(bag: Path, sim_s: float) -> float:

@@ -104,6 +104,35 @@ def test_native_command_lines_are_the_graph_definition(tmp_path) -> None:
     assert dict(timed[-1].overrides)["duration_s"] == "15.0" and timed[-1].name == c.PLANT_NODE
 
 
+def test_composed_pair_is_one_process_keeping_each_node_s_parameters() -> None:
+    """``--compose``: plant and fsm_ic in one kneesim-loop-pair process, each with its YAML and overrides."""
+    separate = graph_definition("AB1", "treadmill", "realtime", 3, 7, None, seconds="15")
+    composed = graph_definition("AB1", "treadmill", "realtime", 3, 7, None, seconds="15", compose=True)
+    assert [s.name for s in composed] == [s.name for s in separate if s.name != c.FSM_NODE]
+    pair = composed[-1]
+    assert pair.name == c.PLANT_NODE and _pyproject_scripts()[pair.executable] == "kneesim.loop_pair:main"
+    assert pair.members == tuple(s for s in separate if s.name in (c.FSM_NODE, c.PLANT_NODE))
+
+    def config(package: str) -> Path:
+        return ROOT / "src" / package / package / "config"
+
+    expected = []
+    for member in pair.members:
+        expected += ["--params-file", str(config(member.package) / member.params_file)]
+        for name, value in member.overrides:
+            expected += ["-p", f"{member.name}:{name}:={value}"]
+    assert pair.ros_arguments(config) == expected
+    assert f"{c.FSM_NODE}:use_sim_time:=true" in expected and f"{c.PLANT_NODE}:duration_s:=15.0" in expected
+    args = argparse.Namespace(subject="AB1", task="treadmill", mode="realtime", updates=7, seed=3, seconds=15.0,
+                              compose=True)
+    commands = graph_commands(args, None)
+    assert [n.name for n in commands] == [s.name for s in composed]
+    assert commands[-1].argv[1:] == ["--ros-args", *expected]
+    assert parse_restart("plant", compose=True) == {c.PLANT_NODE}
+    with pytest.raises(ValueError, match="restart plant"):
+        parse_restart("fsm_ic", compose=True)
+
+
 def test_supervision_rule_and_stop_order() -> None:
     """The rule both launchers apply when a node exits, and the order SIGINT reaches the nodes."""
     restart = frozenset({c.FSM_NODE})

@@ -18,5 +18,6 @@ setup(
     entry_points={"console_scripts": [
         "kneesim = kneesim.cli:main",
         "kneesim-recorder = kneesim.recorder_node:main",
+        "kneesim-loop-pair = kneesim.loop_pair:main",
     ]},
 )

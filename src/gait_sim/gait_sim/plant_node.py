@@ -60,6 +60,7 @@ import math
 import sys
 import time
 from array import array
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -89,6 +90,7 @@ from kneesim_core.node_support import (
 )
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.executors import Executor
+from rclpy.node import Node
 
 from gait_sim.faults import FAULT_KINDS, FaultInjector, fault_from_mapping, load_faults
 from gait_sim.plant import Plant
@@ -218,6 +220,7 @@ class PlantNode(GraphNode):
         on_command = Decoded(joint_state_template("effort"), _command_values, self._on_command)
         self._command_sub = subscription(self, c.TORQUE_COMMAND, Guarded(self.command_guard, on_command))
         self._hot = HotTopics(self, [self._command_sub])
+        self._polls: list = []  # of the nodes this loop drives (drive)
 
         # Per sample only the stamp and the values change: the sensor messages are
         # published from their serialised templates.
@@ -435,8 +438,20 @@ class PlantNode(GraphNode):
             self._report()
         return EXIT_FELL if self._stop_now() else EXIT_OK
 
+    def drive(self, companions: Sequence[Node]) -> None:
+        """Run ``companions`` (fsm_ic in this process, ``kneesim launch --compose``) in this loop.
+
+        Their subscriptions join the loop's wait set, so the wait for a sample's command
+        is where fsm_ic takes the sample and answers it; their ``poll`` (fsm_ic's
+        wall-clock watchdog) runs every step.
+        """
+        self._hot = HotTopics(self, [self._command_sub, *(sub for n in companions for sub in n.subscriptions)])
+        self._polls = [n.poll for n in companions if hasattr(n, "poll")]
+
     def _service(self, executor: Executor) -> None:
         """A turn of the executor (parameter requests, diagnostics) every SERVICE_EVERY steps or period."""
+        for poll in self._polls:
+            poll()
         now = time.perf_counter()
         if self.plant.steps % SERVICE_EVERY == 0 or now - self._turn >= SERVICE_PERIOD_S:
             executor.spin_once(timeout_sec=0.0)

@@ -420,7 +420,7 @@ class FsmNode(GraphNode):
             self._publish_fault("watchdog", message, stamp, DiagnosticStatus.OK, state=RECOVERED,
                                 gap_ms=event.gap_s * 1e3, clock=event.clock, detected_by=detected_by)
 
-    def _watchdog_poll(self) -> None:
+    def poll(self) -> None:
         """Real time: trip on a wall-clock silence and command damping-only torque at once."""
         event = self.watchdog.poll(time.perf_counter())
         if event is None or self._last_stamp is None:
@@ -532,7 +532,7 @@ class FsmNode(GraphNode):
                 if taken % SERVICE_EVERY and time.perf_counter() - turn < SERVICE_PERIOD_S:
                     continue
             else:
-                self._watchdog_poll()
+                self.poll()
             executor.spin_once(timeout_sec=0.0)
             turn = time.perf_counter()
         return EXIT_OK

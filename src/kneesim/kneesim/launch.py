@@ -7,6 +7,10 @@ same entry points and YAML parameters). Every node is its own process
 ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` and the chosen ``ROS_DOMAIN_ID``.
 Each node reads its packaged YAML parameters (``--ros-args --params-file``);
 the launch options override subject, task, mode and seed.
+With ``--compose`` the 1 kHz pair, plant and fsm_ic, runs as two nodes of one
+process (``kneesim-loop-pair``: same node names, parameters and topics, one
+executor; supervised as the plant), so that a sample's round trip needs no
+second process to be scheduled.
 
 Supervision: a node that exits on its own is reported with its exit code and
 the graph is shut down (exit code 1), except the ``impedance_update`` node
@@ -39,6 +43,7 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from datetime import datetime
 from pathlib import Path
@@ -58,11 +63,14 @@ def _config_dir(package: str) -> Path:
 
 @dataclass(frozen=True)
 class NodeSpec:
-    """One node of the graph as both launchers start it (``kneesim launch`` and graph.launch.py).
+    """One process of the graph as both launchers start it (``kneesim launch`` and graph.launch.py).
 
     ``params_file`` names a file in the package's ``config/`` folder (None: no ROS parameter
     file); ``overrides`` are ROS parameters given on the command line as ``-p name:=value``
-    (values as text, read as YAML by rcl); ``arguments`` precede ``--ros-args``.
+    (values as text, read as YAML by rcl); ``arguments`` precede ``--ros-args``. A process
+    running several nodes (``--compose``) lists them in ``members``: each keeps its own
+    parameter file and its overrides, given node-specific (``-p node:name:=value``) on the one
+    command line, and the process is supervised under ``name``.
     """
 
     name: str
@@ -71,12 +79,24 @@ class NodeSpec:
     params_file: str | None = None
     overrides: tuple[tuple[str, str], ...] = ()
     arguments: tuple[str, ...] = ()
+    members: tuple[NodeSpec, ...] = ()
 
-    def ros_arguments(self, config_dir: Path | str) -> list[str]:
-        """What follows ``--ros-args``: the parameter file in ``config_dir``, then the overrides."""
+    def ros_arguments(self, config_dir: Path | str | Callable[[str], Path | str]) -> list[str]:
+        """What follows ``--ros-args``: the parameter file(s), then the overrides.
+
+        ``config_dir`` is the package's config folder, or a function giving a package's (a
+        composed process's members come from several packages).
+        """
+        folder = config_dir if callable(config_dir) else lambda package: config_dir
+        if self.members:
+            return [arg for member in self.members
+                    for arg in member._own_arguments(folder(member.package), f"{member.name}:")]
+        return self._own_arguments(folder(self.package), "")
+
+    def _own_arguments(self, config_dir: Path | str, node_prefix: str) -> list[str]:
         argv = [] if self.params_file is None else ["--params-file", str(Path(config_dir) / self.params_file)]
         for name, value in self.overrides:
-            argv += ["-p", f"{name}:={value}"]
+            argv += ["-p", f"{node_prefix}{name}:={value}"]
         return argv
 
 
@@ -87,12 +107,14 @@ def bag_path_for(bag_dir: str | Path, subject: str) -> Path:
 
 def graph_definition(subject: str, task: str, mode: str, seed: int | str, updates: int | str,
                      bag_path: Path | str | None, seconds: float | str = 0.0,
-                     preset: str = "seed") -> list[NodeSpec]:
-    """The nodes of the graph, in start order (the plant last: it waits for the others).
+                     preset: str = "seed", compose: bool = False) -> list[NodeSpec]:
+    """The processes of the graph, in start order (the plant last: it waits for the others).
 
     ``bag_path`` None: no recorder; ``seconds`` > 0: the plant ends the run after that much
     sim time; ``preset``: the tuner preset of the update node and the policy server
-    (``pice_tuner.config``). This is the one definition both launchers read.
+    (``pice_tuner.config``); ``compose``: the 1 kHz pair, plant and fsm_ic, as two nodes of one
+    process (``kneesim-loop-pair``, supervised as the plant). This is the one definition both
+    launchers read.
     """
     record = bag_path is not None
     waited = [c.FSM_NODE, c.UPDATE_NODE, c.POLICY_NODE] + ([c.RECORDER_NODE] if record else [])
@@ -112,6 +134,9 @@ def graph_definition(subject: str, task: str, mode: str, seed: int | str, update
                   ("wait_for_nodes", ",".join(waited)))
                  + ((("duration_s", str(float(seconds))),) if float(seconds) > 0 else ())),
     ]
+    if compose:
+        *others, fsm, plant = nodes
+        nodes = [*others, NodeSpec(c.PLANT_NODE, "kneesim", "kneesim-loop-pair", members=(fsm, plant))]
     return nodes
 
 
@@ -150,12 +175,16 @@ def shutdown_order(names: list[str]) -> list[str]:
     return sorted(names, key=lambda name: (name != c.PLANT_NODE, name == c.RECORDER_NODE))
 
 
-def parse_restart(text: str) -> frozenset[str]:
-    """``--restart fsm_ic,plant`` as a set of node names; ValueError names unknown ones."""
+def parse_restart(text: str, compose: bool = False) -> frozenset[str]:
+    """``--restart fsm_ic,plant`` as a set of node names; ValueError names unknown ones, and
+    fsm_ic when it runs in the plant's process (``compose``: restart the plant, the pair)."""
     restart = frozenset(name.strip() for name in text.split(",") if name.strip())
     if restart - set(NODE_NAMES):
         raise ValueError(f"unknown node(s) {sorted(restart - set(NODE_NAMES))}; "
                          f"nodes are {', '.join(NODE_NAMES)}")
+    if compose and c.FSM_NODE in restart:
+        raise ValueError(f"{c.FSM_NODE} runs in the {c.PLANT_NODE}'s process with --compose: "
+                         f"restart {c.PLANT_NODE} (the pair)")
     return restart
 
 
@@ -183,13 +212,14 @@ def graph_commands(args: argparse.Namespace, bag_path: Path | None) -> list[Node
     """The command line of every node of ``graph_definition``, in start order."""
     nodes = []
     for spec in graph_definition(args.subject, args.task, args.mode, args.seed, args.updates, bag_path,
-                                 getattr(args, "seconds", 0.0), getattr(args, "preset", "seed")):
+                                 getattr(args, "seconds", 0.0), getattr(args, "preset", "seed"),
+                                 getattr(args, "compose", False)):
         exe = _executable(spec.executable)
         if exe is None:
             raise FileNotFoundError(f"console script {spec.executable} not found (is the project installed?)")
         argv = [exe, *spec.arguments]
-        if spec.params_file is not None or spec.overrides:
-            argv += ["--ros-args", *spec.ros_arguments(_config_dir(spec.package))]
+        if spec.params_file is not None or spec.overrides or spec.members:
+            argv += ["--ros-args", *spec.ros_arguments(_config_dir)]
         nodes.append(NodeProcess(spec.name, argv))
     return nodes
 
@@ -294,7 +324,7 @@ def launch(args: argparse.Namespace) -> int:
         print("kneesim launch: --updates and --seconds must be >= 0", file=sys.stderr)
         return 2
     try:
-        restart = parse_restart(args.restart)
+        restart = parse_restart(args.restart, args.compose)
     except ValueError as error:
         print(f"kneesim launch: --restart: {error}", file=sys.stderr)
         return 2
@@ -340,6 +370,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--restart", default="", metavar="NODE[,NODE]",
                         help="restart these nodes when they crash (" + ", ".join(NODE_NAMES) + ")")
     parser.add_argument("--max-restarts", type=int, default=5, help="restarts per node before giving up")
+    parser.add_argument("--compose", action="store_true",
+                        help="run plant and fsm_ic (the 1 kHz pair) as two nodes in one process, on one "
+                        "executor (same names and topics; the process is supervised as the plant)")
 
 
 def add_cli(commands: argparse._SubParsersAction) -> None:

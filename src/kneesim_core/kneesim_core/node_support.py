@@ -5,7 +5,8 @@ Node-side code (imports rclpy); the names, types and QoS come from
 
 A node's ``main`` is ``run_node(MyNode)``: it initialises rclpy with the
 command line (``--ros-args --params-file FILE``), builds the node and spins it
-on a :class:`~rclpy.executors.SingleThreadedExecutor` until SIGINT or SIGTERM.
+on a :class:`~rclpy.executors.SingleThreadedExecutor` until SIGINT or SIGTERM
+(``run_nodes``: several nodes in one process, on one executor).
 A malformed parameter file, a parameter of the wrong type or out of its range,
 or a bad configuration file is reported in one clear line on stderr and the
 process exits with :data:`EXIT_BAD_PARAMETERS`, before anything is published.
@@ -845,6 +846,22 @@ def run_node(name: str, factory: Callable[[], Node], args: list[str] | None = No
     the node's own end), :data:`EXIT_BAD_PARAMETERS` when it cannot start with
     its parameters, :data:`EXIT_ERROR` when its ``run`` reports a failure.
     """
+    return run_nodes(name, [factory], args)
+
+
+def run_nodes(name: str, factories: Sequence[Callable[[], Node]], args: list[str] | None = None,
+              executor_factory: Callable[[], Any] = SingleThreadedExecutor,
+              started: Callable[[], None] = lambda: None) -> int:
+    """:func:`run_node` for several nodes in one process, on one executor (``kneesim launch --compose``).
+
+    Each node keeps its name, parameters (node-specific ``-p node:name:=value``
+    and its parameter file's section) and topics. The last node drives:
+    it is given the others (``drive(others)``: their subscriptions join its
+    loop) and its ``run(executor)`` is the process's; the executor serves
+    every node's parameter services and timers; ``executor_factory`` makes it.
+    ``started()`` is called once the nodes are built, before the driver runs.
+    Returns the exit code as :func:`run_node`.
+    """
     args = sys.argv if args is None else args
     # rclpy's signal handler shuts the context down, then calls Python's. Python's default
     # would raise KeyboardInterrupt wherever the interpreter is, and inside rclpy's message
@@ -857,13 +874,19 @@ def run_node(name: str, factory: Callable[[], Node], args: list[str] | None = No
         first = str(error).splitlines()[0]
         print(f"[{name}] cannot start: bad ROS arguments or parameter file: {first}", file=sys.stderr)
         return EXIT_BAD_PARAMETERS
-    node = None
+    nodes: list[Node] = []
     code = EXIT_OK
     try:
-        node = factory()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        run = getattr(node, "run", None)
+        for factory in factories:
+            nodes.append(factory())
+        executor = executor_factory()
+        for node in nodes:
+            executor.add_node(node)
+        *driven, driver = nodes
+        if driven:
+            driver.drive(driven)
+        started()
+        run = getattr(driver, "run", None)
         if run is not None:
             code = run(executor)
         else:
@@ -878,7 +901,7 @@ def run_node(name: str, factory: Callable[[], Node], args: list[str] | None = No
             raise
         code = EXIT_OK  # SIGINT/SIGTERM shut the context down while waiting
     finally:
-        if node is not None:
+        for node in reversed(nodes):
             close = getattr(node, "close", None)
             if close is not None:
                 close()

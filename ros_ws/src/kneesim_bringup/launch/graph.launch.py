@@ -11,6 +11,7 @@ with 0 ends the run; any other node that exits stops the graph, unless it is nam
 others with the recorder last, SIGTERM and SIGKILL GRACE_S apart for what still runs.
 Ctrl-C in a terminal reaches every node at once (they share the terminal's process
 group, as in any ros2 launch); the recorder still writes what it has taken.
+``compose:=true`` runs plant and fsm_ic as two nodes of one process, as ``kneesim launch --compose``.
 """
 
 from __future__ import annotations
@@ -49,6 +50,7 @@ ARGUMENTS = (
     ("bag_dir", "bags", "folder of the recorded bags"),
     ("restart", "", "restart these nodes when they crash (comma-separated node names)"),
     ("max_restarts", "5", "restarts per node before giving up"),
+    ("compose", "false", "plant and fsm_ic as two nodes of one process, on one executor"),
 )
 
 
@@ -56,13 +58,14 @@ def _graph(context) -> list:
     """The node actions of ``graph_definition`` for the launch arguments, supervised as ``kneesim launch``."""
     arg = {name: LaunchConfiguration(name).perform(context) for name, _, _ in ARGUMENTS}
     record = arg["record"].strip().lower() == "true"
+    compose = arg["compose"].strip().lower() == "true"
     specs = graph_definition(arg["subject"], arg["task"], arg["mode"], arg["seed"], arg["updates"],
                              bag_path_for(arg["bag_dir"], arg["subject"]) if record else None, arg["seconds"],
-                             arg["preset"])
+                             arg["preset"], compose)
     finisher = finishers(arg["seconds"])
     if record:
         os.makedirs(arg["bag_dir"], exist_ok=True)
-    restart, max_restarts = parse_restart(arg["restart"]), int(arg["max_restarts"])
+    restart, max_restarts = parse_restart(arg["restart"], compose), int(arg["max_restarts"])
     restarts = {spec.name: 0 for spec in specs}
     running: dict[str, Node] = {}
     stopping: list[str] = []
@@ -88,8 +91,10 @@ def _graph(context) -> list:
         return stop_in_order(f"{spec.name} finished" if action == FINISH
                              else f"node {spec.name} exited with code {rc}; shutting the graph down")
 
+    def config(package: str) -> str:
+        return os.path.join(get_package_share_directory(package), "config")
+
     def node(spec) -> Node:
-        config = os.path.join(get_package_share_directory(spec.package), "config")
         action = Node(package=spec.package, executable=spec.executable, output="screen",
                       arguments=list(spec.arguments), ros_arguments=spec.ros_arguments(config),
                       sigterm_timeout=str(GRACE_S), sigkill_timeout=str(GRACE_S),
