@@ -12,9 +12,11 @@ import math
 import re
 import signal
 import subprocess
+import time
 from array import array
 
 import test_graph_bad_input as bad_input
+from std_msgs.msg import Float64MultiArray
 from test_graph_bad_input import BIN, PEER, Peer, _sample_pair, domain_id, env_for, start, stop
 
 from kneesim_core import contract as c
@@ -380,3 +382,101 @@ def test_a_restarted_controller_takes_the_impedance_in_force_from_the_latched_co
         peer.close()
     assert list(impedance[-1].data[:12]) == update
     assert "impedance update 3, sent before this start, in force" in (tmp_path / "fsm.log").read_text()
+
+
+def _server(domain: int, *args: str) -> subprocess.Popen:
+    return start([str(BIN / "kneesim-policy-server"), "--ros-args", *args], env_for(domain))
+
+
+FLOOD = 600  # malformed requests
+
+
+def test_a_flood_of_malformed_requests_is_counted_and_logged_once_a_second(tmp_path):
+    """Issue 24 leftover: the policy server logged each malformed request; now once a second, with the count."""
+    domain = domain_id(42)
+    server = _server(domain, "-p", f"request_publisher:={PEER}")
+    peer = Peer(domain)
+    try:
+        faults, diagnostics = peer.listen(c.FAULT), peer.listen(c.DIAGNOSTICS)
+        pub = peer.publisher(c.PICE_REQUEST)
+        assert peer.spin_until(lambda: pub.get_subscription_count() > 0, timeout=60), "the server did not start"
+        malformed = Float64MultiArray(data=[0.0] * 27)  # one short of a request with one sample row
+        started = time.monotonic()
+        for _ in range(FLOOD):
+            pub.publish(malformed)
+            peer.executor.spin_once(timeout_sec=0.002)
+        flood_s = time.monotonic() - started
+
+        def counted() -> int:
+            health = [_values(m) for m in diagnostics if m.status[0].name == c.POLICY_NODE]
+            return int(health[-1]["malformed_requests"]) if health else 0
+
+        # Reliable, keep-last 10: a reader that falls behind may lose some; most arrive.
+        peer.spin_until(lambda: counted() >= FLOOD, timeout=5)
+        code, output = stop(server)
+    finally:
+        if server.poll() is None:
+            server.kill()
+            server.wait()
+        peer.close()
+    assert code == 0, output[-3000:]
+    taken = counted()
+    assert taken > FLOOD // 2, (taken, output[-2000:])
+    logged = [line for line in output.splitlines() if "malformed /pice/request" in line]
+    assert 1 <= len(logged) <= flood_s + 12, (len(logged), flood_s)  # one a second, not one a request
+    counts = [int(n) for n in re.findall(r"\((\d+) rejected so far\)", "\n".join(logged))]
+    assert counts == sorted(counts) and counts[-1] <= taken and taken >= 10 * len(logged)
+    reported = [_values(m) for m in faults if m.status[0].name == "pice_policy_server/rejected_message"]
+    assert 1 <= len(reported) <= len(logged)
+    assert int(reported[-1]["rejected"]) == counts[len(reported) - 1]
+
+
+def _request(index: int) -> Float64MultiArray:
+    """A well-formed request carrying no samples: update index, no reset, x = 0 in every phase."""
+    return Float64MultiArray(data=[float(index), 0.0, *[0.0] * 8])
+
+
+def test_only_impedance_update_s_requests_are_served(tmp_path):
+    """Issue 24 leftover: /pice/request is taken only from impedance_update's publishers."""
+    from rclpy.node import Node
+
+    domain = domain_id(43)
+    server = _server(domain)
+    peer = Peer(domain)  # bad_input_peer: not impedance_update
+    owner = Node(c.UPDATE_NODE, context=peer.context)  # the expected node, by name (see SenderGuard)
+    peer.executor.add_node(owner)
+    try:
+        actions, faults = peer.listen(c.PICE_ACTION), peer.listen(c.FAULT)
+        diagnostics = peer.listen(c.DIAGNOSTICS)
+        rogue = peer.publisher(c.PICE_REQUEST)
+        assert peer.spin_until(lambda: rogue.get_subscription_count() > 0, timeout=60), "no server"
+        for index in range(5):
+            rogue.publish(_request(100 + index))
+            peer.spin_until(lambda: False, timeout=0.2)
+
+        def reported() -> list:
+            return [m for m in faults if m.status[0].name == "pice_policy_server/foreign_publisher"]
+
+        assert peer.spin_until(reported, timeout=10), [m.status[0].name for m in faults]
+        assert not actions, [list(a.data) for a in actions]
+        expected = owner.create_publisher(Float64MultiArray, c.PICE_REQUEST.name,
+                                          c.qos_profile(c.PICE_REQUEST.qos))
+        assert peer.spin_until(lambda: expected.get_subscription_count() > 0, timeout=20)
+        for _ in range(50):  # until its publisher is known to the server's graph view
+            expected.publish(_request(0))
+            if peer.spin_until(lambda: actions, timeout=0.2):
+                break
+        assert actions and {round(a.data[0]) for a in actions} == {0}
+        health = [_values(m) for m in diagnostics if m.status[0].name == c.POLICY_NODE]
+        assert peer.spin_until(lambda: any(int(_values(m).get("foreign_requests_refused", 0)) >= 5
+                                           for m in diagnostics if m.status[0].name == c.POLICY_NODE),
+                               timeout=5), health[-1:]
+        code, output = stop(server)
+    finally:
+        if server.poll() is None:
+            server.kill()
+            server.wait()
+        owner.destroy_node()
+        peer.close()
+    assert code == 0, output[-3000:]
+    assert "second publisher on /pice/request: node /bad_input_peer" in reported()[0].status[0].message

@@ -445,7 +445,8 @@ def test_retrain_service_on_the_default_launch_trains_on_the_samples_received(tm
     client = node.create_client(Trigger, c.RETRAIN_SERVICE[0])
     log_path = tmp_path / "server.log"
     with open(log_path, "w") as log:
-        proc = subprocess.Popen([str(BIN / "kneesim-policy-server")], env=env, stdout=log,
+        proc = subprocess.Popen([str(BIN / "kneesim-policy-server"), "--ros-args", "-p",
+                                 "request_publisher:=retrain_client"], env=env, stdout=log,
                                 stderr=subprocess.STDOUT)
 
     def call() -> Trigger.Response:
@@ -609,7 +610,7 @@ def test_fuzzing_every_input_topic_and_parameter_kills_no_node_and_every_rejecti
         c.FSM_NODE: [str(BIN / "kneesim-fsm-ic"), "--ros-args", "-p", "sample_period_s:=0.005",
                      "-p", "sensor_publisher:=fuzzer", "-p", "impedance_publisher:=fuzzer"],
         c.UPDATE_NODE: [str(BIN / "kneesim-impedance-update")],
-        c.POLICY_NODE: [str(BIN / "kneesim-policy-server")],
+        c.POLICY_NODE: [str(BIN / "kneesim-policy-server"), "--ros-args", "-p", "request_publisher:=fuzzer"],
     }
     params = {c.PLANT_NODE: plant_node.PARAMS, c.FSM_NODE: fsm_node.PARAMS, c.UPDATE_NODE: update_node.PARAMS,
               c.POLICY_NODE: policy_server_node.PARAMS}
@@ -733,7 +734,8 @@ def test_sigint_while_a_node_converts_a_backlog_of_messages_exits_cleanly(tmp_pa
         for trial in range(SIGINT_TRIALS):
             log_path = tmp_path / f"server{trial}.log"
             with open(log_path, "w") as log:
-                proc = subprocess.Popen([str(BIN / "kneesim-policy-server")], env=env, stdout=log,
+                proc = subprocess.Popen([str(BIN / "kneesim-policy-server"), "--ros-args", "-p",
+                                         "request_publisher:=flooder"], env=env, stdout=log,
                                         stderr=subprocess.STDOUT)
             try:
                 end = time.monotonic() + 60

@@ -25,32 +25,45 @@ answered before it died: the ``impedance_update`` node re-sends the requests
 it answered locally while the server was gone, and a request answered twice
 never records its samples twice.
 
+Requests are taken only from a publisher of ``request_publisher``
+(impedance_update), by the publisher's GID (``node_support.SenderGuard``): a
+forged request would feed the policies samples of a walk that never happened.
+Another publisher is reported on ``/knee/fault``
+(``pice_policy_server/foreign_publisher``) and ``/diagnostics``. A malformed
+request is rejected, counted and logged and reported
+(``pice_policy_server/rejected_message``) at most once a second, with the
+count so far (``node_support.Rejections``): a flood costs a counter, not a log line each.
+
 ``/diagnostics`` (1 Hz, wall time): requests served and repeated, malformed
-ones, policy version, samples recorded, learning phases.
+ones, foreign publishers and their requests refused, policy version, samples
+recorded, learning phases.
 """
 
 from __future__ import annotations
 
 import json
-import math
 import os
 import sys
-import time
 from array import array
 from pathlib import Path
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
 from kneesim_core.node_support import (
+    EXIT_OK,
     Diagnostics,
     GraphNode,
+    Guarded,
     Param,
+    Rejections,
+    SenderGuard,
     StartupError,
     declare,
     diagnostic,
     multiarray,
     publisher,
     run_node,
+    spin_hot,
     subscription,
 )
 from kneesim_core.phases import N_PHASES, STATE_DIM
@@ -70,6 +83,8 @@ PARAMS = (
           "('' = retrain_offline trains on the samples received so far)"),
     Param("save_path", "", "save the bank here after every answered request and on exit ('' = do not)"),
     Param("resume", True, "start from save_path (and its answered requests) if it exists"),
+    Param("request_publisher", c.UPDATE_NODE, "the only node whose requests are served ('' = any: tests and "
+          "tools)"),
 )
 _WIDTH = len(c.SAMPLE_FIELDS)
 _REQUEST_HEAD = 2 + N_PHASES * STATE_DIM  # /pice/request: update index, reset, then x per phase
@@ -107,8 +122,9 @@ class PolicyServerNode(GraphNode):
         self._pub_action = publisher(self, c.PICE_ACTION)
         self._pub_policy = publisher(self, c.PICE_POLICY)
         self._pub_fault = publisher(self, c.FAULT)
-        self._fault_reported_at = -math.inf
-        subscription(self, c.PICE_REQUEST, self._on_request)
+        self.rejections = Rejections(self, self._publish_rejection)
+        self.request_guard = SenderGuard(self, c.PICE_REQUEST, p["request_publisher"], self._foreign_publisher)
+        subscription(self, c.PICE_REQUEST, Guarded(self.request_guard, self._on_request))
         self.create_service(c.msg_type(c.RETRAIN_SERVICE[1]), c.RETRAIN_SERVICE[0], self._on_retrain)
         self._action = multiarray(c.ACTION_DIMS, leading=1)
         self._policy = multiarray(c.POLICY_DIMS, leading=1)
@@ -157,13 +173,7 @@ class PolicyServerNode(GraphNode):
             problem = f"sample phase not in 0..3: {rows[:, 0].tolist()[:8]}"
         if problem is not None:
             self.malformed += 1
-            text = f"malformed {c.PICE_REQUEST.name}: {problem} ({self.malformed} so far)"
-            self.get_logger().error(text)
-            if time.monotonic() - self._fault_reported_at >= 1.0:  # a flood: one fault a second
-                self._fault_reported_at = time.monotonic()
-                self._pub_fault.publish(diagnostic(f"{c.POLICY_NODE}/rejected_message", text,
-                                                   {"topic": c.PICE_REQUEST.name, "rejected": self.malformed},
-                                                   self.get_clock().now().to_msg(), DiagnosticStatus.WARN))
+            self.rejections("message", f"malformed {c.PICE_REQUEST.name}: {problem}")
             return
         index, reset, x = int(data[0]), bool(data[1]), data[2:head].reshape(N_PHASES, STATE_DIM)
         if index not in self._answered:
@@ -183,6 +193,23 @@ class PolicyServerNode(GraphNode):
             self.repeated += 1
         self._action.data = self._answered[index]
         self._pub_action.publish(self._action)
+
+    def _publish_rejection(self, kind: str, text: str) -> None:
+        self._pub_fault.publish(diagnostic(f"{c.POLICY_NODE}/{kind}", text,
+                                           {"topic": c.PICE_REQUEST.name, "rejected": self.malformed},
+                                           self.get_clock().now().to_msg(), DiagnosticStatus.WARN))
+
+    def _foreign_publisher(self, message: str) -> None:
+        self.get_logger().error(message)
+        self._pub_fault.publish(diagnostic(f"{c.POLICY_NODE}/foreign_publisher", message,
+                                           {"topic": c.PICE_REQUEST.name}, self.get_clock().now().to_msg(),
+                                           DiagnosticStatus.WARN))
+
+    def run(self, executor) -> int:
+        """Requests through HotTopics, which checks their publisher (see ``SenderGuard``); the
+        executor (the retrain service, parameters, diagnostics) in between."""
+        spin_hot(self, executor)
+        return EXIT_OK
 
     def _on_retrain(self, request, response):
         """Offline PICE again: on ``offline_data``, or, where none is configured (the default
@@ -217,10 +244,17 @@ class PolicyServerNode(GraphNode):
         self._pub_policy.publish(self._policy)
 
     def _health(self) -> tuple[bytes, str, dict]:
-        return DiagnosticStatus.OK, f"serving, policy version {self.bank.version}", {
+        guard = self.request_guard
+        guard.check_graph()
+        level, message = DiagnosticStatus.OK, f"serving, policy version {self.bank.version}"
+        if guard.foreign_publishers:
+            level, message = DiagnosticStatus.WARN, f"{guard.foreign_publishers} foreign publisher(s) on " \
+                f"{c.PICE_REQUEST.name}"
+        return level, message, {
             "requests_served": self.served, "requests_repeated": self.repeated,
             "request_rate_hz": self.diagnostics.rate("served", self.served),
             "malformed_requests": self.malformed, "policy_version": self.bank.version,
+            "foreign_publishers": guard.foreign_publishers, "foreign_requests_refused": guard.refused,
             "learning_phases": str(np.flatnonzero(self.bank.learning).tolist()),
             "saving_to": str(self._save) if self._save is not None else "",
         }
