@@ -78,20 +78,21 @@ VARIANTS = {
     "separate": (False, ()),
     "composed": (True, ()),
     "composed+gc_freeze": (True, ("--gc", "freeze")),
-    "composed+events": (True, ("--executor", "events")),
 }
 
 
 def compare_variants(args: argparse.Namespace, out: Path) -> int:
-    """Each variant in lockstep (pair alone, then the full graph) and realtime (full graph), ``--repeat``
-    rounds interleaved; lockstep RTF over the separate pair's of the same round, late-command fraction."""
+    """Each variant in lockstep (the pair alone; the full graph for the two process layouts) and in
+    realtime (full graph), ``--repeat`` rounds interleaved; lockstep RTF over the separate pair's of
+    the same round, realtime late-command fraction."""
     rows = []
     for round_ in range(args.repeat):
         for variant, (compose, options) in VARIANTS.items():
             for mode, graph, others, seconds in (("lockstep", "pair", PAIR, args.lockstep_seconds),
                                                  ("lockstep", "full", ALL, args.lockstep_seconds),
                                                  ("realtime", "full", ALL, args.realtime_seconds)):
-                if seconds <= 0:
+                # The full graph in lockstep: the process layouts only (the options act on the pair).
+                if seconds <= 0 or (mode, graph) == ("lockstep", "full") and options:
                     continue
                 name = f"{graph}_{variant}_{round_}"
                 try:
@@ -130,7 +131,7 @@ def main() -> int:
                         help="lockstep also with the pair plus each listening node group alone")
     parser.add_argument("--variants", action="store_true",
                         help="compare the pair's set-ups (separate processes, composed, composed with "
-                        "gc.freeze, composed with the EventsExecutor), interleaved")
+                        "gc.freeze), interleaved")
     parser.add_argument("--repeat", type=int, default=2, help="--variants: rounds")
     parser.add_argument("--domain-id", type=int, default=90 + os.getpid() % 10)
     args = parser.parse_args()

@@ -10,8 +10,8 @@ doing (inclusive, by the first frame of the stack that names one of
 ``rcl_take_serialized_message`` and its GID check), reading and writing the
 CDR templates, publishing, the physics step, the controller, the executor's
 service turns. A ``sitecustomize`` put on the nodes' ``PYTHONPATH`` times every
-garbage collection through ``gc.callbacks`` and prints, at exit, the number of
-collections per generation and their total and longest pause.
+garbage collection through ``gc.callbacks``; the collections during the
+plant's loop are printed per process and generation (count, total, longest pause).
 
 Needs py-spy (the bench extra) and ptrace rights on the node processes.
 
@@ -93,24 +93,36 @@ def summarise(raw: Path) -> dict[str, float]:
     return {name: n / total for name, n in counts.most_common()}
 
 
+# Put on the nodes' PYTHONPATH: times every collection; at exit writes the pauses to
+# $LOOP_PROFILE_GC/<script>.json as (wall time [s since the epoch], generation, pause [s]).
 GC_TIMER = '''
-import atexit, gc, sys, time
-_stats = {0: [0, 0.0, 0.0], 1: [0, 0.0, 0.0], 2: [0, 0.0, 0.0]}
+import atexit, gc, json, os, sys, time
+_pauses = []
 _started = [0.0]
 def _gc_timer(phase, info):
     if phase == "start":
         _started[0] = time.perf_counter()
-        return
-    pause = time.perf_counter() - _started[0]
-    entry = _stats[info["generation"]]
-    entry[0] += 1; entry[1] += pause; entry[2] = max(entry[2], pause)
+    else:
+        _pauses.append((time.time(), info["generation"], time.perf_counter() - _started[0]))
 gc.callbacks.append(_gc_timer)
-def _report():
-    import json, os
+def _write():
     name = os.path.basename(sys.argv[0])
-    sys.stderr.write("GC_STATS " + json.dumps({"process": name, "gc": _stats}) + "\\n")
-atexit.register(_report)
+    with open(os.path.join(os.environ["LOOP_PROFILE_GC"], name + ".json"), "w") as out:
+        json.dump(_pauses, out)
+atexit.register(_write)
 '''
+
+
+def gc_in_loop(path: Path, start: float, end: float) -> str:
+    """Collections between wall times ``start`` and ``end`` [s]: count, total, longest pause per generation."""
+    pauses = [(g, p) for t, g, p in json.loads(path.read_text()) if start <= t <= end]
+    parts = []
+    for generation in (0, 1, 2):
+        mine = [p for g, p in pauses if g == generation]
+        if mine:
+            parts.append(f"gen{generation}: {len(mine)} x, {sum(mine) * 1e3:.1f} ms in all, longest "
+                         f"{max(mine) * 1e3:.2f} ms")
+    return "; ".join(parts) or "no collection"
 
 
 def main() -> int:
@@ -120,6 +132,8 @@ def main() -> int:
     parser.add_argument("--full", action="store_true", help="the full graph (recorder, tuner), not the pair")
     parser.add_argument("--compose", action="store_true",
                         help="the pair in one process (kneesim launch --compose)")
+    parser.add_argument("--pair-options", default="", help="--compose: kneesim-loop-pair's options, e.g. "
+                        "'--gc freeze'")
     parser.add_argument("--rate", type=int, default=500, help="py-spy samples per second")
     parser.add_argument("--keep", default="", help="copy py-spy's raw stacks into this folder")
     parser.add_argument("--domain-id", type=int, default=70 + os.getpid() % 10)
@@ -138,15 +152,16 @@ def main() -> int:
         keep = set(NODE_NAMES) if args.full else {c.PLANT_NODE, c.FSM_NODE}
         commands = [n for n in commands if n.name in keep]
         stats = out / "stats.json"
-        others = [n.name for n in commands if n.name != c.PLANT_NODE]
+        others = [n.name for n in commands if n.name != c.PLANT_NODE] + ([c.FSM_NODE] if args.compose else [])
+        node = f"{c.PLANT_NODE}:" if args.compose else ""
         for n in commands:
             if n.name == c.PLANT_NODE:
-                n.argv += ["-p", f"{'plant:' if args.compose else ''}duration_s:={args.seconds}",
-                           "-p", f"{'plant:' if args.compose else ''}stats_path:={stats}"]
-                if not args.compose:
-                    n.argv += ["-p", f"wait_for_nodes:={','.join(others)}"]
+                n.argv[1:1] = args.pair_options.split()
+                n.argv += ["-p", f"{node}duration_s:={args.seconds}", "-p", f"{node}stats_path:={stats}",
+                           "-p", f"{node}wait_for_nodes:={','.join(others)}"]
         env = graph_env(args.domain_id)
         env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(out / "site"), env.get("PYTHONPATH")]))
+        env["LOOP_PROFILE_GC"] = str(out)
         supervisor = Supervisor(commands, env)
         profiled = [n for n in commands if n.name in (c.PLANT_NODE, c.FSM_NODE)]
         spies: dict[str, subprocess.Popen] = {}
@@ -176,6 +191,10 @@ def main() -> int:
               f"{loop['latency_p99_ms']:.3f} ms, missed deadlines {loop['missed_deadlines']} of "
               f"{loop['samples']}, timeouts {loop['command_timeouts']}; load average "
               f"{os.getloadavg()[0]:.2f}")
+        loop_end = stats.stat().st_mtime
+        loop_start = loop_end - loop["wall_s"]
+        for path in sorted(out.glob("kneesim-*.json")):
+            print(f"GC in the loop, {path.stem}: {gc_in_loop(path, loop_start, loop_end)}")
         for name in spies:
             raw = out / f"{name}.txt"
             if not raw.exists():

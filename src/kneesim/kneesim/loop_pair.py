@@ -10,13 +10,12 @@ sensor samples in the same wait as it waits for the commands
 (``PlantNode.drive``): a sample's round trip needs no second process to be
 scheduled, and DDS delivers between the two inside the process.
 
-Options (before ``--ros-args``), measured by ``benchmarks/graph_rtf.py --variants``:
-
-- ``--gc freeze``: ``gc.freeze()`` once the nodes are built, so that the
-  start-up's objects (imports, pybullet, the policies' arrays) are never
-  traversed again by a collection in the loop;
-- ``--executor events``: rclpy's EventsExecutor (``rclpy.experimental``) for
-  the service turns, in place of the SingleThreadedExecutor.
+``--gc freeze`` (before ``--ros-args``): ``gc.freeze()`` once the nodes are
+built, so that a full collection in the loop no longer traverses the
+start-up's objects (imports, pybullet, scipy): ``benchmarks/loop_profile.py``
+timed one such gen-2 collection in an 8 s lockstep run at 214-445 ms, a stall
+of hundreds of samples in real time; frozen, the longest pause was 1.4 ms.
+``benchmarks/graph_rtf.py --variants`` measures it against the default.
 """
 
 from __future__ import annotations
@@ -28,12 +27,9 @@ import sys
 from gait_sim.plant_node import PlantNode
 from knee_fsm_ic.fsm_node import FsmNode
 from kneesim_core.node_support import run_nodes
-from rclpy.executors import SingleThreadedExecutor
-from rclpy.experimental import EventsExecutor
 
 from kneesim_core import contract as c
 
-EXECUTORS = {"single": SingleThreadedExecutor, "events": EventsExecutor}
 GC_MODES = {"default": lambda: None, "freeze": gc.freeze}
 
 
@@ -42,12 +38,10 @@ def main(args: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="kneesim-loop-pair", description=__doc__.splitlines()[0])
     parser.add_argument("--gc", default="default", choices=list(GC_MODES),
                         help="freeze: gc.freeze() after start-up")
-    parser.add_argument("--executor", default="single", choices=list(EXECUTORS),
-                        help="the executor of the service turns")
     split = args.index("--ros-args") if "--ros-args" in args else len(args)
     options = parser.parse_args(args[1:split])
     return run_nodes(f"{c.PLANT_NODE}+{c.FSM_NODE}", [FsmNode, PlantNode], [args[0], *args[split:]],
-                     EXECUTORS[options.executor], GC_MODES[options.gc])
+                     started=GC_MODES[options.gc])
 
 
 if __name__ == "__main__":

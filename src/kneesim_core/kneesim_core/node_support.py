@@ -850,7 +850,6 @@ def run_node(name: str, factory: Callable[[], Node], args: list[str] | None = No
 
 
 def run_nodes(name: str, factories: Sequence[Callable[[], Node]], args: list[str] | None = None,
-              executor_factory: Callable[[], Any] = SingleThreadedExecutor,
               started: Callable[[], None] = lambda: None) -> int:
     """:func:`run_node` for several nodes in one process, on one executor (``kneesim launch --compose``).
 
@@ -858,8 +857,8 @@ def run_nodes(name: str, factories: Sequence[Callable[[], Node]], args: list[str
     and its parameter file's section) and topics. The last node drives:
     it is given the others (``drive(others)``: their subscriptions join its
     loop) and its ``run(executor)`` is the process's; the executor serves
-    every node's parameter services and timers; ``executor_factory`` makes it.
-    ``started()`` is called once the nodes are built, before the driver runs.
+    every node's parameter services and timers. ``started()`` is called once
+    the nodes are built, before the driver runs.
     Returns the exit code as :func:`run_node`.
     """
     args = sys.argv if args is None else args
@@ -879,7 +878,7 @@ def run_nodes(name: str, factories: Sequence[Callable[[], Node]], args: list[str
     try:
         for factory in factories:
             nodes.append(factory())
-        executor = executor_factory()
+        executor = SingleThreadedExecutor()
         for node in nodes:
             executor.add_node(node)
         *driven, driver = nodes
