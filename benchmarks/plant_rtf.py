@@ -22,8 +22,9 @@ from collections.abc import Callable
 
 from gait_sim.plant import PERSONS, SOLVER_ITERATIONS, Plant
 from gait_sim.subject import load_subject, load_task
-from knee_fsm_ic.impedance import ImpedanceBounds, ImpedanceSet
+from knee_fsm_ic.impedance import ImpedanceSet
 from knee_fsm_ic.reference import GroundTruthPhaseController
+from knee_fsm_ic.settings import load_controller_config
 from kneesim.walk import DEFAULT_IMPEDANCE, PUBLISHED_IMPEDANCE
 
 SECONDS = 20.0
@@ -46,7 +47,8 @@ def run(closed_loop: bool, solver_iterations: int, split: bool = False,
     plant = Plant(load_subject("AB1"), load_task("treadmill"), seed=0, solver_iterations=solver_iterations,
                   person=person)
     impedance = PUBLISHED_IMPEDANCE if plant.reactive else DEFAULT_IMPEDANCE
-    controller = GroundTruthPhaseController(ImpedanceSet.from_array(impedance), ImpedanceBounds())
+    controller = GroundTruthPhaseController(ImpedanceSet.from_array(impedance),
+                                            load_controller_config().impedance_bounds.to_bounds())
     totals = dict.fromkeys((*PYBULLET_CALLS, "controller"), 0.0)
     control = controller.step
     if split:

@@ -72,7 +72,7 @@ def test_default_impedance_reaches_the_targets(default_features) -> None:
 
 
 def test_random_initial_impedances_start_a_few_degrees_up_to_the_safety_bound() -> None:
-    """The documented initial range (kneesim.tuning.INITIAL_RANGES): as in the seed's trials,
+    """The documented initial range (ControllerConfig.initial_ranges): as in the seed's trials,
     starts a few degrees off target, the worst up to near the +-8 deg safety bound."""
     worst = []
     for seed in range(4):

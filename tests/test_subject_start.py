@@ -13,9 +13,9 @@ import yaml
 from gait_sim.subject import CONFIG_DIR
 from knee_fsm_ic.settings import load_controller_config
 from kneesim.subject_start import NoSafeStartError, ranges_around, subject_start, walks_safely
-from kneesim.tuning import INITIAL_RANGES
 
 FSM_DEFAULT = load_controller_config().impedance.to_set().as_array()
+INITIAL_RANGES = load_controller_config().initial_ranges()
 
 
 def test_ab1_starts_at_the_packaged_default_and_a_heavier_subject_scales_it(tmp_path):

@@ -13,7 +13,8 @@ import math
 import numpy as np
 import pytest
 from knee_fsm_ic.features import StrideFeatures, Targets
-from knee_fsm_ic.impedance import ImpedanceBounds, ImpedanceSet
+from knee_fsm_ic.impedance import ImpedanceSet
+from knee_fsm_ic.settings import load_controller_config
 from kneesim_core.config import ConfigError
 from pice_tuner.config import load_tuner_config
 from pice_tuner.policy_bank import PolicyBank
@@ -24,7 +25,7 @@ from pice_tuner.update_loop import ImpedanceUpdateLoop, serve_update
 # these hand computations were written against.
 CONFIG = load_tuner_config(preset="calibrated")
 TARGETS = Targets("synthetic", np.array([8.0, 1.0, 50.0, 1.0]), np.array([0.14, 0.25, 0.32, 0.26]))
-BOUNDS = ImpedanceBounds()
+BOUNDS = load_controller_config().impedance_bounds.to_bounds()
 INITIAL = np.array([[4.5, 5.0, 0.05], [1.0, 10.0, 0.03], [0.15, 50.0, 0.004], [0.3, 5.0, 0.012]])
 ZERO = np.zeros((4, 3))
 

@@ -142,8 +142,6 @@ PARAMS = (
           range=(1, 100000)),
     Param("safe_damping_nms_per_deg", 0.05, "damping C of the watchdog's damping-only safe mode [Nms/deg]",
           range=(0.0, 0.3), read_only=False),
-    Param("max_impedance_step", [0.5, 5.0, 0.005],
-          "largest change per update of [K Nm/deg, theta_e deg, C Nms/deg]; larger updates are refused"),
     Param("diagnostics_period_s", 1.0, "period of /diagnostics [s of wall time]", range=(0.05, 60.0)),
     Param("join_torque_step_nm", 2.0, "joining a walk in progress (first sample after JOIN_AFTER_S): the "
           "torque ramps in from 0 Nm by at most this much per sample [Nm]", range=(0.01, 80.0)),
@@ -178,10 +176,16 @@ class FsmNode(GraphNode):
         subject = load_subject(p["subject"])
         self._config, self._body_weight = config, subject.body.mass_kg * 9.81
         self.controller = FsmImpedanceController(config, body_weight_n=self._body_weight)
-        initial = declare(self, (Param(
-            "initial_impedance", config.impedance.to_set().as_array().ravel().tolist(),
-            "impedance at start, 12 values phase-major [K Nm/deg, theta_e deg, C Nms/deg] x STF..SWE "
-            "(default: the controller config's)"),))["initial_impedance"]
+        # Defaults from the controller configuration, where these values live.
+        config_defaults = declare(self, (
+            Param("initial_impedance", config.impedance.to_set().as_array().ravel().tolist(),
+                  "impedance at start, 12 values phase-major [K Nm/deg, theta_e deg, C Nms/deg] x STF..SWE "
+                  "(default: the controller config's)"),
+            Param("max_impedance_step", config.max_impedance_step.as_array().tolist(),
+                  "largest change per update of [K Nm/deg, theta_e deg, C Nms/deg]; larger updates are "
+                  "refused (default: the controller config's)"),
+        ))
+        initial = config_defaults["initial_impedance"]
         if len(initial) != IMPEDANCE_SIZE:
             raise StartupError(f"parameter initial_impedance: {IMPEDANCE_SIZE} values needed, "
                                f"got {len(initial)}")
@@ -190,7 +194,7 @@ class FsmNode(GraphNode):
         if not accepted:
             raise StartupError(f"parameter initial_impedance: {reason}")
         self._initial = np.reshape(np.asarray(initial, dtype=float), IMPEDANCE_SHAPE)
-        step = self._max_step = np.asarray(p["max_impedance_step"], dtype=float)
+        step = self._max_step = np.asarray(config_defaults["max_impedance_step"], dtype=float)
         if step.shape != (3,) or not (np.isfinite(step).all() and (step > 0).all()):
             raise StartupError(f"parameter max_impedance_step: 3 finite values > 0 needed, got {step}")
         self._watchdog_args = (p["watchdog_window_s"], p["watchdog_recover_samples"], p["mode"] == "realtime")

@@ -33,15 +33,15 @@ class PhaseImpedance:
 
 @dataclass(frozen=True, slots=True)
 class ImpedanceBounds:
-    """Admissible ranges, the same for every phase.
+    """Admissible ranges ``(low, high)``, the same for every phase.
 
-    K and C are never negative; theta_e lies inside the joint's range of motion
-    (0 deg full extension stop to about 120 deg flexion stop).
+    The values live in the controller configuration only (``impedance_bounds`` of
+    ``config/controller.yaml``, see :meth:`knee_fsm_ic.settings.BoundsSettings.to_bounds`).
     """
 
-    stiffness: tuple[float, float] = (0.0, 10.0)
-    equilibrium: tuple[float, float] = (0.0, 120.0)
-    damping: tuple[float, float] = (0.0, 0.3)
+    stiffness: tuple[float, float]
+    equilibrium: tuple[float, float]
+    damping: tuple[float, float]
 
     def violation(self, value: PhaseImpedance) -> str | None:
         """A reason why ``value`` is not admissible, or None if it is."""

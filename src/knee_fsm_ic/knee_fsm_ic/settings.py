@@ -13,9 +13,10 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Annotated, Literal
 
+import numpy as np
 from kneesim_core.config import StrictModel, load_model
 from kneesim_core.phases import PHASE_NAMES
-from pydantic import ConfigDict, Field, RootModel, model_validator
+from pydantic import ConfigDict, Field, NonNegativeFloat, PositiveFloat, RootModel, model_validator
 
 from knee_fsm_ic.impedance import ImpedanceBounds, ImpedanceSet, PhaseImpedance
 
@@ -84,6 +85,42 @@ class BoundsSettings(Settings):
         return ImpedanceBounds(
             self.stiffness_nm_per_deg, self.equilibrium_deg, self.damping_nms_per_deg
         )
+
+
+class StepSettings(Settings):
+    """Largest change of each impedance parameter per update, the same for every phase."""
+
+    stiffness_nm_per_deg: PositiveFloat = Field(description="dK [Nm/deg]")
+    equilibrium_deg: PositiveFloat = Field(description="d theta_e [deg]")
+    damping_nms_per_deg: PositiveFloat = Field(description="dC [Nms/deg]")
+
+    def as_array(self) -> np.ndarray:
+        """``[dK, d theta_e, dC]``, shape (3,), in the column order of every impedance array."""
+        return np.array([self.stiffness_nm_per_deg, self.equilibrium_deg, self.damping_nms_per_deg])
+
+
+class InitialSpreadSettings(Settings):
+    """Where a tuning trial draws its random initial impedance: around the ``impedance`` block.
+
+    K and C are drawn from ``default * (1 -+ relative_spread)``, rounded to the given decimals;
+    a damping that is 0 in the default from ``[0, zero_damping_high_nms_per_deg]``; theta_e
+    from ``default -+ equilibrium_half_range_deg`` of its phase. Both ends are clipped to the
+    impedance bounds. See :func:`ControllerConfig.initial_ranges`.
+    """
+
+    relative_spread: float = Field(gt=0.0, lt=1.0, description="K and C: fraction of the default")
+    stiffness_decimals: int = Field(ge=0, le=6, description="K rounded to this many decimals [Nm/deg]")
+    damping_decimals: int = Field(ge=0, le=6, description="C rounded to this many decimals [Nms/deg]")
+    zero_damping_high_nms_per_deg: PositiveFloat
+    equilibrium_half_range_deg: dict[str, NonNegativeFloat] = Field(description="per phase, keyed stf..swe")
+
+    @model_validator(mode="after")
+    def _one_per_phase(self) -> InitialSpreadSettings:
+        expected = [name.lower() for name in PHASE_NAMES]
+        if sorted(self.equilibrium_half_range_deg) != sorted(expected):
+            raise ValueError(f"equilibrium_half_range_deg: one value per phase {expected}, "
+                             f"got {list(self.equilibrium_half_range_deg)}")
+        return self
 
 
 class TimingSettings(Settings):
@@ -250,7 +287,9 @@ class ControllerConfig(Settings):
     event_queue_size: int = Field(ge=1, description="events kept until drained (oldest dropped)")
     timing: TimingSettings
     impedance_bounds: BoundsSettings
+    max_impedance_step: StepSettings = Field(description="fsm_ic refuses updates that change more")
     impedance: ImpedanceSettings
+    initial_impedance_spread: InitialSpreadSettings
     safe_impedance: PhaseImpedanceSettings = Field(description="impedance in safe mode")
     threshold: ThresholdSettings
     dempster_shafer: DempsterShaferSettings
@@ -267,6 +306,29 @@ class ControllerConfig(Settings):
         if reason is not None:
             raise ValueError(f"safe_impedance outside impedance_bounds: {reason}")
         return self
+
+    def initial_ranges(self) -> np.ndarray:
+        """Low and high ends of a tuning trial's random initial impedance, shape (2, 4, 3).
+
+        Rows per phase (STF..SWE), columns [K Nm/deg, theta_e deg, C Nms/deg]; computed
+        from ``impedance``, ``initial_impedance_spread`` and ``impedance_bounds``.
+        """
+        spread = self.initial_impedance_spread
+        default = self.impedance.to_set().as_array()
+        bounds = self.impedance_bounds.to_bounds()
+        half = np.array([spread.equilibrium_half_range_deg[name.lower()] for name in PHASE_NAMES])
+        ranges = np.empty((2, *default.shape))
+        for side, sign in enumerate((-1.0, 1.0)):
+            factor = 1.0 + sign * spread.relative_spread
+            # Python's round, not numpy's: it rounds the decimal value correctly (0.0462 -> 0.046).
+            stiffness = [round(k * factor, spread.stiffness_decimals)
+                         for k in default[:, 0]]
+            damping = [round(d * factor, spread.damping_decimals) if d != 0
+                       else (0.0 if sign < 0 else spread.zero_damping_high_nms_per_deg)
+                       for d in default[:, 2]]
+            ranges[side] = np.column_stack([stiffness, default[:, 1] + sign * half, damping])
+            ranges[side] = [bounds.clip(PhaseImpedance(*map(float, row))).as_array() for row in ranges[side]]
+        return ranges
 
 
 def load_controller_config(path: str | Path | None = None) -> ControllerConfig:

@@ -238,13 +238,13 @@ def initial_task(spec: dict[str, Any]) -> dict[str, Any]:
     """The initial impedance for (subject, task, seed) by ``mode``: "random" (feasible draw around
     the FSM default), "default", "subject" (the subject's own start) or "subject-random"."""
     from kneesim.subject_start import ranges_around, subject_start
-    from kneesim.tuning import INITIAL_RANGES, random_feasible_impedance
+    from kneesim.tuning import random_feasible_impedance
     from kneesim.walk import DEFAULT_IMPEDANCE
 
     mode = spec["mode"]
     if mode == "default":
         return {"impedance": DEFAULT_IMPEDANCE.copy(), "tries": 0}
-    ranges = INITIAL_RANGES
+    ranges = None  # around the FSM default (ControllerConfig.initial_ranges)
     if mode in ("subject", "subject-random"):
         start, _ = subject_start(spec["subject"], spec["task"], spec["seed"],
                                  strides=spec.get("start_strides", 15))

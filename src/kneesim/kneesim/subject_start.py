@@ -22,7 +22,8 @@ When no candidate walks safely, :class:`NoSafeStartError` says so with each
 candidate's measured reason. The random initial draws of a trial can then be
 made around the subject's start (:func:`ranges_around`, ``kneesim tune
 --initial subject-random``): the same relative spread as
-:data:`kneesim.tuning.INITIAL_RANGES` around the FSM's default.
+the controller configuration's initial ranges
+(:meth:`knee_fsm_ic.settings.ControllerConfig.initial_ranges`) around the FSM's default.
 
 Whether a safe start can be *tuned* is a separate question that depends on the
 targets: the update loop refuses a start whose peak errors leave the safety
@@ -41,7 +42,7 @@ from knee_fsm_ic.features import StrideFeatures
 from knee_fsm_ic.impedance import ImpedanceBounds, ImpedanceSet, PhaseImpedance
 from knee_fsm_ic.settings import load_controller_config
 
-from kneesim.tuning import INITIAL_RANGES, Detector, _make_controller, _walk_strides
+from kneesim.tuning import Detector, _make_controller, _walk_strides
 
 REFERENCE_MASS_KG = 75.0  # AB1, on whom the packaged starts were found
 STANCE_LADDER = (1.0, 1.25, 1.5, 0.8)  # step 3: stance K and C multipliers, tried in order
@@ -158,9 +159,9 @@ def _clip(impedance: np.ndarray, bounds: ImpedanceBounds) -> np.ndarray:
 
 
 def ranges_around(start: np.ndarray) -> np.ndarray:
-    """Random-draw ranges (2, 4, 3) around ``start`` with the spread of ``INITIAL_RANGES``.
+    """Random-draw ranges (2, 4, 3) around ``start`` with the spread of the default's.
 
-    :data:`~kneesim.tuning.INITIAL_RANGES` spreads K and C by a factor (0.6 to 1.4)
+    :meth:`~knee_fsm_ic.settings.ControllerConfig.initial_ranges` spreads K and C by a factor (0.6 to 1.4)
     and theta_e by an offset around the FSM's default; the same factors and offsets
     are applied to ``start``. A parameter that is 0 in the default (STE's damping)
     keeps its absolute range. Both ends are clipped to the controller's bounds.
@@ -168,10 +169,11 @@ def ranges_around(start: np.ndarray) -> np.ndarray:
     config = load_controller_config()
     default = config.impedance.to_set().as_array()
     bounds = config.impedance_bounds.to_bounds()
-    ranges = np.empty_like(INITIAL_RANGES)
+    around_default = config.initial_ranges()
+    ranges = np.empty_like(around_default)
     for side in range(2):
-        relative = np.divide(INITIAL_RANGES[side], default, out=np.ones_like(default), where=default != 0)
-        ranges[side] = np.where(default != 0, start * relative, INITIAL_RANGES[side])
-        ranges[side][:, 1] = start[:, 1] + INITIAL_RANGES[side][:, 1] - default[:, 1]
+        relative = np.divide(around_default[side], default, out=np.ones_like(default), where=default != 0)
+        ranges[side] = np.where(default != 0, start * relative, around_default[side])
+        ranges[side][:, 1] = start[:, 1] + around_default[side][:, 1] - default[:, 1]
         ranges[side] = _clip(ranges[side], bounds)
     return ranges

@@ -19,7 +19,9 @@ safe mode); :attr:`TrialResult.end_reason` says which
 says it in words with what was measured.
 
 Initial impedance (:func:`random_feasible_impedance`): drawn uniformly from
-:data:`INITIAL_RANGES`, then walked for a few strides with the trial's
+:meth:`knee_fsm_ic.settings.ControllerConfig.initial_ranges`
+(the ``initial_impedance_spread`` around the ``impedance`` of controller.yaml), then
+walked for a few strides with the trial's
 controller and accepted only if the person does not fall, enough strides are
 valid and every peak error is inside the safety range with a margin (a
 start outside it would reset at every update). This is the seed's "randomly
@@ -58,17 +60,6 @@ from pice_tuner.samples import SampleSet
 from pice_tuner.update_loop import ImpedanceUpdateLoop, LoopCounters, UpdateResult, serve_update
 
 Detector = Literal["ds", "threshold", "reference"]
-
-# Ranges of the random initial impedance per phase (STF, STE, SWF, SWE), columns
-# [K Nm/deg, theta_e deg, C Nms/deg], low and high: K and C +-40 % (rounded) around the FSM's default
-# (the `impedance` block of knee_fsm_ic/config/controller.yaml, which reaches the treadmill
-# targets; STE's C, 0 there, from 0 to 0.005), theta_e +-4 to +-9 deg (the swing peak moves
-# about 0.8 deg per deg of SWF theta_e) and inside the joint range. Every draw is still
-# checked by walking it.
-INITIAL_RANGES = np.array([
-    [[2.16, 0.0, 0.12], [0.19, 13.0, 0.0], [0.47, 35.0, 0.02], [0.82, 0.0, 0.094]],
-    [[5.04, 6.0, 0.28], [0.45, 31.0, 0.005], [1.11, 51.0, 0.046], [1.9, 4.0, 0.22]],
-])
 
 
 @dataclass
@@ -352,14 +343,16 @@ def random_feasible_impedance(
     seed: int,
     detector: Detector = "reference",
     max_tries: int = 30,
-    ranges: np.ndarray = INITIAL_RANGES,
+    ranges: np.ndarray | None = None,
     config: TunerConfig | None = None,
     targets_path: str | None = None,
 ) -> tuple[np.ndarray, list[FeasibilityCheck]]:
     """A seeded random initial impedance that walks and starts inside the safety range.
 
     Draws ``uniform(ranges[0], ranges[1])`` with ``numpy.random.default_rng([seed, 7])``
-    until :func:`check_feasible` accepts one, walked on plant seed ``seed`` (the
+    (``ranges`` (2, 4, 3), default the controller configuration's
+    :meth:`~knee_fsm_ic.settings.ControllerConfig.initial_ranges`) until
+    :func:`check_feasible` accepts one, walked on plant seed ``seed`` (the
     trial's, so that the check sees the same start-up as the trial).
 
     Returns
@@ -373,6 +366,8 @@ def random_feasible_impedance(
     RuntimeError
         If no candidate is feasible in ``max_tries``, with the reasons.
     """
+    if ranges is None:
+        ranges = load_controller_config().initial_ranges()
     rng = np.random.default_rng([seed, 7])
     checks = []
     for _ in range(max_tries):

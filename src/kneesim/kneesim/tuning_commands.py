@@ -27,7 +27,7 @@ def _initial(args: argparse.Namespace, config) -> np.ndarray:
     from knee_fsm_ic.settings import load_controller_config
 
     from kneesim.subject_start import ranges_around, subject_start
-    from kneesim.tuning import INITIAL_RANGES, random_feasible_impedance
+    from kneesim.tuning import random_feasible_impedance
     from kneesim.walk import DEFAULT_IMPEDANCE
 
     if args.initial == "default":
@@ -35,7 +35,7 @@ def _initial(args: argparse.Namespace, config) -> np.ndarray:
         if args.detector == "reference":
             return DEFAULT_IMPEDANCE.copy()
         return load_controller_config().impedance.to_set().as_array()
-    ranges = INITIAL_RANGES
+    ranges = None  # around the FSM default (ControllerConfig.initial_ranges)
     if args.initial in ("subject", "subject-random"):
         start, checks = subject_start(args.subject, args.task, args.seed, detector=args.detector)
         print(f"subject's start (stance x{checks[-1].stance_scale:g} after {len(checks)} candidates): "

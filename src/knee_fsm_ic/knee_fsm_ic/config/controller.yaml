@@ -25,6 +25,12 @@ impedance_bounds:
   equilibrium_deg: [0.0, 120.0]      # extension stop to flexion stop
   damping_nms_per_deg: [0.0, 0.3]
 
+# Impedance rate limit of fsm_ic (knee_fsm_ic.watchdog.rate_violation): an update changing a
+# parameter by more than this from the set in force is refused, except a return to the initial
+# set (the tuner's safety reset). It must admit every tuner preset's largest step, action_step
+# times the largest |u| (tests/test_config_single_source.py checks both presets).
+max_impedance_step: {stiffness_nm_per_deg: 0.5, equilibrium_deg: 5.0, damping_nms_per_deg: 0.005}
+
 # Initial impedance: K [Nm/deg], theta_e [deg], C [Nms/deg]. Found by
 # benchmarks/impedance_search.py (CMA-ES over all twelve, walking each candidate through this
 # FSM on AB1's treadmill walk; 15 generations from STF {3.5, 0, 0.2} and the former STE..SWE)
@@ -45,6 +51,18 @@ impedance:
   ste: {stiffness_nm_per_deg: 0.32, equilibrium_deg: 22.0, damping_nms_per_deg: 0.0}
   swf: {stiffness_nm_per_deg: 0.79, equilibrium_deg: 43.0, damping_nms_per_deg: 0.033}
   swe: {stiffness_nm_per_deg: 1.36, equilibrium_deg: 0.0, damping_nms_per_deg: 0.157}
+
+# A tuning trial's random initial impedance ("randomly selected, but feasible for walking";
+# kneesim.tuning.random_feasible_impedance, which still walks every draw) lies around the
+# `impedance` above: K and C within +-relative_spread of it, rounded; a damping that is 0 there
+# (STE's) in [0, zero_damping_high_nms_per_deg]; theta_e within +-equilibrium_half_range_deg
+# (the swing peak moves about 0.8 deg per deg of SWF theta_e); both ends clipped to the bounds.
+initial_impedance_spread:
+  relative_spread: 0.4
+  stiffness_decimals: 2
+  damping_decimals: 3
+  zero_damping_high_nms_per_deg: 0.005
+  equilibrium_half_range_deg: {stf: 6.0, ste: 9.0, swf: 8.0, swe: 4.0}
 
 # Safe mode (after a timeout): a stance-like support that holds the knee near
 # extension and damps motion, so a loaded knee does not buckle while the FSM

@@ -12,8 +12,6 @@ fsm_ic:
     watchdog_window_s: 0.02       # 20 ms = 20 samples at 1 kHz
     watchdog_recover_samples: 20  # regular samples in a row that end the safe mode
     safe_damping_nms_per_deg: 0.05  # C of the damping-only torque (the safe impedance's damping)
-    # Impedance rate limit per update [dK Nm/deg, d theta_e deg, dC Nms/deg]: 10 times the PICE
-    # tuner's step per unit action (config/tuner.yaml action_step); larger changes are refused,
-    # except a return to the initial set (the tuner's safety reset).
-    max_impedance_step: [0.5, 5.0, 0.005]
+    # max_impedance_step: 3 values [dK Nm/deg, d theta_e deg, dC Nms/deg], the impedance rate
+    # limit. Unset = the controller configuration's `max_impedance_step`.
     diagnostics_period_s: 1.0     # /diagnostics, wall time
