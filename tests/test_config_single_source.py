@@ -13,11 +13,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from knee_fsm_ic import fsm_node
 from knee_fsm_ic.impedance import ImpedanceBounds
 from knee_fsm_ic.settings import DEFAULT_CONFIG_PATH, load_controller_config
 from kneesim_core.config import ConfigError
 from pice_tuner.config import PRESETS, load_tuner_config
+
+from knee_fsm_ic import fsm_node
 
 PACKAGED = yaml.safe_load(DEFAULT_CONFIG_PATH.read_text())
 # What INITIAL_RANGES was, by hand, before it was derived: the derivation must give it bit for bit,
@@ -96,3 +97,22 @@ def test_the_rate_limit_admits_every_step_the_tuner_can_take(preset) -> None:
     largest_change = (tuner.action_step * largest_u).max(axis=0)
     limit = load_controller_config().max_impedance_step.as_array()
     assert np.all(largest_change <= limit), (preset, largest_change, limit)
+
+
+@pytest.mark.parametrize("subject", ["AB1", "TF1"])
+def test_the_launchers_give_fsm_ic_the_subjects_body_weight(subject) -> None:
+    """fsm_ic has no default mass: graph_definition (both launchers) passes the subject's body weight,
+    the value the in-process loop gives the controller (Plant.body_weight)."""
+    from gait_sim.plant import Plant
+    from gait_sim.subject import body_weight_n, load_subject, load_task
+    from kneesim.launch import graph_definition
+
+    spec = next(s for s in graph_definition(subject, "treadmill", "lockstep", 0, 0, None) if s.name == "fsm_ic")
+    overrides = dict(spec.overrides)
+    assert "subject" not in overrides
+    passed = float(overrides["body_weight_n"])
+    assert passed == body_weight_n(load_subject(subject))
+    assert passed == Plant(load_subject(subject), load_task("treadmill"), seed=0).body_weight
+    node_yaml = yaml.safe_load((DEFAULT_CONFIG_PATH.parent / "fsm_node.yaml").read_text())
+    assert "body_weight_n" not in node_yaml["fsm_ic"]["ros__parameters"]
+    assert next(p for p in fsm_node.PARAMS if p.name == "body_weight_n").default is float  # required

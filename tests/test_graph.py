@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from test_graph_bad_input import FSM_IC
 
 import knee_fsm_ic
 from kneesim_core import contract as c
@@ -215,7 +216,7 @@ def test_replaying_the_sensor_topics_reproduces_the_phase_sequence(graph_run, tm
     probe = start_probe(tmp_path / "replay.json", env, [c.GAIT_EVENT.name, c.FSM_STATE.name], progress)
     fsm_log = tmp_path / "fsm_ic.log"  # a file: an unread pipe that fills up would block fsm_ic
     with open(fsm_log, "w") as log:
-        fsm = subprocess.Popen([str(BIN / "kneesim-fsm-ic"), "--ros-args", "--params-file",
+        fsm = subprocess.Popen([*FSM_IC, "--params-file",
                                 str(Path(knee_fsm_ic.__file__).parent / "config" / "fsm_node.yaml"),
                                 "-p", "sensor_publisher:=kneesim_bag_player"],
                                env=env, stdout=subprocess.DEVNULL, stderr=log)

@@ -15,7 +15,7 @@ import subprocess
 from array import array
 
 import test_graph_bad_input as bad_input
-from test_graph_bad_input import BIN, PEER, Peer, _sample_pair, domain_id, env_for, start, stop
+from test_graph_bad_input import BIN, FSM_IC, PEER, Peer, _sample_pair, domain_id, env_for, start, stop
 
 from kneesim_core import contract as c
 
@@ -44,7 +44,7 @@ def _just_after(stamp):
 
 def _graph(domain: int, duration_s: float, *plant_args: str) -> tuple[subprocess.Popen, subprocess.Popen]:
     env = env_for(domain)
-    fsm = start([str(BIN / "kneesim-fsm-ic"), "--ros-args", "-p", "mode:=realtime"], env)
+    fsm = start([*FSM_IC, "-p", "mode:=realtime"], env)
     plant = start([str(BIN / "kneesim-plant"), "--ros-args", "-p", "mode:=realtime",
                    "-p", f"duration_s:={duration_s}", "-p", "stop_on_fall:=false", "-p", "settle_s:=1.0",
                    "-p", "diagnostics_period_s:=0.2",
@@ -230,7 +230,7 @@ def test_without_commands_the_plant_applies_the_damping_only_safe_torque():
     """Row 7: fsm_ic SIGKILLed; the plant held the last torque. Now: -C omega after the timeout, and a fault."""
     domain = domain_id(42)
     env = env_for(domain)
-    fsm = start([str(BIN / "kneesim-fsm-ic")], env)
+    fsm = start(FSM_IC, env)
     plant = start([str(BIN / "kneesim-plant"), "--ros-args", "-p", "stop_on_fall:=false", "-p", "settle_s:=0.5",
                    "-p", "command_timeout_s:=0.02", "-p", "controller_lost_s:=0.5"], env)
     peer = Peer(domain)
@@ -272,7 +272,7 @@ def test_a_restarted_controller_joins_in_the_phase_of_the_sensors_and_ramps_its_
 
     domain = domain_id(43)
     env = env_for(domain)
-    first = start([str(BIN / "kneesim-fsm-ic")], env)
+    first = start(FSM_IC, env)
     plant = start([str(BIN / "kneesim-plant"), "--ros-args", "-p", "stop_on_fall:=false", "-p", "settle_s:=0.5",
                    "-p", "command_timeout_s:=0.1"], env)
     peer = Peer(domain)
@@ -288,7 +288,7 @@ def test_a_restarted_controller_joins_in_the_phase_of_the_sensors_and_ramps_its_
         commands.clear()
         with open(tmp_path / "fsm.log", "w") as log:
             # Unbuffered: the join line is read from this log, whatever way the node ends.
-            second = subprocess.Popen([str(BIN / "kneesim-fsm-ic")], stdout=log, stderr=subprocess.STDOUT,
+            second = subprocess.Popen(FSM_IC, stdout=log, stderr=subprocess.STDOUT,
                                       env={**env, "RCUTILS_LOGGING_BUFFERED_STREAM": "0",
                                            "PYTHONUNBUFFERED": "1"})
         assert peer.spin_until(lambda: len(commands) > 300, timeout=60), len(commands)
@@ -341,7 +341,7 @@ def test_a_restarted_controller_takes_the_impedance_in_force_from_the_latched_co
 
     domain = domain_id(44)
     env = env_for(domain)
-    first = start([str(BIN / "kneesim-fsm-ic")], env)
+    first = start(FSM_IC, env)
     plant = start([str(BIN / "kneesim-plant"), "--ros-args", "-p", "stop_on_fall:=false", "-p", "settle_s:=0.5",
                    "-p", "command_timeout_s:=0.02"], env)
     peer = Peer(domain)
@@ -362,7 +362,7 @@ def test_a_restarted_controller_takes_the_impedance_in_force_from_the_latched_co
         first.wait()
         impedance.clear()
         with open(tmp_path / "fsm.log", "w") as log:
-            second = subprocess.Popen([str(BIN / "kneesim-fsm-ic")], env=env, stdout=log,
+            second = subprocess.Popen(FSM_IC, env=env, stdout=log,
                                       stderr=subprocess.STDOUT)
         assert peer.spin_until(lambda: impedance and round(impedance[-1].data[12]) == 3, timeout=60), \
             [list(m.data) for m in impedance]

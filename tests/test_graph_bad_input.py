@@ -17,6 +17,7 @@ from pathlib import Path
 
 import pytest
 import rclpy
+from gait_sim.subject import body_weight_n, load_subject
 from kneesim_core.node_support import EXIT_BAD_PARAMETERS
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
@@ -26,6 +27,10 @@ from kneesim_core import contract as c
 
 BIN = Path(sys.executable).parent
 PEER = "bad_input_peer"
+# fsm_ic has no body weight of its own: it needs the subject's, as the launchers pass it
+# (kneesim.launch.graph_definition). More -p or --params-file arguments may follow.
+BODY_WEIGHT = f"body_weight_n:={body_weight_n(load_subject('AB1'))!r}"
+FSM_IC = [str(BIN / "kneesim-fsm-ic"), "--ros-args", "-p", BODY_WEIGHT]
 
 
 def domain_id(offset: int) -> int:
@@ -89,8 +94,8 @@ def stop(process: subprocess.Popen) -> tuple[int, str]:
 def fsm_graph():
     domain = domain_id(0)
     # The test's peer stands in for the plant and the update node: fsm_ic takes their topics from it.
-    fsm = start([str(BIN / "kneesim-fsm-ic"), "--ros-args", "-p", f"sensor_publisher:={PEER}",
-                 "-p", f"impedance_publisher:={PEER}"], env_for(domain))
+    fsm = start([*FSM_IC, "-p", f"sensor_publisher:={PEER}", "-p", f"impedance_publisher:={PEER}"],
+                env_for(domain))
     peer = Peer(domain)
     yield fsm, peer
     if fsm.poll() is None:
@@ -184,10 +189,13 @@ def test_out_of_range_and_malformed_impedance_commands_are_refused_with_a_reason
     ("kneesim-plant", "plant:\n  ros__parameters:\n    mode: sideways\n",
      "parameter mode: 'sideways' is not one of lockstep, realtime"),
     ("kneesim-plant", "plant:\n  ros__parameters:\n    seed: zero\n", "parameter seed"),
-    ("kneesim-fsm-ic", "fsm_ic:\n  ros__parameters:\n    controller_config: /nonexistent.yaml\n",
-     "/nonexistent.yaml: cannot read"),
-    ("kneesim-fsm-ic", "fsm_ic:\n  ros__parameters:\n    initial_impedance: [1.0, 2.0]\n",
-     "initial_impedance: 12 values needed"),
+    ("kneesim-fsm-ic", "fsm_ic:\n  ros__parameters:\n    body_weight_n: 735.75\n"
+     "    controller_config: /nonexistent.yaml\n", "/nonexistent.yaml: cannot read"),
+    ("kneesim-fsm-ic", "fsm_ic:\n  ros__parameters:\n    body_weight_n: 735.75\n"
+     "    initial_impedance: [1.0, 2.0]\n", "initial_impedance: 12 values needed"),
+    ("kneesim-fsm-ic", "fsm_ic:\n  ros__parameters:\n    mode: lockstep\n",
+     "parameter body_weight_n: required, not set"),
+    ("kneesim-fsm-ic", "fsm_ic:\n  ros__parameters:\n    body_weight_n: 5.0\n", "parameter body_weight_n"),
     ("kneesim-impedance-update", "impedance_update:\n  ros__parameters:\n    task: moonwalk\n",
      "parameter task"),
     ("kneesim-policy-server", "pice_policy_server:\n  ros__parameters:\n    initial_policy: /nonexistent.npz\n",

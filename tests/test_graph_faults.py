@@ -44,6 +44,7 @@ from knee_fsm_ic.impedance import Phase
 from knee_fsm_ic.watchdog import damping_torque
 from kneesim.bag import info, read_messages, recover
 from std_msgs.msg import MultiArrayDimension
+from test_graph_bad_input import FSM_IC
 
 from kneesim_core import contract as c
 
@@ -94,7 +95,7 @@ def run_graph(tmp_path: Path, mode: str, faults: str, duration_s: float) -> dict
     recorder = subprocess.Popen([sys.executable, "-m", "kneesim.recorder_node", "-o", str(bag),
                                  "--flush-interval", "0.2", "--discovery-period", "0.2"],
                                 env=env, stdout=logs["recorder"], stderr=subprocess.STDOUT)
-    fsm = subprocess.Popen([str(BIN / "kneesim-fsm-ic"), "--ros-args", "-p", f"mode:={mode}"],
+    fsm = subprocess.Popen([*FSM_IC, "-p", f"mode:={mode}"],
                            env=env, stdout=logs["fsm"], stderr=subprocess.STDOUT)
     plant = subprocess.Popen([str(BIN / "kneesim-plant"), "--ros-args", "-p", f"mode:={mode}",
                               "-p", f"duration_s:={duration_s}", "-p", f"faults_file:={fault_file}",
@@ -283,7 +284,7 @@ def test_tuning_survives_the_policy_server_being_killed_and_resumes_with_it(tmp_
         start("update", [str(BIN / "kneesim-impedance-update"), "--ros-args",
                          "-p", f"stop_after_updates:={updates}", "-p", "action_timeout_s:=1.0",
                          "-p", "use_sim_time:=true"])
-        start("fsm", [str(BIN / "kneesim-fsm-ic")])
+        start("fsm", FSM_IC)
         start("plant", [str(BIN / "kneesim-plant"), "--ros-args", "-p", "settle_s:=1.0",
                         "-p", "wait_for_nodes:=fsm_ic,impedance_update,pice_policy_server,recorder"])
         wait_for(logs["update"], "update 1:", procs=list(procs.values()))
@@ -606,7 +607,7 @@ def test_fuzzing_every_input_topic_and_parameter_kills_no_node_and_every_rejecti
                        "-p", "command_publisher:=fuzzer"],
         # The fuzzer stands in for each input's owner node, so that its messages reach the checks of
         # their fields (test_graph_attacks: those of any other node are refused before).
-        c.FSM_NODE: [str(BIN / "kneesim-fsm-ic"), "--ros-args", "-p", "sample_period_s:=0.005",
+        c.FSM_NODE: [*FSM_IC, "-p", "sample_period_s:=0.005",
                      "-p", "sensor_publisher:=fuzzer", "-p", "impedance_publisher:=fuzzer"],
         c.UPDATE_NODE: [str(BIN / "kneesim-impedance-update")],
         c.POLICY_NODE: [str(BIN / "kneesim-policy-server")],

@@ -271,3 +271,12 @@ def gait_timing(speed_m_s: float, cadence_scale: float = 1.0) -> tuple[float, fl
     speed, stride, stance = SPEED_TIMING.T
     return (float(np.interp(speed_m_s, speed, stride)) / cadence_scale,
             float(np.interp(speed_m_s, speed, stance)))
+
+
+def body_weight_n(subject: Subject) -> float:
+    """Body weight [N] of a subject, as the plant computes it (:attr:`gait_sim.plant.Plant.body_weight`).
+
+    What fsm_ic scales its load thresholds by; the launchers pass it as fsm_ic's
+    ``body_weight_n`` parameter.
+    """
+    return subject.body.mass_kg * 9.81

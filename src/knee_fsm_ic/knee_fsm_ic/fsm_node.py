@@ -76,7 +76,6 @@ import numpy as np
 import rclpy
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticStatus
-from gait_sim.subject import load_subject
 from kneesim_core.node_support import (
     EXIT_OK,
     Decoded,
@@ -130,7 +129,9 @@ PAIR_WINDOW_S = 1.0
 JOIN_AFTER_S = 0.1
 
 PARAMS = (
-    Param("subject", "AB1", "subject name or YAML path (for the body weight the detector scales loads by)"),
+    Param("body_weight_n", float, "the subject's body weight [N], which the detector scales loads by "
+          "(required: kneesim launch passes the subject's, gait_sim.subject.body_weight_n)",
+          range=(100.0, 2000.0)),
     Param("controller_config", "", "controller YAML ('' = the packaged config/controller.yaml)"),
     Param("sample_period_s", 1.0 / c.DEFAULT_RATE_HZ, "plant sample period [s]; stamps map back to k * period",
           range=(0.0002, 0.01)),
@@ -173,8 +174,7 @@ class FsmNode(GraphNode):
         p = declare(self, PARAMS)
         self.period_s = p["sample_period_s"]
         config = load_controller_config(p["controller_config"] or None)  # ConfigError: exit 2
-        subject = load_subject(p["subject"])
-        self._config, self._body_weight = config, subject.body.mass_kg * 9.81
+        self._config, self._body_weight = config, p["body_weight_n"]
         self.controller = FsmImpedanceController(config, body_weight_n=self._body_weight)
         # Defaults from the controller configuration, where these values live.
         config_defaults = declare(self, (

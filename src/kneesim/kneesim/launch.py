@@ -43,6 +43,8 @@ from dataclasses import dataclass
 from datetime import datetime
 from pathlib import Path
 
+from gait_sim.subject import body_weight_n, load_subject
+
 from kneesim_core import contract as c
 
 GRACE_S = 5.0  # SIGINT -> SIGTERM -> SIGKILL steps
@@ -106,7 +108,7 @@ def graph_definition(subject: str, task: str, mode: str, seed: int | str, update
         NodeSpec(c.UPDATE_NODE, "pice_tuner", "kneesim-impedance-update", "update_node.yaml",
                  (("task", task), ("stop_after_updates", str(updates)), ("tuner_preset", preset), sim_time)),
         NodeSpec(c.FSM_NODE, "knee_fsm_ic", "kneesim-fsm-ic", "fsm_node.yaml",
-                 (("subject", subject), ("mode", mode), sim_time)),
+                 (("body_weight_n", repr(body_weight_n(load_subject(subject)))), ("mode", mode), sim_time)),
         NodeSpec(c.PLANT_NODE, "gait_sim", "kneesim-plant", "plant_node.yaml",
                  (("subject", subject), ("task", task), ("seed", str(seed)), ("mode", mode),
                   ("wait_for_nodes", ",".join(waited)))

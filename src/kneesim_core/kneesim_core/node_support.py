@@ -36,6 +36,7 @@ from rclpy.exceptions import ParameterException, ParameterNotDeclaredException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.serialization import deserialize_message, serialize_message
 from rosbags.serde import SerdeError
 from rosbags.typesys import Stores, get_typestore
@@ -65,7 +66,9 @@ class StartupError(Exception):
 class Param:
     """A node parameter: default, description, and a range or a set of choices.
 
-    ``read_only`` parameters are fixed at start-up (a runtime ``set_parameters``
+    A ``default`` that is a type (``float``, ``int``, ``str``) makes the parameter
+    required: it has no value of its own, and a node started without one is refused
+    (:func:`declare`). ``read_only`` parameters are fixed at start-up (a runtime ``set_parameters``
     is refused with that reason); the others may be changed while running, within
     their range.
     """
@@ -81,7 +84,7 @@ class Param:
         descriptor = ParameterDescriptor(description=self.description, read_only=self.read_only)
         if self.range is not None:
             low, high = self.range
-            if isinstance(self.default, int) and not isinstance(self.default, bool):
+            if self.default is int or (isinstance(self.default, int) and not isinstance(self.default, bool)):
                 descriptor.integer_range = [IntegerRange(from_value=int(low), to_value=int(high), step=1)]
             else:
                 descriptor.floating_point_range = [FloatingPointRange(from_value=float(low),
@@ -118,6 +121,9 @@ class GraphNode(Node):
                                f"({self.refused_parameters} refused so far)")
 
 
+_REQUIRED_TYPES = {float: Parameter.Type.DOUBLE, int: Parameter.Type.INTEGER, str: Parameter.Type.STRING}
+
+
 def declare(node: Node, params: Iterable[Param]) -> dict[str, Any]:
     """Declare ``params`` on ``node`` and return their values (YAML overrides applied).
 
@@ -125,14 +131,19 @@ def declare(node: Node, params: Iterable[Param]) -> dict[str, Any]:
     ------
     StartupError
         If a value from the parameter file is of the wrong type, out of range or
-        not one of the choices; the message names the parameter.
+        not one of the choices, or a required parameter is not set; the message
+        names the parameter.
     """
     values = {}
     for param in params:
+        required = isinstance(param.default, type)
+        initial = _REQUIRED_TYPES[param.default] if required else param.default
         try:
-            value = node.declare_parameter(param.name, param.default, param.descriptor()).value
+            value = node.declare_parameter(param.name, initial, param.descriptor()).value
         except ParameterException as error:
             raise StartupError(f"parameter {param.name}: {error}") from None
+        if required and value is None:
+            raise StartupError(f"parameter {param.name}: required, not set ({param.description})")
         if param.choices is not None and value not in param.choices:
             raise StartupError(f"parameter {param.name}: {value!r} is not one of {', '.join(param.choices)}")
         values[param.name] = value

@@ -1,7 +1,8 @@
 # Parameters of the fsm_ic node (knee_fsm_ic.fsm_node; descriptors and ranges there).
 fsm_ic:
   ros__parameters:
-    subject: AB1                  # body weight for the detector's load fractions
+    # body_weight_n: the subject's body weight [N] for the detector's load fractions; required,
+    # no default here: kneesim launch passes the subject's (gait_sim.subject.body_weight_n).
     controller_config: ""         # "" = the packaged config/controller.yaml
     sample_period_s: 0.001        # the plant's period: stamps map back to k * period exactly
     # initial_impedance: 12 values, rows STF, STE, SWF, SWE of [K Nm/deg, theta_e deg, C Nms/deg].
