@@ -116,3 +116,14 @@ def test_the_launchers_give_fsm_ic_the_subjects_body_weight(subject) -> None:
     node_yaml = yaml.safe_load((DEFAULT_CONFIG_PATH.parent / "fsm_node.yaml").read_text())
     assert "body_weight_n" not in node_yaml["fsm_ic"]["ros__parameters"]
     assert next(p for p in fsm_node.PARAMS if p.name == "body_weight_n").default is float  # required
+
+
+def test_bounds_as_published_read_back_and_a_bad_array_is_refused() -> None:
+    """/knee/impedance_bounds carries ImpedanceBounds.as_array(); the update node reads it with from_array."""
+    bounds = load_controller_config().impedance_bounds.to_bounds()
+    assert bounds.as_array().shape == (2, 3)
+    assert ImpedanceBounds.from_array(bounds.as_array()) == bounds
+    for bad in (np.zeros((2, 2)), [[0.0, 0.0, 0.0], [10.0, np.nan, 0.3]],
+                [[0.0, 130.0, 0.0], [10.0, 120.0, 0.3]], [[-1.0, 0.0, 0.0], [10.0, 120.0, 0.3]]):
+        with pytest.raises(ValueError, match="bounds must be"):
+            ImpedanceBounds.from_array(np.asarray(bad))

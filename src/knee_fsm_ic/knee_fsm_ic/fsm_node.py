@@ -212,6 +212,11 @@ class FsmNode(GraphNode):
         self._pub_phase = publisher(self, c.PHASE)
         self._pub_event = publisher(self, c.GAIT_EVENT)
         self._pub_impedance = publisher(self, c.IMPEDANCE)
+        # Latched: the update node clips its increments to the bounds enforced here, not to a copy.
+        bounds = multiarray(c.BOUNDS_DIMS)
+        bounds.data = array("d", self.controller.bounds.as_array().ravel())
+        self._pub_bounds = publisher(self, c.IMPEDANCE_BOUNDS)
+        self._pub_bounds.publish(bounds)
         self._pub_fault = publisher(self, c.FAULT)
         # The sensor samples are read from their serialised form where the plant's layout
         # allows (see Decoded): deserialising a message object costs more than the controller.

@@ -12,7 +12,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from kneesim_core.phases import IMPEDANCE_SHAPE, Phase
+from kneesim_core.phases import IMPEDANCE_PARAMS, IMPEDANCE_SHAPE, Phase
 from kneesim_core.phases import PHASE_NAMES as PHASE_NAMES  # re-exported for the controller's modules
 
 DEFAULT_TORQUE_LIMIT_NM = 80.0  # the seed's device: DC motor + ball screw, 80 Nm peak
@@ -56,6 +56,28 @@ class ImpedanceBounds:
             if not low <= x <= high:
                 return f"{name} {x:.6g} outside [{low:g}, {high:g}]"
         return None
+
+    def as_array(self) -> np.ndarray:
+        """Rows low and high, columns ``[K, theta_e, C]``: shape (2, 3)."""
+        return np.array([self.stiffness, self.equilibrium, self.damping]).T
+
+    @classmethod
+    def from_array(cls, values: np.ndarray) -> ImpedanceBounds:
+        """Inverse of :meth:`as_array`.
+
+        Raises
+        ------
+        ValueError
+            If ``values`` is not (2, 3), not finite, a low end is above its high end, or
+            a stiffness or damping bound is negative.
+        """
+        values = np.asarray(values, dtype=float)
+        if values.shape != (2, len(IMPEDANCE_PARAMS)) or not np.isfinite(values).all():
+            raise ValueError(f"bounds must be (2, {len(IMPEDANCE_PARAMS)}) finite values, got {values.shape}")
+        if (values[0] > values[1]).any() or values[0, 0] < 0 or values[0, 2] < 0:
+            raise ValueError(f"bounds must be ordered, stiffness and damping not negative: {values.tolist()}")
+        low, high = values
+        return cls(*((float(lo), float(hi)) for lo, hi in zip(low, high, strict=True)))
 
     def clip(self, value: PhaseImpedance) -> PhaseImpedance:
         """The nearest admissible impedance (componentwise)."""

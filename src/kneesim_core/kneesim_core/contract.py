@@ -46,6 +46,8 @@ FSM_STATE_FIELDS = ("stamp_s", "knee_angle_rad", "knee_velocity_rad_s", "pylon_l
 # /knee/impedance and /knee/impedance_command: phase-major (4 x 3), then (command only) the update index.
 IMPEDANCE_DIMS = (("phase", N_PHASES), ("param", N_PARAMS))
 IMPEDANCE_PARAMS = ("K_nm_per_deg", "theta_e_deg", "C_nms_per_deg")
+# /knee/impedance_bounds: low and high of each parameter, the same for every phase.
+BOUNDS_DIMS = (("bound", 2), ("param", N_PARAMS))
 # /pice/action: [update index, u (4 x 3)], u the per-phase increments of [K, theta_e, C].
 ACTION_DIMS = (("phase", N_PHASES), ("param", N_PARAMS))
 # /pice/request: [update index, reset (0/1), x (4 x 2), samples (n x 9)], a sample being
@@ -135,6 +137,11 @@ GAIT_EVENT = Topic("/knee/gait_event", "diagnostic_msgs/msg/DiagnosticArray", Qo
 IMPEDANCE = Topic("/knee/impedance", "std_msgs/msg/Float64MultiArray", Qos(1, transient_local=True), "fsm_ic",
                   "impedance in force, dims phase(4) x param(3): K [Nm/deg], theta_e [deg], C [Nms/deg], "
                   "then the update index that set it (-1 initial)")
+# transient_local: whoever starts later (impedance_update) still receives the bounds.
+IMPEDANCE_BOUNDS = Topic("/knee/impedance_bounds", "std_msgs/msg/Float64MultiArray",
+                         Qos(1, transient_local=True), "fsm_ic -> impedance_update",
+                         "the bounds fsm_ic enforces on every impedance set, dims bound(2: low, high) x "
+                         "param(3): K [Nm/deg], theta_e [deg], C [Nms/deg]; the update node clips to them")
 # transient_local: a restarted fsm_ic receives the recent commands, and so the impedance in force.
 IMPEDANCE_COMMAND = Topic("/knee/impedance_command", "std_msgs/msg/Float64MultiArray",
                           Qos(10, transient_local=True), "impedance_update -> fsm_ic",
@@ -167,8 +174,8 @@ PICE_POLICY = Topic("/pice/policy", "std_msgs/msg/Float64MultiArray", Qos(1, tra
                     "pice_policy_server", "version, H (4x5x5)")
 
 TOPICS = (CLOCK, JOINT_STATE, PYLON_WRENCH, TORQUE_COMMAND, FSM_STATE, PHASE, GAIT_EVENT, IMPEDANCE,
-          IMPEDANCE_COMMAND, FAULT, TRUTH_EVENT, TUNER_UPDATE, PICE_REQUEST, PICE_ACTION, PICE_POLICY,
-          DIAGNOSTICS)
+          IMPEDANCE_BOUNDS, IMPEDANCE_COMMAND, FAULT, TRUTH_EVENT, TUNER_UPDATE, PICE_REQUEST, PICE_ACTION,
+          PICE_POLICY, DIAGNOSTICS)
 RETRAIN_SERVICE = ("/pice/retrain_offline", "std_srvs/srv/Trigger", "-> pice_policy_server",
                    "retrain offline from offline_data, or else from the samples received so far")
 # What the plant's two sensor topics are called when a bag is replayed into fsm_ic.

@@ -10,8 +10,10 @@ update (:meth:`~ImpedanceUpdateLoop.complete`), whose impedance goes to
 strike) and whose summary goes to ``/tuner/update``.
 
 The trial's initial impedance (restored at a safety reset) is the one
-``fsm_ic`` reports in force at start (latched ``/knee/impedance``); samples
-before it has arrived are not used. With ``stop_after_updates`` > 0 the node
+``fsm_ic`` reports in force at start (latched ``/knee/impedance``), and each
+update is clipped to the bounds fsm_ic enforces (latched
+``/knee/impedance_bounds``, so the two cannot differ); samples before both have
+arrived are not used. With ``stop_after_updates`` > 0 the node
 ends after that many updates, or at the trial's end (success or cap), and
 prints a summary: ``kneesim launch --updates N`` waits for that exit. With
 ``exit_at_trial_end`` false it prints the summary at the trial's end and stays up.
@@ -52,8 +54,7 @@ import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticStatus
 from knee_fsm_ic.features import StrideFeatureTracker, load_targets
-from knee_fsm_ic.impedance import ImpedanceSet, Phase
-from knee_fsm_ic.settings import load_controller_config
+from knee_fsm_ic.impedance import ImpedanceBounds, ImpedanceSet, Phase
 from kneesim_core.node_support import (
     EXIT_OK,
     Decoded,
@@ -83,7 +84,6 @@ PARAMS = (
     Param("tuner_config", "", "tuner YAML ('' = the packaged preset tuner_preset)"),
     Param("tuner_preset", "seed", "packaged tuner preset when tuner_config is ''",
           choices=tuple(PRESETS)),
-    Param("controller_config", "", "controller YAML for the impedance bounds ('' = packaged)"),
     Param("max_updates", 135, "trial cap on impedance updates", range=(1, 100000)),
     Param("stop_after_updates", 0, "exit after this many updates (0 = at the trial's end only)",
           range=(0, 100000)),
@@ -115,8 +115,10 @@ class UpdateNode(GraphNode):
         self.config = config.model_copy(
             update={"loop": config.loop.model_copy(update={"max_updates": p["max_updates"]})})
         self.targets = load_targets(p["task"])
-        self.bounds = load_controller_config(p["controller_config"] or None).impedance_bounds.to_bounds()
-        self.loop: ImpedanceUpdateLoop | None = None  # made when fsm_ic's initial impedance arrives
+        # From fsm_ic's latched topics: the bounds it enforces and its initial impedance.
+        self.bounds: ImpedanceBounds | None = None
+        self._initial: ImpedanceSet | None = None
+        self.loop: ImpedanceUpdateLoop | None = None  # made when both have arrived
         self.tracker = StrideFeatureTracker()
         self.results: list[UpdateResult] = []
         self._request: UpdateRequest | None = None
@@ -139,6 +141,7 @@ class UpdateNode(GraphNode):
         self._pub_update = publisher(self, c.TUNER_UPDATE)
         self._pub_fault = publisher(self, c.FAULT)
         subscription(self, c.IMPEDANCE, self._on_impedance)
+        subscription(self, c.IMPEDANCE_BOUNDS, self._on_bounds)
         # The 1 kHz rows are read from their serialised form where fsm_ic's layout allows (see Decoded).
         subscription(self, c.FSM_STATE, Decoded(fsm_state_template(), _row_of, self._on_state))
         subscription(self, c.PICE_ACTION, self._on_action)
@@ -182,14 +185,31 @@ class UpdateNode(GraphNode):
             return
         if self.loop is not None:
             return
-        received = np.asarray(msg.data[:IMPEDANCE_SIZE]).reshape(IMPEDANCE_SHAPE)
-        reason = ImpedanceSet.from_array(received).violation(self.bounds)
+        self._initial = ImpedanceSet.from_array(np.asarray(msg.data[:IMPEDANCE_SIZE]).reshape(IMPEDANCE_SHAPE))
+        self._start_loop()
+
+    def _on_bounds(self, msg) -> None:
+        if self.loop is not None:
+            return
+        try:
+            self.bounds = ImpedanceBounds.from_array(np.asarray(msg.data).reshape(2, -1))
+        except ValueError as error:
+            self._malformed(c.IMPEDANCE_BOUNDS.name, str(error))
+            return
+        self._start_loop()
+
+    def _start_loop(self) -> None:
+        """The update loop, once fsm_ic's bounds and initial impedance have both arrived."""
+        if self.bounds is None or self._initial is None:
+            return
+        reason = self._initial.violation(self.bounds)
         if reason is not None:
             self._malformed(c.IMPEDANCE.name, f"initial impedance out of bounds: {reason}")
+            self._initial = None
             return
-        initial = ImpedanceSet.from_array(np.asarray(msg.data[:IMPEDANCE_SIZE]).reshape(IMPEDANCE_SHAPE))
-        self.loop = ImpedanceUpdateLoop(self.config, self.targets, initial, self.bounds)
-        self.get_logger().info(f"initial impedance from {c.FSM_NODE}: {initial.as_array().tolist()}")
+        self.loop = ImpedanceUpdateLoop(self.config, self.targets, self._initial, self.bounds)
+        self.get_logger().info(f"initial impedance from {c.FSM_NODE}: {self._initial.as_array().tolist()}, "
+                               f"bounds {self.bounds.as_array().tolist()}")
 
     def _on_state(self, data: tuple) -> None:
         if self.loop is None or self.done:

@@ -4,7 +4,6 @@ impedance_update:
     task: treadmill               # target features of this task
     tuner_config: ""              # "" = the packaged preset tuner_preset
     tuner_preset: seed            # seed (the seed's method) | calibrated (config/tuner-calibrated.yaml)
-    controller_config: ""         # impedance bounds; "" = the packaged controller.yaml
     max_updates: 135              # trial cap (the seed)
     stop_after_updates: 0         # 0 = run to the trial's end; kneesim launch --updates N sets it
     exit_at_trial_end: true       # false: stay up after the trial (the soak benchmark)
