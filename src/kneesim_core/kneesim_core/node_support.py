@@ -40,8 +40,8 @@ from rclpy.parameter import Parameter
 from rclpy.serialization import deserialize_message, serialize_message
 from rosbags.serde import SerdeError
 from rosbags.typesys import Stores, get_typestore
-from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
+from kneesim_core.codecs import multiarray as multiarray  # re-exported: the nodes' array messages
 from kneesim_core.config import ConfigError
 from kneesim_core.contract import (
     DIAGNOSTICS,
@@ -435,6 +435,12 @@ class Guarded:
         self.guard.refused += 1
 
 
+# Private rclpy API, on purpose: rclpy (Jazzy) offers no public wait set without an executor
+# (rclpy_implementation.WaitSet), no public take of a serialised message outside an executor
+# callback (Subscription.handle.take_message(type, raw)), and no publisher GID with a message
+# (GidTake's rcl call). The public route, an executor, costs more per message than the control step
+# (see below). tests/test_rclpy_private_api.py exercises each of these calls as used here and fails
+# when an rclpy release changes one.
 class HotTopics:
     """Wait for and take messages of a few high-rate subscriptions without the executor.
 
@@ -767,25 +773,6 @@ def fsm_state_template() -> CdrTemplate:
         msg.data = array("d", values)
 
     return CdrTemplate(multiarray((("field", len(FSM_STATE_FIELDS)),)), fill, "d" * len(FSM_STATE_FIELDS))
-
-
-def multiarray(dims: Sequence[tuple[str, int]], extra: int = 0, leading: int = 0) -> Float64MultiArray:
-    """A Float64MultiArray with a row-major layout of ``dims``.
-
-    ``leading`` elements (an index or a stamp) come before the array
-    (``layout.data_offset``), ``extra`` elements after it.
-    """
-    msg = Float64MultiArray()
-    stride = 1
-    for _, size in dims:
-        stride *= size
-    total = stride
-    for label, size in dims:
-        msg.layout.dim.append(MultiArrayDimension(label=label, size=size, stride=stride))
-        stride //= size
-    msg.layout.data_offset = leading
-    msg.data = array("d", [0.0] * (leading + total + extra))
-    return msg
 
 
 def diagnostic(name: str, message: str, values: dict[str, Any], stamp: Any = None,

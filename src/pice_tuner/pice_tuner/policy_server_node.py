@@ -41,6 +41,7 @@ from pathlib import Path
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
+from kneesim_core.codecs import CodecError, decode_request, encode_action, encode_policy
 from kneesim_core.node_support import (
     Diagnostics,
     GraphNode,
@@ -48,12 +49,11 @@ from kneesim_core.node_support import (
     StartupError,
     declare,
     diagnostic,
-    multiarray,
     publisher,
     run_node,
     subscription,
 )
-from kneesim_core.phases import N_PHASES, STATE_DIM
+from kneesim_core.phases import N_PHASES
 
 from kneesim_core import contract as c
 from pice_tuner.config import PRESETS, load_tuner_config
@@ -71,8 +71,6 @@ PARAMS = (
     Param("save_path", "", "save the bank here after every answered request and on exit ('' = do not)"),
     Param("resume", True, "start from save_path (and its answered requests) if it exists"),
 )
-_WIDTH = len(c.SAMPLE_FIELDS)
-_REQUEST_HEAD = 2 + N_PHASES * STATE_DIM  # /pice/request: update index, reset, then x per phase
 
 
 class PolicyServerNode(GraphNode):
@@ -110,8 +108,6 @@ class PolicyServerNode(GraphNode):
         self._fault_reported_at = -math.inf
         subscription(self, c.PICE_REQUEST, self._on_request)
         self.create_service(c.msg_type(c.RETRAIN_SERVICE[1]), c.RETRAIN_SERVICE[0], self._on_retrain)
-        self._action = multiarray(c.ACTION_DIMS, leading=1)
-        self._policy = multiarray(c.POLICY_DIMS, leading=1)
         self._publish_policy()
         self.diagnostics = Diagnostics(self, self._health)
 
@@ -141,21 +137,9 @@ class PolicyServerNode(GraphNode):
         os.replace(tmp, self._answered_file())
 
     def _on_request(self, msg) -> None:
-        data = np.asarray(msg.data, dtype=float)
-        head = _REQUEST_HEAD
-        n = (data.size - head) // _WIDTH
-        fits = data.size >= head and (data.size - head) % _WIDTH == 0
-        rows = data[head:].reshape(-1, _WIDTH) if fits else None
-        problem = None
-        if rows is None or n < 0:
-            problem = f"{data.size} values"
-        elif not np.isfinite(data[:head]).all():
-            problem = "non-finite index, reset or state"
-        elif data[0] != round(data[0]) or abs(data[0]) > 2**31:
-            problem = f"update index {data[0]} is not an integer"
-        elif len(rows) and not np.isin(rows[:, 0], range(N_PHASES)).all():
-            problem = f"sample phase not in 0..3: {rows[:, 0].tolist()[:8]}"
-        if problem is not None:
+        try:
+            index, reset, x, samples = decode_request(msg)
+        except CodecError as problem:
             self.malformed += 1
             text = f"malformed {c.PICE_REQUEST.name}: {problem} ({self.malformed} so far)"
             self.get_logger().error(text)
@@ -165,13 +149,11 @@ class PolicyServerNode(GraphNode):
                                                    {"topic": c.PICE_REQUEST.name, "rejected": self.malformed},
                                                    self.get_clock().now().to_msg(), DiagnosticStatus.WARN))
             return
-        index, reset, x = int(data[0]), bool(data[1]), data[2:head].reshape(N_PHASES, STATE_DIM)
         if index not in self._answered:
             version = self.bank.version
-            for row in rows:
-                phase = int(row[0])
-                sample = Sample(phase, row[1:3].copy(), row[3:6].copy(), float(row[6]), row[7:9].copy())
-                self.bank.record(phase, sample, reset=reset)
+            for phase, x_before, u, g, x_next in zip(*samples, strict=True):
+                sample = Sample(int(phase), x_before.copy(), u.copy(), float(g), x_next.copy())
+                self.bank.record(int(phase), sample, reset=reset)
             u = np.array([self.bank.act(phase, x[phase]) for phase in range(N_PHASES)])
             self._answered[index] = array("d", [float(index), *u.ravel()])
             self.served += 1
@@ -181,8 +163,7 @@ class PolicyServerNode(GraphNode):
                 self._publish_policy()
         else:
             self.repeated += 1
-        self._action.data = self._answered[index]
-        self._pub_action.publish(self._action)
+        self._pub_action.publish(encode_action(index, np.asarray(self._answered[index][1:])))
 
     def _on_retrain(self, request, response):
         """Offline PICE again: on ``offline_data``, or, where none is configured (the default
@@ -213,8 +194,7 @@ class PolicyServerNode(GraphNode):
         return response
 
     def _publish_policy(self) -> None:
-        self._policy.data = array("d", [float(self.bank.version), *self.bank.snapshot().ravel()])
-        self._pub_policy.publish(self._policy)
+        self._pub_policy.publish(encode_policy(self.bank.version, self.bank.snapshot()))
 
     def _health(self) -> tuple[bytes, str, dict]:
         return DiagnosticStatus.OK, f"serving, policy version {self.bank.version}", {

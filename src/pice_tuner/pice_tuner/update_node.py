@@ -55,6 +55,7 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticStatus
 from knee_fsm_ic.features import StrideFeatureTracker, load_targets
 from knee_fsm_ic.impedance import ImpedanceBounds, ImpedanceSet, Phase
+from kneesim_core.codecs import CodecError, Transitions, decode_action, decode_policy, encode_request
 from kneesim_core.node_support import (
     EXIT_OK,
     Decoded,
@@ -151,19 +152,18 @@ class UpdateNode(GraphNode):
         self.diagnostics = Diagnostics(self, self._health)
 
     def _on_policy(self, msg) -> None:
-        data = np.asarray(msg.data, dtype=float)
-        n = self.config.pice_config().n_x + self.config.pice_config().n_u
-        if data.size != 1 + N_PHASES * n * n or not np.isfinite(data).all():
-            self._malformed(c.PICE_POLICY.name, f"{data.size} values, {1 + N_PHASES * n * n} finite needed")
+        try:
+            version, H = decode_policy(msg)
+        except CodecError as problem:
+            self._malformed(c.PICE_POLICY.name, str(problem))
             return
         pice = self.config.pice_config()
-        H = data[1:].reshape(N_PHASES, n, n)
         if min(np.linalg.eigvalsh(0.5 * (h + h.T)).min() for h in H) < -1e-9:
             self._malformed(c.PICE_POLICY.name, "a Q matrix is not positive semi-definite")
             return
         self._policies = [GreedyPolicy(H[p], pice.n_x, pice.action_low, pice.action_high)
                           for p in range(N_PHASES)]
-        self.policy_version = int(data[0])
+        self.policy_version = version
         self._resend()
 
     def _malformed(self, topic: str, what: str) -> None:
@@ -241,10 +241,7 @@ class UpdateNode(GraphNode):
             self._request = request
             self._complete(request, np.zeros(IMPEDANCE_SHAPE))
             return
-        rows = [[phase, *s.x, *s.u, s.g, *s.x_next] for phase, s in request.samples]
-        msg = multiarray(c.STATE_DIMS, leading=2, extra=len(rows) * len(c.SAMPLE_FIELDS))
-        msg.data = array("d", [request.index, float(request.reset), *request.x.ravel(),
-                               *np.ravel(rows)])
+        msg = encode_request(request.index, request.reset, request.x, Transitions.from_samples(request.samples))
         self._request, self._requested_at, self._warned = request, time.monotonic(), False
         self._request_msg = msg
         self._server_matched = self._pub_request.get_subscription_count() > 0
@@ -286,17 +283,18 @@ class UpdateNode(GraphNode):
 
     def _on_action(self, msg) -> None:
         request = self._request
-        data = np.asarray(msg.data, dtype=float)
-        if data.size != 13 or not np.isfinite(data).all():
-            self._malformed(c.PICE_ACTION.name, f"{data.size} values, 13 finite needed")
+        try:
+            index, u = decode_action(msg)
+        except CodecError as problem:
+            self._malformed(c.PICE_ACTION.name, str(problem))
             return
-        if data.size == 13 and np.isfinite(data[0]) and self._unsent.pop(int(data[0]), None) is not None:
-            self.get_logger().info(f"policy server acknowledged request {int(data[0])} (answered locally); "
+        if self._unsent.pop(index, None) is not None:
+            self.get_logger().info(f"policy server acknowledged request {index} (answered locally); "
                                    f"{len(self._unsent)} left")
             return
-        if request is None or data.size != 13 or data[0] != request.index:
-            return  # not an answer to the open request (late duplicate or malformed)
-        self._complete(request, data[1:].reshape(IMPEDANCE_SHAPE))
+        if request is None or index != request.index:
+            return  # not an answer to the open request (late duplicate)
+        self._complete(request, u)
 
     def _complete(self, request: UpdateRequest, u: np.ndarray) -> None:
         self._request = None
