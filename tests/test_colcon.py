@@ -59,7 +59,7 @@ def test_package_xml_dependencies_order_the_build() -> None:
     graph = subprocess.run([str(COLCON), "graph", "--base-paths", "../src", "src", "--dot"],
                            cwd=ROOT / "ros_ws", capture_output=True, text=True, check=True).stdout
     # Each package comes after the kneesim packages it imports.
-    for package, needs in {"gait_sim": ["kneesim_core"], "knee_fsm_ic": ["kneesim_core", "gait_sim"],
+    for package, needs in {"gait_sim": ["kneesim_core"], "knee_fsm_ic": ["kneesim_core"],
                            "pice_tuner": ["kneesim_core", "gait_sim", "knee_fsm_ic"],
                            "drl_agents": ["kneesim_core", "gait_sim"],
                            "kneesim": ["kneesim_core", "gait_sim", "knee_fsm_ic", "pice_tuner", "drl_agents"],
@@ -67,6 +67,8 @@ def test_package_xml_dependencies_order_the_build() -> None:
         for need in needs:
             assert order.index(need) < order.index(package), (need, package)
             assert f'"{package}" -> "{need}"' in graph, (package, need)
+    # The controller needs no plant: fsm_ic gets the body weight as a parameter (issue 21).
+    assert '"knee_fsm_ic" -> "gait_sim"' not in graph
 
 
 def test_install_space_holds_what_the_launch_file_resolves(workspace: Path) -> None:

@@ -6,7 +6,6 @@
   <description>kneesim: FSM impedance controller with Dempster-Shafer gait-event detection.</description>
   <maintainer email="dev@kneesim.invalid">kneesim developers</maintainer>
   <license>Apache-2.0</license>
-  <exec_depend>gait_sim</exec_depend>
   <exec_depend>kneesim_core</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>builtin_interfaces</exec_depend>
