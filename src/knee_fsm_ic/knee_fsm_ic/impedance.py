@@ -12,7 +12,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from kneesim_core.phases import IMPEDANCE_SHAPE, Phase
+from kneesim_core.phases import IMPEDANCE_PARAMS, IMPEDANCE_SHAPE, Phase
 from kneesim_core.phases import PHASE_NAMES as PHASE_NAMES  # re-exported for the controller's modules
 
 DEFAULT_TORQUE_LIMIT_NM = 80.0  # the seed's device: DC motor + ball screw, 80 Nm peak
@@ -33,15 +33,15 @@ class PhaseImpedance:
 
 @dataclass(frozen=True, slots=True)
 class ImpedanceBounds:
-    """Admissible ranges, the same for every phase.
+    """Admissible ranges ``(low, high)``, the same for every phase.
 
-    K and C are never negative; theta_e lies inside the joint's range of motion
-    (0 deg full extension stop to about 120 deg flexion stop).
+    The values live in the controller configuration only (``impedance_bounds`` of
+    ``config/controller.yaml``, see :meth:`knee_fsm_ic.settings.BoundsSettings.to_bounds`).
     """
 
-    stiffness: tuple[float, float] = (0.0, 10.0)
-    equilibrium: tuple[float, float] = (0.0, 120.0)
-    damping: tuple[float, float] = (0.0, 0.3)
+    stiffness: tuple[float, float]
+    equilibrium: tuple[float, float]
+    damping: tuple[float, float]
 
     def violation(self, value: PhaseImpedance) -> str | None:
         """A reason why ``value`` is not admissible, or None if it is."""
@@ -56,6 +56,28 @@ class ImpedanceBounds:
             if not low <= x <= high:
                 return f"{name} {x:.6g} outside [{low:g}, {high:g}]"
         return None
+
+    def as_array(self) -> np.ndarray:
+        """Rows low and high, columns ``[K, theta_e, C]``: shape (2, 3)."""
+        return np.array([self.stiffness, self.equilibrium, self.damping]).T
+
+    @classmethod
+    def from_array(cls, values: np.ndarray) -> ImpedanceBounds:
+        """Inverse of :meth:`as_array`.
+
+        Raises
+        ------
+        ValueError
+            If ``values`` is not (2, 3), not finite, a low end is above its high end, or
+            a stiffness or damping bound is negative.
+        """
+        values = np.asarray(values, dtype=float)
+        if values.shape != (2, len(IMPEDANCE_PARAMS)) or not np.isfinite(values).all():
+            raise ValueError(f"bounds must be (2, {len(IMPEDANCE_PARAMS)}) finite values, got {values.shape}")
+        if (values[0] > values[1]).any() or values[0, 0] < 0 or values[0, 2] < 0:
+            raise ValueError(f"bounds must be ordered, stiffness and damping not negative: {values.tolist()}")
+        low, high = values
+        return cls(*((float(lo), float(hi)) for lo, hi in zip(low, high, strict=True)))
 
     def clip(self, value: PhaseImpedance) -> PhaseImpedance:
         """The nearest admissible impedance (componentwise)."""

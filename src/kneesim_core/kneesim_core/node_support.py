@@ -37,11 +37,12 @@ from rclpy.exceptions import ParameterException, ParameterNotDeclaredException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.serialization import deserialize_message, serialize_message
 from rosbags.serde import SerdeError
 from rosbags.typesys import Stores, get_typestore
-from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
+from kneesim_core.codecs import multiarray as multiarray  # re-exported: the nodes' array messages
 from kneesim_core.config import ConfigError
 from kneesim_core.contract import (
     DIAGNOSTICS,
@@ -66,7 +67,9 @@ class StartupError(Exception):
 class Param:
     """A node parameter: default, description, and a range or a set of choices.
 
-    ``read_only`` parameters are fixed at start-up (a runtime ``set_parameters``
+    A ``default`` that is a type (``float``, ``int``, ``str``) makes the parameter
+    required: it has no value of its own, and a node started without one is refused
+    (:func:`declare`). ``read_only`` parameters are fixed at start-up (a runtime ``set_parameters``
     is refused with that reason); the others may be changed while running, within
     their range.
     """
@@ -82,7 +85,7 @@ class Param:
         descriptor = ParameterDescriptor(description=self.description, read_only=self.read_only)
         if self.range is not None:
             low, high = self.range
-            if isinstance(self.default, int) and not isinstance(self.default, bool):
+            if self.default is int or (isinstance(self.default, int) and not isinstance(self.default, bool)):
                 descriptor.integer_range = [IntegerRange(from_value=int(low), to_value=int(high), step=1)]
             else:
                 descriptor.floating_point_range = [FloatingPointRange(from_value=float(low),
@@ -119,6 +122,9 @@ class GraphNode(Node):
                                f"({self.refused_parameters} refused so far)")
 
 
+_REQUIRED_TYPES = {float: Parameter.Type.DOUBLE, int: Parameter.Type.INTEGER, str: Parameter.Type.STRING}
+
+
 def declare(node: Node, params: Iterable[Param]) -> dict[str, Any]:
     """Declare ``params`` on ``node`` and return their values (YAML overrides applied).
 
@@ -126,14 +132,19 @@ def declare(node: Node, params: Iterable[Param]) -> dict[str, Any]:
     ------
     StartupError
         If a value from the parameter file is of the wrong type, out of range or
-        not one of the choices; the message names the parameter.
+        not one of the choices, or a required parameter is not set; the message
+        names the parameter.
     """
     values = {}
     for param in params:
+        required = isinstance(param.default, type)
+        initial = _REQUIRED_TYPES[param.default] if required else param.default
         try:
-            value = node.declare_parameter(param.name, param.default, param.descriptor()).value
+            value = node.declare_parameter(param.name, initial, param.descriptor()).value
         except ParameterException as error:
             raise StartupError(f"parameter {param.name}: {error}") from None
+        if required and value is None:
+            raise StartupError(f"parameter {param.name}: required, not set ({param.description})")
         if param.choices is not None and value not in param.choices:
             raise StartupError(f"parameter {param.name}: {value!r} is not one of {', '.join(param.choices)}")
         values[param.name] = value
@@ -425,6 +436,12 @@ class Guarded:
         self.guard.refused += 1
 
 
+# Private rclpy API, on purpose: rclpy (Jazzy) offers no public wait set without an executor
+# (rclpy_implementation.WaitSet), no public take of a serialised message outside an executor
+# callback (Subscription.handle.take_message(type, raw)), and no publisher GID with a message
+# (GidTake's rcl call). The public route, an executor, costs more per message than the control step
+# (see below). tests/test_rclpy_private_api.py exercises each of these calls as used here and fails
+# when an rclpy release changes one.
 class HotTopics:
     """Wait for and take messages of a few high-rate subscriptions without the executor.
 
@@ -757,25 +774,6 @@ def fsm_state_template() -> CdrTemplate:
         msg.data = array("d", values)
 
     return CdrTemplate(multiarray((("field", len(FSM_STATE_FIELDS)),)), fill, "d" * len(FSM_STATE_FIELDS))
-
-
-def multiarray(dims: Sequence[tuple[str, int]], extra: int = 0, leading: int = 0) -> Float64MultiArray:
-    """A Float64MultiArray with a row-major layout of ``dims``.
-
-    ``leading`` elements (an index or a stamp) come before the array
-    (``layout.data_offset``), ``extra`` elements after it.
-    """
-    msg = Float64MultiArray()
-    stride = 1
-    for _, size in dims:
-        stride *= size
-    total = stride
-    for label, size in dims:
-        msg.layout.dim.append(MultiArrayDimension(label=label, size=size, stride=stride))
-        stride //= size
-    msg.layout.data_offset = leading
-    msg.data = array("d", [0.0] * (leading + total + extra))
-    return msg
 
 
 def diagnostic(name: str, message: str, values: dict[str, Any], stamp: Any = None,

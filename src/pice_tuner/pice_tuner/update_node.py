@@ -10,8 +10,10 @@ update (:meth:`~ImpedanceUpdateLoop.complete`), whose impedance goes to
 strike) and whose summary goes to ``/tuner/update``.
 
 The trial's initial impedance (restored at a safety reset) is the one
-``fsm_ic`` reports in force at start (latched ``/knee/impedance``); samples
-before it has arrived are not used. With ``stop_after_updates`` > 0 the node
+``fsm_ic`` reports in force at start (latched ``/knee/impedance``), and each
+update is clipped to the bounds fsm_ic enforces (latched
+``/knee/impedance_bounds``, so the two cannot differ); samples before both have
+arrived are not used. With ``stop_after_updates`` > 0 the node
 ends after that many updates, or at the trial's end (success or cap), and
 prints a summary: ``kneesim launch --updates N`` waits for that exit. With
 ``exit_at_trial_end`` false it prints the summary at the trial's end and stays up.
@@ -52,8 +54,8 @@ import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticStatus
 from knee_fsm_ic.features import StrideFeatureTracker, load_targets
-from knee_fsm_ic.impedance import ImpedanceSet, Phase
-from knee_fsm_ic.settings import load_controller_config
+from knee_fsm_ic.impedance import ImpedanceBounds, ImpedanceSet, Phase
+from kneesim_core.codecs import CodecError, Transitions, decode_action, decode_policy, encode_request
 from kneesim_core.node_support import (
     EXIT_OK,
     Decoded,
@@ -83,7 +85,6 @@ PARAMS = (
     Param("tuner_config", "", "tuner YAML ('' = the packaged preset tuner_preset)"),
     Param("tuner_preset", "seed", "packaged tuner preset when tuner_config is ''",
           choices=tuple(PRESETS)),
-    Param("controller_config", "", "controller YAML for the impedance bounds ('' = packaged)"),
     Param("max_updates", 135, "trial cap on impedance updates", range=(1, 100000)),
     Param("stop_after_updates", 0, "exit after this many updates (0 = at the trial's end only)",
           range=(0, 100000)),
@@ -115,8 +116,10 @@ class UpdateNode(GraphNode):
         self.config = config.model_copy(
             update={"loop": config.loop.model_copy(update={"max_updates": p["max_updates"]})})
         self.targets = load_targets(p["task"])
-        self.bounds = load_controller_config(p["controller_config"] or None).impedance_bounds.to_bounds()
-        self.loop: ImpedanceUpdateLoop | None = None  # made when fsm_ic's initial impedance arrives
+        # From fsm_ic's latched topics: the bounds it enforces and its initial impedance.
+        self.bounds: ImpedanceBounds | None = None
+        self._initial: ImpedanceSet | None = None
+        self.loop: ImpedanceUpdateLoop | None = None  # made when both have arrived
         self.tracker = StrideFeatureTracker()
         self.results: list[UpdateResult] = []
         self._request: UpdateRequest | None = None
@@ -139,6 +142,7 @@ class UpdateNode(GraphNode):
         self._pub_update = publisher(self, c.TUNER_UPDATE)
         self._pub_fault = publisher(self, c.FAULT)
         subscription(self, c.IMPEDANCE, self._on_impedance)
+        subscription(self, c.IMPEDANCE_BOUNDS, self._on_bounds)
         # The 1 kHz rows are read from their serialised form where fsm_ic's layout allows (see Decoded).
         subscription(self, c.FSM_STATE, Decoded(fsm_state_template(), _row_of, self._on_state))
         subscription(self, c.PICE_ACTION, self._on_action)
@@ -148,19 +152,18 @@ class UpdateNode(GraphNode):
         self.diagnostics = Diagnostics(self, self._health)
 
     def _on_policy(self, msg) -> None:
-        data = np.asarray(msg.data, dtype=float)
-        n = self.config.pice_config().n_x + self.config.pice_config().n_u
-        if data.size != 1 + N_PHASES * n * n or not np.isfinite(data).all():
-            self._malformed(c.PICE_POLICY.name, f"{data.size} values, {1 + N_PHASES * n * n} finite needed")
+        try:
+            version, H = decode_policy(msg)
+        except CodecError as problem:
+            self._malformed(c.PICE_POLICY.name, str(problem))
             return
         pice = self.config.pice_config()
-        H = data[1:].reshape(N_PHASES, n, n)
         if min(np.linalg.eigvalsh(0.5 * (h + h.T)).min() for h in H) < -1e-9:
             self._malformed(c.PICE_POLICY.name, "a Q matrix is not positive semi-definite")
             return
         self._policies = [GreedyPolicy(H[p], pice.n_x, pice.action_low, pice.action_high)
                           for p in range(N_PHASES)]
-        self.policy_version = int(data[0])
+        self.policy_version = version
         self._resend()
 
     def _malformed(self, topic: str, what: str) -> None:
@@ -182,14 +185,31 @@ class UpdateNode(GraphNode):
             return
         if self.loop is not None:
             return
-        received = np.asarray(msg.data[:IMPEDANCE_SIZE]).reshape(IMPEDANCE_SHAPE)
-        reason = ImpedanceSet.from_array(received).violation(self.bounds)
+        self._initial = ImpedanceSet.from_array(np.asarray(msg.data[:IMPEDANCE_SIZE]).reshape(IMPEDANCE_SHAPE))
+        self._start_loop()
+
+    def _on_bounds(self, msg) -> None:
+        if self.loop is not None:
+            return
+        try:
+            self.bounds = ImpedanceBounds.from_array(np.asarray(msg.data).reshape(2, -1))
+        except ValueError as error:
+            self._malformed(c.IMPEDANCE_BOUNDS.name, str(error))
+            return
+        self._start_loop()
+
+    def _start_loop(self) -> None:
+        """The update loop, once fsm_ic's bounds and initial impedance have both arrived."""
+        if self.bounds is None or self._initial is None:
+            return
+        reason = self._initial.violation(self.bounds)
         if reason is not None:
             self._malformed(c.IMPEDANCE.name, f"initial impedance out of bounds: {reason}")
+            self._initial = None
             return
-        initial = ImpedanceSet.from_array(np.asarray(msg.data[:IMPEDANCE_SIZE]).reshape(IMPEDANCE_SHAPE))
-        self.loop = ImpedanceUpdateLoop(self.config, self.targets, initial, self.bounds)
-        self.get_logger().info(f"initial impedance from {c.FSM_NODE}: {initial.as_array().tolist()}")
+        self.loop = ImpedanceUpdateLoop(self.config, self.targets, self._initial, self.bounds)
+        self.get_logger().info(f"initial impedance from {c.FSM_NODE}: {self._initial.as_array().tolist()}, "
+                               f"bounds {self.bounds.as_array().tolist()}")
 
     def _on_state(self, data: tuple) -> None:
         if self.loop is None or self.done:
@@ -221,10 +241,7 @@ class UpdateNode(GraphNode):
             self._request = request
             self._complete(request, np.zeros(IMPEDANCE_SHAPE))
             return
-        rows = [[phase, *s.x, *s.u, s.g, *s.x_next] for phase, s in request.samples]
-        msg = multiarray(c.STATE_DIMS, leading=2, extra=len(rows) * len(c.SAMPLE_FIELDS))
-        msg.data = array("d", [request.index, float(request.reset), *request.x.ravel(),
-                               *np.ravel(rows)])
+        msg = encode_request(request.index, request.reset, request.x, Transitions.from_samples(request.samples))
         self._request, self._requested_at, self._warned = request, time.monotonic(), False
         self._request_msg = msg
         self._server_matched = self._pub_request.get_subscription_count() > 0
@@ -266,17 +283,18 @@ class UpdateNode(GraphNode):
 
     def _on_action(self, msg) -> None:
         request = self._request
-        data = np.asarray(msg.data, dtype=float)
-        if data.size != 13 or not np.isfinite(data).all():
-            self._malformed(c.PICE_ACTION.name, f"{data.size} values, 13 finite needed")
+        try:
+            index, u = decode_action(msg)
+        except CodecError as problem:
+            self._malformed(c.PICE_ACTION.name, str(problem))
             return
-        if data.size == 13 and np.isfinite(data[0]) and self._unsent.pop(int(data[0]), None) is not None:
-            self.get_logger().info(f"policy server acknowledged request {int(data[0])} (answered locally); "
+        if self._unsent.pop(index, None) is not None:
+            self.get_logger().info(f"policy server acknowledged request {index} (answered locally); "
                                    f"{len(self._unsent)} left")
             return
-        if request is None or data.size != 13 or data[0] != request.index:
-            return  # not an answer to the open request (late duplicate or malformed)
-        self._complete(request, data[1:].reshape(IMPEDANCE_SHAPE))
+        if request is None or index != request.index:
+            return  # not an answer to the open request (late duplicate)
+        self._complete(request, u)
 
     def _complete(self, request: UpdateRequest, u: np.ndarray) -> None:
         self._request = None

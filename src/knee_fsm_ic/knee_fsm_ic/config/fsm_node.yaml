@@ -1,7 +1,8 @@
 # Parameters of the fsm_ic node (knee_fsm_ic.fsm_node; descriptors and ranges there).
 fsm_ic:
   ros__parameters:
-    subject: AB1                  # body weight for the detector's load fractions
+    # body_weight_n: the subject's body weight [N] for the detector's load fractions; required,
+    # no default here: kneesim launch passes the subject's (gait_sim.subject.body_weight_n).
     controller_config: ""         # "" = the packaged config/controller.yaml
     sample_period_s: 0.001        # the plant's period: stamps map back to k * period exactly
     # initial_impedance: 12 values, rows STF, STE, SWF, SWE of [K Nm/deg, theta_e deg, C Nms/deg].
@@ -12,8 +13,6 @@ fsm_ic:
     watchdog_window_s: 0.02       # 20 ms = 20 samples at 1 kHz
     watchdog_recover_samples: 20  # regular samples in a row that end the safe mode
     safe_damping_nms_per_deg: 0.05  # C of the damping-only torque (the safe impedance's damping)
-    # Impedance rate limit per update [dK Nm/deg, d theta_e deg, dC Nms/deg]: 10 times the PICE
-    # tuner's step per unit action (config/tuner.yaml action_step); larger changes are refused,
-    # except a return to the initial set (the tuner's safety reset).
-    max_impedance_step: [0.5, 5.0, 0.005]
+    # max_impedance_step: 3 values [dK Nm/deg, d theta_e deg, dC Nms/deg], the impedance rate
+    # limit. Unset = the controller configuration's `max_impedance_step`.
     diagnostics_period_s: 1.0     # /diagnostics, wall time
