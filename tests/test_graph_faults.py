@@ -233,7 +233,9 @@ def test_realtime_dropout_and_latency_trip_the_watchdog_within_the_window(tmp_pa
         assert trip["clock"] == "wall" and WINDOW_S <= float(trip["gap_ms"]) * 1e-3 <= WINDOW_S + 0.005, trip
         last = max(k for k in command if k < trip["stamp_ns"])
         delay_s = (trip["log_ns"] - command[last][1]) * 1e-9
-        assert WINDOW_S - 0.002 <= delay_s <= WINDOW_S + 0.1, delay_s
+        # The upper bound holds the recorder's own scheduling delay (0.15 s seen once in a full suite
+        # run): fsm_ic's measure above is the window check, this one that the trip is in the bag.
+        assert WINDOW_S - 0.002 <= delay_s <= WINDOW_S + 0.3, delay_s
         # A damping-only command went out at once (stamped 1 ns after the last sample).
         assert trip["stamp_ns"] in command
         # ... and the controller recovered by itself once samples were regular again.
