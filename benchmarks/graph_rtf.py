@@ -19,12 +19,19 @@ Usage::
 
     python benchmarks/graph_rtf.py [--lockstep-seconds 30] [--realtime-seconds 300] [--no-bag] [--attribute]
     python benchmarks/graph_rtf.py --variants [--repeat 2] [--lockstep-seconds 10] [--realtime-seconds 30]
+    python benchmarks/graph_rtf.py --observers 0 1 3 [--repeat 2] [--lockstep-seconds 10]
 
 ``--variants`` compares the pair's process set-ups (``kneesim launch --compose``
 and ``kneesim-loop-pair``'s options) in rounds, each variant once a round:
 lockstep RTF of the pair alone and of the full graph, over the separate
 pair's of the same round, and the realtime full graph's late commands (a
 command not back before the next tick) as a fraction of the samples.
+
+``--observers N ...`` measures what outside readers cost the loop: the lockstep
+full graph, separate and composed, with N rclpy subscriber processes on every
+1 kHz topic (each with the contract's QoS, taking serialised messages as a bridge
+such as foxglove_bridge does), in rounds; RTF over the same layout's with no observer in the
+same round, and the messages each observer got.
 """
 
 from __future__ import annotations
@@ -33,8 +40,11 @@ import argparse
 import json
 import math
 import os
+import signal
+import subprocess
 import sys
 import tempfile
+import textwrap
 from pathlib import Path
 
 from kneesim.launch import NODE_NAMES, Supervisor, graph_commands, graph_env
@@ -121,6 +131,66 @@ def compare_variants(args: argparse.Namespace, out: Path) -> int:
     return 0
 
 
+# An outside reader of the 1 kHz topics; prints how many messages it took when SIGINT ends it.
+OBSERVER = textwrap.dedent("""
+    import json, signal, rclpy
+    from rclpy.executors import ExternalShutdownException
+    from kneesim_core import contract as c
+    rclpy.init()
+    node = rclpy.create_node("observer")
+    got = [0]
+    def count(msg):
+        got[0] += 1
+    # raw: serialised messages, as a bridge (foxglove_bridge, a recorder) takes them.
+    subs = [node.create_subscription(c.msg_type(t.type), t.name, count, c.qos_profile(t.qos), raw=True)
+            for t in c.TOPICS if t in (c.JOINT_STATE, c.PYLON_WRENCH, c.TORQUE_COMMAND, c.FSM_STATE)]
+    print("ready", flush=True)
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    print(json.dumps(got[0]), flush=True)
+""")
+
+
+def compare_observers(args: argparse.Namespace, out: Path) -> int:
+    """The lockstep full graph, separate and composed, with each count of outside observers."""
+    rows = []
+    env = graph_env(args.domain_id)
+    for round_ in range(args.repeat):
+        for compose in (False, True):
+            for count in args.observers:
+                observers = [subprocess.Popen([sys.executable, "-c", OBSERVER], env=env, text=True,
+                                              stdout=subprocess.PIPE) for _ in range(count)]
+                for observer in observers:
+                    observer.stdout.readline()  # "ready": subscribed before the plant's first sample
+                layout = "composed" if compose else "separate"
+                try:
+                    stats = run_graph("lockstep", args.lockstep_seconds, f"obs{count}_{layout}_{round_}",
+                                      ALL, not args.no_bag, args.domain_id, out, compose)
+                except RuntimeError as error:
+                    stats = {"error": str(error)}
+                for observer in observers:
+                    observer.send_signal(signal.SIGINT)
+                taken = [json.loads(observer.communicate(timeout=30)[0].split()[-1] or "0")
+                         for observer in observers]
+                rows.append({"round": round_, "layout": layout, "observers": count, "taken": taken,
+                             "load": os.getloadavg()[0], **stats})
+    print(f"{'round':>5s} {'layout':9s} {'observers':>9s} {'RTF':>6s} {'/none':>6s} {'timeouts':>8s} "
+          f"{'load':>5s}  messages taken per observer")
+    for row in rows:
+        if "error" in row:
+            print(f"{row['round']:5d} {row['layout']:9s} {row['observers']:9d} {row['error']}")
+            continue
+        base = next((r for r in rows if r["round"] == row["round"] and r["layout"] == row["layout"]
+                     and r["observers"] == 0 and "rtf" in r), None)
+        ratio = row["rtf"] / base["rtf"] if base else math.nan
+        print(f"{row['round']:5d} {row['layout']:9s} {row['observers']:9d} {row['rtf']:6.2f} {ratio:6.2f} "
+              f"{row['command_timeouts']:8d} {row['load']:5.2f}  {row['taken']}")
+    print(json.dumps(rows, indent=2))
+    return 0
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--lockstep-seconds", type=float, default=30.0,
@@ -132,7 +202,9 @@ def main() -> int:
     parser.add_argument("--variants", action="store_true",
                         help="compare the pair's set-ups (separate processes, composed, composed with "
                         "gc.freeze), interleaved")
-    parser.add_argument("--repeat", type=int, default=2, help="--variants: rounds")
+    parser.add_argument("--observers", type=int, nargs="+", metavar="N",
+                        help="lockstep full graph with N outside subscribers on the 1 kHz topics, each N")
+    parser.add_argument("--repeat", type=int, default=2, help="--variants, --observers: rounds")
     parser.add_argument("--domain-id", type=int, default=90 + os.getpid() % 10)
     args = parser.parse_args()
     results = {}
@@ -140,6 +212,8 @@ def main() -> int:
         out = Path(folder)
         if args.variants:
             return compare_variants(args, out)
+        if args.observers:
+            return compare_observers(args, out)
         runs = [("lockstep", "pair", PAIR, args.lockstep_seconds)]
         if args.attribute:
             runs += [("lockstep", name, others, args.lockstep_seconds) for name, others in ATTRIBUTION.items()]
