@@ -44,7 +44,6 @@ from __future__ import annotations
 import json
 import os
 import sys
-from array import array
 from pathlib import Path
 
 import numpy as np
@@ -66,7 +65,7 @@ from kneesim_core.node_support import (
     spin_hot,
     subscription,
 )
-from kneesim_core.phases import N_PHASES
+from kneesim_core.phases import IMPEDANCE_SHAPE, N_PHASES
 
 from kneesim_core import contract as c
 from pice_tuner.config import PRESETS, load_tuner_config
@@ -99,7 +98,7 @@ class PolicyServerNode(GraphNode):
         self.config = load_tuner_config(p["tuner_config"] or None,
                                         None if p["tuner_config"] else p["tuner_preset"])
         self._save = self._save_file(p["save_path"]) if p["save_path"] else None
-        self._answered: dict[int, array] = {}
+        self._answered: dict[int, np.ndarray] = {}  # request index -> the action u sent for it
         try:
             if self._save is not None and p["resume"] and self._save.exists():
                 self.bank = PolicyBank.load(self._save, self.config, seed=p["seed"])
@@ -134,12 +133,13 @@ class PolicyServerNode(GraphNode):
     def _answered_file(self) -> Path:
         return self._save.with_name(self._save.name + ".answered.json")
 
-    def _load_answered(self) -> dict[int, array]:
+    def _load_answered(self) -> dict[int, np.ndarray]:
         path = self._answered_file()
         if not path.exists():
             return {}
         try:
-            return {int(k): array("d", v) for k, v in json.loads(path.read_text()).items()}
+            return {int(k): np.asarray(u, dtype=float).reshape(IMPEDANCE_SHAPE)
+                    for k, u in json.loads(path.read_text()).items()}
         except (ValueError, TypeError) as error:
             raise StartupError(f"{path}: {error}") from None
 
@@ -149,7 +149,7 @@ class PolicyServerNode(GraphNode):
         self.bank.save(tmp)
         os.replace(tmp, self._save)
         tmp = self._answered_file().with_suffix(".tmp")
-        tmp.write_text(json.dumps({str(k): list(v) for k, v in self._answered.items()}))
+        tmp.write_text(json.dumps({str(k): u.tolist() for k, u in self._answered.items()}))
         os.replace(tmp, self._answered_file())
 
     def _on_request(self, msg) -> None:
@@ -165,7 +165,7 @@ class PolicyServerNode(GraphNode):
                 sample = Sample(int(phase), x_before.copy(), u.copy(), float(g), x_next.copy())
                 self.bank.record(int(phase), sample, reset=reset)
             u = np.array([self.bank.act(phase, x[phase]) for phase in range(N_PHASES)])
-            self._answered[index] = array("d", [float(index), *u.ravel()])
+            self._answered[index] = u
             self.served += 1
             if self._save is not None:
                 self._persist()  # before the answer: a server killed after it answered has saved
@@ -173,7 +173,7 @@ class PolicyServerNode(GraphNode):
                 self._publish_policy()
         else:
             self.repeated += 1
-        self._pub_action.publish(encode_action(index, np.asarray(self._answered[index][1:])))
+        self._pub_action.publish(encode_action(index, self._answered[index]))
 
     def _publish_rejection(self, kind: str, text: str) -> None:
         self._pub_fault.publish(diagnostic(f"{c.POLICY_NODE}/{kind}", text,
