@@ -2,23 +2,38 @@
 
 Each candidate :class:`gait_sim.person.ReactiveGains` walks the FSM controller (DS detector)
 at kneesim.walk.PUBLISHED_IMPEDANCE in each case of ``--cases`` (subject, task, noise seed)
-for up to ``--seconds``. Its cost (lower is better) is
+for up to ``--seconds``, through kneesim.walk.walk, and each walk is measured by
+benchmarks/plant_physiology.py's :func:`measure` (the acceptance numbers, one code for both).
+Its cost (lower is better) is
 
-    (1 - mean fraction of the walk survived)
-    + 0.25 * mean over cases of min(1, |stride - 1.35 s| / 1.35 s)
-    + 0.25 * mean over cases of min(1, distance of the stance fraction from 0.58-0.70 / 0.1)
+    SURVIVAL_WEIGHT * (1 - mean fraction of the walk survived)
+    + GAIT_WEIGHT * mean over cases of the mean of the gait terms below
 
-where stride and stance fraction are the prosthetic leg's, from the person's own contact
-events (normative-gait.md: at 0.6 m/s a stride of 1.3-1.4 s; issue 19: stance 0.58-0.70). A
-case with fewer than two strides scores 1 on both. Nothing about the knee controller's
-features or PICE outcomes enters the cost.
+Each gait term is a distance from issue 19's acceptance range (normative-gait.md for the
+stride), in units of a typical miss, and none is capped, so a gait far from a person's is
+always pulled towards one:
+
+- stance: prosthetic stance fraction outside 0.58-0.70, per 0.1
+- stride: |mean stride - 1.35 s| / 1.35 s (normative at 0.6 m/s)
+- hump1, hump2: each sound-leg vertical GRF peak outside 0.9-1.4 BW, per 0.5 BW
+- tether: mean |handrail force| per stride, per 5 % of body weight
+- toe_off: prosthetic knee at toe-off below 25 deg, per 25 deg
+- swing_peak, swing_at: swing peak outside 45-65 deg, per 20 deg; its timing outside
+  66-76 % of the cycle, per 10 %
+- stance_max: stance flexion maximum outside 5-20 deg, per 10 deg
+- r, rms: the mean knee curve's correlation with Schwartz below 0.9, per 0.5; its RMS
+  above 12 deg, per 12 deg
+
+A case with fewer than two measured strides scores NO_STRIDE_TERM on every gait term, more
+than any measured gait does. Survival stays the dominant term: one of four cases falling
+halfway costs 0.375, the whole gait term of AB1_TREADMILL_GAINS on AB1's treadmill (far from
+every goal but the stride) 0.35. Nothing about the knee controller's features, PICE outcomes
+or the seed's Table I enters the cost.
 
 The search runs in one process (the machine is shared) and checkpoints after every
-generation: ``--out`` (JSON: the best gains, their cost and per-case walks) and
+generation: ``--out`` (JSON: the best gains, their cost, per-case walks and gait terms) and
 ``--out``.pkl (CMA-ES's state). Run it again with the same ``--out`` to resume;
-``--start`` another checkpoint's JSON to search around its best gains. The cost has no
-gradient below a stance fraction of 0.48 (the cap of its stance term): a search that starts
-there (gait_sim.person.AB1_TREADMILL_GAINS, 0.315) is not pulled towards longer stances.
+``--start`` another checkpoint's JSON (or ``ab1_treadmill``) to search around its best gains.
 
 Run: timeout 900 .venv/bin/python benchmarks/fit_reactive_person.py --out /tmp/fit.json
 """
@@ -27,6 +42,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import functools
 import json
 import math
 import pickle
@@ -34,17 +50,28 @@ import time
 from pathlib import Path
 
 import cma
+import kneesim.walk
 import numpy as np
-from gait_sim.person import LegState, ReactiveGains
+from gait_sim.person import AB1_TREADMILL_GAINS, ReactiveGains
 from gait_sim.plant import Plant
-from gait_sim.subject import load_subject, load_task
-from knee_fsm_ic.controller import FsmImpedanceController
-from knee_fsm_ic.impedance import ImpedanceSet
-from knee_fsm_ic.settings import load_controller_config
-from kneesim.walk import PUBLISHED_IMPEDANCE
+from plant_physiology import ToeClearance, measure
 
 STRIDE_TARGET_S = 1.35  # normative-gait.md, 0.6 m/s treadmill
-STANCE_RANGE = (0.58, 0.70)  # issue 19's acceptance
+SURVIVAL_WEIGHT, GAIT_WEIGHT = 3.0, 0.2
+NO_STRIDE_TERM = 6.0  # a gait term of a case with fewer than two strides (stance's worst is 5.8)
+# (measure()'s key, low, high, unit of a miss): distance outside [low, high] / unit.
+GAIT_TERMS = (
+    ("stance", 0.58, 0.70, 0.1),
+    ("hump1_bw", 0.9, 1.4, 0.5),
+    ("hump2_bw", 0.9, 1.4, 0.5),
+    ("toe_off_knee_deg", 25.0, math.inf, 25.0),
+    ("swing_peak_deg", 45.0, 65.0, 20.0),
+    ("swing_peak_pct", 66.0, 76.0, 10.0),
+    ("stance_max_deg", 5.0, 20.0, 10.0),
+    ("r", 0.9, math.inf, 0.5),
+    ("rms_deg", -math.inf, 12.0, 12.0),
+)
+TETHER_UNIT_BW = 0.05
 # Searched gains and the scale of one unit of CMA-ES's coordinate (it starts at the
 # defaults with sigma 1); values are clipped to [lo, hi].
 SEARCH = (
@@ -82,56 +109,47 @@ def gains_from(x: np.ndarray, base: ReactiveGains) -> ReactiveGains:
 
 
 def walk_case(subject: str, task: str, seed: int, seconds: float, gains: ReactiveGains) -> dict[str, float]:
-    """Walk one case; seconds survived and the prosthetic leg's mean stride [s] and stance fraction."""
-    plant = Plant(load_subject(subject), load_task(task), seed=seed, person="reactive", reactive_gains=gains)
-    controller = FsmImpedanceController(load_controller_config(), body_weight_n=plant.body_weight)
-    accepted, reason = controller.set_impedance(ImpedanceSet.from_array(PUBLISHED_IMPEDANCE))
-    assert accepted, reason
-    person = plant._person
-    strikes, toe_offs = [], []
-    previous = person.state[1]
-    torque = 0.0
-    for _ in range(int(round(seconds / plant.dt))):
-        sample = plant.step(torque)
-        torque = controller.step(sample)
-        state = plant._person.state[1]
-        if state is not previous:
-            if state is LegState.STANCE:
-                strikes.append(plant.t)
-            elif state is LegState.SWING:
-                toe_offs.append(plant.t)
-            previous = state
-        if plant.truth.fallen:
-            break
-    plant.close()
-    strides, stances = [], []
-    for start, end in zip(strikes[1:-1], strikes[2:], strict=False):  # the first stride is initiation
-        inside = [t for t in toe_offs if start < t < end]
-        if inside:
-            strides.append(end - start)
-            stances.append((inside[0] - start) / (end - start))
-    return {"walked_s": plant.t, "stride_s": float(np.mean(strides)) if strides else math.nan,
-            "stance": float(np.mean(stances)) if stances else math.nan, "strides": len(strides)}
+    """Walk one case with ``gains``; plant_physiology.measure()'s numbers, and body weight [N]."""
+    # walk() builds its own Plant and takes no gains (kneesim.walk is another package's):
+    # hand it a Plant with these gains, as plant_physiology.py --reactive-gains does.
+    original = kneesim.walk.Plant
+    kneesim.walk.Plant = functools.partial(Plant, reactive_gains=gains)
+    try:
+        clearance = ToeClearance()
+        plant, log = kneesim.walk.walk(subject, task, seconds, seed=seed, person="reactive", on_step=clearance)
+    finally:
+        kneesim.walk.Plant = original
+    return {**measure(log, plant, clearance), "body_weight_n": plant.body_weight}
+
+
+def gait_terms(walk: dict[str, float]) -> dict[str, float]:
+    """The distances of one walk from issue 19's acceptance ranges (see the module docstring)."""
+    if walk["strides"] < 2:
+        return {key: NO_STRIDE_TERM for key in ("stride", "tether", *(t[0] for t in GAIT_TERMS))}
+    terms = {"stride": abs(walk["stride_s"] - STRIDE_TARGET_S) / STRIDE_TARGET_S,
+             "tether": walk["tether_n"] / walk["body_weight_n"] / TETHER_UNIT_BW}
+    for key, low, high, unit in GAIT_TERMS:
+        value = walk.get(key, math.nan)
+        terms[key] = NO_STRIDE_TERM if not math.isfinite(value) else max(low - value, value - high, 0.0) / unit
+    return terms
 
 
 def cost(walks: list[dict[str, float]], seconds: float) -> float:
     survived = np.mean([min(w["walked_s"] / seconds, 1.0) for w in walks])
-    stride_err, stance_err = [], []
-    for w in walks:
-        if w["strides"] < 2:
-            stride_err.append(1.0)
-            stance_err.append(1.0)
-            continue
-        stride_err.append(min(1.0, abs(w["stride_s"] - STRIDE_TARGET_S) / STRIDE_TARGET_S))
-        lo, hi = STANCE_RANGE
-        stance_err.append(min(1.0, max(lo - w["stance"], w["stance"] - hi, 0.0) / 0.1))
-    return float(1.0 - survived + 0.25 * np.mean(stride_err) + 0.25 * np.mean(stance_err))
+    gait = np.mean([np.mean(list(gait_terms(w).values())) for w in walks])
+    return float(SURVIVAL_WEIGHT * (1.0 - survived) + GAIT_WEIGHT * gait)
 
 
 def evaluate(gains: ReactiveGains, cases: list[tuple[str, str, int]], seconds: float
              ) -> tuple[float, list[dict[str, float]]]:
     walks = [walk_case(subject, task, seed, seconds, gains) for subject, task, seed in cases]
+    for w in walks:
+        w["terms"] = gait_terms(w)
     return cost(walks, seconds), walks
+
+
+def _summary(walks: list[dict[str, float]]) -> str:
+    return " ".join(f"{w['walked_s']:.1f}s/st{w.get('stance', math.nan):.2f}" for w in walks)
 
 
 def main() -> None:
@@ -142,10 +160,16 @@ def main() -> None:
     parser.add_argument("--popsize", type=int, default=10)
     parser.add_argument("--sigma", type=float, default=1.0)
     parser.add_argument("--seed", type=int, default=1)
-    parser.add_argument("--start", type=Path, help="start from the best gains of this checkpoint JSON")
+    parser.add_argument("--start", type=Path,
+                        help="start from the best gains of this checkpoint JSON, or ab1_treadmill")
     args = parser.parse_args()
     cases = [(c.split(":")[0], c.split(":")[1], int(c.split(":")[2])) for c in args.cases]
-    base = ReactiveGains(**json.loads(args.start.read_text())["gains"]) if args.start else ReactiveGains()
+    if args.start is None:
+        base = ReactiveGains()
+    elif str(args.start) == "ab1_treadmill":
+        base = AB1_TREADMILL_GAINS
+    else:
+        base = ReactiveGains(**json.loads(args.start.read_text())["gains"])
     state_path = args.out.with_suffix(".pkl")
     if state_path.exists():
         es, best = pickle.loads(state_path.read_bytes())
@@ -156,7 +180,7 @@ def main() -> None:
         score, walks = evaluate(base, cases, args.seconds)
         best = {"cost": score, "walks": walks, "gains": dataclasses.asdict(base), "x": [0.0] * len(SEARCH),
                 "generation": 0, "cases": args.cases, "seconds": args.seconds}
-        print(f"defaults: cost {score:.4f} walked {[round(w['walked_s'], 1) for w in walks]}", flush=True)
+        print(f"start: cost {score:.4f} {_summary(walks)}", flush=True)
     while not es.stop():
         started = time.time()
         xs = es.ask()
@@ -175,7 +199,7 @@ def main() -> None:
         state_path.write_bytes(pickle.dumps((es, best)))
         print(f"gen {es.countiter}: min {min(scores):.4f} median {np.median(scores):.4f} "
               f"best {best['cost']:.4f} "
-              f"walked {[round(w['walked_s'], 1) for w in best['walks']]} ({time.time() - started:.0f} s)",
+              f"{_summary(best['walks'])} ({time.time() - started:.0f} s)",
               flush=True)
 
 

@@ -13,6 +13,10 @@ AB1's treadmill 30 s on seeds 0-4 (re-measured 2026-12-20: every seed 30 s, stri
 
 from __future__ import annotations
 
+import importlib
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 from gait_sim.person import AB1_TREADMILL_GAINS, LegState
@@ -120,3 +124,27 @@ def test_the_searched_gains_walk_twenty_seconds_on_other_seeds(seed: int) -> Non
     strides = np.diff(strikes[2:])
     assert 9 <= strides.size <= 12, strides  # 20 s of 1.5 s strides, less gait initiation
     assert 1.35 < strides.mean() < 1.7 and strides.std() / strides.mean() < 0.1, strides
+
+
+def test_search_cost_pulls_towards_a_physiological_gait() -> None:
+    """benchmarks/fit_reactive_person.py's cost: the stance term keeps pulling far below
+    0.58 (its former cap stopped at 0.48), sound-leg GRF humps and the handrail's force
+    cost, and a fall costs more than any gait."""
+    sys.path.insert(0, str(Path(__file__).parents[1] / "benchmarks"))
+    try:
+        fit = importlib.import_module("fit_reactive_person")
+    finally:
+        sys.path.pop(0)
+    person = {"walked_s": 20.0, "strides": 12, "stride_s": 1.35, "stance": 0.62, "hump1_bw": 1.1,
+              "hump2_bw": 1.1, "tether_n": 0.0, "body_weight_n": 700.0, "toe_off_knee_deg": 35.0,
+              "swing_peak_deg": 58.0, "swing_peak_pct": 71.0, "stance_max_deg": 15.0,
+              "stance_max_pct": 14.0, "r": 0.95, "rms_deg": 6.0}
+    assert sum(fit.gait_terms(person).values()) == 0.0
+    hops = [fit.cost([{**person, "stance": stance}], 20.0) for stance in (0.45, 0.35, 0.25)]
+    assert hops[0] < hops[1] < hops[2], hops
+    assert fit.cost([{**person, "hump1_bw": 4.0}], 20.0) > fit.cost([{**person, "hump1_bw": 2.0}], 20.0)
+    assert fit.cost([{**person, "tether_n": 70.0}], 20.0) > fit.cost([person], 20.0)
+    far = {**person, "stance": 0.3, "hump1_bw": 4.0, "tether_n": 80.0, "toe_off_knee_deg": 20.0,
+           "swing_peak_deg": 18.0, "swing_peak_pct": 52.0, "stance_max_deg": 38.0, "r": -0.3, "rms_deg": 22.0}
+    fell = {**person, "walked_s": 10.0}
+    assert fit.cost([far, person], 20.0) < fit.cost([fell, person], 20.0)
