@@ -96,6 +96,9 @@ SEARCH = (
     ("ankle_stiffness", 2.0, 2.0, 25.0),
     ("knee_guard", 2.0, 0.0, 20.0),
     ("weight_shift_s", 0.03, 0.0, 0.2),
+    ("residual_swing_lift", 0.1, 0.0, 0.6),
+    ("residual_lift_s", 0.05, 0.0, 0.5),
+    ("swing_knee_guard", 1.0, 0.0, 15.0),
 )
 DEFAULT_CASES = ("AB1:treadmill:0", "AB1:treadmill:1", "AB1:treadmill:2", "TF1:treadmill:0")
 

@@ -31,6 +31,18 @@ balance controller (Yin, Loken and van de Panne 2007; notes and parameters in
   :attr:`ReactiveGains.weight_shift_s` after the prosthetic foot lands, the trailing sound
   knee and ankle keep their stance targets instead of flexing and pushing off at once.
   Off (0) in the defaults: held 0.05-0.3 s it fell sooner on AB1's treadmill walk (seeds 0-3).
+* **Swings the residual limb as transfemoral users do** (optional): for
+  :attr:`ReactiveGains.residual_lift_s` after the prosthetic toe-off, the residual hip aims
+  :attr:`ReactiveGains.residual_swing_lift` above its placement target (a hip-flexion pull
+  that flexes the passive knee by the shank's inertia); after it, the hip returns to the
+  placement target and adds an extension torque ``swing_knee_guard * knee`` while the
+  prosthetic knee is flexed: the hip extensor moment of terminal swing with which
+  transfemoral users extend the knee before heel strike (the thigh decelerated, the shank
+  swings forward). Off (0) in the defaults. Measured on AB1's treadmill walk (seed 0, 20 s)
+  from AB1_TREADMILL_GAINS, which lands on a knee flexed 15 deg that buckles to 38 deg under
+  the motor's 80 Nm: lift 0.2 rad for 0.2 s with guard 2 Nm/rad/kg lengthened the
+  prosthetic stance 0.31 -> 0.50 and lowered the first sound GRF hump 3.96 -> 2.67 BW, but
+  fell at 16.9 s; guard alone at 1-6 fell in 1.4-5.9 s.
 * Hip torques saturate at the person's strength: :attr:`ReactiveGains.hip_strength_nm_per_kg`
   of body mass for the sound hip, times the residual limb's length fraction for a
   transfemoral residual hip (a shorter lever and less muscle).
@@ -100,6 +112,9 @@ class ReactiveGains:
     knee_guard_from: float = 0.26  # prosthetic knee flexion [rad] above which the hip guards it
     contact_on_n: float = 50.0
     contact_off_n: float = 20.0
+    residual_swing_lift: float = 0.0  # [rad] residual-hip target above placement early in swing
+    residual_lift_s: float = 0.0  # [s] of prosthetic swing with the lifted target
+    swing_knee_guard: float = 0.0  # [Nm/rad/kg] residual-hip extension per rad of late-swing knee flexion
 
 
 # The first seed-robust basin: AB1 on the treadmill walks 30 s without a fall on noise seeds
@@ -157,6 +172,7 @@ class ReactivePerson:
         self._kp_ankle = g.ankle_stiffness * mass_kg
         self._kd_ankle = self._kp_ankle * g.ankle_damping_time
         self._knee_guard = g.knee_guard * mass_kg
+        self._swing_knee_guard = g.swing_knee_guard * mass_kg
         sound_strength = g.hip_strength_nm_per_kg * mass_kg
         self.hip_strength = (sound_strength, sound_strength * residual_length_fraction)
         self.reset()
@@ -205,7 +221,15 @@ class ReactivePerson:
         trunk = self._kp_trunk * (g.lean_target - lean) - self._kd_trunk * lean_rate
         hip = [0.0, 0.0]
         swing = 1 - stance
+        late_swing = False
+        if swing == self.PROSTHETIC and state[swing] is LegState.SWING:
+            if timer[swing] < g.residual_lift_s:
+                target += g.residual_swing_lift
+            else:
+                late_swing = True
         pd = self._kp_hip * (target - hips[swing]) - self._kd_hip * hip_rates[swing]
+        if late_swing and knees[1] > 0.0:
+            pd -= self._swing_knee_guard * knees[1]
         if state[swing] is LegState.PRE_SWING:
             pd *= g.pre_swing_hip_gain
         hip[swing] = pd
