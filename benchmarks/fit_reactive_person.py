@@ -23,6 +23,8 @@ always pulled towards one:
 - stance_max: stance flexion maximum outside 5-20 deg, per 10 deg
 - r, rms: the mean knee curve's correlation with Schwartz below 0.9, per 0.5; its RMS
   above 12 deg, per 12 deg
+- cv: stride-time CV outside 1-5 %, per 5 % (without it the first search of this cost found
+  irregular chattering steps: CV 50 %, strides of 0.13-0.69 stance)
 
 A case with fewer than two measured strides scores NO_STRIDE_TERM on every gait term, more
 than any measured gait does. Survival stays the dominant term: one of four cases falling
@@ -70,6 +72,7 @@ GAIT_TERMS = (
     ("stance_max_deg", 5.0, 20.0, 10.0),
     ("r", 0.9, math.inf, 0.5),
     ("rms_deg", -math.inf, 12.0, 12.0),
+    ("cv_pct", 1.0, 5.0, 5.0),
 )
 TETHER_UNIT_BW = 0.05
 # Searched gains and the scale of one unit of CMA-ES's coordinate (it starts at the

@@ -138,12 +138,13 @@ def test_search_cost_pulls_towards_a_physiological_gait() -> None:
     person = {"walked_s": 20.0, "strides": 12, "stride_s": 1.35, "stance": 0.62, "hump1_bw": 1.1,
               "hump2_bw": 1.1, "tether_n": 0.0, "body_weight_n": 700.0, "toe_off_knee_deg": 35.0,
               "swing_peak_deg": 58.0, "swing_peak_pct": 71.0, "stance_max_deg": 15.0,
-              "stance_max_pct": 14.0, "r": 0.95, "rms_deg": 6.0}
+              "stance_max_pct": 14.0, "r": 0.95, "rms_deg": 6.0, "cv_pct": 2.0}
     assert sum(fit.gait_terms(person).values()) == 0.0
     hops = [fit.cost([{**person, "stance": stance}], 20.0) for stance in (0.45, 0.35, 0.25)]
     assert hops[0] < hops[1] < hops[2], hops
     assert fit.cost([{**person, "hump1_bw": 4.0}], 20.0) > fit.cost([{**person, "hump1_bw": 2.0}], 20.0)
     assert fit.cost([{**person, "tether_n": 70.0}], 20.0) > fit.cost([person], 20.0)
+    assert fit.cost([{**person, "cv_pct": 50.0}], 20.0) > fit.cost([person], 20.0)
     far = {**person, "stance": 0.3, "hump1_bw": 4.0, "tether_n": 80.0, "toe_off_knee_deg": 20.0,
            "swing_peak_deg": 18.0, "swing_peak_pct": 52.0, "stance_max_deg": 38.0, "r": -0.3, "rms_deg": 22.0}
     fell = {**person, "walked_s": 10.0}
