@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from gait_sim.person import AB1_TREADMILL_GAINS, LegState
+from gait_sim.person import AB1_TREADMILL_GAINS, AB1_TREADMILL_SWING_GAINS, LegState
 from gait_sim.plant import Plant
 from gait_sim.subject import load_subject, load_task
 from knee_fsm_ic.controller import FsmImpedanceController
@@ -126,15 +126,20 @@ def test_the_searched_gains_walk_twenty_seconds_on_other_seeds(seed: int) -> Non
     assert 1.35 < strides.mean() < 1.7 and strides.std() / strides.mean() < 0.1, strides
 
 
+def _fit_module():
+    """benchmarks/fit_reactive_person.py (which imports benchmarks/plant_physiology.py)."""
+    sys.path.insert(0, str(Path(__file__).parents[1] / "benchmarks"))
+    try:
+        return importlib.import_module("fit_reactive_person")
+    finally:
+        sys.path.pop(0)
+
+
 def test_search_cost_pulls_towards_a_physiological_gait() -> None:
     """benchmarks/fit_reactive_person.py's cost: the stance term keeps pulling far below
     0.58 (its former cap stopped at 0.48), sound-leg GRF humps and the handrail's force
     cost, and a fall costs more than any gait."""
-    sys.path.insert(0, str(Path(__file__).parents[1] / "benchmarks"))
-    try:
-        fit = importlib.import_module("fit_reactive_person")
-    finally:
-        sys.path.pop(0)
+    fit = _fit_module()
     person = {"walked_s": 20.0, "strides": 12, "stride_s": 1.35, "stance": 0.62, "hump1_bw": 1.1,
               "hump2_bw": 1.1, "tether_n": 0.0, "body_weight_n": 700.0, "toe_off_knee_deg": 35.0,
               "swing_peak_deg": 58.0, "swing_peak_pct": 71.0, "stance_max_deg": 15.0,
@@ -149,3 +154,18 @@ def test_search_cost_pulls_towards_a_physiological_gait() -> None:
            "swing_peak_deg": 18.0, "swing_peak_pct": 52.0, "stance_max_deg": 38.0, "r": -0.3, "rms_deg": 22.0}
     fell = {**person, "walked_s": 10.0}
     assert fit.cost([far, person], 20.0) < fit.cost([fell, person], 20.0)
+
+
+def test_the_swing_strategy_gains_load_the_prosthesis() -> None:
+    """AB1_TREADMILL_SWING_GAINS (the residual hip's swing strategy) against AB1_TREADMILL_GAINS
+    on seed 1, 20 s: the prosthesis carries a longer stance and the sound leg lands softer.
+    Measured 2026-12-20 (120 s, seed 0): stance 0.565 against 0.31, sound GRF first hump
+    1.64 against 3.96 BW, swing peak 45 against 18 deg, r 0.83 against -0.34 (Schwartz)."""
+    fit = _fit_module()
+    old = fit.walk_case("AB1", "treadmill", 1, 20.0, AB1_TREADMILL_GAINS)
+    new = fit.walk_case("AB1", "treadmill", 1, 20.0, AB1_TREADMILL_SWING_GAINS)
+    assert new["walked_s"] == pytest.approx(20.0, abs=0.01) and new["strides"] >= 12, new
+    assert 0.52 < new["stance"] < 0.62 and old["stance"] < 0.4, (new["stance"], old["stance"])
+    assert new["hump1_bw"] < 2.0 < old["hump1_bw"], (new["hump1_bw"], old["hump1_bw"])
+    assert 38.0 < new["swing_peak_deg"] < 55.0 and 68 <= new["swing_peak_pct"] <= 78, new
+    assert new["r"] > 0.75 > old["r"], (new["r"], old["r"])

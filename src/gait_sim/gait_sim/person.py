@@ -138,6 +138,33 @@ AB1_TREADMILL_GAINS = ReactiveGains(
 )
 
 
+# The second basin, with the residual hip's swing strategy (residual_swing_lift,
+# residual_lift_s, swing_knee_guard) and the search cost of physiology (stance fraction,
+# sound GRF humps, handrail force, knee shape against Schwartz, stride CV; survival first).
+# AB1 on the treadmill walks 120 s on noise seeds 0, 1 and 2: prosthetic stance 0.56 of the
+# stride, swing peak 45 deg at 74 %, stance maximum 20 deg, r 0.83 / RMS 10.4 deg against
+# Schwartz, sound GRF humps 1.64 / 1.29 BW (AB1_TREADMILL_GAINS: 0.31, 18 deg at 52 %,
+# 38 deg, -0.34 / 22.3 deg, 3.96 / 1.85 BW). What it is not: a normative stride (0.97 s
+# against 1.35 s; CV 8-10 % against 1-5 %), pre-swing flexion (toe-off knee 15 deg
+# against >= 25), free walking (68 N on the handrail, about as much as before), an upright
+# trunk (lean target 8.8 deg), nor a gait of the other cases: AB2's treadmill walk 120 s on
+# seed 0 but 2 s on seed 1, AB1 level ground and TF1 treadmill fall within 3 s
+# (benchmarks/plant_physiology.py --persons reactive --reactive-gains ab1_treadmill_swing
+# prints the table). Found on 2026-12-20 by
+#   benchmarks/fit_reactive_person.py --out fitB.json --start start.json --sigma 0.5 --seed 2
+#       --cases AB1:treadmill:0 AB1:treadmill:1 AB1:treadmill:2
+# (start.json: AB1_TREADMILL_GAINS with residual_swing_lift 0.2, residual_lift_s 0.2,
+# swing_knee_guard 2.0, cost 1.49; here 0.072 at generation 3, 20 s per case), rounded to
+# 4 decimals, which still walks.
+AB1_TREADMILL_SWING_GAINS = ReactiveGains(
+    lean_target=0.1533, trunk_stiffness=8.2345, trunk_damping_time=0.1734, swing_hip=0.3908,
+    c_d=0.0, c_v=0.3856, hip_stiffness=9.8045, hip_damping_time=0.164, pre_swing_hip_gain=0.3578,
+    min_swing_s=0.2521, early_swing_s=0.4124, stance_knee=0.1793, swing_knee_early=1.2822,
+    knee_stiffness=6.2435, push_off_ankle=-0.0724, vault_ankle=-0.2832, vault_s=0.3893,
+    swing_ankle=0.4705, ankle_stiffness=10.7812, weight_shift_s=0.0258, knee_guard=3.6949,
+    residual_swing_lift=0.3088, residual_lift_s=0.2072, swing_knee_guard=2.2398,
+)
+
 class ReactivePerson:
     """The person's controller: joint torques from the body's state, once per step.
 
