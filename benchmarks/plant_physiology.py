@@ -23,12 +23,12 @@ and prints, over the strides between true prosthetic heel strikes after the firs
 Strides run from true prosthetic heel strike to the next; a contact or flight shorter than
 50 ms is taken for a bounce, not a step.
 
-``--reactive-gains ab1_treadmill`` (or ``ab1_treadmill_swing``) walks the reactive person with
-gait_sim.person.AB1_TREADMILL_GAINS (or AB1_TREADMILL_SWING_GAINS; CMA-ES searches) instead
-of its defaults.
+``--reactive-gains ab1_treadmill`` (``ab1_treadmill_swing``, ``treadmill``) walks the reactive
+person with gait_sim.person.AB1_TREADMILL_GAINS (AB1_TREADMILL_SWING_GAINS, TREADMILL_GAINS;
+CMA-ES searches) instead of its defaults.
 
 Run: .venv/bin/python benchmarks/plant_physiology.py [--seconds 120] [--persons scripted reactive]
-     [--reactive-gains default|ab1_treadmill|ab1_treadmill_swing]
+     [--reactive-gains default|ab1_treadmill|ab1_treadmill_swing|treadmill]
 """
 
 from __future__ import annotations
@@ -39,14 +39,14 @@ import math
 
 import kneesim.walk
 import numpy as np
-from gait_sim.person import AB1_TREADMILL_GAINS, AB1_TREADMILL_SWING_GAINS
+from gait_sim.person import AB1_TREADMILL_GAINS, AB1_TREADMILL_SWING_GAINS, TREADMILL_GAINS
 from gait_sim.plant import PERSONS, Plant
 from gait_sim.subject import subject_names
 from kneesim.walk import WalkLog, walk
 
 TASKS = ("treadmill", "level_ground")
 REACTIVE_GAINS = {"default": None, "ab1_treadmill": AB1_TREADMILL_GAINS,
-                  "ab1_treadmill_swing": AB1_TREADMILL_SWING_GAINS}
+                  "ab1_treadmill_swing": AB1_TREADMILL_SWING_GAINS, "treadmill": TREADMILL_GAINS}
 SKIP_STRIDES = 2  # gait initiation, as a gait lab drops it
 # Schwartz, Rozumalski and Trost 2008 (J Biomech 41:1639), mean knee flexion [deg] every 2 %
 # of the gait cycle (shared/reference/normative-gait.md).

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from gait_sim.person import AB1_TREADMILL_GAINS, AB1_TREADMILL_SWING_GAINS, LegState
+from gait_sim.person import AB1_TREADMILL_GAINS, AB1_TREADMILL_SWING_GAINS, TREADMILL_GAINS, LegState
 from gait_sim.plant import Plant
 from gait_sim.subject import load_subject, load_task
 from knee_fsm_ic.controller import FsmImpedanceController
@@ -169,3 +169,16 @@ def test_the_swing_strategy_gains_load_the_prosthesis() -> None:
     assert new["hump1_bw"] < 2.0 < old["hump1_bw"], (new["hump1_bw"], old["hump1_bw"])
     assert 38.0 < new["swing_peak_deg"] < 55.0 and 68 <= new["swing_peak_pct"] <= 78, new
     assert new["r"] > 0.75 > old["r"], (new["r"], old["r"])
+
+
+def test_the_treadmill_gains_walk_a_transfemoral_subject() -> None:
+    """TREADMILL_GAINS on TF2's treadmill walk (seed 1, 20 s; it walks 120 s on seeds 0-2):
+    sound GRF humps near body weight and a knee curve close to Schwartz's. Measured
+    2026-12-20 (120 s, seed 0): stance 0.54, humps 1.20 / 1.38 BW, r 0.93, RMS 6.8 deg,
+    swing peak 57 deg at 70 %."""
+    walk = _fit_module().walk_case("TF2", "treadmill", 1, 20.0, TREADMILL_GAINS)
+    assert walk["walked_s"] == pytest.approx(20.0, abs=0.01) and walk["strides"] >= 12, walk
+    assert 0.5 < walk["stance"] < 0.6, walk["stance"]
+    assert 0.9 < walk["hump1_bw"] < 1.6 and 0.9 < walk["hump2_bw"] < 1.6, walk
+    assert walk["r"] > 0.85 and walk["rms_deg"] < 10.0, walk
+    assert 45.0 < walk["swing_peak_deg"] < 65.0 and 66 <= walk["swing_peak_pct"] <= 76, walk

@@ -165,6 +165,82 @@ AB1_TREADMILL_SWING_GAINS = ReactiveGains(
     residual_swing_lift=0.3088, residual_lift_s=0.2072, swing_knee_guard=2.2398,
 )
 
+# The first basin in which every subject walks the treadmill: AB1, TF1 and TF2 on noise
+# seed 0 and AB2 on seed 1 walk 120 s, with prosthetic stance 0.54-0.56 of the stride, swing
+# peak 41-57 deg at 68-70 %, stance maximum 17-21 deg, r 0.72-0.94 / RMS 6.8-12.5 deg against
+# Schwartz, sound GRF humps 1.2-1.9 / 1.4-1.5 BW (AB1_TREADMILL_SWING_GAINS: AB2, TF1 and TF2
+# fell in 2-10 s). What it is not: seed-robust (other seeds, 120 s: TF2 120 and 120 s; AB1
+# 38 and 82 s; TF1 10.6 and 10.8 s; AB2 16.3 s on seed 0 and 14.4 s on seed 2), a normative
+# stride (1.03-1.10 s against 1.35 s; CV 4-18 % against 1-5 %), pre-swing flexion (toe-off
+# knee 11-21 deg against >= 25), a stance quite long enough (0.54 against 0.58-0.70), free
+# walking (47-66 N on the handrail), an upright trunk (lean target 8.7 deg), nor a
+# level-ground walk: without the handrail AB2 falls at 12.7 s, the others within 4 s
+# (benchmarks/plant_physiology.py --persons reactive --reactive-gains treadmill prints the
+# seed-0 table). Found on 2026-12-20 by
+#   benchmarks/fit_reactive_person.py --out fitC.json --start swing.json --sigma 0.3 --seed 3
+#       --cases AB1:treadmill:0 AB2:treadmill:1 TF1:treadmill:0 TF2:treadmill:0
+# (swing.json: AB1_TREADMILL_SWING_GAINS, cost 2.35 on these cases; here 0.064, generation
+# 1 of 6, 20 s per case), rounded to 4 decimals, which still walks those four cases 120 s.
+TREADMILL_GAINS = ReactiveGains(
+    lean_target=0.0409, trunk_stiffness=8.5175, trunk_damping_time=0.1788, swing_hip=0.4183,
+    c_d=0.1126, c_v=0.3797, hip_stiffness=10.8603, hip_damping_time=0.1705, pre_swing_hip_gain=0.3563,
+    min_swing_s=0.2653, early_swing_s=0.3736, stance_knee=0.2304, swing_knee_early=1.2105,
+    knee_stiffness=4.933, push_off_ankle=-0.2083, vault_ankle=-0.2654, vault_s=0.3417,
+    swing_ankle=0.3979, ankle_stiffness=12.4241, weight_shift_s=0.0012, knee_guard=5.4629,
+)
+
+
+# The second basin, with the residual hip's swing strategy (residual_swing_lift,
+# residual_lift_s, swing_knee_guard) and the search cost of physiology (stance fraction,
+# sound GRF humps, handrail force, knee shape against Schwartz, stride CV; survival first).
+# AB1 on the treadmill walks 120 s on noise seeds 0, 1 and 2: prosthetic stance 0.56 of the
+# stride, swing peak 45 deg at 74 %, stance maximum 20 deg, r 0.83 / RMS 10.4 deg against
+# Schwartz, sound GRF humps 1.64 / 1.29 BW (AB1_TREADMILL_GAINS: 0.31, 18 deg at 52 %,
+# 38 deg, -0.34 / 22.3 deg, 3.96 / 1.85 BW). What it is not: a normative stride (0.97 s
+# against 1.35 s; CV 8-10 % against 1-5 %), pre-swing flexion (toe-off knee 15 deg
+# against >= 25), free walking (68 N on the handrail, about as much as before), an upright
+# trunk (lean target 8.8 deg), nor a gait of the other cases: AB2's treadmill walk 120 s on
+# seed 0 but 2 s on seed 1, AB1 level ground and TF1 treadmill fall within 3 s
+# (benchmarks/plant_physiology.py --persons reactive --reactive-gains ab1_treadmill_swing
+# prints the table). Found on 2026-12-20 by
+#   benchmarks/fit_reactive_person.py --out fitB.json --start start.json --sigma 0.5 --seed 2
+#       --cases AB1:treadmill:0 AB1:treadmill:1 AB1:treadmill:2
+# (start.json: AB1_TREADMILL_GAINS with residual_swing_lift 0.2, residual_lift_s 0.2,
+# swing_knee_guard 2.0, cost 1.49; here 0.072 at generation 3, 20 s per case), rounded to
+# 4 decimals, which still walks.
+AB1_TREADMILL_SWING_GAINS = ReactiveGains(
+    lean_target=0.1533, trunk_stiffness=8.2345, trunk_damping_time=0.1734, swing_hip=0.3908,
+    c_d=0.0, c_v=0.3856, hip_stiffness=9.8045, hip_damping_time=0.164, pre_swing_hip_gain=0.3578,
+    min_swing_s=0.2521, early_swing_s=0.4124, stance_knee=0.1793, swing_knee_early=1.2822,
+    knee_stiffness=6.2435, push_off_ankle=-0.0724, vault_ankle=-0.2832, vault_s=0.3893,
+    swing_ankle=0.4705, ankle_stiffness=10.7812, weight_shift_s=0.0258, knee_guard=3.6949,
+    residual_swing_lift=0.3088, residual_lift_s=0.2072, swing_knee_guard=2.2398,
+)
+
+# The first basin of every subject's treadmill walk: AB1, AB2, TF1 and TF2 on the treadmill
+# walk 120 s (noise seed 0; AB2 also seed 1), prosthetic stance 0.53-0.55 of the stride,
+# swing peak 41-57 deg at 68-70 %, stance maximum 18-21 deg, r 0.72-0.94 / RMS 6.9-12.5 deg
+# against Schwartz, sound GRF humps 1.2-1.9 / 1.4-1.5 BW. What it is not: a normative
+# stride (1.03-1.10 s against 1.35 s; CV 4-17 % against 1-5 %), pre-swing flexion (toe-off
+# knee 11-21 deg against >= 25), stance quite long enough (0.53-0.55 against 0.58-0.70),
+# free walking (47-66 N on the handrail), an upright trunk (lean target 8.7 deg), nor a
+# level-ground walk: without the handrail every subject falls within 4 s
+# (benchmarks/plant_physiology.py --persons reactive --reactive-gains treadmill prints the
+# table). Found on 2026-12-20 by
+#   benchmarks/fit_reactive_person.py --out fitC.json --start swing.json --sigma 0.3 --seed 3
+#       --cases AB1:treadmill:0 AB2:treadmill:1 TF1:treadmill:0 TF2:treadmill:0
+# (swing.json: AB1_TREADMILL_SWING_GAINS, cost 2.35 on these cases, where AB2, TF1 and TF2
+# fell in 2-10 s; here 0.064, generation 1, 20 s per case), rounded to 4 decimals, which
+# still walks 120 s in each of those four cases.
+TREADMILL_GAINS = ReactiveGains(
+    lean_target=0.1514, trunk_stiffness=8.3834, trunk_damping_time=0.1841, swing_hip=0.372,
+    c_d=0.179, c_v=0.4394, hip_stiffness=9.7474, hip_damping_time=0.1593, pre_swing_hip_gain=0.3433,
+    min_swing_s=0.2544, early_swing_s=0.4121, stance_knee=0.1866, swing_knee_early=1.3168,
+    knee_stiffness=6.8583, push_off_ankle=-0.0449, vault_ankle=-0.2858, vault_s=0.3951,
+    swing_ankle=0.4612, ankle_stiffness=10.4289, weight_shift_s=0.0217, knee_guard=4.8414,
+    residual_swing_lift=0.3685, residual_lift_s=0.202, swing_knee_guard=2.3157,
+)
+
 class ReactivePerson:
     """The person's controller: joint torques from the body's state, once per step.
 
