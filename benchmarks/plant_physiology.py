@@ -27,8 +27,16 @@ Strides run from true prosthetic heel strike to the next; a contact or flight sh
 person with gait_sim.person.AB1_TREADMILL_GAINS (AB1_TREADMILL_SWING_GAINS, TREADMILL_GAINS;
 CMA-ES searches) instead of its defaults.
 
+``--directions`` prints instead, per subject and task (reactive person), whether the person
+reacts to the impedance in the physically expected direction (issue 19): the FSM's stride
+features (knee_fsm_ic.features, strides 3 on, noise seeds ``--direction-seeds``, each walk
+``--direction-seconds``) at kneesim.walk.PUBLISHED_IMPEDANCE and with one parameter changed
+by :data:`DIRECTIONS` (STF K up should lower the STF peak, SWF theta_e down lower the SWF
+peak, SWE C up lengthen SWE), or the time of a fall.
+
 Run: .venv/bin/python benchmarks/plant_physiology.py [--seconds 120] [--persons scripted reactive]
      [--reactive-gains default|ab1_treadmill|ab1_treadmill_swing|treadmill]
+     [--directions [--direction-seconds 30] [--direction-seeds 0 1]]
 """
 
 from __future__ import annotations
@@ -42,7 +50,9 @@ import numpy as np
 from gait_sim.person import AB1_TREADMILL_GAINS, AB1_TREADMILL_SWING_GAINS, TREADMILL_GAINS
 from gait_sim.plant import PERSONS, Plant
 from gait_sim.subject import subject_names
-from kneesim.walk import WalkLog, walk
+from knee_fsm_ic.features import average_features
+from knee_fsm_ic.impedance import ImpedanceSet
+from kneesim.walk import PUBLISHED_IMPEDANCE, WalkLog, walk
 
 TASKS = ("treadmill", "level_ground")
 REACTIVE_GAINS = {"default": None, "ab1_treadmill": AB1_TREADMILL_GAINS,
@@ -163,6 +173,40 @@ GOALS = {"walked_s": "120", "stance": ".58-.7", "toe_off_knee_deg": ">=25", "swi
          "rms_deg": "<=12", "hump1_bw": ".9-1.4", "hump2_bw": ".9-1.4", "cv_pct": "1-5"}
 
 
+# (label, phase row, parameter column (K, theta_e, C), change, the feature it should move:
+# (P or D, phase), the sign of that move) in kneesim.walk.PUBLISHED_IMPEDANCE's units.
+DIRECTIONS = (
+    ("STF K +1 Nm/deg", 0, 0, 1.0, ("P", 0), -1),
+    ("SWF theta_e -5 deg", 2, 1, -5.0, ("P", 2), -1),
+    ("SWE C +0.005 Nms/deg", 3, 2, 0.005, ("D", 3), +1),
+)
+
+
+def directions(subject: str, task: str, seconds: float, seeds: list[int]) -> None:
+    """Print the feature each of :data:`DIRECTIONS` should move, at the default and changed."""
+    def features(impedance: np.ndarray, seed: int) -> tuple[dict[str, np.ndarray], float | None]:
+        _, log = walk(subject, task, seconds, seed=seed, person="reactive",
+                      impedance=ImpedanceSet.from_array(impedance))
+        P, D, _ = average_features(log.strides[SKIP_STRIDES:])
+        return {"P": P, "D": 100.0 * D}, log.fell_at
+
+    base = {seed: features(PUBLISHED_IMPEDANCE, seed) for seed in seeds}
+    for label, phase, column, change, (kind, feature_phase), sign in DIRECTIONS:
+        impedance = PUBLISHED_IMPEDANCE.copy()
+        impedance[phase, column] += change
+        cells = []
+        for seed in seeds:
+            (before, fell_before), (after, fell) = base[seed], features(impedance, seed)
+            if fell_before is not None or fell is not None:
+                cells.append(f"seed {seed}: fell at {fell_before or fell:.1f} s")
+                continue
+            delta = after[kind][feature_phase] - before[kind][feature_phase]
+            unit = "deg" if kind == "P" else "%"
+            cells.append(f"seed {seed}: {before[kind][feature_phase]:.1f} -> {after[kind][feature_phase]:.1f} "
+                         f"{unit} ({'expected' if delta * sign > 0 else 'WRONG'} direction)")
+        print(f"{subject:4s} {task:12s} {label:22s} " + "; ".join(cells), flush=True)
+
+
 def _cell(row: dict[str, float], key: str, fmt: str) -> str:
     width = len(fmt.format(0 if "d}" in fmt else 0.0))
     value = row.get(key, math.nan)
@@ -178,11 +222,19 @@ if __name__ == "__main__":
     parser.add_argument("--subjects", nargs="+", default=subject_names())
     parser.add_argument("--tasks", nargs="+", choices=TASKS, default=list(TASKS))
     parser.add_argument("--reactive-gains", choices=REACTIVE_GAINS, default="default")
+    parser.add_argument("--directions", action="store_true", help="the impedance-direction check instead")
+    parser.add_argument("--direction-seconds", type=float, default=30.0)
+    parser.add_argument("--direction-seeds", nargs="+", type=int, default=[0, 1])
     args = parser.parse_args()
     if args.reactive_gains != "default":
         # walk() builds its own Plant and takes no gains (kneesim.walk is another package's):
         # hand it a Plant with these gains (a scripted person ignores them).
         kneesim.walk.Plant = functools.partial(Plant, reactive_gains=REACTIVE_GAINS[args.reactive_gains])
+    if args.directions:
+        for subject in args.subjects:
+            for task in args.tasks:
+                directions(subject, task, args.direction_seconds, args.direction_seeds)
+        raise SystemExit(0)
     header = f"{'person':9s} {'subject':7s} {'task':12s} " + " ".join(
         f"{name:>{len(_cell({}, key, fmt))}s}" for key, name, fmt in COLUMNS)
     print(header)
