@@ -23,9 +23,9 @@ and prints, over the strides between true prosthetic heel strikes after the firs
 Strides run from true prosthetic heel strike to the next; a contact or flight shorter than
 50 ms is taken for a bounce, not a step.
 
-``--reactive-gains ab1_treadmill`` (``ab1_treadmill_swing``, ``treadmill``) walks the reactive
-person with gait_sim.person.AB1_TREADMILL_GAINS (AB1_TREADMILL_SWING_GAINS, TREADMILL_GAINS;
-CMA-ES searches) instead of its defaults.
+``--reactive-gains ab1_treadmill`` (``ab1_treadmill_swing``, ``treadmill``, ``both_tasks``) walks
+the reactive person with gait_sim.person.AB1_TREADMILL_GAINS (AB1_TREADMILL_SWING_GAINS,
+TREADMILL_GAINS, BOTH_TASKS_GAINS; CMA-ES searches) instead of its defaults.
 
 ``--directions`` prints instead, per subject and task (reactive person), whether the person
 reacts to the impedance in the physically expected direction (issue 19): the FSM's stride
@@ -35,7 +35,7 @@ by :data:`DIRECTIONS` (STF K up should lower the STF peak, SWF theta_e down lowe
 peak, SWE C up lengthen SWE), or the time of a fall.
 
 Run: .venv/bin/python benchmarks/plant_physiology.py [--seconds 120] [--persons scripted reactive]
-     [--reactive-gains default|ab1_treadmill|ab1_treadmill_swing|treadmill]
+     [--reactive-gains default|ab1_treadmill|ab1_treadmill_swing|treadmill|both_tasks]
      [--directions [--direction-seconds 30] [--direction-seeds 0 1]]
 """
 
@@ -47,7 +47,7 @@ import math
 
 import kneesim.walk
 import numpy as np
-from gait_sim.person import AB1_TREADMILL_GAINS, AB1_TREADMILL_SWING_GAINS, TREADMILL_GAINS
+from gait_sim.person import AB1_TREADMILL_GAINS, AB1_TREADMILL_SWING_GAINS, BOTH_TASKS_GAINS, TREADMILL_GAINS
 from gait_sim.plant import PERSONS, Plant
 from gait_sim.subject import subject_names
 from knee_fsm_ic.features import average_features
@@ -56,7 +56,8 @@ from kneesim.walk import PUBLISHED_IMPEDANCE, WalkLog, walk
 
 TASKS = ("treadmill", "level_ground")
 REACTIVE_GAINS = {"default": None, "ab1_treadmill": AB1_TREADMILL_GAINS,
-                  "ab1_treadmill_swing": AB1_TREADMILL_SWING_GAINS, "treadmill": TREADMILL_GAINS}
+                  "ab1_treadmill_swing": AB1_TREADMILL_SWING_GAINS, "treadmill": TREADMILL_GAINS,
+                  "both_tasks": BOTH_TASKS_GAINS}
 SKIP_STRIDES = 2  # gait initiation, as a gait lab drops it
 # Schwartz, Rozumalski and Trost 2008 (J Biomech 41:1639), mean knee flexion [deg] every 2 %
 # of the gait cycle (shared/reference/normative-gait.md).

@@ -19,7 +19,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from gait_sim.person import AB1_TREADMILL_GAINS, AB1_TREADMILL_SWING_GAINS, TREADMILL_GAINS, LegState
+from gait_sim.person import (
+    AB1_TREADMILL_GAINS,
+    AB1_TREADMILL_SWING_GAINS,
+    BOTH_TASKS_GAINS,
+    TREADMILL_GAINS,
+    LegState,
+)
 from gait_sim.plant import Plant
 from gait_sim.subject import load_subject, load_task
 from knee_fsm_ic.controller import FsmImpedanceController
@@ -182,3 +188,16 @@ def test_the_treadmill_gains_walk_a_transfemoral_subject() -> None:
     assert 0.9 < walk["hump1_bw"] < 1.6 and 0.9 < walk["hump2_bw"] < 1.6, walk
     assert walk["r"] > 0.85 and walk["rms_deg"] < 10.0, walk
     assert 45.0 < walk["swing_peak_deg"] < 65.0 and 66 <= walk["swing_peak_pct"] <= 76, walk
+
+
+def test_the_both_tasks_gains_walk_level_ground_without_a_handrail() -> None:
+    """BOTH_TASKS_GAINS on AB2's level-ground walk (seed 0, 20 s; it walks 120 s), where
+    TREADMILL_GAINS falls at 12.7 s: no handrail force, a stance in the normative range and a
+    knee curve close to Schwartz's. Measured 2026-12-20 (120 s): stance 0.579, r 0.91, RMS
+    8.7 deg, swing peak 65 deg at 76 %, CV 1.1 %; its first sound GRF hump is 3.4 BW."""
+    walk = _fit_module().walk_case("AB2", "level_ground", 0, 20.0, BOTH_TASKS_GAINS)
+    assert walk["walked_s"] == pytest.approx(20.0, abs=0.01) and walk["strides"] >= 15, walk
+    assert walk["tether_n"] == 0.0
+    assert 0.56 < walk["stance"] < 0.62, walk["stance"]
+    assert walk["r"] > 0.85 and walk["rms_deg"] < 11.0, walk
+    assert 55.0 < walk["swing_peak_deg"] < 72.0 and walk["cv_pct"] < 3.0, walk

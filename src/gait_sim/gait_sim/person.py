@@ -241,6 +241,33 @@ TREADMILL_GAINS = ReactiveGains(
     residual_swing_lift=0.3685, residual_lift_s=0.202, swing_knee_guard=2.3157,
 )
 
+# The first basin with level-ground walks: on noise seed 0, AB1 and AB2 walk level ground
+# 120 s without a handrail (prosthetic stance 0.58-0.59, swing peak 65-67 deg at 76 %, r
+# 0.89-0.91 / RMS 8.7-10.2 deg against Schwartz, stride CV 1.1-1.3 %), and the treadmill is
+# seed-robust: AB1, TF1 and TF2 walk it 120 s on seeds 0-2, AB2 on seeds 1-2 (stance
+# 0.54-0.56, r 0.94-0.97, RMS 6.4-7.4 deg, sound GRF humps 1.2-1.6 / 1.5 BW). What it is not:
+# level-ground robust (AB1 and AB2 fall within 2-5 s on seeds 1 and 2; TF1 and TF2 fall on
+# level ground within 3 s on seed 0; AB2's treadmill walk falls at 5.8 s on seed 0), a soft
+# level-ground landing (the sound leg's first GRF hump 3.4 BW against 0.9-1.4), pre-swing
+# flexion (toe-off knee 12-22 deg against >= 25), a stance maximum of 5-20 deg (19-31 deg),
+# a normative treadmill stride (1.05-1.11 s against 1.35 s; CV 4-8 % against 1-5 %), free
+# treadmill walking (50-72 N on the handrail) or an upright trunk (lean target 8.7 deg)
+# (benchmarks/plant_physiology.py --persons reactive --reactive-gains both_tasks prints the
+# seed-0 table). Found on 2026-12-20 by
+#   benchmarks/fit_reactive_person.py --out fitD.json --start treadmill.json --sigma 0.3 --seed 4
+#       --cases AB1:treadmill:1 TF1:treadmill:2 AB1:level_ground:0 TF2:level_ground:0
+# (treadmill.json: TREADMILL_GAINS, cost 2.30 on these cases; here 1.04 at generation 1:
+# TF2's level-ground walk falls at 1.8 s, the other three walk 20 s), rounded to 4 decimals,
+# which still walks.
+BOTH_TASKS_GAINS = ReactiveGains(
+    lean_target=0.1522, trunk_stiffness=8.6834, trunk_damping_time=0.1602, swing_hip=0.3886,
+    c_d=0.1414, c_v=0.3681, hip_stiffness=9.3588, hip_damping_time=0.1647, pre_swing_hip_gain=0.3583,
+    min_swing_s=0.2372, early_swing_s=0.4214, stance_knee=0.1853, swing_knee_early=1.3359,
+    knee_stiffness=7.0078, push_off_ankle=-0.0727, vault_ankle=-0.2774, vault_s=0.386,
+    swing_ankle=0.4983, ankle_stiffness=10.8629, weight_shift_s=0.0129, knee_guard=4.8691,
+    residual_swing_lift=0.3701, residual_lift_s=0.2044, swing_knee_guard=1.953,
+)
+
 class ReactivePerson:
     """The person's controller: joint torques from the body's state, once per step.
 
