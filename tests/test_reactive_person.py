@@ -13,6 +13,7 @@ AB1's treadmill 30 s on seeds 0-4 (re-measured 2026-12-20: every seed 30 s, stri
 
 from __future__ import annotations
 
+import functools
 import importlib
 import sys
 from pathlib import Path
@@ -29,6 +30,7 @@ from gait_sim.person import (
 from gait_sim.plant import Plant
 from gait_sim.subject import load_subject, load_task
 from knee_fsm_ic.controller import FsmImpedanceController
+from knee_fsm_ic.features import average_features
 from knee_fsm_ic.impedance import ImpedanceSet
 from knee_fsm_ic.settings import load_controller_config
 from kneesim.walk import PUBLISHED_IMPEDANCE, walk
@@ -201,3 +203,32 @@ def test_the_both_tasks_gains_walk_level_ground_without_a_handrail() -> None:
     assert 0.56 < walk["stance"] < 0.62, walk["stance"]
     assert walk["r"] > 0.85 and walk["rms_deg"] < 11.0, walk
     assert 55.0 < walk["swing_peak_deg"] < 72.0 and walk["cv_pct"] < 3.0, walk
+
+
+def test_the_person_reacts_to_the_impedance_in_the_expected_direction() -> None:
+    """Issue 19's directions on TF1's treadmill walk with BOTH_TASKS_GAINS (seed 0, 15 s, the
+    FSM's stride features from stride 3): STF K +1 Nm/deg lowers the STF peak, SWF theta_e
+    -5 deg lowers the swing peak, SWE C +0.005 Nms/deg lengthens SWE (the test asserts the
+    signs; the peaks by more than 0.5 deg). Measured 2026-12-20, 15 s: 25.7 -> 23.5 deg,
+    63.1 -> 61.3 deg, 26.9 -> 27.2 % of the stride (30 s, benchmarks/plant_physiology.py
+    --reactive-gains both_tasks --directions: 26.6 -> 23.8, 63.2 -> 61.1, 26.5 -> 27.0)."""
+    kneesim_walk = importlib.import_module("kneesim.walk")
+    original = kneesim_walk.Plant
+    kneesim_walk.Plant = functools.partial(Plant, reactive_gains=BOTH_TASKS_GAINS)
+    try:
+        def features(phase: int, column: int, change: float) -> tuple[np.ndarray, np.ndarray]:
+            impedance = PUBLISHED_IMPEDANCE.copy()
+            impedance[phase, column] += change
+            _, log = walk("TF1", "treadmill", 15.0, seed=0, person="reactive",
+                          impedance=ImpedanceSet.from_array(impedance))
+            assert log.fell_at is None, (phase, column, change, log.fell_at)
+            P, D, n = average_features(log.strides[2:])
+            assert n >= 8, n
+            return P, D
+
+        P, D = features(0, 0, 0.0)
+        assert features(0, 0, 1.0)[0][0] < P[0] - 0.5
+        assert features(2, 1, -5.0)[0][2] < P[2] - 0.5
+        assert features(3, 2, 0.005)[1][3] > D[3]
+    finally:
+        kneesim_walk.Plant = original
