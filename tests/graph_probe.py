@@ -20,6 +20,7 @@ import sys
 from pathlib import Path
 
 import rclpy
+from kneesim_core.codecs import decode_fsm_state, decode_status
 from kneesim_core.node_support import HotTopics, spin_hot
 from rclpy.clock import Clock, ClockType
 from rclpy.executors import SingleThreadedExecutor
@@ -63,13 +64,13 @@ class Probe(Node):
         if header is not None:
             self.stamps[topic.name].append(header.stamp.sec * 1_000_000_000 + header.stamp.nanosec)
         if topic.name == c.FSM_STATE.name:
-            self.stamps[topic.name].append(round(msg.data[0] * 1e9))
+            self.stamps[topic.name].append(round(decode_fsm_state(msg).t * 1e9))
         elif topic.type.endswith("Float64MultiArray") or topic.type.endswith("String"):
             self.data[topic.name].append(list(msg.data) if hasattr(msg.data, "__len__")
                                          and not isinstance(msg.data, str) else msg.data)
         elif topic.name in (c.GAIT_EVENT.name, c.TUNER_UPDATE.name, c.FAULT.name, c.TRUTH_EVENT.name):
-            self.data[topic.name].append({"name": msg.status[0].name, "message": msg.status[0].message,
-                                          **{kv.key: kv.value for kv in msg.status[0].values}})
+            status = decode_status(msg)
+            self.data[topic.name].append({"name": status.name, "message": status.message, **status.values})
 
     def result(self) -> dict:
         return {"counts": self.counts, "stamps": self.stamps, "data": self.data, "types": self.types}

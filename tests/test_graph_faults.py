@@ -43,6 +43,19 @@ import pytest
 from knee_fsm_ic.impedance import Phase
 from knee_fsm_ic.watchdog import damping_torque
 from kneesim.bag import info, read_messages, recover
+from kneesim_core.codecs import (
+    FSM_STATE_WIDTH,
+    IMPEDANCE_INDEX,
+    IMPEDANCE_WIDTH,
+    REQUEST_HEAD,
+    SAMPLE_WIDTH,
+    decode_fsm_state,
+    decode_impedance,
+    decode_impedance_command,
+    decode_request,
+    decode_status,
+)
+from kneesim_core.phases import IMPEDANCE_SIZE
 from std_msgs.msg import MultiArrayDimension
 from test_graph_bad_input import FSM_IC
 
@@ -130,17 +143,15 @@ def run_graph(tmp_path: Path, mode: str, faults: str, duration_s: float) -> dict
         elif topic == c.TORQUE_COMMAND.name:
             out["command"][ns(msg.header.stamp)] = (msg.effort[0], log_ns)
         elif topic == c.FSM_STATE.name:
-            out["state"].append(list(msg.data))
+            out["state"].append(list(decode_fsm_state(msg)))
         elif topic == c.GAIT_EVENT.name:
-            values = {kv.key: kv.value for kv in msg.status[0].values}
+            values = decode_status(msg).values
             out["events"].append((values["from"], values["to"]))
         else:
-            status = msg.status[0]
+            status = decode_status(msg)
             key = "faults" if topic == c.FAULT.name else "diagnostics"
-            out[key].append({"name": status.name, "message": status.message, "level": int(status.level[0])
-                             if isinstance(status.level, bytes | bytearray) else int(status.level),
-                             "stamp_ns": ns(msg.header.stamp), "log_ns": log_ns,
-                             **{kv.key: kv.value for kv in status.values}})
+            out[key].append({"name": status.name, "message": status.message, "level": status.level,
+                             "stamp_ns": status.stamp_ns, "log_ns": log_ns, **status.values})
     return out
 
 
@@ -319,12 +330,11 @@ def test_tuning_survives_the_policy_server_being_killed_and_resumes_with_it(tmp_
                                  c.PICE_REQUEST.name: []}
     for topic, _, msg in read_messages(bag, list(messages)):
         messages[topic].append(msg)
-    commands = [round(m.data[12]) for m in messages[c.IMPEDANCE_COMMAND.name]]
+    commands = [round(decode_impedance_command(m).index) for m in messages[c.IMPEDANCE_COMMAND.name]]
     assert commands == list(range(updates))
-    summaries = [int({kv.key: kv.value for kv in m.status[0].values}["index"])
-                 for m in messages[c.TUNER_UPDATE.name]]
+    summaries = [int(decode_status(m).values["index"]) for m in messages[c.TUNER_UPDATE.name]]
     assert summaries == list(range(updates))
-    in_force = [round(m.data[12]) for m in messages[c.IMPEDANCE.name]]
+    in_force = [round(decode_impedance(m).index) for m in messages[c.IMPEDANCE.name]]
     assert in_force[0] == -1 and in_force[1:] == sorted(set(in_force[1:]))  # each at most once, in order
     # Every local request was acknowledged by the restarted server, which recorded its samples once: the
     # saved answers hold each index once, and the saved bank holds each request's valid samples once.
@@ -334,7 +344,8 @@ def test_tuning_survives_the_policy_server_being_killed_and_resumes_with_it(tmp_
     assert sorted(int(k) for k in answered) == list(range(updates))
     requests = {}
     for m in messages[c.PICE_REQUEST.name]:
-        requests.setdefault(round(m.data[0]), np.asarray(m.data[10:]).reshape(-1, len(c.SAMPLE_FIELDS)))
+        request = decode_request(m)
+        requests.setdefault(request.index, request.samples.rows())
     assert sorted(requests) == list(range(updates))
     sent = sum(int(np.isfinite(rows).all(axis=1).sum()) for rows in requests.values())
     with np.load(save) as saved:
@@ -534,8 +545,14 @@ def fuzz_index(rng: np.random.Generator) -> float:
 # Where each Float64MultiArray input carries its index or stamp (the update index of an impedance
 # command and of the set in force, the sample time of an FSM state row, the action's and request's
 # update index, the policy's version).
-INDEX_FIELD = {c.IMPEDANCE_COMMAND.name: 12, c.IMPEDANCE.name: 12, c.FSM_STATE.name: 0, c.PICE_ACTION.name: 0,
-               c.PICE_REQUEST.name: 0, c.PICE_POLICY.name: 0}
+INDEX_FIELD = {c.IMPEDANCE_COMMAND.name: IMPEDANCE_INDEX, c.IMPEDANCE.name: IMPEDANCE_INDEX,
+               c.FSM_STATE.name: 0, c.PICE_ACTION.name: 0, c.PICE_REQUEST.name: 0, c.PICE_POLICY.name: 0}
+# The sizes fuzz_array draws from most of the time: the codecs' (a request with 0, 1 or 2 sample rows).
+POLICY_WIDTH = 1 + int(np.prod([size for _, size in c.POLICY_DIMS]))
+FUZZ_SIZES = {c.IMPEDANCE_COMMAND.name: (IMPEDANCE_WIDTH,), c.IMPEDANCE.name: (IMPEDANCE_WIDTH,),
+              c.FSM_STATE.name: (FSM_STATE_WIDTH,), c.PICE_ACTION.name: (1 + IMPEDANCE_SIZE,),
+              c.PICE_POLICY.name: (POLICY_WIDTH,),
+              c.PICE_REQUEST.name: tuple(REQUEST_HEAD + n * SAMPLE_WIDTH for n in range(3))}
 
 
 def fuzz_message(topic: c.Topic, rng: np.random.Generator, valid_impedance: list[float]):
@@ -552,17 +569,15 @@ def fuzz_message(topic: c.Topic, rng: np.random.Generator, valid_impedance: list
         for vector in (msg.wrench.force, msg.wrench.torque):
             vector.x, vector.y, vector.z = (fuzz_value(rng) for _ in range(3))
     else:  # Float64MultiArray: the topic's sizes, a random layout, an index field drawn on its own
-        sizes = {c.IMPEDANCE_COMMAND.name: (13,), c.IMPEDANCE.name: (13,), c.FSM_STATE.name: (6,),
-                 c.PICE_ACTION.name: (13,), c.PICE_POLICY.name: (101,), c.PICE_REQUEST.name: (10, 19, 28)}
-        msg.data = fuzz_array(rng, sizes[topic.name])
-        if topic.name in (c.IMPEDANCE_COMMAND.name, c.IMPEDANCE.name) and len(msg.data) == 13 \
+        msg.data = fuzz_array(rng, FUZZ_SIZES[topic.name])
+        if topic.name in (c.IMPEDANCE_COMMAND.name, c.IMPEDANCE.name) and len(msg.data) == IMPEDANCE_WIDTH \
                 and rng.random() < 0.5:
-            msg.data[:12] = array("d", valid_impedance)
+            msg.data[:IMPEDANCE_SIZE] = array("d", valid_impedance)
         index = INDEX_FIELD[topic.name]
         if len(msg.data) > index and rng.random() < 0.7:
             msg.data[index] = fuzz_index(rng)
-        if topic.name == c.PICE_REQUEST.name and len(msg.data) > 10 and rng.random() < 0.5:
-            for row in range(10, len(msg.data) - 8, 9):
+        if topic.name == c.PICE_REQUEST.name and len(msg.data) > REQUEST_HEAD and rng.random() < 0.5:
+            for row in range(REQUEST_HEAD, len(msg.data) - SAMPLE_WIDTH + 1, SAMPLE_WIDTH):
                 msg.data[row] = float(rng.integers(-1, 6))  # sample phases, some out of 0..3
         if rng.random() < 0.3:
             msg.layout.dim = [MultiArrayDimension(label=str(rng.choice(["phase", "", "x" * 100])),

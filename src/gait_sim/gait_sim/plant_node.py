@@ -67,6 +67,7 @@ import numpy as np
 import rclpy
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticStatus
+from kneesim_core.codecs import encode_status
 from kneesim_core.config import ConfigError
 from kneesim_core.node_support import (
     EXIT_ERROR,
@@ -80,7 +81,6 @@ from kneesim_core.node_support import (
     Rejections,
     SenderGuard,
     declare,
-    diagnostic,
     joint_state_template,
     publisher,
     pylon_wrench_template,
@@ -316,8 +316,8 @@ class PlantNode(GraphNode):
         if truth.heel_strike or truth.toe_off:
             self._strides += truth.heel_strike
             event = "heel_strike" if truth.heel_strike else "toe_off"
-            self._pub_truth.publish(diagnostic(c.TRUTH_EVENT_STATUS, event,
-                                               {"t": true_sample.t, "stride": self._strides}, stamp))
+            self._pub_truth.publish(encode_status(c.TRUTH_EVENT_STATUS, event,
+                                                  {"t": true_sample.t, "stride": self._strides}, stamp))
         if truth.fallen and not self._fell:
             self._fell = True
             self._fault("fall", f"the subject fell at t={true_sample.t:.3f} s", DiagnosticStatus.ERROR)
@@ -345,10 +345,10 @@ class PlantNode(GraphNode):
                 self.get_logger().warn(message)
             else:
                 self.get_logger().info(message)
-            self._pub_fault.publish(diagnostic(f"{c.PLANT_NODE}/fault_{'injected' if started else 'cleared'}",
-                                               message, {"t": t, "kind": f.kind, "start_s": f.start_s,
-                                                         "duration_s": f.duration_s, "magnitude": f.magnitude},
-                                               self._stamp, DiagnosticStatus.WARN))
+            name = f"{c.PLANT_NODE}/fault_{'injected' if started else 'cleared'}"
+            values = {"t": t, "kind": f.kind, "start_s": f.start_s, "duration_s": f.duration_s,
+                      "magnitude": f.magnitude}
+            self._pub_fault.publish(encode_status(name, message, values, self._stamp, DiagnosticStatus.WARN))
         self._active_faults = active
 
     # -- run-time fault requests ----------------------------------------------------------
@@ -414,8 +414,8 @@ class PlantNode(GraphNode):
     def _fault(self, kind: str, message: str, level: bytes = DiagnosticStatus.WARN, log: bool = True) -> None:
         if log:
             self.get_logger().warn(message)
-        self._pub_fault.publish(diagnostic(f"{c.PLANT_NODE}/{kind}", message, {"t": self.plant.t}, self._stamp,
-                                           level))
+        self._pub_fault.publish(encode_status(f"{c.PLANT_NODE}/{kind}", message, {"t": self.plant.t},
+                                              self._stamp, level))
 
     # -- main loop ------------------------------------------------------------------------
 

@@ -70,12 +70,18 @@ from __future__ import annotations
 import math
 import sys
 import time
-from array import array
 
 import numpy as np
 import rclpy
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticStatus
+from kneesim_core.codecs import (
+    CodecError,
+    decode_impedance_command,
+    encode_bounds,
+    encode_impedance,
+    encode_status,
+)
 from kneesim_core.node_support import (
     EXIT_OK,
     Decoded,
@@ -88,11 +94,9 @@ from kneesim_core.node_support import (
     SenderGuard,
     StartupError,
     declare,
-    diagnostic,
     fsm_state_template,
     index_problem,
     joint_state_template,
-    multiarray,
     publisher,
     pylon_wrench_template,
     run_node,
@@ -213,10 +217,8 @@ class FsmNode(GraphNode):
         self._pub_event = publisher(self, c.GAIT_EVENT)
         self._pub_impedance = publisher(self, c.IMPEDANCE)
         # Latched: the update node clips its increments to the bounds enforced here, not to a copy.
-        bounds = multiarray(c.BOUNDS_DIMS)
-        bounds.data = array("d", self.controller.bounds.as_array().ravel())
         self._pub_bounds = publisher(self, c.IMPEDANCE_BOUNDS)
-        self._pub_bounds.publish(bounds)
+        self._pub_bounds.publish(encode_bounds(self.controller.bounds.as_array()))
         self._pub_fault = publisher(self, c.FAULT)
         # The sensor samples are read from their serialised form where the plant's layout
         # allows (see Decoded): deserialising a message object costs more than the controller.
@@ -239,7 +241,6 @@ class FsmNode(GraphNode):
         # The per-sample messages go out from serialised templates (see CdrTemplate).
         self._command = joint_state_template("effort")
         self._state = fsm_state_template()
-        self._impedance = multiarray(c.IMPEDANCE_DIMS, extra=1)
         # Halves of samples waiting for their other half, by stamp [ns]: the joint state and
         # the wrench of one stamp pair up, in either order (a bag replayed fast can deliver
         # several of one topic before the other's).
@@ -492,12 +493,11 @@ class FsmNode(GraphNode):
     # -- impedance updates ----------------------------------------------------------------
 
     def _on_impedance_command(self, msg) -> None:
-        data = np.asarray(msg.data, dtype=float)
-        if data.size != 13:
-            self._refuse(math.nan, f"expected 13 values (4x3 impedance + update index), got {data.size}")
+        try:
+            new, index = decode_impedance_command(msg)
+        except CodecError as problem:
+            self._refuse(math.nan, str(problem))
             return
-        index = float(data[IMPEDANCE_SIZE])
-        new = data[:IMPEDANCE_SIZE].reshape(IMPEDANCE_SHAPE)
         candidate = ImpedanceSet.from_array(new)
         # The index first (it is reported and kept as the update in force), then the bounds
         # (their reason is the more fundamental), then the rate limit, then queue.
@@ -552,9 +552,8 @@ class FsmNode(GraphNode):
         return self.get_clock().now().to_msg()
 
     def _publish_impedance(self) -> None:
-        values = self.controller.impedance.as_array().ravel().tolist()
-        self._impedance.data = array("d", [*values, self._index_in_force])
-        self._pub_impedance.publish(self._impedance)
+        in_force = self.controller.impedance.as_array()
+        self._pub_impedance.publish(encode_impedance(in_force, self._index_in_force))
 
     def _publish_phase(self) -> None:
         phase = self.controller.phase
@@ -567,11 +566,12 @@ class FsmNode(GraphNode):
                   "conflict": event.conflict, "stride": event.stride}
         for name, masses in event.sources:
             values[name] = f"{masses.transition:.4f}/{masses.no_transition:.4f}/{masses.ignorance:.4f}"
-        self._pub_event.publish(diagnostic(c.GAIT_EVENT_STATUS, f"{old}->{event.to_phase.name}", values, stamp))
+        self._pub_event.publish(encode_status(c.GAIT_EVENT_STATUS, f"{old}->{event.to_phase.name}", values,
+                                              stamp))
 
     def _publish_fault(self, kind: str, message: str, stamp, level: bytes, **values) -> None:
-        self._pub_fault.publish(diagnostic(f"{c.FSM_NODE}/{kind}", message, {"samples": self.samples, **values},
-                                           stamp, level))
+        self._pub_fault.publish(encode_status(f"{c.FSM_NODE}/{kind}", message,
+                                              {"samples": self.samples, **values}, stamp, level))
 
 
 def main(args: list[str] | None = None) -> int:

@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 from knee_fsm_ic.features import StrideFeatureTracker, load_targets
 from knee_fsm_ic.impedance import Phase
-from kneesim_core.phases import IMPEDANCE_SHAPE, IMPEDANCE_SIZE
+from kneesim_core.codecs import CodecError, decode_fsm_state, decode_impedance, decode_status
 
 from kneesim.bag import BagError, read_messages
 from kneesim.plots import save_figure
@@ -30,6 +30,8 @@ from kneesim.walk import WalkLog, plot_features, plot_walk
 from kneesim_core import contract as c
 
 PARAMETERS = (("K", "K (Nm/deg)"), ("theta_e", "theta_e (deg)"), ("C", "C (Nms/deg)"))
+DECODERS = {c.FSM_STATE.name: decode_fsm_state, c.TRUTH_EVENT.name: decode_status,
+            c.IMPEDANCE.name: decode_impedance}  # the topics read, with their codecs
 
 
 def walk_log_from_bag(bag: str | Path) -> tuple[WalkLog, list[tuple[int, np.ndarray]]]:
@@ -52,31 +54,31 @@ def walk_log_from_bag(bag: str | Path) -> tuple[WalkLog, list[tuple[int, np.ndar
     log = WalkLog(detector="fsm_ic")
     tracker = StrideFeatureTracker()
     impedance: list[tuple[int, np.ndarray]] = []
-    topics = [c.FSM_STATE.name, c.TRUTH_EVENT.name, c.IMPEDANCE.name]
-    for topic, _, msg in read_messages(bag, topics):
+    for topic, _, msg in read_messages(bag, list(DECODERS)):
+        try:  # a message without its topic's layout is left out of the figures
+            decoded = DECODERS[topic](msg)
+        except CodecError:
+            continue
         if topic == c.FSM_STATE.name:
-            t, angle, _velocity, load, torque, phase = (float(v) for v in msg.data[:6])
+            t = decoded.t
             if log.t and t <= log.t[-1]:
                 continue  # a restarted plant starts again at 0: keep the first run
-            label = int(phase)
+            label = int(decoded.phase)
             log.t.append(t)
-            log.knee_angle.append(angle)
-            log.pylon_load.append(load)
-            log.torque.append(torque)
+            log.knee_angle.append(decoded.knee_angle)
+            log.pylon_load.append(decoded.pylon_load)
+            log.torque.append(decoded.torque)
             log.phase.append(label)
-            stride = tracker.update(t, math.degrees(angle),
+            stride = tracker.update(t, math.degrees(decoded.knee_angle),
                                     Phase(label) if label in Phase._value2member_map_ else None)
             if stride is not None:
                 log.strides.append(stride)
         elif topic == c.TRUTH_EVENT.name:
-            for status in msg.status:
-                values = {kv.key: kv.value for kv in status.values}
-                if status.message in ("heel_strike", "toe_off") and "t" in values:
-                    (log.heel_strikes if status.message == "heel_strike" else log.toe_offs).append(
-                        float(values["t"]))
-        elif topic == c.IMPEDANCE.name and len(msg.data) == IMPEDANCE_SIZE + 1:
-            impedance.append((int(msg.data[IMPEDANCE_SIZE]),
-                              np.asarray(msg.data[:IMPEDANCE_SIZE], dtype=float).reshape(IMPEDANCE_SHAPE)))
+            if decoded.message in ("heel_strike", "toe_off") and "t" in decoded.values:
+                (log.heel_strikes if decoded.message == "heel_strike" else log.toe_offs).append(
+                    float(decoded.values["t"]))
+        else:
+            impedance.append((int(decoded.index), decoded.impedance))
     if not log.t:
         raise BagError(f"{bag}: no {c.FSM_STATE.name} samples (recorded without fsm_ic?)")
     return log, impedance

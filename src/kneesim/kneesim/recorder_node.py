@@ -46,8 +46,9 @@ from typing import Any
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticStatus
+from kneesim_core.codecs import encode_status
 from kneesim_core.contract import DISCOVERY_RANGE, RECORDER_NODE, TOPICS, msg_type, qos_profile
-from kneesim_core.node_support import Diagnostics, diagnostic
+from kneesim_core.node_support import Diagnostics
 from rclpy.clock import Clock, ClockType
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
@@ -290,7 +291,7 @@ class Recorder(Node):
             self._connections[self._marks.id] = self._marks
             self.counts[STAMP_BACKWARDS] = 0
         message = f"{topic}: stamp {stamp * 1e-9:.9f} s after {last * 1e-9:.9f} s"
-        mark = serialize_message(diagnostic(
+        mark = serialize_message(encode_status(
             f"{RECORDER_NODE}/stamp_backwards", message,
             {"topic": topic, "stamp_ns": stamp, "previous_ns": last,
              "count": self.stamps_backwards[topic]}, level=DiagnosticStatus.WARN))

@@ -28,7 +28,6 @@ from dataclasses import dataclass
 from typing import Any
 
 import rclpy
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.callback_groups import CallbackGroup
 from rclpy.clock import Clock, ClockType
@@ -42,6 +41,7 @@ from rclpy.serialization import deserialize_message, serialize_message
 from rosbags.serde import SerdeError
 from rosbags.typesys import Stores, get_typestore
 
+from kneesim_core.codecs import encode_fsm_state, encode_status
 from kneesim_core.codecs import multiarray as multiarray  # re-exported: the nodes' array messages
 from kneesim_core.config import ConfigError
 from kneesim_core.contract import (
@@ -773,20 +773,8 @@ def fsm_state_template() -> CdrTemplate:
     def fill(msg: Any, values: tuple) -> None:
         msg.data = array("d", values)
 
-    return CdrTemplate(multiarray((("field", len(FSM_STATE_FIELDS)),)), fill, "d" * len(FSM_STATE_FIELDS))
-
-
-def diagnostic(name: str, message: str, values: dict[str, Any], stamp: Any = None,
-               level: bytes = DiagnosticStatus.OK) -> DiagnosticArray:
-    """A DiagnosticArray with one status; values are written with ``str`` (floats with repr)."""
-    msg = DiagnosticArray()
-    if stamp is not None:
-        msg.header.stamp = stamp
-    status = DiagnosticStatus(level=level, name=name, message=message)
-    status.values = [KeyValue(key=k, value=repr(v) if isinstance(v, float) else str(v))
-                     for k, v in values.items()]
-    msg.status = [status]
-    return msg
+    width = len(FSM_STATE_FIELDS)
+    return CdrTemplate(encode_fsm_state([0.0] * width), fill, "d" * width)
 
 
 class Diagnostics:
@@ -833,7 +821,7 @@ class Diagnostics:
 
     def publish(self) -> None:
         level, message, values = self._status()
-        self._publisher.publish(diagnostic(self._node.get_name(), message, values, self._stamp(), level))
+        self._publisher.publish(encode_status(self._node.get_name(), message, values, self._stamp(), level))
         self.published += 1
 
 

@@ -48,7 +48,7 @@ from pathlib import Path
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
-from kneesim_core.codecs import CodecError, decode_request, encode_action, encode_policy
+from kneesim_core.codecs import CodecError, decode_request, encode_action, encode_policy, encode_status
 from kneesim_core.node_support import (
     EXIT_OK,
     Diagnostics,
@@ -59,7 +59,6 @@ from kneesim_core.node_support import (
     SenderGuard,
     StartupError,
     declare,
-    diagnostic,
     publisher,
     run_node,
     spin_hot,
@@ -176,15 +175,15 @@ class PolicyServerNode(GraphNode):
         self._pub_action.publish(encode_action(index, self._answered[index]))
 
     def _publish_rejection(self, kind: str, text: str) -> None:
-        self._pub_fault.publish(diagnostic(f"{c.POLICY_NODE}/{kind}", text,
-                                           {"topic": c.PICE_REQUEST.name, "rejected": self.malformed},
-                                           self.get_clock().now().to_msg(), DiagnosticStatus.WARN))
+        self._pub_fault.publish(encode_status(f"{c.POLICY_NODE}/{kind}", text,
+                                              {"topic": c.PICE_REQUEST.name, "rejected": self.malformed},
+                                              self.get_clock().now().to_msg(), DiagnosticStatus.WARN))
 
     def _foreign_publisher(self, message: str) -> None:
         self.get_logger().error(message)
-        self._pub_fault.publish(diagnostic(f"{c.POLICY_NODE}/foreign_publisher", message,
-                                           {"topic": c.PICE_REQUEST.name}, self.get_clock().now().to_msg(),
-                                           DiagnosticStatus.WARN))
+        self._pub_fault.publish(encode_status(f"{c.POLICY_NODE}/foreign_publisher", message,
+                                              {"topic": c.PICE_REQUEST.name}, self.get_clock().now().to_msg(),
+                                              DiagnosticStatus.WARN))
 
     def run(self, executor) -> int:
         """Requests through HotTopics, which checks their publisher (see ``SenderGuard``); the

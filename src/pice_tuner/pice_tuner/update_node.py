@@ -47,7 +47,6 @@ from __future__ import annotations
 import math
 import sys
 import time
-from array import array
 from typing import Any
 
 import numpy as np
@@ -55,7 +54,18 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticStatus
 from knee_fsm_ic.features import StrideFeatureTracker, load_targets
 from knee_fsm_ic.impedance import ImpedanceBounds, ImpedanceSet, Phase
-from kneesim_core.codecs import CodecError, Transitions, decode_action, decode_policy, encode_request
+from kneesim_core.codecs import (
+    CodecError,
+    Transitions,
+    decode_action,
+    decode_bounds,
+    decode_impedance,
+    decode_policy,
+    encode_impedance_command,
+    encode_request,
+    encode_status,
+    fsm_state_of_row,
+)
 from kneesim_core.node_support import (
     EXIT_OK,
     Decoded,
@@ -63,15 +73,13 @@ from kneesim_core.node_support import (
     GraphNode,
     Param,
     declare,
-    diagnostic,
     fsm_state_template,
-    multiarray,
     publisher,
     run_node,
     spin_hot,
     subscription,
 )
-from kneesim_core.phases import IMPEDANCE_SHAPE, IMPEDANCE_SIZE, N_PARAMS, N_PHASES
+from kneesim_core.phases import IMPEDANCE_SHAPE, N_PARAMS, N_PHASES
 from rclpy.clock import Clock, ClockType
 from rclpy.executors import Executor
 
@@ -147,7 +155,6 @@ class UpdateNode(GraphNode):
         subscription(self, c.FSM_STATE, Decoded(fsm_state_template(), _row_of, self._on_state))
         subscription(self, c.PICE_ACTION, self._on_action)
         subscription(self, c.PICE_POLICY, self._on_policy)
-        self._command = multiarray(c.IMPEDANCE_DIMS, extra=1)
         self.create_timer(CHECK_S, self._check_action, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.diagnostics = Diagnostics(self, self._health)
 
@@ -175,25 +182,27 @@ class UpdateNode(GraphNode):
             self._malformed_logged[topic] = now
             text = f"malformed {topic} message ({what}; {self.malformed} so far)"
             self.get_logger().warn(text)
-            self._pub_fault.publish(diagnostic(f"{c.UPDATE_NODE}/rejected_message", text,
-                                               {"topic": topic, "rejected": self.malformed},
-                                               self.get_clock().now().to_msg(), DiagnosticStatus.WARN))
+            self._pub_fault.publish(encode_status(f"{c.UPDATE_NODE}/rejected_message", text,
+                                                  {"topic": topic, "rejected": self.malformed},
+                                                  self.get_clock().now().to_msg(), DiagnosticStatus.WARN))
 
     def _on_impedance(self, msg) -> None:
-        if len(msg.data) != 13 or not np.isfinite(msg.data).all():
-            self._malformed(c.IMPEDANCE.name, f"{len(msg.data)} values, 13 finite needed")
+        try:
+            impedance, _ = decode_impedance(msg)
+        except CodecError as problem:
+            self._malformed(c.IMPEDANCE.name, str(problem))
             return
         if self.loop is not None:
             return
-        self._initial = ImpedanceSet.from_array(np.asarray(msg.data[:IMPEDANCE_SIZE]).reshape(IMPEDANCE_SHAPE))
+        self._initial = ImpedanceSet.from_array(impedance)
         self._start_loop()
 
     def _on_bounds(self, msg) -> None:
         if self.loop is not None:
             return
         try:
-            self.bounds = ImpedanceBounds.from_array(np.asarray(msg.data).reshape(2, -1))
-        except ValueError as error:
+            self.bounds = ImpedanceBounds.from_array(decode_bounds(msg))
+        except ValueError as error:  # CodecError (the layout) or not bounds (low > high, K or C < 0)
             self._malformed(c.IMPEDANCE_BOUNDS.name, str(error))
             return
         self._start_loop()
@@ -211,23 +220,22 @@ class UpdateNode(GraphNode):
         self.get_logger().info(f"initial impedance from {c.FSM_NODE}: {self._initial.as_array().tolist()}, "
                                f"bounds {self.bounds.as_array().tolist()}")
 
-    def _on_state(self, data: tuple) -> None:
+    def _on_state(self, row: tuple) -> None:
         if self.loop is None or self.done:
             return
-        if len(data) != len(c.FSM_STATE_FIELDS):
-            self._malformed(c.FSM_STATE.name, f"{len(data)} values")
+        try:
+            state = fsm_state_of_row(row)
+        except CodecError as problem:
+            self._malformed(c.FSM_STATE.name, str(problem))
             return
-        t, angle, _, _, _, phase = data
-        if not math.isfinite(t):
-            self._malformed(c.FSM_STATE.name, f"time {t}")
-            return
+        t = state.t
         if t < self._last_t - RESTART_GAP_S:
             # The plant was restarted (a new trial from t = 0): the stride in progress is void.
             self.get_logger().warn(f"sample time went back from {self._last_t:.3f} s to {t:.3f} s: plant "
                                    "restarted; the stride in progress is discarded")
             self.tracker = StrideFeatureTracker()
         self._last_t = t
-        stride = self.tracker.update(t, math.degrees(angle), _PHASES.get(phase))
+        stride = self.tracker.update(t, math.degrees(state.knee_angle), _PHASES.get(state.phase))
         if stride is None:
             return
         request = self.loop.on_stride(stride)
@@ -300,10 +308,9 @@ class UpdateNode(GraphNode):
         self._request = None
         result = self.loop.complete(request, u)
         self.results.append(result)
-        self._command.data = array("d", [*result.impedance.ravel(), float(result.index)])
-        self._pub_command.publish(self._command)
+        self._pub_command.publish(encode_impedance_command(result.impedance, result.index))
         kind = f"end: {result.end_reason}" if result.end_reason else "reset" if result.reset else "update"
-        self._pub_update.publish(diagnostic(c.UPDATE_STATUS, kind, summary_values(result)))
+        self._pub_update.publish(encode_status(c.UPDATE_STATUS, kind, summary_values(result)))
         self.get_logger().info(
             f"update {result.index}: |peak error| {np.abs(result.errors[:, 0]).round(2).tolist()} deg, "
             f"cost {result.cost.sum():.4f}{f', safety reset: {result.reset_reason}' if result.reset else ''}"
