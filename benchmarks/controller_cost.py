@@ -20,28 +20,15 @@ import time
 
 from gait_sim.plant import Plant
 from gait_sim.subject import load_subject, load_task
-from knee_fsm_ic.controller import FsmImpedanceController
-from knee_fsm_ic.reference import GroundTruthPhaseController
-from knee_fsm_ic.settings import load_controller_config
+from knee_fsm_ic.factory import CONTROLLERS, make_controller
 from kneesim_core.sample import GroundTruth, SensorSample
-
-CONTROLLERS = ("ds", "threshold", "reference")
-
-
-def make_controller(name: str, body_weight_n: float):
-    config = load_controller_config()
-    if name == "reference":
-        return GroundTruthPhaseController.from_config(config)
-    return FsmImpedanceController(config.model_copy(update={"detector": name}),
-                                  body_weight_n=body_weight_n)
 
 
 def closed_loop(subject: str, task: str, seconds: float, name: str,
                 record: bool = False) -> tuple[dict[str, float], list[tuple[SensorSample, GroundTruth]]]:
     """Walk with controller ``name``; wall times of the whole loop, the plant and the controller."""
     plant = Plant(load_subject(subject), load_task(task), seed=0)
-    controller = make_controller(name, plant.body_weight)
-    reference = name == "reference"
+    controller = make_controller(name, body_weight_n=plant.body_weight, truth=lambda: plant.truth)
     recorded = []
     clock = time.perf_counter
     torque, plant_s, controller_s = 0.0, 0.0, 0.0
@@ -51,7 +38,7 @@ def closed_loop(subject: str, task: str, seconds: float, name: str,
         sample = plant.step(torque)
         truth = plant.truth
         t1 = clock()
-        torque = controller.step(sample, truth) if reference else controller.step(sample)
+        torque = controller.step(sample)
         t2 = clock()
         plant_s += t1 - t0
         controller_s += t2 - t1
@@ -71,17 +58,12 @@ def replay_cost_us(name: str, recorded: list[tuple[SensorSample, GroundTruth]], 
     """Best-of-``repeats`` cost per sample [us] of a fresh controller over the recorded samples."""
     best = float("inf")
     for _ in range(repeats):
-        controller = make_controller(name, body_weight_n)
-        if name == "reference":
-            step = controller.step
-            start = time.perf_counter()
-            for sample, truth in recorded:
-                step(sample, truth)
-        else:
-            step = controller.step
-            start = time.perf_counter()
-            for sample, _ in recorded:
-                step(sample)
+        stepped = [None]  # the recorded truth of the sample being stepped (the reference's phase source)
+        controller = make_controller(name, body_weight_n=body_weight_n, truth=lambda s=stepped: s[0])
+        step = controller.step
+        start = time.perf_counter()
+        for sample, stepped[0] in recorded:
+            step(sample)
         best = min(best, time.perf_counter() - start)
     return 1e6 * best / len(recorded)
 

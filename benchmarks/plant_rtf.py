@@ -48,7 +48,8 @@ def run(closed_loop: bool, solver_iterations: int, split: bool = False,
                   person=person)
     impedance = PUBLISHED_IMPEDANCE if plant.reactive else DEFAULT_IMPEDANCE
     controller = GroundTruthPhaseController(ImpedanceSet.from_array(impedance),
-                                            load_controller_config().impedance_bounds.to_bounds())
+                                            load_controller_config().impedance_bounds.to_bounds(),
+                                            truth=lambda: plant.truth)
     totals = dict.fromkeys((*PYBULLET_CALLS, "controller"), 0.0)
     control = controller.step
     if split:
@@ -61,7 +62,7 @@ def run(closed_loop: bool, solver_iterations: int, split: bool = False,
     for _ in range(steps):
         sample = plant.step(torque)
         if closed_loop:
-            torque = control(sample, plant.truth)
+            torque = control(sample)
     elapsed = time.perf_counter() - start
     plant.close()
     return seconds / elapsed, {name: total / steps for name, total in totals.items()}

@@ -230,10 +230,11 @@ def test_ground_truth_reference_switches_phase_at_the_true_events() -> None:
     true_velocity = np.gradient(gait.true_knee_angle, gait.t)
     index = np.searchsorted(gait.heel_strikes, gait.t, side="right") - 1
     stance = gait.t < gait.toe_offs[index]
-    reference = GroundTruthPhaseController.from_config(load_controller_config())
+    truths: list[GroundTruth] = []  # the truth of the sample being stepped is the last one
+    reference = GroundTruthPhaseController.from_config(load_controller_config(), truth=lambda: truths[-1])
     changes = []
     for k, sample in enumerate(gait.samples()):
-        truth = GroundTruth(
+        truths.append(GroundTruth(
             sample.t,
             bool(stance[k]),
             bool(stance[k] and (k == 0 or not stance[k - 1])),
@@ -244,9 +245,9 @@ def test_ground_truth_reference_switches_phase_at_the_true_events() -> None:
             0.0,
             0.9,
             False,
-        )
+        ))
         previous = reference.phase
-        tau = reference.step(sample, truth)
+        tau = reference.step(sample)
         if reference.phase is not previous:
             changes.append((sample.t, reference.phase))
         law = impedance_torque(reference.impedance[reference.phase], sample.knee_angle, sample.knee_velocity)
@@ -267,16 +268,17 @@ def test_ground_truth_reference_switches_phase_at_the_true_events() -> None:
 
 def reference_phases(knee_deg: np.ndarray, grf_n: np.ndarray, sound_grf_n: np.ndarray) -> list[Phase]:
     """The reference's phase per 1-ms sample of a stance with these true signals."""
-    reference = GroundTruthPhaseController.from_config(load_controller_config())
+    truths: list[GroundTruth] = []
+    reference = GroundTruthPhaseController.from_config(load_controller_config(), truth=lambda: truths[-1])
     knee = np.radians(knee_deg)
     velocity = np.gradient(knee, 0.001)
     phases = []
     for k in range(len(knee)):
         t = 0.001 * k
         sample = SensorSample(t, float(knee[k]), float(velocity[k]), float(grf_n[k]), 0.0)
-        truth = GroundTruth(t, True, k == 0, False, float(knee[k]), float(velocity[k]),
-                            float(grf_n[k]), float(sound_grf_n[k]), 0.9, False)
-        reference.step(sample, truth)
+        truths.append(GroundTruth(t, True, k == 0, False, float(knee[k]), float(velocity[k]),
+                                  float(grf_n[k]), float(sound_grf_n[k]), 0.9, False))
+        reference.step(sample)
         phases.append(reference.phase)
     return phases
 
@@ -321,3 +323,24 @@ def test_per_sample_cost(detector: str) -> None:
     samples = list(synthetic_gait(20, seed=9).samples())
     best = min(per_sample_cost(detector, samples) for _ in range(3))
     print(f"\n{detector}: {1e6 * best:.1f} us per sample (best of 3 runs of {len(samples)} samples)")
+
+
+def test_the_factory_builds_every_controller_with_one_step_signature() -> None:
+    """Issue 21, point 4: one factory, one ``step(sample)``; the reference reads its truth per sample."""
+    from knee_fsm_ic.factory import CONTROLLERS, make_controller
+
+    sample = SensorSample(0.0, 0.1, 0.0, 700.0, 0.0)
+    truth = GroundTruth(0.0, True, True, False, 0.1, 0.0, 700.0, 0.0, 0.9, False)
+    asked = []
+    for kind in CONTROLLERS:
+        controller = make_controller(kind, body_weight_n=BODY_WEIGHT_N, truth=lambda: asked.append(1) or truth)
+        assert math.isfinite(controller.step(sample)) and controller.phase is Phase.STF, kind
+    assert asked == [1]  # the reference, once for its one sample
+    with pytest.raises(ValueError, match="needs the ground truth"):
+        make_controller("reference", body_weight_n=BODY_WEIGHT_N)
+    with pytest.raises(ValueError, match="controller must be one of ds, threshold, reference"):
+        make_controller("fsm", body_weight_n=BODY_WEIGHT_N)
+    too_stiff = load_controller_config().impedance.to_set().as_array()
+    too_stiff[0, 0] = 1e3
+    with pytest.raises(ValueError, match="impedance refused: STF"):
+        make_controller("ds", body_weight_n=BODY_WEIGHT_N, impedance=ImpedanceSet.from_array(too_stiff))

@@ -12,7 +12,7 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -48,7 +48,9 @@ class GroundTruthPhaseController(ImpedanceControllerBase):
     The torque is the impedance law of the phase on the *sensor* angle and
     velocity, exactly as the FSM controller computes it; impedance updates,
     bounds and rejected samples are handled by the shared
-    :class:`~knee_fsm_ic.controller.ImpedanceControllerBase`.
+    :class:`~knee_fsm_ic.controller.ImpedanceControllerBase`. Its ``step(sample)`` is the
+    FSM controller's: the truth comes from ``truth``, asked once per sample, so that one
+    closed loop (and :func:`knee_fsm_ic.factory.make_controller`) serves both.
 
     Parameters
     ----------
@@ -56,6 +58,9 @@ class GroundTruthPhaseController(ImpedanceControllerBase):
         Initial impedance, inside ``bounds``.
     bounds : ImpedanceBounds
         Admissible ranges for updates.
+    truth : callable
+        Returns the simulator's :class:`~kneesim_core.sample.GroundTruth` at the time of the
+        sample being stepped (for a plant: ``lambda: plant.truth``).
     torque_limit_nm : float
         Torque saturation [Nm].
     hold_rejected_samples : int
@@ -66,10 +71,12 @@ class GroundTruthPhaseController(ImpedanceControllerBase):
         self,
         impedance: ImpedanceSet,
         bounds: ImpedanceBounds,
+        truth: Callable[[], GroundTruth],
         torque_limit_nm: float = DEFAULT_TORQUE_LIMIT_NM,
         hold_rejected_samples: int = 20,
     ) -> None:
         super().__init__(impedance, bounds, torque_limit_nm, hold_rejected_samples)
+        self._truth = truth
         self._phase: Phase | None = None
         self._flexed = False  # the knee has flexed FLEXION_ONSET_DEG since the phase began
         self._low = 0.0  # in-phase minimum of the true knee angle [rad]
@@ -77,11 +84,13 @@ class GroundTruthPhaseController(ImpedanceControllerBase):
         self._carried = False  # the prosthetic foot has carried the body alone this stance
 
     @classmethod
-    def from_config(cls, config: ControllerConfig) -> GroundTruthPhaseController:
+    def from_config(cls, config: ControllerConfig,
+                    truth: Callable[[], GroundTruth]) -> GroundTruthPhaseController:
         """Impedance, bounds, torque limit and sample hold of a controller configuration."""
         return cls(
             config.impedance.to_set(),
             config.impedance_bounds.to_bounds(),
+            truth,
             config.torque_limit_nm,
             config.hold_rejected_samples,
         )
@@ -91,19 +100,18 @@ class GroundTruthPhaseController(ImpedanceControllerBase):
         """The ground-truth phase; None before the first valid sample."""
         return self._phase
 
-    def step(self, sample: SensorSample, truth: GroundTruth) -> float:
+    def step(self, sample: SensorSample) -> float:
         """Advance by one sample and return the knee torque command [Nm].
 
         Parameters
         ----------
         sample : SensorSample
-            What the device measures (used by the impedance law).
-        truth : GroundTruth
-            The simulator's truth at the same time (used for the phase only).
+            What the device measures (used by the impedance law); the phase comes from
+            the truth at the same time.
         """
         if not self._accept(sample):
             return self._torque
-        self._update_phase(truth)
+        self._update_phase(self._truth())
         self._torque = self._holder.torque(self._phase, sample.knee_angle, sample.knee_velocity)
         return self._torque
 

@@ -41,7 +41,8 @@ from typing import Literal
 import numpy as np
 from gait_sim.plant import Plant
 from gait_sim.subject import load_subject, load_task
-from knee_fsm_ic.controller import FsmImpedanceController, ImpedanceControllerBase
+from knee_fsm_ic.controller import ImpedanceControllerBase
+from knee_fsm_ic.factory import make_controller
 from knee_fsm_ic.features import (
     StrideFeatures,
     StrideFeatureTracker,
@@ -50,7 +51,6 @@ from knee_fsm_ic.features import (
     load_targets,
 )
 from knee_fsm_ic.impedance import PHASE_NAMES, ImpedanceSet
-from knee_fsm_ic.reference import GroundTruthPhaseController
 from knee_fsm_ic.settings import load_controller_config
 from kneesim_core.phases import N_PHASES
 from pice_tuner.config import TunerConfig, load_tuner_config
@@ -131,21 +131,8 @@ class TrialResult:
 def _make_controller(
     detector: Detector, plant: Plant, impedance: ImpedanceSet
 ) -> ImpedanceControllerBase:
-    config = load_controller_config()
-    if detector == "reference":
-        return GroundTruthPhaseController(
-            impedance, config.impedance_bounds.to_bounds(), config.torque_limit_nm,
-            config.hold_rejected_samples,
-        )
-    if detector not in ("ds", "threshold"):
-        raise ValueError(f"unknown detector {detector!r}: ds, threshold or reference")
-    controller = FsmImpedanceController(
-        config.model_copy(update={"detector": detector}), body_weight_n=plant.body_weight
-    )
-    accepted, reason = controller.set_impedance(impedance)
-    if not accepted:
-        raise ValueError(f"initial impedance refused by the controller: {reason}")
-    return controller
+    return make_controller(detector, body_weight_n=plant.body_weight, truth=lambda: plant.truth,
+                           impedance=impedance)
 
 
 def _walk_strides(
@@ -156,12 +143,11 @@ def _walk_strides(
 ) -> float | None:
     """Step plant and controller until ``on_stride`` returns True; the fall time or None."""
     tracker = StrideFeatureTracker()
-    reference = isinstance(controller, GroundTruthPhaseController)
     torque = 0.0
     for _ in range(int(round(max_seconds / plant.dt))):
         sample = plant.step(torque)
         truth = plant.truth
-        torque = controller.step(sample, truth) if reference else controller.step(sample)
+        torque = controller.step(sample)
         stride = tracker.update(sample.t, math.degrees(sample.knee_angle), controller.phase)
         if stride is not None and on_stride(stride):
             return None

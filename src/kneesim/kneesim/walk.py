@@ -19,10 +19,9 @@ import numpy as np
 from gait_sim.plant import SOLVER_ITERATIONS, Plant
 from gait_sim.subject import load_subject, load_task
 from knee_fsm_ic.controller import FaultEvent, FsmImpedanceController, GaitEvent
+from knee_fsm_ic.factory import CONTROLLERS, make_controller
 from knee_fsm_ic.features import StrideFeatures, StrideFeatureTracker, Targets
 from knee_fsm_ic.impedance import ImpedanceSet, Phase
-from knee_fsm_ic.reference import GroundTruthPhaseController
-from knee_fsm_ic.settings import load_controller_config
 
 from kneesim.plots import save_figure
 
@@ -47,7 +46,7 @@ DEFAULT_IMPEDANCE = np.array(
 PUBLISHED_IMPEDANCE = np.array(
     [[3.5, 8.0, 0.04], [2.5, 10.0, 0.03], [0.12, 65.0, 0.015], [0.2, 3.0, 0.03]]
 )
-DETECTORS = ("ds", "threshold", "reference")
+DETECTORS = CONTROLLERS
 
 
 @dataclass
@@ -144,20 +143,15 @@ def walk(
                   person=person)
     if plant.reactive and impedance is None:
         impedance = ImpedanceSet.from_array(PUBLISHED_IMPEDANCE)
-    config = load_controller_config()
     if detector == "reference":
-        controller = GroundTruthPhaseController.from_config(config)
         impedance = impedance or ImpedanceSet.from_array(DEFAULT_IMPEDANCE)
-    else:
-        controller = FsmImpedanceController(
-            config.model_copy(update={"detector": detector}), body_weight_n=plant.body_weight
-        )
-    if impedance is not None:
-        accepted, reason = controller.set_impedance(impedance)
-        if not accepted:
-            plant.close()
-            raise ValueError(f"impedance refused: {reason}")
-    fsm = controller if isinstance(controller, FsmImpedanceController) else None
+    try:
+        controller = make_controller(detector, body_weight_n=plant.body_weight, truth=lambda: plant.truth,
+                                     impedance=impedance)
+    except ValueError:
+        plant.close()
+        raise
+    fsm = controller if isinstance(controller, FsmImpedanceController) else None  # its events are logged
     tracker = StrideFeatureTracker()
     log = WalkLog(detector)
     torque = 0.0
@@ -165,10 +159,8 @@ def walk(
     for k in range(steps):
         sample = plant.step(torque)
         truth = plant.truth
-        if fsm is None:
-            torque = controller.step(sample, truth)
-        else:
-            torque = fsm.step(sample)
+        torque = controller.step(sample)
+        if fsm is not None:
             log.events.extend(fsm.drain_events())
             log.faults.extend(fsm.drain_faults())
         phase = controller.phase
