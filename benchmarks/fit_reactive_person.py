@@ -39,9 +39,9 @@ from gait_sim.person import LegState, ReactiveGains
 from gait_sim.plant import Plant
 from gait_sim.subject import load_subject, load_task
 from knee_fsm_ic.controller import FsmImpedanceController
+from knee_fsm_ic.factory import PUBLISHED_IMPEDANCE
 from knee_fsm_ic.impedance import ImpedanceSet
 from knee_fsm_ic.settings import load_controller_config
-from kneesim.walk import PUBLISHED_IMPEDANCE
 
 STRIDE_TARGET_S = 1.35  # normative-gait.md, 0.6 m/s treadmill
 STANCE_RANGE = (0.58, 0.70)  # issue 19's acceptance

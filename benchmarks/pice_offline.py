@@ -101,14 +101,14 @@ def plant_phases(path: str | None, targets: str | None) -> list[SampleSet]:
 
 def time_trial(targets: str | None) -> None:
     """Wall time of one full trial (135 updates unless it succeeds or falls first)."""
+    from knee_fsm_ic.factory import REFERENCE_IMPEDANCE
     from knee_fsm_ic.features import load_targets
     from kneesim.tuning import run_trial
-    from kneesim.walk import DEFAULT_IMPEDANCE
     from pice_tuner.config import load_tuner_config
     from pice_tuner.policy_bank import PolicyBank
 
     config = load_tuner_config()
-    trial = run_trial("AB1", "treadmill", 0, PolicyBank(config, seed=0), DEFAULT_IMPEDANCE,
+    trial = run_trial("AB1", "treadmill", 0, PolicyBank(config, seed=0), REFERENCE_IMPEDANCE,
                       detector="reference", config=config,
                       targets=load_targets("treadmill", targets))
     print(f"{'trial':>10}: {trial.n_updates} updates, {trial.sim_time_s:.0f} s simulated in "

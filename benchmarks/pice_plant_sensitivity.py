@@ -1,7 +1,7 @@
 """How the plant's knee features respond to each impedance parameter (AB1 treadmill).
 
 Walks the plant with ground-truth phases for ``--seconds`` per setting: the
-walking default (kneesim.walk.DEFAULT_IMPEDANCE) and one parameter changed at a
+walking default (knee_fsm_ic.factory.REFERENCE_IMPEDANCE) and one parameter changed at a
 time by the given steps, and prints the mean feature errors against the task's
 targets (strides 3 onwards) and their change from the default. This is the
 measurement behind the closed-loop finding that the swing flexion peak barely
@@ -15,9 +15,10 @@ from __future__ import annotations
 import argparse
 
 import numpy as np
+from knee_fsm_ic.factory import REFERENCE_IMPEDANCE
 from knee_fsm_ic.features import average_features, load_targets
 from knee_fsm_ic.impedance import ImpedanceSet
-from kneesim.walk import DEFAULT_IMPEDANCE, walk
+from kneesim.walk import walk
 
 NAMES = ("K", "theta_e", "C")
 # Per parameter: the multiples of the seed's unit action step that are tried.
@@ -37,12 +38,12 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=14.0)
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
-    base, _ = features(DEFAULT_IMPEDANCE, args.seconds, args.seed)
+    base, _ = features(REFERENCE_IMPEDANCE, args.seconds, args.seed)
     print(f"default: peak errors {np.round(base[:, 0], 1)} deg, duration errors "
           f"{np.round(100 * base[:, 1], 1)} %")
     for j, steps in STEPS.items():
         for step in steps:
-            impedance = DEFAULT_IMPEDANCE.copy()
+            impedance = REFERENCE_IMPEDANCE.copy()
             impedance[args.phase, j] += step
             if impedance[args.phase, j] < 0:
                 continue

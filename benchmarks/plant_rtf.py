@@ -8,7 +8,7 @@ controller. The pybullet calls alone bound the real-time factor of any plant
 that drives pybullet from Python: the "ceiling" line.
 
 With ``--person reactive`` the plant's person is gait_sim.person's (at
-kneesim.walk.PUBLISHED_IMPEDANCE). With this controller it falls after 4 s (issue 19), so
+knee_fsm_ic.factory.PUBLISHED_IMPEDANCE). With this controller it falls after 4 s (issue 19), so
 time it over what it walks: ``--person reactive --seconds 3.5``.
 
 Run: .venv/bin/python benchmarks/plant_rtf.py [--solver-iterations N] [--person reactive] [--seconds S]
@@ -22,10 +22,10 @@ from collections.abc import Callable
 
 from gait_sim.plant import PERSONS, SOLVER_ITERATIONS, Plant
 from gait_sim.subject import load_subject, load_task
+from knee_fsm_ic.factory import PUBLISHED_IMPEDANCE, REFERENCE_IMPEDANCE
 from knee_fsm_ic.impedance import ImpedanceSet
 from knee_fsm_ic.reference import GroundTruthPhaseController
 from knee_fsm_ic.settings import load_controller_config
-from kneesim.walk import DEFAULT_IMPEDANCE, PUBLISHED_IMPEDANCE
 
 SECONDS = 20.0
 # The plant's bound pybullet calls (gait_sim.plant.Plant.__init__), timed in the split run.
@@ -46,7 +46,7 @@ def run(closed_loop: bool, solver_iterations: int, split: bool = False,
     """Real-time factor, and (if ``split``) the seconds per step in each pybullet call and the controller."""
     plant = Plant(load_subject("AB1"), load_task("treadmill"), seed=0, solver_iterations=solver_iterations,
                   person=person)
-    impedance = PUBLISHED_IMPEDANCE if plant.reactive else DEFAULT_IMPEDANCE
+    impedance = PUBLISHED_IMPEDANCE if plant.reactive else REFERENCE_IMPEDANCE
     controller = GroundTruthPhaseController(ImpedanceSet.from_array(impedance),
                                             load_controller_config().impedance_bounds.to_bounds(),
                                             truth=lambda: plant.truth)

@@ -6,7 +6,7 @@ with the expected columns, the numbers agree with each other and with the
 caps, failed trials are rows with their error, and the results are the same
 in one process, in two worker processes and on a local Ray instance.
 
-The runs start from ``kneesim.walk.DEFAULT_IMPEDANCE`` (``initial="default"``):
+The runs start from ``knee_fsm_ic.factory.REFERENCE_IMPEDANCE`` (``initial="default"``):
 random feasible draws are the seed's protocol, but how many candidates a
 feasible one takes depends on the plant, and CI needs trials that run.
 """

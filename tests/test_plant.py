@@ -10,10 +10,11 @@ from gait_sim.human import HIP_PRE_SWING_GAIN, PRE_SWING_GAIN, HumanModel
 from gait_sim.plant import Plant
 from gait_sim.reference_gait import reference_gait
 from gait_sim.subject import anthropometry, load_subject, load_task, subject_names
+from knee_fsm_ic.factory import REFERENCE_IMPEDANCE
 from knee_fsm_ic.features import average_features, load_targets
 from knee_fsm_ic.impedance import ImpedanceSet
 from kneesim.tuning import random_feasible_impedance
-from kneesim.walk import DEFAULT_IMPEDANCE, stride_table, walk
+from kneesim.walk import stride_table, walk
 from kneesim_core.config import ConfigError
 
 SUBJECTS = ["AB1", "AB2", "TF1", "TF2"]
@@ -60,7 +61,7 @@ def _features(impedance: np.ndarray, seconds: float = 20.0) -> tuple[np.ndarray,
 
 @pytest.fixture(scope="module")
 def default_features() -> tuple[np.ndarray, np.ndarray]:
-    return _features(DEFAULT_IMPEDANCE)
+    return _features(REFERENCE_IMPEDANCE)
 
 
 def test_default_impedance_reaches_the_targets(default_features) -> None:
@@ -86,7 +87,7 @@ def test_random_initial_impedances_start_a_few_degrees_up_to_the_safety_bound() 
 
 def test_stance_flexion_responds_to_stf_stiffness(default_features) -> None:
     base_P, base_D = default_features
-    stiff = DEFAULT_IMPEDANCE.copy()
+    stiff = REFERENCE_IMPEDANCE.copy()
     stiff[0, 0] *= 1.5  # STF stiffness +50 %
     P, D = _features(stiff)
     print("STF K +50 %: P_STF", base_P[0], "->", P[0], "D_STF", base_D[0], "->", D[0])
@@ -96,7 +97,7 @@ def test_stance_flexion_responds_to_stf_stiffness(default_features) -> None:
 
 def test_swing_flexion_responds_to_swf_impedance(default_features) -> None:
     base_P, base_D = default_features
-    soft = DEFAULT_IMPEDANCE.copy()
+    soft = REFERENCE_IMPEDANCE.copy()
     soft[2, [0, 2]] *= 0.5  # SWF stiffness and damping halved
     P, D = _features(soft)
     print("SWF K, C -50 %: P_SWF", base_P[2], "->", P[2], "D_SWF", base_D[2], "->", D[2])

@@ -1,6 +1,6 @@
 """The reactive person (issue 19): contact by physics only, a free trunk, walking by its own control.
 
-Measured on AB1's treadmill walk with the FSM at kneesim.walk.PUBLISHED_IMPEDANCE. The
+Measured on AB1's treadmill walk with the FSM at knee_fsm_ic.factory.PUBLISHED_IMPEDANCE. The
 reactive person does not meet issue 19's acceptance yet (benchmarks/plant_physiology.py):
 what is asserted here is what it does today, and the invariants the issue asks for.
 With the default gains the walk is fragile: seed 0 (the sensor noise the FSM reads) walks
@@ -19,9 +19,10 @@ from gait_sim.person import AB1_TREADMILL_GAINS, LegState
 from gait_sim.plant import Plant
 from gait_sim.subject import load_subject, load_task
 from knee_fsm_ic.controller import FsmImpedanceController
+from knee_fsm_ic.factory import PUBLISHED_IMPEDANCE
 from knee_fsm_ic.impedance import ImpedanceSet
 from knee_fsm_ic.settings import load_controller_config
-from kneesim.walk import PUBLISHED_IMPEDANCE, walk
+from kneesim.walk import walk
 
 SLIDE_Z = 1  # the pelvis link hangs from this joint; its reaction holds the pelvis's pitch
 

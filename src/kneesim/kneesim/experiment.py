@@ -185,23 +185,25 @@ def collect_task(spec: dict[str, Any]) -> dict[str, Any]:
 
 
 def _collect_from_default(spec: dict[str, Any], config):
-    """``collect_samples`` with every trial from ``kneesim.walk.DEFAULT_IMPEDANCE`` (``--initial default``).
+    """``collect_samples`` with every trial from ``knee_fsm_ic.factory.REFERENCE_IMPEDANCE``
+    (``--initial default``).
 
     Trial i: plant and random policy seeded ``seed + i``, as in ``collect_samples``.
     """
+    from knee_fsm_ic.factory import REFERENCE_IMPEDANCE
     from knee_fsm_ic.features import load_targets
     from pice_tuner.policy_bank import PolicyBank
     from pice_tuner.samples import SampleSet
 
     from kneesim.tuning import run_trial
-    from kneesim.walk import DEFAULT_IMPEDANCE
 
     targets = load_targets(spec["task"], spec["targets"])
     data, trials = SampleSet.empty(), []
     for i in range(spec["max_trials"]):
         s = spec["seed"] + i
-        trials.append(run_trial(spec["subject"], spec["task"], s, PolicyBank(config, seed=s), DEFAULT_IMPEDANCE,
-                                max_updates=spec["updates"], config=config, targets=targets))
+        trials.append(run_trial(spec["subject"], spec["task"], s, PolicyBank(config, seed=s),
+                                REFERENCE_IMPEDANCE, max_updates=spec["updates"], config=config,
+                                targets=targets))
         data = data.concatenate(trials[-1].samples())
         if min(len(data.for_phase(p)) for p in range(N_PHASES)) >= spec["n_samples"]:
             break
@@ -237,13 +239,14 @@ def train_task(spec: dict[str, Any]) -> dict[str, Any]:
 def initial_task(spec: dict[str, Any]) -> dict[str, Any]:
     """The initial impedance for (subject, task, seed) by ``mode``: "random" (feasible draw around
     the FSM default), "default", "subject" (the subject's own start) or "subject-random"."""
+    from knee_fsm_ic.factory import REFERENCE_IMPEDANCE
+
     from kneesim.subject_start import ranges_around, subject_start
     from kneesim.tuning import random_feasible_impedance
-    from kneesim.walk import DEFAULT_IMPEDANCE
 
     mode = spec["mode"]
     if mode == "default":
-        return {"impedance": DEFAULT_IMPEDANCE.copy(), "tries": 0}
+        return {"impedance": REFERENCE_IMPEDANCE.copy(), "tries": 0}
     ranges = None  # around the FSM default (ControllerConfig.initial_ranges)
     if mode in ("subject", "subject-random"):
         start, _ = subject_start(spec["subject"], spec["task"], spec["seed"],
@@ -998,7 +1001,7 @@ def run_experiment(name: str, out: str | Path, trials: int | None = None, worker
         Targets YAML replacing the packaged one.
     initial : {"random", "default"}
         Initial impedance of every trial and collection trial: a random feasible draw
-        (the seed's protocol) or ``kneesim.walk.DEFAULT_IMPEDANCE`` (as ``kneesim tune --initial``).
+        (the seed's protocol) or ``knee_fsm_ic.factory.REFERENCE_IMPEDANCE`` (as ``kneesim tune --initial``).
     backend : Backend, optional
         An open backend to reuse (then ``workers`` and ``ray`` are ignored and it is not closed).
     subjects : str, optional
@@ -1037,7 +1040,7 @@ def run_experiment(name: str, out: str | Path, trials: int | None = None, worker
                           "tuner preset": preset,
                           "initial impedance of every trial": (
                               "see starts" if name == "population" else "random feasible draw"
-                              if initial == "random" else "kneesim.walk.DEFAULT_IMPEDANCE"),
+                              if initial == "random" else "knee_fsm_ic.factory.REFERENCE_IMPEDANCE"),
                           "seed": seed, "budget": "quick (CI smoke run)" if quick else "the seed's",
                           "targets": targets or "packaged (knee_fsm_ic/config/targets.yaml)",
                           "wall time [s]": round(time.perf_counter() - t0, 1)})

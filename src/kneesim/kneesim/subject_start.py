@@ -2,7 +2,7 @@
 
 The seed's clinician starts each person from an impedance that is feasible for
 that person, then tunes. The packaged starts (the FSM's ``controller.yaml``
-impedance, ``kneesim.walk.DEFAULT_IMPEDANCE`` for the reference) were found on
+impedance, ``knee_fsm_ic.factory.REFERENCE_IMPEDANCE`` for the reference) were found on
 AB1, 75 kg. :func:`subject_start` gives every subject its own start with a short
 procedure that looks at the person walking, never at the target features:
 
@@ -65,10 +65,10 @@ class StartCheck:
 
 def packaged_start(detector: Detector) -> np.ndarray:
     """The packaged starting impedance of a controller (4, 3): K [Nm/deg], theta_e [deg], C [Nms/deg]."""
-    from kneesim.walk import DEFAULT_IMPEDANCE
+    from knee_fsm_ic.factory import REFERENCE_IMPEDANCE
 
     if detector == "reference":
-        return DEFAULT_IMPEDANCE.copy()
+        return REFERENCE_IMPEDANCE.copy()
     return load_controller_config().impedance.to_set().as_array()
 
 

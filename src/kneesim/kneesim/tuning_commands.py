@@ -24,16 +24,16 @@ def _load_common(args: argparse.Namespace):
 
 
 def _initial(args: argparse.Namespace, config) -> np.ndarray:
+    from knee_fsm_ic.factory import REFERENCE_IMPEDANCE
     from knee_fsm_ic.settings import load_controller_config
 
     from kneesim.subject_start import ranges_around, subject_start
     from kneesim.tuning import random_feasible_impedance
-    from kneesim.walk import DEFAULT_IMPEDANCE
 
     if args.initial == "default":
         # Each controller's own default: the reference's plant-validation set, the FSM's config.
         if args.detector == "reference":
-            return DEFAULT_IMPEDANCE.copy()
+            return REFERENCE_IMPEDANCE.copy()
         return load_controller_config().impedance.to_set().as_array()
     ranges = None  # around the FSM default (ControllerConfig.initial_ranges)
     if args.initial in ("subject", "subject-random"):

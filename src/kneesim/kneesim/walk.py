@@ -19,33 +19,12 @@ import numpy as np
 from gait_sim.plant import SOLVER_ITERATIONS, Plant
 from gait_sim.subject import load_subject, load_task
 from knee_fsm_ic.controller import FaultEvent, FsmImpedanceController, GaitEvent
-from knee_fsm_ic.factory import CONTROLLERS, make_controller
+from knee_fsm_ic.factory import CONTROLLERS, PUBLISHED_IMPEDANCE, REFERENCE_IMPEDANCE, make_controller
 from knee_fsm_ic.features import StrideFeatures, StrideFeatureTracker, Targets
 from knee_fsm_ic.impedance import ImpedanceSet, Phase
 
 from kneesim.plots import save_figure
 
-# Default impedance of the reference controller (ground-truth phases), found by hand against
-# the plant (issue 2): K [Nm/deg], theta_e [deg], C [Nms/deg] for STF, STE, SWF, SWE. On AB1's
-# treadmill walk it puts all four peak features within 1.5 deg of the treadmill targets
-# (config/targets.yaml of knee_fsm_ic; tests/test_plant.py measures it). The FSM's default, the
-# `impedance` block of knee_fsm_ic's config/controller.yaml, is a different set: found by
-# search, it puts the durations in the target set too (the comments there say how and why).
-# STE keeps STF's stiffness, and its equilibrium near STF's, so that the knee torque does not
-# drop at the stance-flexion peak: an STE of 1 Nm/deg towards 10 deg let a knee held at -50 Nm
-# go at once, the knee yielded, and the body it dropped loaded TF2's prosthesis with 1.3-1.4 BW
-# in mid-stance on level ground (benchmarks/load_peak.py --detector reference).
-DEFAULT_IMPEDANCE = np.array(
-    [[3.6, 0.0, 0.05], [3.6, 4.0, 0.05], [0.6, 41.0, 0.02], [2.0, 8.0, 0.08]]
-)
-# Default impedance for the reactive person (gait_sim.person), chosen inside the published
-# powered-knee ranges (shared/reference/pice-parameters.md, "Typical knee impedance": Sup et al.
-# 2009 and the plausible ranges), not searched: K [Nm/deg], theta_e [deg], C [Nms/deg] for
-# STF, STE, SWF, SWE. Stance phases near the middle of K 2.5-5, theta_e 6-14, C 0.02-0.06; SWF
-# Sup's 0.10-0.15 / 65 / 0.01-0.02; SWE K 0.10-0.25, theta_e 0-5, C 0.03.
-PUBLISHED_IMPEDANCE = np.array(
-    [[3.5, 8.0, 0.04], [2.5, 10.0, 0.03], [0.12, 65.0, 0.015], [0.2, 3.0, 0.03]]
-)
 DETECTORS = CONTROLLERS
 
 
@@ -109,7 +88,7 @@ def walk(
     seed : int
         Seed of the plant's variability and noise.
     impedance : ImpedanceSet, optional
-        Impedance for the whole session; by default :data:`DEFAULT_IMPEDANCE` for the
+        Impedance for the whole session; by default :data:`~knee_fsm_ic.factory.REFERENCE_IMPEDANCE` for the
         reference and the controller configuration's for the FSM.
     progress : callable, optional
         Called with the simulated time [s] once per simulated second.
@@ -121,7 +100,7 @@ def walk(
         Iterations of Bullet's contact solver per step (:class:`~gait_sim.plant.Plant`).
     person : str
         ``"scripted"`` or ``"reactive"`` (:class:`~gait_sim.plant.Plant`). The reactive
-        person walks with :data:`PUBLISHED_IMPEDANCE` unless ``impedance`` is given.
+        person walks with :data:`~knee_fsm_ic.factory.PUBLISHED_IMPEDANCE` unless ``impedance`` is given.
     on_step : callable, optional
         Called with the plant after every step (for measurements the log does not keep).
 
@@ -144,7 +123,7 @@ def walk(
     if plant.reactive and impedance is None:
         impedance = ImpedanceSet.from_array(PUBLISHED_IMPEDANCE)
     if detector == "reference":
-        impedance = impedance or ImpedanceSet.from_array(DEFAULT_IMPEDANCE)
+        impedance = impedance or ImpedanceSet.from_array(REFERENCE_IMPEDANCE)
     try:
         controller = make_controller(detector, body_weight_n=plant.body_weight, truth=lambda: plant.truth,
                                      impedance=impedance)
