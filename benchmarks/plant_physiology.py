@@ -33,10 +33,8 @@ Run: .venv/bin/python benchmarks/plant_physiology.py [--seconds 120] [--persons 
 from __future__ import annotations
 
 import argparse
-import functools
 import math
 
-import kneesim.walk
 import numpy as np
 from gait_sim.person import AB1_TREADMILL_GAINS
 from gait_sim.plant import PERSONS, Plant
@@ -177,10 +175,6 @@ if __name__ == "__main__":
     parser.add_argument("--tasks", nargs="+", choices=TASKS, default=list(TASKS))
     parser.add_argument("--reactive-gains", choices=REACTIVE_GAINS, default="default")
     args = parser.parse_args()
-    if args.reactive_gains != "default":
-        # walk() builds its own Plant and takes no gains (kneesim.walk is another package's):
-        # hand it a Plant with these gains (a scripted person ignores them).
-        kneesim.walk.Plant = functools.partial(Plant, reactive_gains=REACTIVE_GAINS[args.reactive_gains])
     header = f"{'person':9s} {'subject':7s} {'task':12s} " + " ".join(
         f"{name:>{len(_cell({}, key, fmt))}s}" for key, name, fmt in COLUMNS)
     print(header)
@@ -190,7 +184,8 @@ if __name__ == "__main__":
         for subject in args.subjects:
             for task in args.tasks:
                 clearance = ToeClearance()
-                plant, log = walk(subject, task, args.seconds, seed=0, person=person, on_step=clearance)
+                plant, log = walk(subject, task, args.seconds, seed=0, person=person, on_step=clearance,
+                                  reactive_gains=REACTIVE_GAINS[args.reactive_gains])
                 row = measure(log, plant, clearance)
                 print(f"{person:9s} {subject:7s} {task:12s} "
                       + " ".join(_cell(row, key, fmt) for key, _, fmt in COLUMNS), flush=True)

@@ -36,13 +36,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from gait_sim.plant import Plant
-from gait_sim.subject import load_subject, load_task
+from gait_sim.subject import load_subject
 from knee_fsm_ic.features import StrideFeatures
 from knee_fsm_ic.impedance import ImpedanceBounds, ImpedanceSet, PhaseImpedance
 from knee_fsm_ic.settings import load_controller_config
 
-from kneesim.tuning import Detector, _make_controller, _walk_strides
+from kneesim import closed_loop
+from kneesim.tuning import Detector
 
 REFERENCE_MASS_KG = 75.0  # AB1, on whom the packaged starts were found
 STANCE_LADDER = (1.0, 1.25, 1.5, 0.8)  # step 3: stance K and C multipliers, tried in order
@@ -79,7 +79,6 @@ def walks_safely(subject: str, task: str, impedance: np.ndarray, seed: int = 0,
     Target-free: no fall, at most one of the judged strides invalid (the first two,
     a start-up transient, are not judged), no safe-mode entry.
     """
-    plant = Plant(load_subject(subject), load_task(task), seed=seed)
     collected: list[StrideFeatures] = []
 
     def on_stride(stride: StrideFeatures) -> bool:
@@ -87,9 +86,10 @@ def walks_safely(subject: str, task: str, impedance: np.ndarray, seed: int = 0,
         return len(collected) >= strides + 2
 
     max_s = 3.0 * (strides + 2) + 5.0
+    plant, controller = closed_loop.start(subject, task, seed=seed, controller=detector,
+                                          impedance=ImpedanceSet.from_array(impedance))
     try:
-        controller = _make_controller(detector, plant, ImpedanceSet.from_array(impedance))
-        fell = _walk_strides(plant, controller, on_stride, max_s)
+        fell = closed_loop.run(plant, controller, max_s, on_stride=on_stride)
     finally:
         plant.close()
     if fell is not None:

@@ -1,7 +1,7 @@
 """PICE tuning trials in process: plant, controller, features, update loop and policies in one loop.
 
 The fast path of the tuner: the same objects the ROS nodes wrap, stepped at
-full speed. Per 1 ms sample::
+full speed by :mod:`kneesim.closed_loop`. Per 1 ms sample::
 
     sample = plant.step(torque)
     torque = controller.step(sample)                       # FSM (or ground-truth phases)
@@ -31,7 +31,6 @@ experimenter.
 
 from __future__ import annotations
 
-import math
 import time
 from collections import Counter
 from collections.abc import Callable
@@ -39,13 +38,9 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
-from gait_sim.plant import Plant
-from gait_sim.subject import load_subject, load_task
-from knee_fsm_ic.controller import ImpedanceControllerBase
-from knee_fsm_ic.factory import make_controller
+from gait_sim.subject import load_subject
 from knee_fsm_ic.features import (
     StrideFeatures,
-    StrideFeatureTracker,
     Targets,
     average_features,
     load_targets,
@@ -58,6 +53,8 @@ from pice_tuner.pice import OnlineEvent
 from pice_tuner.policy_bank import PolicyBank
 from pice_tuner.samples import SampleSet
 from pice_tuner.update_loop import ImpedanceUpdateLoop, LoopCounters, UpdateResult, serve_update
+
+from kneesim import closed_loop
 
 Detector = Literal["ds", "threshold", "reference"]
 
@@ -128,34 +125,6 @@ class TrialResult:
         return SampleSet.from_samples(records, meta)
 
 
-def _make_controller(
-    detector: Detector, plant: Plant, impedance: ImpedanceSet
-) -> ImpedanceControllerBase:
-    return make_controller(detector, body_weight_n=plant.body_weight, truth=lambda: plant.truth,
-                           impedance=impedance)
-
-
-def _walk_strides(
-    plant: Plant,
-    controller: ImpedanceControllerBase,
-    on_stride: Callable[[StrideFeatures], bool],
-    max_seconds: float,
-) -> float | None:
-    """Step plant and controller until ``on_stride`` returns True; the fall time or None."""
-    tracker = StrideFeatureTracker()
-    torque = 0.0
-    for _ in range(int(round(max_seconds / plant.dt))):
-        sample = plant.step(torque)
-        truth = plant.truth
-        torque = controller.step(sample)
-        stride = tracker.update(sample.t, math.degrees(sample.knee_angle), controller.phase)
-        if stride is not None and on_stride(stride):
-            return None
-        if truth.fallen:
-            return truth.t
-    return None
-
-
 def run_trial(
     subject: str,
     task: str,
@@ -198,8 +167,7 @@ def run_trial(
     )
     initial = (initial_impedance if isinstance(initial_impedance, ImpedanceSet)
                else ImpedanceSet.from_array(initial_impedance))
-    plant = Plant(load_subject(subject), load_task(task), seed=seed)
-    controller = _make_controller(detector, plant, initial)
+    plant, controller = closed_loop.start(subject, task, seed=seed, controller=detector, impedance=initial)
     targets = targets or load_targets(task)
     loop = ImpedanceUpdateLoop(config, targets, initial, controller.bounds)
     trial = TrialResult(subject, task, seed, detector, initial.as_array(), counters=loop.counters)
@@ -221,7 +189,7 @@ def run_trial(
     guard_s = 10.0 + 2.5 * strides * max_updates * 2
     t0 = time.perf_counter()
     try:
-        trial.fell_at = _walk_strides(plant, controller, on_stride, guard_s)
+        trial.fell_at = closed_loop.run(plant, controller, guard_s, on_stride=on_stride)
         trial.sim_time_s = plant.truth.t
     finally:
         plant.close()
@@ -291,7 +259,6 @@ def check_feasible(
     targets = load_targets(task, targets_path)
     limit = margin * config.loop.safety_peak_error_deg
     first = min(6, strides)
-    plant = Plant(load_subject(subject), load_task(task), seed=seed)
     collected: list[StrideFeatures] = []
 
     def unsafe() -> str | None:
@@ -310,9 +277,10 @@ def check_feasible(
         n = len(collected) - 2
         return n >= strides or (n == first and unsafe() is not None)
 
+    plant, controller = closed_loop.start(subject, task, seed=seed, controller=detector,
+                                          impedance=ImpedanceSet.from_array(impedance))
     try:
-        controller = _make_controller(detector, plant, ImpedanceSet.from_array(impedance))
-        fell = _walk_strides(plant, controller, on_stride, 3.0 * (strides + 2) + 5.0)
+        fell = closed_loop.run(plant, controller, 3.0 * (strides + 2) + 5.0, on_stride=on_stride)
     finally:
         plant.close()
     P, D, _ = average_features(collected[2:])

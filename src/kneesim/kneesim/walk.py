@@ -1,7 +1,7 @@
 """A walking session: the plant closed with a knee controller, recorded per sample and per stride.
 
 This is the in-process fast path: the same plant and controller objects that the
-ROS nodes wrap, stepped in one loop at full speed. The controller is the FSM
+ROS nodes wrap, stepped by :mod:`kneesim.closed_loop` at full speed. The controller is the FSM
 impedance controller with the Dempster-Shafer (``"ds"``) or hard-threshold
 (``"threshold"``) detector, or the ground-truth-phase reference controller
 (``"reference"``), which takes its phases from the simulator and so separates
@@ -16,13 +16,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from gait_sim.person import ReactiveGains
 from gait_sim.plant import SOLVER_ITERATIONS, Plant
-from gait_sim.subject import load_subject, load_task
 from knee_fsm_ic.controller import FaultEvent, FsmImpedanceController, GaitEvent
-from knee_fsm_ic.factory import CONTROLLERS, PUBLISHED_IMPEDANCE, REFERENCE_IMPEDANCE, make_controller
-from knee_fsm_ic.features import StrideFeatures, StrideFeatureTracker, Targets
+from knee_fsm_ic.factory import CONTROLLERS, PUBLISHED_IMPEDANCE, REFERENCE_IMPEDANCE
+from knee_fsm_ic.features import StrideFeatures, Targets
 from knee_fsm_ic.impedance import ImpedanceSet, Phase
+from kneesim_core.sample import GroundTruth, SensorSample
 
+from kneesim import closed_loop
 from kneesim.plots import save_figure
 
 DETECTORS = CONTROLLERS
@@ -76,6 +78,7 @@ def walk(
     solver_iterations: int = SOLVER_ITERATIONS,
     person: str = "scripted",
     on_step: Callable[[Plant], None] | None = None,
+    reactive_gains: ReactiveGains | None = None,
 ) -> tuple[Plant, WalkLog]:
     """Walk ``subject`` on ``task`` for ``seconds`` with the controller ``detector`` names.
 
@@ -100,9 +103,12 @@ def walk(
         Iterations of Bullet's contact solver per step (:class:`~gait_sim.plant.Plant`).
     person : str
         ``"scripted"`` or ``"reactive"`` (:class:`~gait_sim.plant.Plant`). The reactive
-        person walks with :data:`~knee_fsm_ic.factory.PUBLISHED_IMPEDANCE` unless ``impedance`` is given.
+        person walks with :data:`~knee_fsm_ic.factory.PUBLISHED_IMPEDANCE` unless ``impedance``
+        is given.
     on_step : callable, optional
         Called with the plant after every step (for measurements the log does not keep).
+    reactive_gains : ReactiveGains, optional
+        The reactive person's gains (default: the plant's; a scripted person ignores them).
 
     Returns
     -------
@@ -118,27 +124,17 @@ def walk(
     """
     if detector not in DETECTORS:
         raise ValueError(f"detector must be one of {', '.join(DETECTORS)}, got {detector!r}")
-    plant = Plant(load_subject(subject), load_task(task), seed=seed, solver_iterations=solver_iterations,
-                  person=person)
-    if plant.reactive and impedance is None:
+    if person == "reactive" and impedance is None:
         impedance = ImpedanceSet.from_array(PUBLISHED_IMPEDANCE)
     if detector == "reference":
         impedance = impedance or ImpedanceSet.from_array(REFERENCE_IMPEDANCE)
-    try:
-        controller = make_controller(detector, body_weight_n=plant.body_weight, truth=lambda: plant.truth,
-                                     impedance=impedance)
-    except ValueError:
-        plant.close()
-        raise
+    plant, controller = closed_loop.start(subject, task, seed=seed, controller=detector, impedance=impedance,
+                                          person=person, reactive_gains=reactive_gains,
+                                          solver_iterations=solver_iterations)
     fsm = controller if isinstance(controller, FsmImpedanceController) else None  # its events are logged
-    tracker = StrideFeatureTracker()
     log = WalkLog(detector)
-    torque = 0.0
-    steps = int(round(seconds / plant.dt))
-    for k in range(steps):
-        sample = plant.step(torque)
-        truth = plant.truth
-        torque = controller.step(sample)
+
+    def record(sample: SensorSample, truth: GroundTruth, torque: float) -> None:
         if fsm is not None:
             log.events.extend(fsm.drain_events())
             log.faults.extend(fsm.drain_faults())
@@ -157,15 +153,17 @@ def walk(
             log.heel_strikes.append(truth.t)
         if truth.toe_off:
             log.toe_offs.append(truth.t)
-        stride = tracker.update(sample.t, math.degrees(sample.knee_angle), phase)
-        if stride is not None:
-            log.strides.append(stride)
-        if truth.fallen:
-            log.fell_at = truth.t
-            break
-        if progress is not None and k % 1000 == 0:
+        if progress is not None and len(log.t) % 1000 == 1:
             progress(sample.t)
-    plant.close()
+
+    def keep(stride: StrideFeatures) -> bool:
+        log.strides.append(stride)
+        return False
+
+    try:
+        log.fell_at = closed_loop.run(plant, controller, seconds, record, keep)
+    finally:
+        plant.close()
     return plant, log
 
 
