@@ -25,6 +25,7 @@ import multiprocessing
 
 import cma
 import numpy as np
+from knee_fsm_ic.factory import CONTROLLERS
 from knee_fsm_ic.settings import load_controller_config
 from kneesim.tuning import check_feasible
 from pice_tuner.config import load_tuner_config
@@ -79,7 +80,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--subject", default="AB1")
     parser.add_argument("--task", default="treadmill")
-    parser.add_argument("--detector", default="ds", choices=("ds", "threshold", "reference"))
+    parser.add_argument("--detector", default="ds", choices=CONTROLLERS)
     parser.add_argument("--generations", type=int, default=15)
     parser.add_argument("--popsize", type=int, default=8)
     parser.add_argument("--sigma", type=float, default=0.5, help="initial step, in UNIT")

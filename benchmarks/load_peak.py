@@ -32,6 +32,7 @@ import argparse
 
 import numpy as np
 from gait_sim.subject import gait_timing, subject_names
+from knee_fsm_ic.factory import CONTROLLERS
 from kneesim.walk import walk
 
 TASKS = ("treadmill", "level_ground")
@@ -72,7 +73,7 @@ def main() -> None:
     parser.add_argument("--tasks", nargs="+", default=list(TASKS))
     parser.add_argument("--seconds", type=float, default=30.0, help="walk per subject and task [s]")
     parser.add_argument("--seed", type=int, default=1)
-    parser.add_argument("--detector", choices=("ds", "threshold", "reference"), default="ds",
+    parser.add_argument("--detector", choices=CONTROLLERS, default="ds",
                         help="the FSM's detector, or reference: ground-truth phases (the plant test's)")
     parser.add_argument("--strides", action="store_true", help="print every stride, not just the medians")
     args = parser.parse_args()

@@ -20,6 +20,7 @@ import sys
 import time
 
 import numpy as np
+from knee_fsm_ic.factory import CONTROLLERS
 from kneesim.tuning import collect_samples, compare_initial_policies, comparison_table
 from pice_tuner.config import PRESETS, load_tuner_config
 from pice_tuner.policy_bank import PolicyBank
@@ -32,7 +33,7 @@ def main() -> int:
     parser.add_argument("--task", default="treadmill")
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
     parser.add_argument("--targets", default=None, help="targets YAML (default: packaged)")
-    parser.add_argument("--detector", default="reference", choices=["reference", "ds", "threshold"])
+    parser.add_argument("--detector", default="reference", choices=CONTROLLERS)
     parser.add_argument("--max-updates", type=int, default=135)
     parser.add_argument("--preset", default="seed", choices=list(PRESETS),
                         help="tuner preset (the README's figures: calibrated)")

@@ -35,10 +35,10 @@ import time
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Literal
 
 import numpy as np
 from gait_sim.subject import load_subject
+from knee_fsm_ic.factory import Controller
 from knee_fsm_ic.features import (
     StrideFeatures,
     Targets,
@@ -56,7 +56,7 @@ from pice_tuner.update_loop import ImpedanceUpdateLoop, LoopCounters, UpdateResu
 
 from kneesim import closed_loop
 
-Detector = Literal["ds", "threshold", "reference"]
+Detector = Controller  # the phase source of a trial: an FSM detector or the ground truth
 
 
 @dataclass
