@@ -43,6 +43,7 @@ from pathlib import Path
 import numpy as np
 from kneesim.bag import info, read_messages
 from kneesim.launch import Supervisor, graph_commands, graph_env
+from kneesim_core.codecs import decode_status
 
 from kneesim_core import contract as c
 
@@ -139,8 +140,8 @@ def main() -> int:
     counts = {name: t.count for name, t in summary.topics.items()}
     trips = {"timer": 0, "sample": 0}
     for _, _, msg in read_messages(bag, [c.FAULT.name]):
-        status = msg.status[0]
-        values = {kv.key: kv.value for kv in status.values}
+        status = decode_status(msg)
+        values = status.values
         if status.name == f"{c.FSM_NODE}/watchdog" and values.get("state") == "tripped":
             trips[values.get("detected_by", "timer")] += 1
     coverage = command_coverage(bag)

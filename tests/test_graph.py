@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from kneesim_core.codecs import decode_status
 from test_graph_bad_input import FSM_IC
 
 import knee_fsm_ic
@@ -286,8 +287,8 @@ def test_replaying_the_sensor_topics_reproduces_the_phase_sequence(graph_run, tm
     with AnyReader([graph_run.bag]) as reader:
         events = [conn for conn in reader.connections if conn.topic == c.GAIT_EVENT.name]
         for conn, _, raw in reader.messages(connections=events):
-            status = reader.deserialize(raw, conn.msgtype).status[0]
-            values = {kv.key: kv.value for kv in status.values}
+            status = decode_status(reader.deserialize(raw, conn.msgtype))
+            values = status.values
             if float(values["t"]) <= last_t + 1e-9:
                 recorded.append((values["t"], status.message))
     replayed = [(e["t"], e["message"]) for e in replay["data"][c.GAIT_EVENT.name]]

@@ -689,7 +689,7 @@ def test_fuzzing_every_input_topic_and_parameter_kills_no_node_and_every_rejecti
             assert future.done(), name
             refused[name] += sum(not r.successful for r in future.result().results)
         # Every node reported its rejected messages on /knee/fault, with the reason.
-        reported = {m.status[0].name for m in faults}
+        reported = {decode_status(m).name for m in faults}
         for kind in ("plant/rejected_torque_command", "fsm_ic/rejected_stamp", "fsm_ic/rejected_update",
                      "impedance_update/rejected_message", "pice_policy_server/rejected_message"):
             assert kind in reported, (kind, sorted(reported))
