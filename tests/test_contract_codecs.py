@@ -17,6 +17,7 @@ import pytest
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from kneesim_core.codecs import (
+    CODECS,
     STATUS_TOPICS,
     CodecError,
     FsmState,
@@ -219,3 +220,16 @@ def test_the_nodes_and_bag_tools_unpack_no_topic_by_position() -> None:
         for function in functions:
             body = _body(path, function)
             assert "msg.data" not in body and "data[" not in body and ".status" not in body, (path, function)
+
+
+STRUCTURED = ("std_msgs/msg/Float64MultiArray", "diagnostic_msgs/msg/DiagnosticArray")
+
+
+def test_every_structured_topic_of_the_contract_has_its_pair() -> None:
+    """A topic whose message is a layout (a multi-array, a status list) is encoded and decoded by a pair,
+    named in the README table; the standard messages (joint state, wrench, clock, phase name) are not."""
+    structured = {t.name for t in c.TOPICS if t.type in STRUCTURED}
+    assert set(CODECS) == structured
+    for name, (encode, decode) in CODECS.items():
+        assert encode.__name__.startswith("encode_") and decode.__name__.startswith("decode_"), name
+        assert f"`{encode.__name__}` / `{decode.__name__}`" in c.markdown_table()

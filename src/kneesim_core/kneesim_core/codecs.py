@@ -433,3 +433,19 @@ def decode_status(msg: Any) -> Status:
         raise CodecError(f"repeated key in {[kv.key for kv in status.values]}")
     stamp = msg.header.stamp
     return Status(status.name, status.message, level, stamp.sec * 1_000_000_000 + stamp.nanosec, values)
+
+
+# -- the pair of each topic ---------------------------------------------------------------------
+
+# Every contract topic whose message is structured by a layout (not a standard message read
+# field by field) and its encode/decode pair; the README's contract table names them.
+CODECS = {
+    c.FSM_STATE.name: (encode_fsm_state, decode_fsm_state),
+    c.IMPEDANCE.name: (encode_impedance, decode_impedance),
+    c.IMPEDANCE_COMMAND.name: (encode_impedance_command, decode_impedance_command),
+    c.IMPEDANCE_BOUNDS.name: (encode_bounds, decode_bounds),
+    c.PICE_REQUEST.name: (encode_request, decode_request),
+    c.PICE_ACTION.name: (encode_action, decode_action),
+    c.PICE_POLICY.name: (encode_policy, decode_policy),
+    **{topic.name: (encode_status, decode_status) for topic in STATUS_TOPICS},
+}

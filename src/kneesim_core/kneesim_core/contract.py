@@ -222,13 +222,18 @@ def time_of(sec: int, nanosec: int, period_s: float) -> float:
 
 
 def markdown_table() -> str:
-    """The README table of the contract, one row per topic and the service."""
-    rows = ["| topic | type | from -> to | QoS | content (SI) |", "|---|---|---|---|---|"]
+    """The README table of the contract, one row per topic and the service, with each structured
+    topic's encode/decode pair (:data:`kneesim_core.codecs.CODECS`)."""
+    from kneesim_core.codecs import CODECS  # the codecs build on this module's layouts
+
+    rows = ["| topic | type | from -> to | QoS | content (SI) | codec (`kneesim_core.codecs`) |",
+            "|---|---|---|---|---|---|"]
     for topic in TOPICS:
         short = topic.type.replace("/msg/", "/")
-        rows.append(f"| {topic.name} | {short} | {topic.route} | {topic.qos} | {topic.content} |")
+        pair = " / ".join(f"`{f.__name__}`" for f in CODECS[topic.name]) if topic.name in CODECS else ""
+        rows.append(f"| {topic.name} | {short} | {topic.route} | {topic.qos} | {topic.content} | {pair} |")
     name, kind, route, content = RETRAIN_SERVICE
-    rows.append(f"| {name} (service) | {kind.replace('/srv/', '/')} | {route} | | {content} |")
+    rows.append(f"| {name} (service) | {kind.replace('/srv/', '/')} | {route} | | {content} | |")
     return "\n".join(rows)
 
 
