@@ -27,8 +27,6 @@ from kneesim_core.sample import GroundTruth, SensorSample
 from kneesim import closed_loop
 from kneesim.plots import save_figure
 
-DETECTORS = CONTROLLERS
-
 
 @dataclass
 class WalkLog:
@@ -122,8 +120,8 @@ def walk(
     ValueError
         If ``detector`` is unknown or ``impedance`` is outside the configured bounds.
     """
-    if detector not in DETECTORS:
-        raise ValueError(f"detector must be one of {', '.join(DETECTORS)}, got {detector!r}")
+    if detector not in CONTROLLERS:  # before a plant is built for nothing
+        raise ValueError(f"detector must be one of {', '.join(CONTROLLERS)}, got {detector!r}")
     if person == "reactive" and impedance is None:
         impedance = ImpedanceSet.from_array(PUBLISHED_IMPEDANCE)
     if detector == "reference":
