@@ -20,6 +20,7 @@ from knee_fsm_ic.settings import load_controller_config
 from kneesim.bag import info, main_plot, read_messages
 from kneesim.bag_plot import walk_log_from_bag
 from kneesim.launch import NodeProcess, Supervisor, graph_definition
+from kneesim_core.codecs import decode_status
 
 from kneesim_core import contract as c
 
@@ -126,8 +127,8 @@ def test_every_node_stamps_diagnostics_with_sim_time(installed_run) -> None:
     _, bag, _ = installed_run
     stamps = {}
     for _, _, msg in read_messages(bag, [c.DIAGNOSTICS.name]):
-        for status in msg.status:
-            stamps.setdefault(status.name, []).append(msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec)
+        status = decode_status(msg)
+        stamps.setdefault(status.name, []).append(1e-9 * status.stamp_ns)
     assert set(stamps) == {spec.name for spec in graph_definition("AB1", "treadmill", "lockstep", 0, 0, bag)}
     assert max(max(s) for s in stamps.values()) <= RUN_S + 0.01, stamps
     assert max(stamps[c.PLANT_NODE]) > 0

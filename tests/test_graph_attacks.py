@@ -16,6 +16,7 @@ import time
 from array import array
 
 import test_graph_bad_input as bad_input
+from kneesim_core.codecs import decode_status
 from std_msgs.msg import Float64MultiArray
 from test_graph_bad_input import BIN, FSM_IC, PEER, Peer, _sample_pair, domain_id, env_for, start, stop
 
@@ -27,7 +28,7 @@ ROGUE_TORQUE_NM = 60.0
 
 
 def _values(msg) -> dict[str, str]:
-    return {kv.key: kv.value for kv in msg.status[0].values}
+    return decode_status(msg).values
 
 
 def _command(stamp, name: str, efforts: list[float]):
@@ -113,16 +114,16 @@ def test_a_rogue_node_moves_no_knee_and_is_reported(tmp_path):
     assert not [tau for tau in applied if abs(tau - ROGUE_TORQUE_NM) < 1e-9]
     # Each foreign publisher is reported: on the torque command (plant), the impedance command and the
     # sensor topics (fsm_ic); the update did not come into force and no restart was taken.
-    reported = {(m.status[0].name, m.status[0].message.split(":")[0]) for m in faults}
+    reported = {(decode_status(m).name, decode_status(m).message.split(":")[0]) for m in faults}
     for node, topic in ((c.PLANT_NODE, c.TORQUE_COMMAND), (c.FSM_NODE, c.IMPEDANCE_COMMAND),
                         (c.FSM_NODE, c.JOINT_STATE), (c.FSM_NODE, c.PYLON_WRENCH)):
         assert (f"{node}/foreign_publisher", f"second publisher on {topic.name}") in reported, topic.name
-    names = [m.status[0].name for m in faults]
+    names = [decode_status(m).name for m in faults]
     assert "fsm_ic/plant_restart" not in names
     assert [round(m.data[12]) for m in impedance] == [-1], "the rogue's update came into force"
     # /diagnostics says so too, with the refused messages counted.
-    plant_health = [_values(m) for m in diagnostics if m.status[0].name == c.PLANT_NODE]
-    fsm_health = [_values(m) for m in diagnostics if m.status[0].name == c.FSM_NODE]
+    plant_health = [_values(m) for m in diagnostics if decode_status(m).name == c.PLANT_NODE]
+    fsm_health = [_values(m) for m in diagnostics if decode_status(m).name == c.FSM_NODE]
     assert int(plant_health[-1]["foreign_publishers"]) == 1
     assert int(plant_health[-1]["foreign_commands_refused"]) > 2000
     assert int(fsm_health[-1]["foreign_publishers"]) == 3
@@ -165,9 +166,10 @@ def test_malformed_torque_commands_are_rejected_not_applied(tmp_path):
     applied = [m.effort[0] for m in joints]
     assert len(applied) > 2000 and answered > 2000
     assert not [tau for tau in applied if abs(tau) == ROGUE_TORQUE_NM]
-    rejected = [m.status[0].message for m in faults if m.status[0].name == "plant/rejected_torque_command"]
+    rejected = [status.message for status in map(decode_status, faults)
+                if status.name == "plant/rejected_torque_command"]
     assert rejected and any("not [knee_prosthetic]" in r for r in rejected), rejected
-    health = [_values(m) for m in diagnostics if m.status[0].name == c.PLANT_NODE]
+    health = [_values(m) for m in diagnostics if decode_status(m).name == c.PLANT_NODE]
     assert int(health[-1]["rejected_commands"]) > 0
     stats = json.loads((tmp_path / "plant.json").read_text())
     assert stats["rejected_commands"] >= answered - 5, (stats, answered)  # the last few may be in flight
@@ -188,9 +190,9 @@ def test_a_nan_update_index_is_refused_and_fsm_ic_lives_on(fsm_graph):
         pub.publish(msg)
     assert peer.spin_until(lambda: len(faults) >= 3)
     seen = len(diagnostics)
-    assert peer.spin_until(lambda: len([m for m in diagnostics[seen:] if m.status[0].name == c.FSM_NODE]) >= 2)
+    assert peer.spin_until(lambda: sum(decode_status(m).name == c.FSM_NODE for m in diagnostics[seen:]) >= 2)
     assert fsm.poll() is None
-    reasons = [m.status[0].message for m in faults]
+    reasons = [decode_status(m).message for m in faults]
     assert reasons[0] == "refused impedance update nan: update index nan is not an integer in 0..2147483647"
     assert reasons[1].startswith("refused impedance update inf: update index inf")
     assert reasons[2].startswith("refused impedance update 2: update index 2.5")
@@ -219,11 +221,11 @@ def test_far_future_halves_are_dropped_within_a_window(fsm_graph):
             peer.executor.spin_once(timeout_sec=0.0)
 
     def dropped() -> int:
-        health = [_values(m) for m in diagnostics if m.status[0].name == c.FSM_NODE]
+        health = [_values(m) for m in diagnostics if decode_status(m).name == c.FSM_NODE]
         return int(health[-1].get("future_halves_dropped", -1)) if health else -1
 
     assert peer.spin_until(lambda: dropped() == 5000, timeout=30), dropped()
-    assert "fsm_ic/rejected_future_stamp" in [m.status[0].name for m in faults]
+    assert "fsm_ic/rejected_future_stamp" in [decode_status(m).name for m in faults]
     assert fsm.poll() is None
     assert stop(fsm)[0] == 0
 
@@ -253,9 +255,9 @@ def test_without_commands_the_plant_applies_the_damping_only_safe_torque():
                 proc.wait()
         peer.close()
     assert rc == 0, output
-    names = [m.status[0].name for m in faults]
+    names = [decode_status(m).name for m in faults]
     assert "plant/command_timeout" in names and "plant/controller_lost" in names
-    timeout = next(m.status[0].message for m in faults if m.status[0].name == "plant/command_timeout")
+    timeout = next(decode_status(m).message for m in faults if decode_status(m).name == "plant/command_timeout")
     assert "safe mode: damping only (0.05 Nms/deg)" in timeout
     # Each step after the kill (a few samples were in flight) applied -C * omega of the step before (the
     # plant's own velocity; the published one carries the encoder's noise), not the last command.
@@ -408,7 +410,7 @@ def test_a_flood_of_malformed_requests_is_counted_and_logged_once_a_second(tmp_p
         flood_s = time.monotonic() - started
 
         def counted() -> int:
-            health = [_values(m) for m in diagnostics if m.status[0].name == c.POLICY_NODE]
+            health = [_values(m) for m in diagnostics if decode_status(m).name == c.POLICY_NODE]
             return int(health[-1]["malformed_requests"]) if health else 0
 
         # Reliable, keep-last 10: a reader that falls behind may lose some; most arrive.
@@ -426,7 +428,7 @@ def test_a_flood_of_malformed_requests_is_counted_and_logged_once_a_second(tmp_p
     assert 1 <= len(logged) <= flood_s + 12, (len(logged), flood_s)  # one a second, not one a request
     counts = [int(n) for n in re.findall(r"\((\d+) rejected so far\)", "\n".join(logged))]
     assert counts == sorted(counts) and counts[-1] <= taken and taken >= 10 * len(logged)
-    reported = [_values(m) for m in faults if m.status[0].name == "pice_policy_server/rejected_message"]
+    reported = [_values(m) for m in faults if decode_status(m).name == "pice_policy_server/rejected_message"]
     assert 1 <= len(reported) <= len(logged)
     assert int(reported[-1]["rejected"]) == counts[len(reported) - 1]
 
@@ -455,9 +457,9 @@ def test_only_impedance_update_s_requests_are_served(tmp_path):
             peer.spin_until(lambda: False, timeout=0.2)
 
         def reported() -> list:
-            return [m for m in faults if m.status[0].name == "pice_policy_server/foreign_publisher"]
+            return [m for m in faults if decode_status(m).name == "pice_policy_server/foreign_publisher"]
 
-        assert peer.spin_until(reported, timeout=10), [m.status[0].name for m in faults]
+        assert peer.spin_until(reported, timeout=10), [decode_status(m).name for m in faults]
         assert not actions, [list(a.data) for a in actions]
         expected = owner.create_publisher(Float64MultiArray, c.PICE_REQUEST.name,
                                           c.qos_profile(c.PICE_REQUEST.qos))
@@ -467,9 +469,9 @@ def test_only_impedance_update_s_requests_are_served(tmp_path):
             if peer.spin_until(lambda: actions, timeout=0.2):
                 break
         assert actions and {round(a.data[0]) for a in actions} == {0}
-        health = [_values(m) for m in diagnostics if m.status[0].name == c.POLICY_NODE]
+        health = [_values(m) for m in diagnostics if decode_status(m).name == c.POLICY_NODE]
         assert peer.spin_until(lambda: any(int(_values(m).get("foreign_requests_refused", 0)) >= 5
-                                           for m in diagnostics if m.status[0].name == c.POLICY_NODE),
+                                           for m in diagnostics if decode_status(m).name == c.POLICY_NODE),
                                timeout=5), health[-1:]
         code, output = stop(server)
     finally:
@@ -479,4 +481,4 @@ def test_only_impedance_update_s_requests_are_served(tmp_path):
         owner.destroy_node()
         peer.close()
     assert code == 0, output[-3000:]
-    assert "second publisher on /pice/request: node /bad_input_peer" in reported()[0].status[0].message
+    assert "second publisher on /pice/request: node /bad_input_peer" in decode_status(reported()[0]).message

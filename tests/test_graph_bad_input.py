@@ -18,6 +18,7 @@ from pathlib import Path
 import pytest
 import rclpy
 from gait_sim.subject import body_weight_n, load_subject
+from kneesim_core.codecs import decode_status
 from kneesim_core.node_support import EXIT_BAD_PARAMETERS
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
@@ -144,7 +145,7 @@ def test_nan_joint_states_are_rejected_counted_and_answered(fsm_graph):
     torques = [m.effort[0] for m in commands]
     assert all(math.isfinite(tau) for tau in torques)
     assert torques[70 - 1] == 0.0  # beyond the hold of 20 rejected samples: motor off
-    names = [m.status[0].name for m in faults]
+    names = [decode_status(m).name for m in faults]
     assert names.count("fsm_ic/rejected_sample") == 1  # one report per run of bad samples
     assert "fsm_ic/sensor" in names  # the controller's own fault: torque set to 0 Nm
     assert fsm.poll() is None
@@ -171,7 +172,7 @@ def test_out_of_range_and_malformed_impedance_commands_are_refused_with_a_reason
     pub.publish(msg)
     assert peer.spin_until(lambda: len(faults) >= 2)
     peer.spin_until(lambda: False, timeout=1.0)
-    reasons = [m.status[0].message for m in faults]
+    reasons = [decode_status(m).message for m in faults]
     assert reasons[0] == "refused impedance update 0: STE: stiffness 50 outside [0, 10]"
     assert reasons[1].startswith("refused impedance update nan: expected 13 values")
     assert len(reasons) == 2 and fsm.poll() is None

@@ -22,6 +22,7 @@ import numpy as np
 import pytest
 import yaml
 from kneesim.bag import BagError, format_info, format_size, info, read_messages, read_raw
+from kneesim_core.codecs import decode_status
 from mcap.reader import make_reader
 from rosbags.rosbag2 import Reader, StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
@@ -147,7 +148,7 @@ def seq_of(topic: str, msg) -> int:
         return round(msg.data[0] * 1000)
     if topic == "/test/extra":
         return msg.data
-    return int(msg.status[0].message)
+    return int(decode_status(msg).message)
 
 
 def test_sigterm_bag_is_complete(tmp_path: Path, ros_env, procs) -> None:
@@ -201,8 +202,8 @@ def test_sigterm_bag_is_complete(tmp_path: Path, ros_env, procs) -> None:
     assert seqs[c.GAIT_EVENT.name] == list(range(0, n, 10))
 
     # The recorder's own health on /diagnostics (recorded with the rest): its written count grows.
-    health = [{kv.key: kv.value for kv in msg.status[0].values}
-              for _, _, msg in read_messages(bag, [c.DIAGNOSTICS.name]) if msg.status[0].name == "recorder"]
+    statuses = [decode_status(msg) for _, _, msg in read_messages(bag, [c.DIAGNOSTICS.name])]
+    health = [status.values for status in statuses if status.name == "recorder"]
     assert health, "no /diagnostics from the recorder"
     written = [int(h["messages_written"]) for h in health]
     assert written == sorted(written) and health[-1]["bag"] == str(bag)
@@ -389,9 +390,9 @@ def test_stamps_going_backwards_are_recorded_and_marked(tmp_path: Path, ros_env,
     assert recorder.wait(timeout=30) == 0
     joint = [int(m.position[0]) for _, _, m in read_messages(bag, [c.JOINT_STATE.name])]
     assert joint == [1, 2, 3, 1, 4]  # recorded as received
-    marks = [m.status[0] for _, _, m in read_messages(bag, ["/recorder/stamp_backwards"])]
+    marks = [decode_status(m) for _, _, m in read_messages(bag, ["/recorder/stamp_backwards"])]
     assert len(marks) == 1
-    values = {kv.key: kv.value for kv in marks[0].values}
+    values = marks[0].values
     assert values["topic"] == c.JOINT_STATE.name
     assert (int(values["stamp_ns"]), int(values["previous_ns"])) == (1_000_000, 3_000_000)
 
