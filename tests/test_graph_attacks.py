@@ -16,7 +16,7 @@ import time
 from array import array
 
 import test_graph_bad_input as bad_input
-from kneesim_core.codecs import decode_status
+from kneesim_core.codecs import decode_impedance, decode_status
 from std_msgs.msg import Float64MultiArray
 from test_graph_bad_input import BIN, FSM_IC, PEER, Peer, _sample_pair, domain_id, env_for, start, stop
 
@@ -120,7 +120,7 @@ def test_a_rogue_node_moves_no_knee_and_is_reported(tmp_path):
         assert (f"{node}/foreign_publisher", f"second publisher on {topic.name}") in reported, topic.name
     names = [decode_status(m).name for m in faults]
     assert "fsm_ic/plant_restart" not in names
-    assert [round(m.data[12]) for m in impedance] == [-1], "the rogue's update came into force"
+    assert [round(decode_impedance(m).index) for m in impedance] == [-1], "the rogue's update came into force"
     # /diagnostics says so too, with the refused messages counted.
     plant_health = [_values(m) for m in diagnostics if decode_status(m).name == c.PLANT_NODE]
     fsm_health = [_values(m) for m in diagnostics if decode_status(m).name == c.FSM_NODE]

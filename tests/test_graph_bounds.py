@@ -9,6 +9,7 @@ import subprocess
 import numpy as np
 import yaml
 from knee_fsm_ic.settings import DEFAULT_CONFIG_PATH, load_controller_config
+from kneesim_core.codecs import decode_bounds
 from test_graph_bad_input import BIN, FSM_IC, Peer, domain_id, env_for, start, stop
 
 from kneesim_core import contract as c
@@ -34,7 +35,7 @@ def test_update_node_takes_the_bounds_fsm_ic_enforces(tmp_path) -> None:
         assert peer.spin_until(lambda: received, timeout=90), "no latched /knee/impedance_bounds"
         msg = received[-1]
         assert [d.label for d in msg.layout.dim] == [label for label, _ in c.BOUNDS_DIMS]
-        np.testing.assert_array_equal(np.asarray(msg.data).reshape(2, -1), enforced)
+        np.testing.assert_array_equal(decode_bounds(msg), enforced)
         # Started after fsm_ic has published: the latched bounds still reach it. Its log says which
         # bounds it clips to once its loop starts (a file: an unread pipe could block the node).
         with open(update_log, "w") as log:
