@@ -22,7 +22,7 @@ import numpy as np
 import pytest
 import yaml
 from kneesim.bag import BagError, format_info, format_size, info, read_messages, read_raw
-from kneesim_core.codecs import decode_status
+from kneesim_core.codecs import decode_fsm_state, decode_status
 from mcap.reader import make_reader
 from rosbags.rosbag2 import Reader, StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
@@ -145,7 +145,7 @@ def seq_of(topic: str, msg) -> int:
     if topic == c.PYLON_WRENCH.name:
         return int(msg.wrench.force.z)
     if topic == c.FSM_STATE.name:
-        return round(msg.data[0] * 1000)
+        return round(decode_fsm_state(msg).t * 1000)
     if topic == "/test/extra":
         return msg.data
     return int(decode_status(msg).message)
