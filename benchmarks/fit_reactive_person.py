@@ -1,7 +1,7 @@
 """CMA-ES over the reactive person's gains, scored on physiology and survival only (issue 19).
 
 Each candidate :class:`gait_sim.person.ReactiveGains` walks the FSM controller (DS detector)
-at kneesim.walk.PUBLISHED_IMPEDANCE in each case of ``--cases`` (subject, task, noise seed)
+at knee_fsm_ic.factory.PUBLISHED_IMPEDANCE in each case of ``--cases`` (subject, task, noise seed)
 for up to ``--seconds``, through kneesim.walk.walk, and each walk is measured by
 benchmarks/plant_physiology.py's :func:`measure` (the acceptance numbers, one code for both).
 Its cost (lower is better) is
@@ -44,7 +44,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import functools
 import json
 import math
 import pickle
@@ -52,10 +51,9 @@ import time
 from pathlib import Path
 
 import cma
-import kneesim.walk
 import numpy as np
 from gait_sim.person import AB1_TREADMILL_GAINS, ReactiveGains
-from gait_sim.plant import Plant
+from kneesim.walk import walk
 from plant_physiology import ToeClearance, measure
 
 STRIDE_TARGET_S = 1.35  # normative-gait.md, 0.6 m/s treadmill
@@ -116,15 +114,9 @@ def gains_from(x: np.ndarray, base: ReactiveGains) -> ReactiveGains:
 
 def walk_case(subject: str, task: str, seed: int, seconds: float, gains: ReactiveGains) -> dict[str, float]:
     """Walk one case with ``gains``; plant_physiology.measure()'s numbers, and body weight [N]."""
-    # walk() builds its own Plant and takes no gains (kneesim.walk is another package's):
-    # hand it a Plant with these gains, as plant_physiology.py --reactive-gains does.
-    original = kneesim.walk.Plant
-    kneesim.walk.Plant = functools.partial(Plant, reactive_gains=gains)
-    try:
-        clearance = ToeClearance()
-        plant, log = kneesim.walk.walk(subject, task, seconds, seed=seed, person="reactive", on_step=clearance)
-    finally:
-        kneesim.walk.Plant = original
+    clearance = ToeClearance()
+    plant, log = walk(subject, task, seconds, seed=seed, person="reactive", on_step=clearance,
+                      reactive_gains=gains)
     return {**measure(log, plant, clearance), "body_weight_n": plant.body_weight}
 
 

@@ -3,7 +3,7 @@
 For each shipped subject and task, and for each person (``scripted``: the reference-stride
 playback of gait_sim.human; ``reactive``: the physics-driven person of gait_sim.person), walks
 the FSM controller (Dempster-Shafer detector) at the person's default impedance (the FSM's
-configured one for the scripted person, kneesim.walk.PUBLISHED_IMPEDANCE for the reactive one)
+configured one for the scripted person, knee_fsm_ic.factory.PUBLISHED_IMPEDANCE for the reactive one)
 and prints, over the strides between true prosthetic heel strikes after the first two:
 
 - walked: seconds without a fall (goal 120); n, stride: strides measured, mean stride [s]
@@ -30,7 +30,7 @@ TREADMILL_GAINS, BOTH_TASKS_GAINS; CMA-ES searches) instead of its defaults.
 ``--directions`` prints instead, per subject and task (reactive person), whether the person
 reacts to the impedance in the physically expected direction (issue 19): the FSM's stride
 features (knee_fsm_ic.features, strides 3 on, noise seeds ``--direction-seeds``, each walk
-``--direction-seconds``) at kneesim.walk.PUBLISHED_IMPEDANCE and with one parameter changed
+``--direction-seconds``) at knee_fsm_ic.factory.PUBLISHED_IMPEDANCE and with one parameter changed
 by :data:`DIRECTIONS` (STF K up should lower the STF peak, SWF theta_e down lower the SWF
 peak, SWE C up lengthen SWE), or the time of a fall.
 
@@ -42,17 +42,22 @@ Run: .venv/bin/python benchmarks/plant_physiology.py [--seconds 120] [--persons 
 from __future__ import annotations
 
 import argparse
-import functools
 import math
 
-import kneesim.walk
 import numpy as np
-from gait_sim.person import AB1_TREADMILL_GAINS, AB1_TREADMILL_SWING_GAINS, BOTH_TASKS_GAINS, TREADMILL_GAINS
+from gait_sim.person import (
+    AB1_TREADMILL_GAINS,
+    AB1_TREADMILL_SWING_GAINS,
+    BOTH_TASKS_GAINS,
+    TREADMILL_GAINS,
+    ReactiveGains,
+)
 from gait_sim.plant import PERSONS, Plant
 from gait_sim.subject import subject_names
+from knee_fsm_ic.factory import PUBLISHED_IMPEDANCE
 from knee_fsm_ic.features import average_features
 from knee_fsm_ic.impedance import ImpedanceSet
-from kneesim.walk import PUBLISHED_IMPEDANCE, WalkLog, walk
+from kneesim.walk import WalkLog, walk
 
 TASKS = ("treadmill", "level_ground")
 REACTIVE_GAINS = {"default": None, "ab1_treadmill": AB1_TREADMILL_GAINS,
@@ -175,7 +180,7 @@ GOALS = {"walked_s": "120", "stance": ".58-.7", "toe_off_knee_deg": ">=25", "swi
 
 
 # (label, phase row, parameter column (K, theta_e, C), change, the feature it should move:
-# (P or D, phase), the sign of that move) in kneesim.walk.PUBLISHED_IMPEDANCE's units.
+# (P or D, phase), the sign of that move) in knee_fsm_ic.factory.PUBLISHED_IMPEDANCE's units.
 DIRECTIONS = (
     ("STF K +1 Nm/deg", 0, 0, 1.0, ("P", 0), -1),
     ("SWF theta_e -5 deg", 2, 1, -5.0, ("P", 2), -1),
@@ -183,11 +188,11 @@ DIRECTIONS = (
 )
 
 
-def directions(subject: str, task: str, seconds: float, seeds: list[int]) -> None:
+def directions(subject: str, task: str, seconds: float, seeds: list[int], gains: ReactiveGains | None) -> None:
     """Print the feature each of :data:`DIRECTIONS` should move, at the default and changed."""
     def features(impedance: np.ndarray, seed: int) -> tuple[dict[str, np.ndarray], float | None]:
         _, log = walk(subject, task, seconds, seed=seed, person="reactive",
-                      impedance=ImpedanceSet.from_array(impedance))
+                      impedance=ImpedanceSet.from_array(impedance), reactive_gains=gains)
         P, D, _ = average_features(log.strides[SKIP_STRIDES:])
         return {"P": P, "D": 100.0 * D}, log.fell_at
 
@@ -227,14 +232,11 @@ if __name__ == "__main__":
     parser.add_argument("--direction-seconds", type=float, default=30.0)
     parser.add_argument("--direction-seeds", nargs="+", type=int, default=[0, 1])
     args = parser.parse_args()
-    if args.reactive_gains != "default":
-        # walk() builds its own Plant and takes no gains (kneesim.walk is another package's):
-        # hand it a Plant with these gains (a scripted person ignores them).
-        kneesim.walk.Plant = functools.partial(Plant, reactive_gains=REACTIVE_GAINS[args.reactive_gains])
     if args.directions:
         for subject in args.subjects:
             for task in args.tasks:
-                directions(subject, task, args.direction_seconds, args.direction_seeds)
+                directions(subject, task, args.direction_seconds, args.direction_seeds,
+                           REACTIVE_GAINS[args.reactive_gains])
         raise SystemExit(0)
     header = f"{'person':9s} {'subject':7s} {'task':12s} " + " ".join(
         f"{name:>{len(_cell({}, key, fmt))}s}" for key, name, fmt in COLUMNS)
@@ -245,7 +247,8 @@ if __name__ == "__main__":
         for subject in args.subjects:
             for task in args.tasks:
                 clearance = ToeClearance()
-                plant, log = walk(subject, task, args.seconds, seed=0, person=person, on_step=clearance)
+                plant, log = walk(subject, task, args.seconds, seed=0, person=person, on_step=clearance,
+                                  reactive_gains=REACTIVE_GAINS[args.reactive_gains])
                 row = measure(log, plant, clearance)
                 print(f"{person:9s} {subject:7s} {task:12s} "
                       + " ".join(_cell(row, key, fmt) for key, _, fmt in COLUMNS), flush=True)

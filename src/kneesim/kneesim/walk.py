@@ -1,7 +1,7 @@
 """A walking session: the plant closed with a knee controller, recorded per sample and per stride.
 
 This is the in-process fast path: the same plant and controller objects that the
-ROS nodes wrap, stepped in one loop at full speed. The controller is the FSM
+ROS nodes wrap, stepped by :mod:`kneesim.closed_loop` at full speed. The controller is the FSM
 impedance controller with the Dempster-Shafer (``"ds"``) or hard-threshold
 (``"threshold"``) detector, or the ground-truth-phase reference controller
 (``"reference"``), which takes its phases from the simulator and so separates
@@ -16,38 +16,16 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from gait_sim.person import ReactiveGains
 from gait_sim.plant import SOLVER_ITERATIONS, Plant
-from gait_sim.subject import load_subject, load_task
 from knee_fsm_ic.controller import FaultEvent, FsmImpedanceController, GaitEvent
-from knee_fsm_ic.features import StrideFeatures, StrideFeatureTracker, Targets
+from knee_fsm_ic.factory import CONTROLLERS, PUBLISHED_IMPEDANCE, REFERENCE_IMPEDANCE
+from knee_fsm_ic.features import StrideFeatures, Targets
 from knee_fsm_ic.impedance import ImpedanceSet, Phase
-from knee_fsm_ic.reference import GroundTruthPhaseController
-from knee_fsm_ic.settings import load_controller_config
+from kneesim_core.sample import GroundTruth, SensorSample
 
+from kneesim import closed_loop
 from kneesim.plots import save_figure
-
-# Default impedance of the reference controller (ground-truth phases), found by hand against
-# the plant (issue 2): K [Nm/deg], theta_e [deg], C [Nms/deg] for STF, STE, SWF, SWE. On AB1's
-# treadmill walk it puts all four peak features within 1.5 deg of the treadmill targets
-# (config/targets.yaml of knee_fsm_ic; tests/test_plant.py measures it). The FSM's default, the
-# `impedance` block of knee_fsm_ic's config/controller.yaml, is a different set: found by
-# search, it puts the durations in the target set too (the comments there say how and why).
-# STE keeps STF's stiffness, and its equilibrium near STF's, so that the knee torque does not
-# drop at the stance-flexion peak: an STE of 1 Nm/deg towards 10 deg let a knee held at -50 Nm
-# go at once, the knee yielded, and the body it dropped loaded TF2's prosthesis with 1.3-1.4 BW
-# in mid-stance on level ground (benchmarks/load_peak.py --detector reference).
-DEFAULT_IMPEDANCE = np.array(
-    [[3.6, 0.0, 0.05], [3.6, 4.0, 0.05], [0.6, 41.0, 0.02], [2.0, 8.0, 0.08]]
-)
-# Default impedance for the reactive person (gait_sim.person), chosen inside the published
-# powered-knee ranges (shared/reference/pice-parameters.md, "Typical knee impedance": Sup et al.
-# 2009 and the plausible ranges), not searched: K [Nm/deg], theta_e [deg], C [Nms/deg] for
-# STF, STE, SWF, SWE. Stance phases near the middle of K 2.5-5, theta_e 6-14, C 0.02-0.06; SWF
-# Sup's 0.10-0.15 / 65 / 0.01-0.02; SWE K 0.10-0.25, theta_e 0-5, C 0.03.
-PUBLISHED_IMPEDANCE = np.array(
-    [[3.5, 8.0, 0.04], [2.5, 10.0, 0.03], [0.12, 65.0, 0.015], [0.2, 3.0, 0.03]]
-)
-DETECTORS = ("ds", "threshold", "reference")
 
 
 @dataclass
@@ -98,6 +76,7 @@ def walk(
     solver_iterations: int = SOLVER_ITERATIONS,
     person: str = "scripted",
     on_step: Callable[[Plant], None] | None = None,
+    reactive_gains: ReactiveGains | None = None,
 ) -> tuple[Plant, WalkLog]:
     """Walk ``subject`` on ``task`` for ``seconds`` with the controller ``detector`` names.
 
@@ -110,7 +89,7 @@ def walk(
     seed : int
         Seed of the plant's variability and noise.
     impedance : ImpedanceSet, optional
-        Impedance for the whole session; by default :data:`DEFAULT_IMPEDANCE` for the
+        Impedance for the whole session; by default :data:`~knee_fsm_ic.factory.REFERENCE_IMPEDANCE` for the
         reference and the controller configuration's for the FSM.
     progress : callable, optional
         Called with the simulated time [s] once per simulated second.
@@ -122,9 +101,12 @@ def walk(
         Iterations of Bullet's contact solver per step (:class:`~gait_sim.plant.Plant`).
     person : str
         ``"scripted"`` or ``"reactive"`` (:class:`~gait_sim.plant.Plant`). The reactive
-        person walks with :data:`PUBLISHED_IMPEDANCE` unless ``impedance`` is given.
+        person walks with :data:`~knee_fsm_ic.factory.PUBLISHED_IMPEDANCE` unless ``impedance``
+        is given.
     on_step : callable, optional
         Called with the plant after every step (for measurements the log does not keep).
+    reactive_gains : ReactiveGains, optional
+        The reactive person's gains (default: the plant's; a scripted person ignores them).
 
     Returns
     -------
@@ -138,37 +120,20 @@ def walk(
     ValueError
         If ``detector`` is unknown or ``impedance`` is outside the configured bounds.
     """
-    if detector not in DETECTORS:
-        raise ValueError(f"detector must be one of {', '.join(DETECTORS)}, got {detector!r}")
-    plant = Plant(load_subject(subject), load_task(task), seed=seed, solver_iterations=solver_iterations,
-                  person=person)
-    if plant.reactive and impedance is None:
+    if detector not in CONTROLLERS:  # before a plant is built for nothing
+        raise ValueError(f"detector must be one of {', '.join(CONTROLLERS)}, got {detector!r}")
+    if person == "reactive" and impedance is None:
         impedance = ImpedanceSet.from_array(PUBLISHED_IMPEDANCE)
-    config = load_controller_config()
     if detector == "reference":
-        controller = GroundTruthPhaseController.from_config(config)
-        impedance = impedance or ImpedanceSet.from_array(DEFAULT_IMPEDANCE)
-    else:
-        controller = FsmImpedanceController(
-            config.model_copy(update={"detector": detector}), body_weight_n=plant.body_weight
-        )
-    if impedance is not None:
-        accepted, reason = controller.set_impedance(impedance)
-        if not accepted:
-            plant.close()
-            raise ValueError(f"impedance refused: {reason}")
-    fsm = controller if isinstance(controller, FsmImpedanceController) else None
-    tracker = StrideFeatureTracker()
+        impedance = impedance or ImpedanceSet.from_array(REFERENCE_IMPEDANCE)
+    plant, controller = closed_loop.start(subject, task, seed=seed, controller=detector, impedance=impedance,
+                                          person=person, reactive_gains=reactive_gains,
+                                          solver_iterations=solver_iterations)
+    fsm = controller if isinstance(controller, FsmImpedanceController) else None  # its events are logged
     log = WalkLog(detector)
-    torque = 0.0
-    steps = int(round(seconds / plant.dt))
-    for k in range(steps):
-        sample = plant.step(torque)
-        truth = plant.truth
-        if fsm is None:
-            torque = controller.step(sample, truth)
-        else:
-            torque = fsm.step(sample)
+
+    def record(sample: SensorSample, truth: GroundTruth, torque: float) -> None:
+        if fsm is not None:
             log.events.extend(fsm.drain_events())
             log.faults.extend(fsm.drain_faults())
         phase = controller.phase
@@ -186,15 +151,17 @@ def walk(
             log.heel_strikes.append(truth.t)
         if truth.toe_off:
             log.toe_offs.append(truth.t)
-        stride = tracker.update(sample.t, math.degrees(sample.knee_angle), phase)
-        if stride is not None:
-            log.strides.append(stride)
-        if truth.fallen:
-            log.fell_at = truth.t
-            break
-        if progress is not None and k % 1000 == 0:
+        if progress is not None and len(log.t) % 1000 == 1:
             progress(sample.t)
-    plant.close()
+
+    def keep(stride: StrideFeatures) -> bool:
+        log.strides.append(stride)
+        return False
+
+    try:
+        log.fell_at = closed_loop.run(plant, controller, seconds, record, keep)
+    finally:
+        plant.close()
     return plant, log
 
 
