@@ -29,7 +29,7 @@ always pulled towards one:
 A case with fewer than two measured strides scores NO_STRIDE_TERM on every gait term, more
 than any measured gait does. Survival stays the dominant term: one of four cases falling
 halfway costs 0.375, the whole gait term of AB1_TREADMILL_GAINS on AB1's treadmill (far from
-every goal but the stride) 0.35. Nothing about the knee controller's features, PICE outcomes
+every goal but the stride and its CV) 0.32. Nothing about the knee controller's features, PICE outcomes
 or the seed's Table I enters the cost.
 
 The search runs in one process (the machine is shared) and checkpoints after every
