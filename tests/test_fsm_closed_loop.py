@@ -55,6 +55,20 @@ def test_phases_cycle_in_order_in_every_stride(session: WalkLog) -> None:
         assert inside == [Phase.STF, Phase.STE, Phase.SWF, Phase.SWE], (start, inside)
 
 
+def test_a_fresh_trial_starts_at_no_more_torque_than_a_settled_swing(session: WalkLog) -> None:
+    """Issue 24: the plant starts a trial unloaded with the knee at its swing peak (55 deg), and
+    an FSM that started in STF commanded STF's stiff stance spring there: -80 Nm (saturated)
+    for the first 20 ms. Started in the phase its first sample gives (SWF), the first 50 ms
+    stay within the largest torque the same walk applies in SWF once settled (after 5 s):
+    21 Nm on AB1's treadmill walk, against 10 Nm in its first 50 ms."""
+    t, torque, phase = np.array(session.t), np.abs(session.torque), np.array(session.phase)
+    assert phase[0] == Phase.SWF
+    settled_swing = torque[(t > 5.0) & (phase == Phase.SWF)].max()
+    start = torque[t <= 0.050].max()
+    print(f"\nfirst 50 ms max |torque| {start:.1f} Nm, settled SWF max {settled_swing:.1f} Nm")
+    assert start <= settled_swing
+
+
 def test_heel_strike_and_toe_off_match_the_ground_truth(session: WalkLog) -> None:
     """STE -> SWF fires at toe-off (the foot leaves the ground), SWE -> STF at heel strike."""
     report = detection_report(session)

@@ -8,7 +8,7 @@ import timeit
 import numpy as np
 import pytest
 import yaml
-from knee_fsm_ic.controller import FsmImpedanceController
+from knee_fsm_ic.controller import FsmImpedanceController, phase_from_sensors
 from knee_fsm_ic.evidence import MassAssignment
 from knee_fsm_ic.impedance import ImpedanceSet, Phase, PhaseImpedance, impedance_torque
 from knee_fsm_ic.reference import PEAK_HYSTERESIS_DEG, GroundTruthPhaseController, synthetic_gait
@@ -321,3 +321,37 @@ def test_per_sample_cost(detector: str) -> None:
     samples = list(synthetic_gait(20, seed=9).samples())
     best = min(per_sample_cost(detector, samples) for _ in range(3))
     print(f"\n{detector}: {1e6 * best:.1f} us per sample (best of 3 runs of {len(samples)} samples)")
+
+
+@pytest.mark.parametrize(("angle_deg", "velocity", "load_bw", "phase"), [
+    (55.0, 0.3, 0.0, Phase.SWF),   # the plant's fresh trial: unloaded at the swing peak
+    (55.0, -0.2, 0.0, Phase.SWF),  # a first velocity of noise does not make it SWE
+    (40.0, -5.0, 0.0, Phase.SWE),  # extending in swing
+    (20.0, 5.0, 0.0, Phase.SWF),   # flexing in swing
+    (2.0, 0.1, 0.0, Phase.STF),    # extended at rest on a load reading not yet risen
+    (5.0, 0.5, 1.0, Phase.STF),    # standing / stance flexion
+    (10.0, -2.0, 1.0, Phase.STE),  # stance extension
+])
+def test_the_first_sample_sets_the_starting_phase(angle_deg, velocity, load_bw, phase) -> None:
+    sample = SensorSample(0.001, math.radians(angle_deg), velocity, load_bw * BODY_WEIGHT_N, 0.0)
+    assert phase_from_sensors(sample, BODY_WEIGHT_N) is phase
+    controller = make()
+    torque = controller.step(sample)
+    assert controller.phase is phase
+    assert torque == impedance_torque(controller.impedance[phase], sample.knee_angle, sample.knee_velocity)
+
+
+def test_a_fresh_controller_at_the_swing_peak_applies_the_swing_impedance_not_stf() -> None:
+    """Issue 24: STF's 3.6 Nm/deg towards 0 deg at 55 deg is -198 Nm, saturated at -80 Nm."""
+    controller = make()
+    torque = controller.step(SensorSample(0.001, math.radians(55.0), 0.0, 0.0, 0.0))
+    swf = controller.impedance[Phase.SWF]
+    assert torque == pytest.approx(impedance_torque(swf, math.radians(55.0), 0.0))
+    assert abs(torque) < 0.5 * controller.torque_limit_nm
+
+
+def test_join_names_the_starting_phase_over_the_first_sample() -> None:
+    controller = make()
+    controller.join(Phase.SWE)
+    controller.step(SensorSample(0.001, math.radians(55.0), 0.0, 0.0, 0.0))
+    assert controller.phase is Phase.SWE

@@ -121,23 +121,53 @@ def sample_is_usable(sample: SensorSample, last_t: float | None) -> bool:
     )
 
 
-JOIN_LOADED_FRACTION = 0.2  # of body weight: above it, a sample of a walk joined in progress is stance
+JOIN_LOADED_FRACTION = 0.2  # of body weight: above it, a first sample is stance
+# A first sample's knee counts as moving beyond this speed [rad/s]. A fresh trial's first
+# velocity is one filtered difference of two noisy angles: on every shipped subject and
+# task, plant seeds 0-9, it lay in -0.17..+0.50 rad/s for a knee at rest; mid-swing the
+# knee moves at 5-7 rad/s.
+START_MOVING_RAD_S = 1.0
+# An unloaded knee at rest flexed beyond this is at its swing peak [deg]: midway between the
+# stance flexion peak (15-20 deg in normative gait, 6-10 deg on the plant) and the swing peak
+# (about 60 deg; the plant starts a fresh trial at 55 deg).
+START_SWING_FLEXION_DEG = 30.0
 
 
 def phase_from_sensors(sample: SensorSample, body_weight_n: float) -> Phase:
-    """The phase a controller that joins a walk in progress starts in, from one sample.
+    """The phase a controller starts in, from its first sample.
 
-    Stance if the pylon carries more than ``JOIN_LOADED_FRACTION`` of body
-    weight, swing otherwise; flexion if the knee flexes (velocity >= 0),
-    extension otherwise: STF, STE, SWF or SWE. A fresh trial starts in STF
-    (standing); this is for a controller restarted mid-stride, which would
-    otherwise apply STF's stiff stance impedance to a swinging shank.
+    ================================  =================  =====
+    pylon load                        knee               phase
+    ================================  =================  =====
+    > ``JOIN_LOADED_FRACTION`` BW     not extending      STF
+    > ``JOIN_LOADED_FRACTION`` BW     extending          STE
+    below                             flexing            SWF
+    below                             extending          SWE
+    below                             at rest, flexed    SWF
+    below                             at rest, extended  STF
+    ================================  =================  =====
+
+    Moving is a speed above ``START_MOVING_RAD_S``; flexed is beyond
+    ``START_SWING_FLEXION_DEG``. An unloaded knee at rest is either at its swing
+    peak (SWF, whose end, the peak, the detector then finds) or extended on a
+    load reading that has not risen yet: the plant's load cell is low-passed
+    from 0 N, so its first samples read unloaded even where the reactive person
+    starts at a heel strike; STF's detector waits for the flexion peak there.
+    A controller that assumed STF applied the stiff stance impedance to
+    whatever the knee did: the plant starts a scripted trial with the knee at
+    its swing peak (55 deg, unloaded), where STF's 3.6 Nm/deg towards 0 deg
+    commanded -198 Nm, -80 Nm after saturation, for the first 20 ms; a
+    controller restarted mid-stride met the same.
     """
     loaded = sample.pylon_load > JOIN_LOADED_FRACTION * body_weight_n
-    flexing = sample.knee_velocity >= 0.0
+    extending = sample.knee_velocity < -START_MOVING_RAD_S
     if loaded:
-        return Phase.STF if flexing else Phase.STE
-    return Phase.SWF if flexing else Phase.SWE
+        return Phase.STE if extending else Phase.STF
+    if extending:
+        return Phase.SWE
+    if sample.knee_velocity > START_MOVING_RAD_S:
+        return Phase.SWF
+    return Phase.SWF if math.degrees(sample.knee_angle) > START_SWING_FLEXION_DEG else Phase.STF
 
 
 class ImpedanceControllerBase:
@@ -269,9 +299,12 @@ class FsmImpedanceController(ImpedanceControllerBase):
 
     Notes
     -----
-    The FSM starts in STF (a user standing on the prosthesis). The stride
-    counter counts SWE -> STF transitions, i.e. completed gait cycles; a
-    restart from safe mode starts a cycle but completes none.
+    The FSM starts in the phase its first valid sample gives
+    (:func:`phase_from_sensors`): STF for a user standing on the prosthesis,
+    SWF for the plant's fresh trial, which starts at the swing peak; or in
+    the phase :meth:`join` names. Until that sample :attr:`phase` reads STF.
+    The stride counter counts SWE -> STF transitions, i.e. completed gait
+    cycles; a restart from safe mode starts a cycle but completes none.
     """
 
     def __init__(
@@ -295,7 +328,9 @@ class FsmImpedanceController(ImpedanceControllerBase):
         self._timeout = config.timeout_s
         self._events: deque[GaitEvent] = deque(maxlen=config.event_queue_size)
         self._faults: deque[FaultEvent] = deque(maxlen=config.event_queue_size)
+        self._body_weight_n = body_weight_n
         self._phase: Phase | None = Phase.STF
+        self._phase_from_first_sample = True  # until join() names the phase
         self._phase_start: float | None = None  # set by the first valid sample
         self._safe_stage = Phase.STE  # in safe mode: the phase whose end is awaited
         self.last_decision: TransitionDecision | None = None
@@ -320,10 +355,11 @@ class FsmImpedanceController(ImpedanceControllerBase):
         return self._last_t - self._phase_start
 
     def join(self, phase: Phase) -> None:
-        """Start in ``phase`` instead of STF (before the first sample): joining a walk in progress."""
+        """Start in ``phase`` instead of the first sample's (before the first sample)."""
         if self._last_t is not None:
             raise RuntimeError("join() is for a controller that has had no sample yet")
         self._phase = phase
+        self._phase_from_first_sample = False
 
     def drain_events(self) -> list[GaitEvent]:
         """All gait events since the last call, oldest first."""
@@ -359,6 +395,8 @@ class FsmImpedanceController(ImpedanceControllerBase):
         t = sample.t
         if self._phase_start is None:
             self._phase_start = t
+            if self._phase_from_first_sample:
+                self._phase = phase_from_sensors(sample, self._body_weight_n)
         time_in_phase = t - self._phase_start
         phase = self._phase
         if phase is None:

@@ -52,7 +52,9 @@ a plant already walking: the controller starts in the phase the sensors say
 extension by the knee velocity), not in STF, and the torque ramps in from
 0 Nm by at most ``join_torque_step_nm`` per sample until it meets the
 controller's; reported as ``fsm_ic/joined``. A fresh trial (first sample at
-t = 0.001 s) starts in STF as the in-process loop does.
+t = 0.001 s) starts, as the in-process loop does, in the phase its first
+sample gives (the same function; SWF at the plant's start at the swing peak)
+at the full impedance torque.
 
 A sample stamped more than ``RESTART_GAP_S`` before the last one means the
 plant was restarted (a new trial from t = 0): the node starts a fresh

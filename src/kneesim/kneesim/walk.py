@@ -251,8 +251,8 @@ def match_events(true_s: Sequence[float], detected_s: Sequence[float],
 def detection_report(log: WalkLog) -> dict[str, EventMatch]:
     """Detected heel strikes (entries to STF) and toe-offs (entries to SWF) against the truth.
 
-    The FSM starts in STF, so the true heel strikes up to its first transition (the
-    landing in the STF the controller starts in) are left out, and so is a last true event
+    The FSM starts in the phase its first sample gives, so the true heel strikes up to its
+    first transition (a landing in an STF it started in) are left out, and so is a last true event
     too close to the end of the log for its detection to have come yet.
     """
     first = log.events[0].t if log.events else math.inf
