@@ -22,7 +22,9 @@ Rows: the paper's schedule; exact evaluation with plain policy iteration (to the
 cap, last iterate); the seed preset (config/tuner.yaml: exact evaluation, an
 exact cycle ends in its member of lowest Q estimate); the calibrated preset
 (config/tuner-calibrated.yaml) and that preset with each of its solver changes
-undone in turn (its cycle_tol of 0.2 also at 0, 0.05 and 0.5); and, for scale,
+undone in turn (its cycle_tol of 0.2 also at 0, 0.05 and 0.5); the calibrated
+and the seed preset with the safeguarded secant acceleration added
+(``acceleration: secant``, :func:`pice_tuner.offline.train_offline`); and, for scale,
 the unconstrained LQR gain clipped to the box (true model, not learned). Two
 online rows run each preset's Algorithm 2 on the true system for 135 updates
 from the identity (9 batches of 15); their first
@@ -30,10 +32,13 @@ column is the share that stopped early ("s"), the cost is the final policy's;
 each is also run without the early stop (its eps_b is the plant's, and it can
 stop the first batch of a system whose state box is small).
 
-Every column is given for two sets of systems, side by side: 0-59, on which the
-solver options were chosen, and 60-119, held out (never used for a choice).
+Every column is given for each set of systems, side by side: by default 0-59, on
+which the solver options were chosen, and 60-119, held out from the choices up to
+cycle_tol (then looked at: its misses motivated the secant option). 120-239
+(``--sets 120 180``) had been seen by nobody when the secant option was chosen.
 
 Run: .venv/bin/python benchmarks/pice_lqr.py [--systems 60] [--sets 0 60] [--detail]
+     [--methods SUBSTRING ...] [--no-online]
 """
 
 from __future__ import annotations
@@ -62,6 +67,8 @@ METHODS = {
     "  calibrated, cycle_tol 0.05": dataclasses.replace(CALIBRATED, cycle_tol=0.05),
     "  calibrated, cycle_tol 0.5": dataclasses.replace(CALIBRATED, cycle_tol=0.5),
     "  calibrated, Q estimate": dataclasses.replace(CALIBRATED, cycle_estimate="q"),
+    "  calibrated + secant": dataclasses.replace(CALIBRATED, acceleration="secant"),
+    "  seed + secant": dataclasses.replace(SEED, acceleration="secant"),
 }
 
 
@@ -125,7 +132,12 @@ def main() -> None:
     parser.add_argument("--sets", type=int, nargs="+", default=[0, 60],
                         help="index of each set's first system (0: chosen on, 60: held out)")
     parser.add_argument("--detail", action="store_true", help="one line per system and method")
+    parser.add_argument("--methods", nargs="+", metavar="SUBSTRING",
+                        help="only the offline rows whose label contains one of these")
+    parser.add_argument("--no-online", action="store_true", help="leave out the online rows")
     args = parser.parse_args()
+    methods = {label: solver for label, solver in METHODS.items()
+               if args.methods is None or any(m in label for m in args.methods)}
     t0 = time.perf_counter()
     sets = [[make_system(i) for i in range(first, first + args.systems)] for first in args.sets]
     systems = [s for group in sets for s in group]
@@ -144,7 +156,7 @@ def main() -> None:
         starts = np.cumsum([0] + [len(g) for g in sets])
         return [rows[a:b] for a, b in itertools.pairwise(starts)]
 
-    for label, solver in METHODS.items():
+    for label, solver in methods.items():
         rows = [score(s, solver) for s in systems]
         if args.detail:
             for s, r in zip(systems, rows, strict=True):
@@ -160,7 +172,8 @@ def main() -> None:
               f"{np.median(ratios):12.4f} {np.max(ratios):11.3g} {gains:>{7 * len(sets) + 2}} "
               f"{np.median(iterations):7.0f}/{max(iterations):<6d} "
               f"{np.mean([r['seconds'] for r in rows]):9.3f}")
-    for (label, tuner), early_stop in itertools.product(ONLINE.items(), (True, False)):
+    for (label, tuner), early_stop in itertools.product({} if args.no_online else ONLINE.items(),
+                                                        (True, False)):
         rows = [online_score(s, tuner, early_stop) for s in systems]
         label = label if early_stop else f"  {label[8:-7]}, no early stop"
         ratios = np.array([r["ratio"] for r in rows])

@@ -17,8 +17,13 @@ import pytest
 from pice_tuner.config import load_tuner_config
 from pice_tuner.lq_check import LqSystem, make_system
 from pice_tuner.pice import train_offline
+from pice_tuner.qfunction import matrix_to_weights
+from pice_tuner.solvers import evaluate_policy, initial_matrix, make_policy, project_feasible
+
+from pice_tuner import offline
 
 SYSTEMS = (1, 3, 6, 16, 44)
+SLOW = 51  # inactive box, 1 % noise, 15 samples: plain iteration contracts by 0.63 a step
 
 
 @cache
@@ -74,3 +79,61 @@ def test_the_calibrated_cycle_tolerance_ends_a_near_cycle_within_ten_iterations(
     # The tolerance the preset had before (0.05) waits past the benchmark's 10 iterations.
     tighter = train_offline(lq.samples, config=dataclasses.replace(config, cycle_tol=0.05))
     assert tighter.iterations > 10
+
+
+def _plain_iterates(lq: LqSystem, config, steps: int):
+    """The seed's iteration written out: H_(i+1) = the evaluation of H_i's greedy policy."""
+    clean, _ = lq.samples.filter_valid()
+    H = initial_matrix(None, config)
+    distances = []
+    for _ in range(steps):
+        Q, _ = evaluate_policy(clean, make_policy(H, config), config, warm_start=matrix_to_weights(H))
+        distances.append(float(np.linalg.norm(Q - H)))
+        H = Q
+    return H, distances
+
+
+@pytest.mark.parametrize("preset", ["seed", "calibrated"])
+def test_without_acceleration_the_iteration_is_the_plain_one_bit_for_bit(preset):
+    lq = system(SLOW)
+    config = load_tuner_config(preset=preset).pice_config()
+    assert load_tuner_config(preset="seed").pice_config().acceleration == "none"
+    config = dataclasses.replace(config, r_a_diag=lq.config.r_a_diag, acceleration="none",
+                                 cycle_rule="none", max_offline_iterations=12)
+    result = train_offline(lq.samples, config=config)
+    H, distances = _plain_iterates(lq, config, 12)
+    assert result.distances.tolist() == distances  # exactly, no tolerance
+    assert np.array_equal(result.H, H)
+    assert result.extrapolations == 0
+
+
+def test_the_secant_acceleration_ends_a_slow_steady_convergence_within_ten_iterations():
+    lq = system(SLOW)
+    plain = train_offline(lq.samples, config=calibrated(lq))
+    ratios = plain.distances[1:] / plain.distances[:-1]
+    assert plain.converged and plain.iterations > 10
+    assert np.all((ratios[4:] > 0.5) & (ratios[4:] < 0.75)), ratios  # steady, slow
+    accelerated = train_offline(lq.samples, config=dataclasses.replace(calibrated(lq), acceleration="secant"))
+    assert accelerated.converged and accelerated.iterations <= 10
+    assert accelerated.extrapolations >= 1 and accelerated.rejected_extrapolations == 0
+    assert np.linalg.norm(accelerated.H - plain.H) <= 10 * lq.config.eps_a  # the same fixed point
+    assert lq.closed_loop_cost(accelerated.policy.batch) <= 1.1 * lq.optimal_cost
+
+
+def test_a_refused_secant_step_resumes_from_the_plain_point(monkeypatch):
+    """The safeguard: an extrapolation whose residual does not drop is undone, one evaluation lost."""
+    lq = system(SLOW)
+    config = dataclasses.replace(calibrated(lq), acceleration="secant")
+    plain = train_offline(lq.samples, config=dataclasses.replace(config, acceleration="none"))
+
+    def overshoot(H_prev, H, TH, config):  # 50 residuals on: far past the fixed point
+        return project_feasible(TH + 50.0 * (TH - H), config)
+
+    monkeypatch.setattr(offline, "_secant_step", overshoot)
+    result = train_offline(lq.samples, config=config)
+    assert result.extrapolations >= 1
+    assert result.rejected_extrapolations == result.extrapolations  # every one refused
+    assert result.converged
+    # Each refusal cost exactly one evaluation; otherwise the plain iterates, to round-off.
+    assert result.iterations == plain.iterations + result.rejected_extrapolations
+    assert np.linalg.norm(result.H - plain.H) <= 1e-9

@@ -43,6 +43,8 @@ class PiceSettings(StrictModel):
     cycle_estimate: Literal["q", "model"] = Field(
         default="q", description="cost estimate that picks a cycle's member")
     cost_floor: bool = Field(default=False, description="evaluate over H - blkdiag(R_s, R_a) PSD")
+    acceleration: Literal["none", "secant"] = Field(
+        default="none", description="offline step: plain, or a safeguarded secant extrapolation")
 
     @model_validator(mode="after")
     def _psd(self) -> PiceSettings:
@@ -128,7 +130,7 @@ class TunerConfig(StrictModel):
             alpha=p.alpha, delta=p.delta, r_s_diag=p.r_s_diag, r_a_diag=p.r_a_diag,
             eps_a=p.eps_a, max_offline_iterations=p.max_offline_iterations,
             evaluation=p.evaluation, cycle_rule=p.cycle_rule, cycle_tol=p.cycle_tol,
-            cycle_estimate=p.cycle_estimate, cost_floor=p.cost_floor,
+            cycle_estimate=p.cycle_estimate, cost_floor=p.cost_floor, acceleration=p.acceleration,
         )
 
     def online_config(self) -> OnlineConfig:

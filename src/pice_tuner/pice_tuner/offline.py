@@ -4,7 +4,9 @@ Each iteration evaluates the current greedy policy (:func:`pice_tuner.solvers.ev
 and improves it (:func:`pice_tuner.solvers.make_policy`), until successive Q
 matrices are within eps_a, the iteration cap, or a revisited iterate (a cycle),
 which ends in its member of lowest estimated cost (:func:`estimated_cost`,
-:func:`model_cost`).
+:func:`model_cost`). An option not in the seed (``acceleration="secant"``)
+replaces a step of a slow geometric convergence by the limit it is heading for,
+kept only if that point's residual is smaller (:func:`_secant_step`).
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ from pice_tuner.solvers import (
     evaluate_policy,
     initial_matrix,
     make_policy,
+    project_feasible,
     stage_cost,
 )
 
@@ -58,6 +61,9 @@ class OfflineResult:
     cycle : tuple of int
         Iterations whose policies formed the cycle that stopped training (empty
         if none did); ``H`` is the one of them with the lowest estimated cost.
+    extrapolations, rejected_extrapolations : int
+        Secant steps tried (``acceleration="secant"``) and those the safeguard
+        refused; each refused one cost an evaluation, counted in ``distances``.
     """
 
     H: NDArray[np.float64]
@@ -70,6 +76,8 @@ class OfflineResult:
     qp_fallbacks: int
     estimated_costs: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
     cycle: tuple[int, ...] = ()
+    extrapolations: int = 0
+    rejected_extrapolations: int = 0
 
     @property
     def iterations(self) -> int:
@@ -95,6 +103,14 @@ def train_offline(
     H_(i+1) revisits an earlier H_j (see :class:`PiceConfig`): the policies
     pi_j, ..., pi_i would then repeat for ever, and the result is the H_k among
     them whose policy has the lowest estimated cost (``cycle_estimate``).
+    With ``acceleration="secant"``, from iteration 2 on (the residual of the
+    guess H_0 says nothing about the asymptotic rate), after a plain step
+    whose residual shrank along the previous one's direction the next iterate
+    is the secant extrapolation (:func:`_secant_step`); if its residual
+    ||T(H_e) - H_e|| is not below the plain step's, it is refused (excluded
+    from cycles) and training goes on from the plain point. Every evaluation
+    counts as an iteration, refused ones included; the returned H is always
+    an evaluation (or a cycle's member), never an extrapolation.
     Select the phase first (:meth:`SampleSet.for_phase`); all given samples
     are used.
 
@@ -122,6 +138,12 @@ def train_offline(
     infos: list[EvaluationInfo] = []
     cycle: tuple[int, ...] = ()
     fallbacks = 0
+    # Secant acceleration: plain[i] is whether H_i = T(H_(i-1)); `secant_from` the plain
+    # point (T(H_i) and its residual) an extrapolated H_(i+1) must beat.
+    plain: list[bool] = []
+    secant_from: tuple[NDArray[np.float64], float] | None = None
+    refused: set[int] = set()  # iterations that evaluated a refused extrapolation
+    extrapolations = 0
     for i in range(config.max_offline_iterations):
         t0 = time.perf_counter()
         iterates.append(H)
@@ -134,6 +156,17 @@ def train_offline(
         times.append(time.perf_counter() - t0)
         distances.append(float(np.linalg.norm(H - iterates[-1])))
         infos.append(info)
+        plain.append(i == 0 or secant_from is None)
+        if secant_from is not None:
+            fallback, residual = secant_from
+            secant_from = None
+            if distances[-1] >= residual:
+                # The safeguard: the extrapolated iterate's residual did not drop below the
+                # plain step's, so resume from the plain point (the next step is plain).
+                refused.add(i)
+                H = fallback
+                policy = make_policy(H, config)
+                continue
         if distances[-1] <= config.eps_a:
             break
         if config.cycle_rule == "best":
@@ -142,13 +175,21 @@ def train_offline(
             # H_0 is a guess, not the Q of any policy, so it cannot be a member: a first
             # evaluation far from it and a second one back near it is not yet a cycle.
             tolerance = max(config.eps_a, config.cycle_tol * distances[-1])
-            repeats = [j for j in range(1, i) if np.linalg.norm(H - iterates[j]) <= tolerance]
+            repeats = [j for j in range(1, i) if np.linalg.norm(H - iterates[j]) <= tolerance
+                       and j not in refused]
             if repeats:
-                cycle = tuple(range(repeats[-1], i + 1))
+                cycle = tuple(k for k in range(repeats[-1], i + 1) if k not in refused)
                 best = min(cycle, key=lambda k: costs[k])
                 H = iterates[best]
                 policy = make_policy(H, config)
                 break
+        if config.acceleration == "secant" and i >= 2 and plain[i] and i - 1 not in refused:
+            extrapolated = _secant_step(iterates[i - 1], iterates[i], H, config)
+            if extrapolated is not None:
+                extrapolations += 1
+                secant_from = (H, distances[-1])
+                H = extrapolated
+                policy = make_policy(H, config)
     return OfflineResult(
         H=H,
         policy=policy,
@@ -160,6 +201,8 @@ def train_offline(
         qp_fallbacks=fallbacks,
         estimated_costs=np.array(costs),
         cycle=cycle,
+        extrapolations=extrapolations,
+        rejected_extrapolations=len(refused),
     )
 
 
@@ -205,3 +248,33 @@ def model_cost(policy: GreedyPolicy, samples: SampleSet, config: PiceConfig) -> 
         if not np.isfinite(x).all() or np.abs(x).max() > 1e6:
             return float("inf")
     return float(total.mean())
+
+
+# Smallest |rho| extrapolated. Exact evaluation makes policy iteration Newton-like where the
+# active set is settled (ratios 0.01-0.2); extrapolating those cost an evaluation more on 2 of
+# the benchmark's systems 0-59 at 0 and gained nothing (benchmarks/pice_lqr.py).
+SECANT_MIN_RATIO = 0.3
+SECANT_MAX_RATIO = 0.9  # largest |rho| extrapolated: a step of at most 9 residuals
+SECANT_MIN_COSINE = 0.9  # successive residuals this (anti-)aligned count as one geometric tail
+
+
+def _secant_step(
+    H_prev: NDArray[np.float64], H: NDArray[np.float64], TH: NDArray[np.float64], config: PiceConfig,
+) -> NDArray[np.float64] | None:
+    """The limit of a geometric residual tail, projected onto E; None where there is none.
+
+    With H = T(H_prev), the residuals f_prev = H - H_prev and f = TH - H. If f =
+    rho f_prev along one direction (|cosine| >= SECANT_MIN_COSINE, 0 < |rho| <=
+    SECANT_MAX_RATIO; rho < 0 is a convergence that alternates about its limit),
+    plain iteration would add f (rho + rho^2 + ...) more: return
+    TH + rho / (1 - rho) f, the secant (Aitken) extrapolation.
+    """
+    f_prev, f = H - H_prev, TH - H
+    norms = float(np.linalg.norm(f_prev)) * float(np.linalg.norm(f))
+    if norms == 0.0:
+        return None
+    inner = float(np.sum(f * f_prev))
+    rho = inner / float(np.sum(f_prev * f_prev))
+    if abs(inner) / norms < SECANT_MIN_COSINE or not SECANT_MIN_RATIO <= abs(rho) <= SECANT_MAX_RATIO:
+        return None
+    return project_feasible(TH + rho / (1.0 - rho) * f, config)

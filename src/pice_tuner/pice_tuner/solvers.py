@@ -113,6 +113,16 @@ class PiceConfig:
         alpha V(x') with V convex, so this loses no true Q-function of a linear
         policy, and it keeps H_uu >= R_a, i.e. the greedy policy's gain finite,
         where noisy data make the least-squares H indefinite.
+    acceleration : {"none", "secant"}
+        Offline policy iteration's step. "none" (default, the seed's):
+        H_(i+1) = T(H_i), the evaluation of H_i's greedy policy. "secant":
+        after two plain steps whose residuals f = T(H) - H shrink along one
+        direction (f_i ~ rho f_(i-1), 0 < |rho| <= ``offline.SECANT_MAX_RATIO``), the next
+        iterate is the limit of that geometric tail, T(H_i) + rho / (1 - rho) f_i,
+        projected onto E; it is kept only if its own residual
+        ||T(H_e) - H_e|| is below the plain step's ||f_i|| (the projected Bellman
+        residual drops), otherwise training resumes from T(H_i), one evaluation
+        later. **Not in the seed.** See :func:`pice_tuner.offline.train_offline`.
     """
 
     alpha: float = 0.9
@@ -132,6 +142,7 @@ class PiceConfig:
     cycle_tol: float = 0.0
     cycle_estimate: Literal["q", "model"] = "q"
     cost_floor: bool = False
+    acceleration: Literal["none", "secant"] = "none"
 
     def __post_init__(self) -> None:
         if not 0.0 < self.alpha < 1.0:
@@ -156,6 +167,8 @@ class PiceConfig:
             raise ValueError(f"cycle_tol must not be negative, got {self.cycle_tol}")
         if self.cycle_estimate not in ("q", "model"):
             raise ValueError(f"unknown cycle estimate {self.cycle_estimate!r}")
+        if self.acceleration not in ("none", "secant"):
+            raise ValueError(f"unknown acceleration {self.acceleration!r}")
 
     @property
     def n_x(self) -> int:
@@ -313,6 +326,22 @@ def _finite_states(x: ArrayLike, n_x: int, name: str, batch: bool = False) -> ND
     if not np.isfinite(x).all():
         raise ValueError(f"{name} has non-finite values; filter the samples first")
     return x
+
+
+def project_feasible(H: ArrayLike, config: PiceConfig) -> NDArray[np.float64]:
+    """The nearest matrix (Frobenius) of the evaluation's feasible set E.
+
+    E is H PSD with ||H||_F <= delta or, with ``config.cost_floor``, H -
+    blkdiag(R_s, R_a) PSD in the ball of radius delta - ||blkdiag(R_s, R_a)||_F
+    (the set :func:`evaluate_policy` solves over).
+    """
+    H = np.asarray(H, dtype=float)
+    if not config.cost_floor:
+        return project_psd_ball(H, config.delta)
+    R_s, R_a = config.cost_matrices()
+    floor = np.block([[R_s, np.zeros((config.n_x, config.n_u))],
+                      [np.zeros((config.n_u, config.n_x)), R_a]])
+    return project_psd_ball(H - floor, config.delta - float(np.linalg.norm(floor))) + floor
 
 
 def make_policy(H: ArrayLike, config: PiceConfig) -> GreedyPolicy:
