@@ -22,9 +22,9 @@ Rows: the paper's schedule; exact evaluation with plain policy iteration (to the
 cap, last iterate); the seed preset (config/tuner.yaml: exact evaluation, an
 exact cycle ends in its member of lowest Q estimate); the calibrated preset
 (config/tuner-calibrated.yaml) and that preset with each of its solver changes
-undone in turn (its cycle_tol of 0.2 also at 0, 0.05 and 0.5); the calibrated
-and the seed preset with the safeguarded secant acceleration added
-(``acceleration: secant``, :func:`pice_tuner.offline.train_offline`); and, for scale,
+undone in turn (its cycle_tol of 0.2 also at 0, 0.05 and 0.5; its safeguarded
+secant acceleration, :func:`pice_tuner.offline.train_offline`, off); the seed
+preset with that acceleration added; and, for scale,
 the unconstrained LQR gain clipped to the box (true model, not learned). Two
 online rows run each preset's Algorithm 2 on the true system for 135 updates
 from the identity (9 batches of 15); their first
@@ -67,8 +67,8 @@ METHODS = {
     "  calibrated, cycle_tol 0.05": dataclasses.replace(CALIBRATED, cycle_tol=0.05),
     "  calibrated, cycle_tol 0.5": dataclasses.replace(CALIBRATED, cycle_tol=0.5),
     "  calibrated, Q estimate": dataclasses.replace(CALIBRATED, cycle_estimate="q"),
-    "  calibrated + secant": dataclasses.replace(CALIBRATED, acceleration="secant"),
-    "  seed + secant": dataclasses.replace(SEED, acceleration="secant"),
+    "  calibrated, no secant": dataclasses.replace(CALIBRATED, acceleration="none"),
+    "seed preset + secant": dataclasses.replace(SEED, acceleration="secant"),
 }
 
 

@@ -109,7 +109,8 @@ def test_without_acceleration_the_iteration_is_the_plain_one_bit_for_bit(preset)
 
 def test_the_secant_acceleration_ends_a_slow_steady_convergence_within_ten_iterations():
     lq = system(SLOW)
-    plain = train_offline(lq.samples, config=calibrated(lq))
+    assert calibrated(lq).acceleration == "secant"  # the calibrated preset's choice
+    plain = train_offline(lq.samples, config=dataclasses.replace(calibrated(lq), acceleration="none"))
     ratios = plain.distances[1:] / plain.distances[:-1]
     assert plain.converged and plain.iterations > 10
     assert np.all((ratios[4:] > 0.5) & (ratios[4:] < 0.75)), ratios  # steady, slow

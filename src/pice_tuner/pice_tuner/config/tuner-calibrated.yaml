@@ -15,8 +15,12 @@ pice:
   # systems (0-59) against their box-constrained optimum (synthetic, not the plant); each
   # figure is this preset with that one change undone, "ended" = converged or cycle
   # resolved within 10 iterations, "cost" = closed loop within 1.1x the optimum. This
-  # preset: ended 95 %, cost 97 %; on the held-out systems 60-119, never used for a
-  # choice, ended 92 %, cost 92 % (the goal, ended >= 95 %, is missed there).
+  # preset (`benchmarks/pice_lqr.py --sets 0 60 120 180 --no-online`): ended 98 %, cost
+  # 97 % on 0-59; 93 %, 92 % on 60-119 (held out up to cycle_tol, then looked at: the goal,
+  # ended >= 95 %, is missed there); 97 % / 95 %, 92 % / 93 % on 120-179 / 180-239, seen by
+  # nobody before the last choice (acceleration). The figures of cost_floor, cycle_tol and
+  # cycle_estimate below were measured before acceleration was added; with it, undoing each
+  # ends 82 %, 75 % and 98 % of 0-59 (cost 73 %, 95 %, 95 %).
   cost_floor: true                 # H - blkdiag(R_s, R_a) PSD, against H PSD (the seed's
                                    # E): ended 95 % / 82 %, cost 97 % / 75 %
   cycle_tol: 0.2                   # near-repeats end a cycle: ended 95 %, against 73 %
@@ -28,6 +32,14 @@ pice:
                                    # optimum
   cycle_estimate: model            # a cycle's member by its cost on a linear model fitted to
                                    # the data: cost 97 %, against 93 % by the policy's own Q
+  acceleration: secant             # a slow geometric convergence (each residual 0.3-0.9x the
+                                   # last, along one direction) is extrapolated to its limit,
+                                   # kept only if the residual there drops
+                                   # (pice_tuner.offline.train_offline): ended 98 %, against
+                                   # 95 % without (cost 97 % and max gain error 8.9e-7 either
+                                   # way); chosen on systems 0-59 alone. Held out: 93 %
+                                   # against 92 % on 60-119, 97 % / 95 % either way on
+                                   # 120-179 / 180-239
 
 online:
   batch_size: 15                   # N_b (printed in the seed)
