@@ -60,7 +60,7 @@ def test_a_fresh_trial_starts_at_no_more_torque_than_a_settled_swing(session: Wa
     an FSM that started in STF commanded STF's stiff stance spring there: -80 Nm (saturated)
     for the first 20 ms. Started in the phase its first sample gives (SWF), the first 50 ms
     stay within the largest torque the same walk applies in SWF once settled (after 5 s):
-    21 Nm on AB1's treadmill walk, against 10 Nm in its first 50 ms."""
+    18.6-23.3 Nm over the shipped subjects and tasks, against 10.2 Nm in the first 50 ms."""
     t, torque, phase = np.array(session.t), np.abs(session.torque), np.array(session.phase)
     assert phase[0] == Phase.SWF
     settled_swing = torque[(t > 5.0) & (phase == Phase.SWF)].max()
