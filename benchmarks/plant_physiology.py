@@ -1,9 +1,10 @@
 """Does the plant walk like a person with a prosthetic knee? Issue 19's acceptance numbers.
 
 For each shipped subject and task, and for each person (``scripted``: the reference-stride
-playback of gait_sim.human; ``reactive``: the physics-driven person of gait_sim.person), walks
-the FSM controller (Dempster-Shafer detector) at the person's default impedance (the FSM's
-configured one for the scripted person, kneesim.walk.PUBLISHED_IMPEDANCE for the reactive one)
+playback of gait_sim.human; ``reactive``: the physics-driven person of gait_sim.person;
+``reflex``: the muscle-reflex person of gait_sim.reflex), walks the FSM controller
+(Dempster-Shafer detector) at the person's default impedance (the FSM's configured one for the
+scripted person, kneesim.walk.PUBLISHED_IMPEDANCE for the reactive and reflex ones)
 and prints, over the strides between true prosthetic heel strikes after the first two:
 
 - walked: seconds without a fall (goal 120); n, stride: strides measured, mean stride [s]
@@ -26,7 +27,7 @@ Strides run from true prosthetic heel strike to the next; a contact or flight sh
 ``--reactive-gains ab1_treadmill`` walks the reactive person with
 gait_sim.person.AB1_TREADMILL_GAINS (a CMA-ES search) instead of its defaults.
 
-Run: .venv/bin/python benchmarks/plant_physiology.py [--seconds 120] [--persons scripted reactive]
+Run: .venv/bin/python benchmarks/plant_physiology.py [--seconds 120] [--persons scripted reactive reflex]
      [--reactive-gains default|ab1_treadmill]
 """
 

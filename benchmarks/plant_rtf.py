@@ -7,11 +7,11 @@ how a step's time splits between Bullet's physics step, pybullet's other calls
 controller. The pybullet calls alone bound the real-time factor of any plant
 that drives pybullet from Python: the "ceiling" line.
 
-With ``--person reactive`` the plant's person is gait_sim.person's (at
-kneesim.walk.PUBLISHED_IMPEDANCE). With this controller it falls after 4 s (issue 19), so
-time it over what it walks: ``--person reactive --seconds 3.5``.
+With ``--person reactive`` the plant's person is gait_sim.person's, with ``--person reflex``
+gait_sim.reflex's (both at kneesim.walk.PUBLISHED_IMPEDANCE). With this controller they fall
+after a few seconds (issue 19), so time them over what they walk: ``--person reactive --seconds 3.5``.
 
-Run: .venv/bin/python benchmarks/plant_rtf.py [--solver-iterations N] [--person reactive] [--seconds S]
+Run: .venv/bin/python benchmarks/plant_rtf.py [--solver-iterations N] [--person reactive|reflex] [--seconds S]
 """
 
 from __future__ import annotations

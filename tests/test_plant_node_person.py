@@ -30,8 +30,15 @@ def test_the_node_steps_the_reactive_person() -> None:
     assert "stepping AB1 on treadmill, reactive person, realtime" in output
 
 
+def test_the_node_steps_the_reflex_person() -> None:
+    result = _run_plant("person:=reflex")
+    output = result.stdout + result.stderr
+    assert result.returncode == 0, output
+    assert "stepping AB1 on treadmill, reflex person, realtime" in output
+
+
 def test_an_unknown_person_stops_the_node_naming_the_parameter() -> None:
     result = _run_plant("person:=puppet")
     assert result.returncode == EXIT_BAD_PARAMETERS, result.stdout + result.stderr
-    assert "parameter person: 'puppet' is not one of scripted, reactive" in result.stderr
+    assert "parameter person: 'puppet' is not one of scripted, reactive, reflex" in result.stderr
     assert "Traceback" not in result.stderr

@@ -96,7 +96,7 @@ def test_the_scripted_person_holds_its_trunk() -> None:
 
 
 def test_bad_person_is_refused() -> None:
-    with pytest.raises(ValueError, match="person must be one of scripted, reactive"):
+    with pytest.raises(ValueError, match="person must be one of scripted, reactive, reflex"):
         Plant(load_subject("AB1"), load_task("treadmill"), person="puppet")
 
 

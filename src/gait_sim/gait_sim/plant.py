@@ -23,6 +23,7 @@ from pybullet_utils.bullet_client import BulletClient
 from gait_sim.human import PULL_OFF_NM_PER_KG, HumanModel
 from gait_sim.model import JOINTS, TRUNK_JOINT, build_urdf
 from gait_sim.person import ReactiveGains, ReactivePerson
+from gait_sim.reflex import ReflexGains, ReflexPerson
 from gait_sim.subject import Anthropometry, Subject, Task, anthropometry
 
 DEFAULT_DT_S = 0.001
@@ -62,7 +63,7 @@ SOLE_SINK_M = 0.003
 # leaves on cue (66-67 % and 62 %); a foot that carries the whole body stays down.
 LIFT_OFF_FRACTION = 1.0
 LAST_CALL_FOR_GROUND = 0.97  # gait fraction: a swing foot's ground returns by then, see below
-PERSONS = ("scripted", "reactive")
+PERSONS = ("scripted", "reactive", "reflex")
 # The reactive person starts at the prosthetic heel strike (the FSM starts in STF; the
 # prototype of gait-models.md section 8 too walked only when it started in prosthetic
 # stance), the sound leg in pre-swing. Started in prosthetic mid-stance, the FSM's STF
@@ -115,21 +116,30 @@ class Plant:
         lowered in swing, the trunk held upright. ``"reactive"``: the person of
         :mod:`gait_sim.person` reacts to its own state and contacts; both feet meet one
         ground plane that is never moved or re-filtered, and the trunk pitches freely.
+        ``"reflex"``: the muscle-reflex person of :mod:`gait_sim.reflex` (Geyer and Herr
+        2010) on the same body, ground, free trunk and handrail as the reactive one.
     reactive_gains : ReactiveGains, optional
         The reactive person's parameters (its defaults otherwise).
+    reflex_gains : ReflexGains, optional
+        The reflex person's parameters (its defaults otherwise).
     """
 
     def __init__(self, subject: Subject, task: Task, seed: int = 0, dt: float = DEFAULT_DT_S,
                  solver_iterations: int = SOLVER_ITERATIONS, person: str = "scripted",
-                 reactive_gains: ReactiveGains | None = None):
+                 reactive_gains: ReactiveGains | None = None, reflex_gains: ReflexGains | None = None):
         self.subject, self.task, self.seed, self.dt = subject, task, seed, dt
         if dt <= 0.0 or solver_iterations < 1:
             raise ValueError(f"dt must be > 0 s and solver_iterations >= 1, got {dt} s and {solver_iterations}")
         if person not in PERSONS:
             raise ValueError(f"person must be one of {', '.join(PERSONS)}, got {person!r}")
         self.person = person
-        self.reactive = person == "reactive"
+        # Both physics-driven persons (reactive, reflex) share one ground, the free trunk and
+        # the handrail; ``reactive`` says so for the rest of the project (kneesim.walk picks
+        # the published-range impedance by it).
+        self.reactive = person != "scripted"
+        self.reflex = person == "reflex"
         self.reactive_gains = reactive_gains or ReactiveGains()
+        self.reflex_gains = reflex_gains or ReflexGains()
         self.solver_iterations = solver_iterations
         self.anthro = anthropometry(subject)
         mass = subject.body.mass_kg
@@ -249,10 +259,18 @@ class Plant:
                          _leg_height(a, q0["hip_sound"], q0["knee_sound"], q0["ankle_sound"],
                                      a.sound_thigh.length, a.sound_shank.length))
             gains = self.reactive_gains
-            self._person = ReactivePerson(self.subject.body.mass_kg, self.subject.residual_limb.length_fraction,
-                                          a.sound_thigh.length, a.sound_shank.length, a.pylon.length,
-                                          self.task.speed_m_s, gains)
-            self._p.resetJointState(self._body, _TRUNK, gains.lean_target, 0.0)
+            lean = gains.lean_target
+            if self.reflex:
+                lean = self.reflex_gains.lean_ref
+                limb = self.subject.residual_limb.length_fraction
+                self._person = ReflexPerson(self.subject.body.mass_kg, limb, self.reflex_gains, self.dt)
+                self._person.reset(ReflexPerson.geyer_angles(lean, (q0["hip_sound"], q0["hip_prosthetic"]),
+                                                             q0["knee_sound"], q0["ankle_sound"]))
+            else:
+                self._person = ReactivePerson(self.subject.body.mass_kg,
+                                              self.subject.residual_limb.length_fraction, a.sound_thigh.length,
+                                              a.sound_shank.length, a.pylon.length, self.task.speed_m_s, gains)
+            self._p.resetJointState(self._body, _TRUNK, lean, 0.0)
         else:
             self.human.reset(s=START_S, speed=self.speed)
             prosthetic, sound = self.human.drive()
@@ -407,10 +425,15 @@ class Plant:
     def _apply_reactive_torques(self) -> None:
         q, qd = self._q, self._qd
         person = self._person
-        person.update_contacts(self.dt, self._last_grf[1], self._last_grf[0])
-        hip_s, hip_p, knee_s, ankle_s = person.torques(
-            q[_SLIDE_X], qd[_SLIDE_X], q[_TRUNK], qd[_TRUNK], (q[_HIP_S], q[_HIP_P]),
-            (qd[_HIP_S], qd[_HIP_P]), (q[_KNEE_S], q[_KNEE_P]), q[_ANKLE_S], qd[_ANKLE_S], qd[_KNEE_S])
+        if self.reflex:
+            hip_s, hip_p, knee_s, ankle_s = person.torques(
+                q[_TRUNK], qd[_TRUNK], (q[_HIP_S], q[_HIP_P]), q[_KNEE_S], qd[_KNEE_S], q[_ANKLE_S],
+                self._last_grf[1], self._last_grf[0])
+        else:
+            person.update_contacts(self.dt, self._last_grf[1], self._last_grf[0])
+            hip_s, hip_p, knee_s, ankle_s = person.torques(
+                q[_SLIDE_X], qd[_SLIDE_X], q[_TRUNK], qd[_TRUNK], (q[_HIP_S], q[_HIP_P]),
+                (qd[_HIP_S], qd[_HIP_P]), (q[_KNEE_S], q[_KNEE_P]), q[_ANKLE_S], qd[_ANKLE_S], qd[_KNEE_S])
         task = self.task
         self._tether_force = (task.handrail_stiffness_n_per_m * (self._progress_x - q[_SLIDE_X])
                              + task.handrail_damping_ns_per_m * (self.speed - qd[_SLIDE_X]))

@@ -103,8 +103,9 @@ PARAMS = (
     Param("subject", "AB1", "subject name (AB1, AB2, TF1, TF2) or subject YAML path"),
     Param("task", "treadmill", "walking task", choices=("treadmill", "level_ground")),
     Param("seed", 0, "seed of stride variability and sensor noise", range=(0, 2**31 - 1)),
-    Param("person", "scripted", "who walks: scripted (reference-stride playback) or reactive "
-          "(gait_sim.person, walks by physics; issue 19, not yet a stable gait)", choices=PERSONS),
+    Param("person", "scripted", "who walks: scripted (reference-stride playback), reactive "
+          "(gait_sim.person, walks by physics; issue 19, not yet a stable gait) or reflex "
+          "(gait_sim.reflex, Geyer-Herr muscle reflexes; issue 19, not yet a stable gait)", choices=PERSONS),
     Param("mode", "lockstep", "lockstep (wait for each command) or realtime (wall-clock paced)",
           choices=("lockstep", "realtime")),
     Param("rate_hz", c.DEFAULT_RATE_HZ, "sample rate [Hz]; the physics step is 1 / rate_hz",

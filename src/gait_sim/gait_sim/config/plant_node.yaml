@@ -5,7 +5,7 @@ plant:
     subject: AB1
     task: treadmill
     seed: 0
-    person: scripted          # scripted | reactive (gait_sim.person)
+    person: scripted          # scripted | reactive (gait_sim.person) | reflex (gait_sim.reflex)
     mode: lockstep            # lockstep | realtime
     rate_hz: 1000.0           # sample and physics rate [Hz]
     duration_s: 0.0           # simulated seconds to run, 0 = until shut down

@@ -1,0 +1,391 @@
+"""A reflex-based person: Geyer and Herr's muscle-reflex walker on the sound leg and the residual hip.
+
+The alternative to the SIMBICON-style person of :mod:`gait_sim.person` (``Plant(person=
+"reflex")``). Nothing here follows a clock, a clip or a joint-angle target: each joint
+torque is the sum of muscle-tendon forces times moment arms, and each muscle is
+stimulated by delayed sensory feedback (its own force or fibre length, the trunk's lean)
+switched by the leg's own foot contact (Geyer and Herr 2010, IEEE TNSRE 18:263; the
+constants of H. Geyer's 2006 model files ("G06") and of SCONE's ``ControllerGH2010``;
+``shared/reference/gait-models.md`` sections 1 and 7):
+
+* **Muscle-tendon units** (:class:`MuscleSet`): a Hill contractile element (CE) with
+  force-length ``f_l = exp(c |(l_CE/l_opt - 1)/w|^3)`` and force-velocity ``f_v``, in series
+  with an elastic tendon ``F_SE = F_max ((l_SE/l_slack - 1)/e_ref)^2`` above slack, a
+  parallel elastic element beyond ``l_opt`` and a buffer element below ``l_opt (1 - w)``.
+  The CE's length is the state: ``f_v`` is solved from the tendon's force and inverted for
+  the CE's velocity, integrated once a step. Activation follows stimulation as
+  ``dA/dt = (S - A) / tau``, tau 10 ms; stimulation is clipped to [0.01, 1].
+* **Moment arms**, G06's: angle-dependent ``r0 cos(phi - phi_max)`` at the ankle and the
+  knee, constant at the hip; the unit's length changes by ``rho`` times the integral of its
+  moment arm. Geyer's joint angles: ankle 90 deg at a foot square to the shank, increasing
+  in plantarflexion; knee and hip 180 deg straight, increasing in extension.
+* **Neural delays** (:class:`DelayLine`, a ring buffer of the 1 kHz step): 5 ms for what
+  the hip muscles and the trunk balance read, 10 ms at the knee, 20 ms at the ankle.
+* **Reflexes** (:class:`ReflexGains`, SCONE-GH's initial values where G06's and SCONE-GH's
+  differ). Stance: SOL, GAS and VAS positive force feedback (VAS only while the knee is
+  flexed beyond ``vas_knee_off``, and inhibited in double support by the other leg's load
+  when this leg trails), TA length feedback less SOL force, and trunk balance on the stance
+  hip: ``kp (lean - lean_ref) + kd lean_rate`` drives GLU and HAM (the positive part) or
+  HFL (the negative part), scaled by the share of body weight the leg carries.
+  Double support, trailing leg: HFL +``swing_init``, GLU -``swing_init``. Swing: HFL length
+  feedback plus the trunk's lean at take-off, inhibited by HAM length; HAM and GLU force
+  feedback; TA length feedback.
+* **Sound leg**: all seven muscles (SOL, TA, GAS, VAS, HAM, GLU, HFL). **Residual hip**: GLU,
+  HFL and a hip-only HAM (the transfemoral amputation cuts the knee-crossing part), each
+  with ``F_max`` times the residual limb's length fraction: the same scaling the reactive
+  person applies to hip strength (a shorter lever and less muscle), so a 0.55 residual
+  limb has 55 % of the sound hip's muscle force and the sound hip's moment arms. The
+  prosthetic knee is the device's, the prosthetic ankle passive (:class:`gait_sim.plant.Plant`).
+
+Sign conventions at this module's interface are the plant's: hip, knee flexion and ankle
+dorsiflexion positive [rad]; the thigh's angle from the vertical positive forward, the
+trunk's lean positive forward; torques [Nm] in the same senses.
+
+Muscle mechanics are vectorised over the ten units with numpy: measured on the development
+machine (``benchmarks/plant_rtf.py --person reflex``), see the README's plant section.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from gait_sim.person import KNEE_STOP_NM_PER_RAD, KNEE_STOP_NMS_PER_RAD
+
+# Shared muscle constants (G06 nms_model_MechInit.m).
+PRE_STIMULATION = 0.01
+ACTIVATION_TIME_S = 0.01
+FL_WIDTH = 0.56  # w [l_opt]
+FL_RESIDUAL = 0.05  # f_l at l_opt (1 +- w): c = ln 0.05
+FL_C = math.log(FL_RESIDUAL)
+FV_ECCENTRIC = 1.5  # N: force at high lengthening speed [F_max]
+FV_SHAPE = 5.0  # K
+TENDON_REF_STRAIN = 0.04  # e_ref: F_SE = F_max at this strain [l_slack]
+# Neural delays [s] (G06 = SCONE-GH).
+HIP_DELAY_S, KNEE_DELAY_S, ANKLE_DELAY_S = 0.005, 0.010, 0.020
+
+# Muscle-tendon units: (name, F_max [N], l_opt [m], v_max [l_opt/s], l_slack [m]), G06.
+SOUND_MUSCLES = (
+    ("SOL", 4000.0, 0.04, 6.0, 0.26),
+    ("TA", 800.0, 0.06, 12.0, 0.24),
+    ("GAS", 1500.0, 0.05, 12.0, 0.40),
+    ("VAS", 6000.0, 0.08, 12.0, 0.23),
+    ("HAM", 3000.0, 0.10, 12.0, 0.31),
+    ("GLU", 1500.0, 0.11, 12.0, 0.13),
+    ("HFL", 2000.0, 0.11, 12.0, 0.10),
+)
+RESIDUAL_MUSCLES = ("GLU", "HFL", "HAM")  # residual hip; its HAM crosses only the hip
+MUSCLE_NAMES = tuple(m[0] for m in SOUND_MUSCLES) + tuple(f"{m}_r" for m in RESIDUAL_MUSCLES)
+SOL, TA, GAS, VAS, HAM, GLU, HFL, GLU_R, HFL_R, HAM_R = range(10)
+# Joints in Geyer's angles: sound ankle, sound knee, sound hip, residual hip.
+ANKLE, KNEE, HIP, HIP_R = range(4)
+# Muscle-joint links, G06: (muscle, joint, sign, r0 [m], phi_max [deg] or None for a constant
+# moment arm, phi_ref [deg], rho). sign +1: the muscle turns the joint towards larger
+# Geyer angle (plantarflexion, extension). The MTU's length is l_opt + l_slack at phi_ref.
+LINKS = (
+    (SOL, ANKLE, +1, 0.05, 110.0, 80.0, 0.5),
+    (TA, ANKLE, -1, 0.04, 80.0, 110.0, 0.7),
+    (GAS, ANKLE, +1, 0.05, 110.0, 80.0, 0.7),
+    (GAS, KNEE, -1, 0.05, 140.0, 165.0, 0.7),
+    (VAS, KNEE, +1, 0.06, 165.0, 125.0, 0.7),
+    (HAM, KNEE, -1, 0.05, 180.0, 180.0, 0.7),
+    (HAM, HIP, +1, 0.08, None, 155.0, 0.7),
+    (GLU, HIP, +1, 0.10, None, 150.0, 0.5),
+    (HFL, HIP, -1, 0.10, None, 180.0, 0.5),
+    (GLU_R, HIP_R, +1, 0.10, None, 150.0, 0.5),
+    (HFL_R, HIP_R, -1, 0.10, None, 180.0, 0.5),
+    (HAM_R, HIP_R, +1, 0.08, None, 155.0, 0.7),
+)
+
+
+def force_length(l_ce_norm: np.ndarray | float) -> np.ndarray | float:
+    """CE force-length factor at fibre length ``l_ce_norm`` [l_opt]: 1 at 1, 0.05 at 1 +- w."""
+    return np.exp(FL_C * np.abs((np.asarray(l_ce_norm) - 1.0) / FL_WIDTH) ** 3)
+
+
+def force_velocity(v_norm: np.ndarray | float) -> np.ndarray | float:
+    """CE force-velocity factor at velocity ``v_norm`` [v_max l_opt, shortening negative]."""
+    v = np.asarray(v_norm, dtype=float)
+    concentric = (1.0 + v) / (1.0 - FV_SHAPE * v)
+    eccentric = FV_ECCENTRIC + (FV_ECCENTRIC - 1.0) * (v - 1.0) / (1.0 + 7.56 * FV_SHAPE * v)
+    return np.where(v < 0.0, concentric, eccentric)
+
+
+def inverse_force_velocity(f_v: np.ndarray) -> np.ndarray:
+    """The CE velocity [v_max l_opt] at which ``force_velocity`` gives ``f_v``, clipped to [-1, 1]."""
+    f = np.clip(f_v, 0.0, FV_ECCENTRIC + 0.99 * (FV_ECCENTRIC - 1.0) / (7.56 * FV_SHAPE))
+    concentric = (f - 1.0) / (1.0 + FV_SHAPE * f)
+    g = (f - FV_ECCENTRIC) / (FV_ECCENTRIC - 1.0)
+    eccentric = (1.0 + g) / (1.0 - 7.56 * FV_SHAPE * g)
+    return np.clip(np.where(f < 1.0, concentric, eccentric), -1.0, 1.0)
+
+
+def tendon_force(l_se: np.ndarray, l_slack: np.ndarray, f_max: np.ndarray) -> np.ndarray:
+    """Series-elastic force [N]: ``F_max ((l_se/l_slack - 1)/e_ref)^2`` above slack, 0 below."""
+    strain = np.maximum(l_se / l_slack - 1.0, 0.0) / TENDON_REF_STRAIN
+    return f_max * strain * strain
+
+
+class DelayLine:
+    """A fixed delay of whole steps for a vector of signals: a ring buffer.
+
+    ``push(x)`` stores this step's signals; ``read(d)`` returns those pushed ``d`` steps
+    earlier (``d`` = 0: this step's), or the first pushed vector before there are ``d`` of them.
+
+    Parameters
+    ----------
+    size : int
+        Signals per step.
+    max_delay : int
+        Longest delay [steps] that can be read.
+    """
+
+    def __init__(self, size: int, max_delay: int) -> None:
+        self._buffer = np.zeros((max_delay + 1, size))
+        self._n = max_delay + 1
+        self._index = -1
+
+    def push(self, x: np.ndarray) -> None:
+        if self._index < 0:
+            self._buffer[:] = x  # before the first push there is no past: hold the first value
+            self._index = 0
+        else:
+            self._index = (self._index + 1) % self._n
+            self._buffer[self._index] = x
+
+    def read(self, delay: int) -> np.ndarray:
+        return self._buffer[(self._index - delay) % self._n]
+
+
+class MuscleSet:
+    """The ten muscle-tendon units' state and mechanics, one explicit Euler step at a time.
+
+    Parameters
+    ----------
+    f_max_scale : numpy.ndarray, shape (10,)
+        Multiplies each unit's G06 ``F_max`` (the residual hip's by its length fraction).
+    dt : float
+        Step [s].
+    """
+
+    def __init__(self, f_max_scale: np.ndarray, dt: float) -> None:
+        base = np.array([m[1:] for m in SOUND_MUSCLES])
+        rows = [base[i] for i in range(7)] + [base[GLU], base[HFL], base[HAM]]
+        table = np.array(rows)
+        self.f_max = table[:, 0] * f_max_scale
+        self.l_opt, self.v_max, self.l_slack = table[:, 1], table[:, 2], table[:, 3]
+        self.dt = dt
+        links = np.array([(m, j, s, r, math.radians(p if p is not None else 0.0), math.radians(ref), rho)
+                          for m, j, s, r, p, ref, rho in LINKS])
+        self._muscle = links[:, 0].astype(int)
+        self._joint = links[:, 1].astype(int)
+        self._sign, self._r0, self._phi_max = links[:, 2], links[:, 3], links[:, 4]
+        self._phi_ref, self._rho = links[:, 5], links[:, 6]
+        self._variable = np.array([p is not None for *_, p, _, _ in LINKS])
+        # Link -> muscle summation and link -> joint summation as matrices: one product each.
+        self._to_muscle = np.zeros((10, len(LINKS)))
+        self._to_muscle[self._muscle, np.arange(len(LINKS))] = 1.0
+        self._to_joint = np.zeros((4, len(LINKS)))
+        self._to_joint[self._joint, np.arange(len(LINKS))] = 1.0
+        self._ref_sin = np.sin(self._phi_ref - self._phi_max)
+        self.activation = np.full(10, PRE_STIMULATION)
+        self.l_ce = self.l_opt.copy()
+        self.force = np.zeros(10)
+
+    def _geometry(self, phi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """MTU lengths [m] of the ten units and each link's moment arm [m] at Geyer angles ``phi`` (4,)."""
+        angle = phi[self._joint]
+        offset = angle - self._phi_max
+        variable = self._variable
+        arm = np.where(variable, self._r0 * np.cos(offset), self._r0)
+        change = np.where(variable, np.sin(offset) - self._ref_sin, angle - self._phi_ref)
+        dl = -self._sign * self._rho * self._r0 * change
+        return self.l_opt + self.l_slack + self._to_muscle @ dl, arm
+
+    def reset(self, phi: np.ndarray, settle_steps: int = 200) -> None:
+        """Start at pre-activation, held ``settle_steps`` steps at ``phi`` so that each CE
+        stands where its tendon balances it (from a CE that leaves the tendon at slack)."""
+        l_mtu, _ = self._geometry(phi)
+        self.activation = np.full(10, PRE_STIMULATION)
+        self.l_ce = np.clip(l_mtu - self.l_slack, 0.5 * self.l_opt, 1.5 * self.l_opt)
+        self.force = np.zeros(10)
+        rest = np.full(10, PRE_STIMULATION)
+        for _ in range(settle_steps):
+            self.step(phi, rest)
+
+    def step(self, phi: np.ndarray, stimulation: np.ndarray) -> np.ndarray:
+        """Advance one step at Geyer angles ``phi`` (4,) [rad]; the joint torques (4,) [Nm],
+        positive towards larger Geyer angle (plantarflexion, extension).
+
+        The torques are those of this step's tendon forces (:attr:`force`, [N]); then
+        activation and CE length advance by ``dt``.
+        """
+        l_mtu, arm = self._geometry(phi)
+        f_max, l_opt = self.f_max, self.l_opt
+        force = tendon_force(l_mtu - self.l_ce, self.l_slack, f_max)
+        x = self.l_ce / l_opt - 1.0
+        f_l = np.exp(FL_C * np.abs(x / FL_WIDTH) ** 3)
+        parallel = np.where(x > 0.0, (x / FL_WIDTH) ** 2, 0.0)
+        buffer_x = np.minimum(x + FL_WIDTH, 0.0) / (0.5 * FL_WIDTH)
+        buffer = buffer_x * buffer_x
+        # Song and Geyer's arrangement: f_v = (F_SE + F_BE) / (F_PE + A f_l), in F_max.
+        f_v = (force / f_max + buffer) / (parallel + np.maximum(self.activation, PRE_STIMULATION) * f_l)
+        self.l_ce = self.l_ce + self.dt * inverse_force_velocity(f_v) * self.v_max * l_opt
+        s = np.clip(stimulation, PRE_STIMULATION, 1.0)
+        self.activation = self.activation + (self.dt / ACTIVATION_TIME_S) * (s - self.activation)
+        self.force = force
+        return self._to_joint @ (self._sign * arm * force[self._muscle])
+
+
+@dataclass(frozen=True, slots=True)
+class ReflexGains:
+    """The reflex circuit's parameters (Geyer and Herr 2010; SCONE-GH's initial values).
+
+    Force gains are per F_max of the muscle read, length offsets in l_opt, the trunk's
+    gains per rad and per rad/s, stimulations dimensionless.
+    """
+
+    # Stance.
+    sol_force: float = 1.2
+    gas_force: float = 1.1
+    vas_force: float = 1.15
+    vas_pre: float = 0.09
+    vas_knee_off: float = 0.175  # VAS force feedback only while the knee is flexed beyond this [rad]
+    vas_double_support: float = 1.2  # trailing-leg VAS inhibition per body weight the other leg carries
+    ta_length: float = 1.1
+    ta_length_off: float = 0.71
+    sol_ta: float = 0.3
+    trunk_kp: float = 1.91
+    trunk_kd: float = 0.25
+    lean_ref: float = 0.105  # trunk lean reference [rad], 6 deg forward
+    hip_pre: float = 0.05  # stance pre-stimulation of HAM, GLU, HFL
+    swing_init: float = 0.25  # trailing leg in double support: HFL +, GLU -
+    # Swing.
+    hfl_length: float = 0.35
+    hfl_length_off: float = 0.60
+    hfl_lean: float = 1.15  # per rad of trunk lean (from lean_ref) at take-off
+    ham_hfl: float = 4.0
+    ham_hfl_off: float = 0.85
+    ham_force: float = 0.65
+    glu_force: float = 0.4
+    # Contact (vertical foot force with hysteresis) [N].
+    contact_on_n: float = 50.0
+    contact_off_n: float = 20.0
+
+
+class ReflexPerson:
+    """The person's neuromuscular controller: joint torques from muscles, once per step.
+
+    Parameters
+    ----------
+    mass_kg : float
+        Body mass [kg] (for body weight, which scales the load signals).
+    residual_length_fraction : float
+        Residual thigh length / sound thigh length; scales the residual hip's F_max.
+    gains : ReflexGains
+    dt : float
+        Step [s]; the delays are whole steps of it.
+    """
+
+    SOUND, PROSTHETIC = 0, 1
+
+    def __init__(self, mass_kg: float, residual_length_fraction: float,
+                 gains: ReflexGains = ReflexGains(), dt: float = 0.001) -> None:
+        self.gains = gains
+        self.dt = dt
+        self.body_weight = mass_kg * 9.81
+        scale = np.ones(10)
+        scale[[GLU_R, HFL_R, HAM_R]] = residual_length_fraction
+        self.muscles = MuscleSet(scale, dt)
+        self._hip_delay, self._knee_delay, self._ankle_delay = (
+            round(d / dt) for d in (HIP_DELAY_S, KNEE_DELAY_S, ANKLE_DELAY_S))
+        # Sensed each step, read delayed: forces [F_max] (10), CE lengths [l_opt] (10), trunk
+        # lean and rate, sound knee flexion, both feet's loads [BW].
+        self._senses = DelayLine(25, self._ankle_delay)
+        self.reset()
+
+    def reset(self, phi: np.ndarray | None = None) -> None:
+        """Both feet down, the prosthetic leg leading (it has just landed)."""
+        if phi is not None:
+            self.muscles.reset(phi)
+        self.contact = [True, True]
+        self.stance_since = [0.0, self.dt]  # the prosthetic foot landed last
+        self.takeoff_lean = [0.0, 0.0]
+        self.t = 0.0
+        self.stimulation = np.full(10, PRE_STIMULATION)
+
+    @staticmethod
+    def geyer_angles(lean: float, thighs: tuple[float, float], sound_knee: float,
+                     sound_ankle: float) -> np.ndarray:
+        """Geyer's joint angles [rad] (sound ankle, sound knee, sound hip, residual hip)."""
+        return np.array([0.5 * math.pi - sound_ankle, math.pi - sound_knee,
+                         math.pi - (thighs[0] + lean), math.pi - (thighs[1] + lean)])
+
+    def torques(self, lean: float, lean_rate: float, thighs: tuple[float, float], sound_knee: float,
+                sound_knee_rate: float, sound_ankle: float, grf_sound: float,
+                grf_prosthetic: float) -> tuple[float, float, float, float]:
+        """Torques [Nm] of the sound hip, the residual hip (flexion positive), the sound knee
+        (flexion positive) and the sound ankle (dorsiflexion positive) for this step.
+
+        ``thighs``: (sound, residual) thigh angles from the vertical [rad]; the feet's vertical
+        ground forces [N] switch stance and swing.
+        """
+        g, m = self.gains, self.muscles
+        self.t += self.dt
+        loads = (grf_sound, grf_prosthetic)
+        for leg in (0, 1):
+            on = loads[leg] > (g.contact_off_n if self.contact[leg] else g.contact_on_n)
+            if on and not self.contact[leg]:
+                self.stance_since[leg] = self.t
+            elif self.contact[leg] and not on:
+                self.takeoff_lean[leg] = lean
+            self.contact[leg] = on
+        phi = self.geyer_angles(lean, thighs, sound_knee, sound_ankle)
+        bw = self.body_weight
+        senses = np.concatenate((m.force / m.f_max, m.l_ce / m.l_opt,
+                                 (lean, lean_rate, sound_knee, grf_sound / bw, grf_prosthetic / bw)))
+        self._senses.push(senses)
+        hip_s, knee_s, ankle_s = (self._senses.read(d) for d in
+                                  (self._hip_delay, self._knee_delay, self._ankle_delay))
+        s = self.stimulation
+        s[:] = PRE_STIMULATION
+        both = self.contact[0] and self.contact[1]
+        trailing = [both and self.stance_since[leg] < self.stance_since[1 - leg] for leg in (0, 1)]
+        # Sound leg: ankle and knee muscles.
+        f_sol, f_gas, l_ta = ankle_s[SOL], ankle_s[GAS], ankle_s[10 + TA]
+        s[TA] += g.ta_length * max(l_ta - g.ta_length_off, 0.0)
+        if self.contact[0]:
+            s[SOL] += g.sol_force * f_sol
+            s[GAS] += g.gas_force * f_gas
+            s[TA] -= g.sol_ta * f_sol
+            s[VAS] = g.vas_pre
+            if knee_s[22] > g.vas_knee_off:
+                s[VAS] += g.vas_force * knee_s[VAS]
+            if trailing[0]:
+                s[VAS] -= g.vas_double_support * knee_s[24]
+        # Hips: (GLU, HFL, HAM) of each side, and the delayed signals they read.
+        trunk = g.trunk_kp * (hip_s[20] - g.lean_ref) + g.trunk_kd * hip_s[21]
+        for leg, (glu, hfl, ham) in enumerate(((GLU, HFL, HAM), (GLU_R, HFL_R, HAM_R))):
+            if self.contact[leg]:
+                share = min(hip_s[23 + leg], 1.0)
+                extend, flex = max(trunk, 0.0) * share, max(-trunk, 0.0) * share
+                s[glu] = g.hip_pre + extend
+                s[ham] = g.hip_pre + extend
+                s[hfl] = g.hip_pre + flex
+                if trailing[leg]:
+                    s[hfl] += g.swing_init
+                    s[glu] -= g.swing_init
+            else:
+                s[hfl] += (g.hfl_lean * (self.takeoff_lean[leg] - g.lean_ref)
+                           + g.hfl_length * max(hip_s[10 + hfl] - g.hfl_length_off, 0.0)
+                           - g.ham_hfl * max(hip_s[10 + ham] - g.ham_hfl_off, 0.0))
+                s[ham] += g.ham_force * hip_s[ham]
+                s[glu] += g.glu_force * hip_s[glu]
+        tau = m.step(phi, s)
+        knee = -tau[KNEE]
+        if sound_knee < 0.0:
+            # The knee's passive extension stop, as the reactive person's.
+            knee -= KNEE_STOP_NM_PER_RAD * sound_knee + KNEE_STOP_NMS_PER_RAD * min(sound_knee_rate, 0.0)
+        return -tau[HIP], -tau[HIP_R], knee, -tau[ANKLE]

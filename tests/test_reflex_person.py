@@ -1,0 +1,159 @@
+"""The reflex person (issue 19, gait_sim.reflex): Geyer muscles, neural delays, the plant hook.
+
+The muscle model is checked against values computed by hand from its equations (G06's
+constants, shared/reference/gait-models.md section 1); the delay line for exactness; the
+plant hook for the invariants issue 19 asks of a physics-driven person (one ground never
+moved, no constraint on the trunk). The reflex person does not walk yet (README, "The
+plant's persons"), so no test asserts a gait.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from gait_sim.plant import Plant
+from gait_sim.reflex import (
+    ACTIVATION_TIME_S,
+    GLU,
+    GLU_R,
+    HAM_R,
+    HFL_R,
+    SOL,
+    TA,
+    VAS,
+    DelayLine,
+    MuscleSet,
+    ReflexPerson,
+    force_length,
+    force_velocity,
+    inverse_force_velocity,
+    tendon_force,
+)
+from gait_sim.subject import load_subject, load_task
+
+from gait_sim import reflex
+
+# Standing: Geyer angles of the sound ankle (90 deg: foot square to the shank), knee and hips.
+STANDING = np.array([0.5 * math.pi, math.radians(175.0), math.radians(175.0), math.radians(175.0)])
+
+
+def test_force_length_is_one_at_optimal_length_and_five_percent_at_its_width() -> None:
+    assert force_length(1.0) == pytest.approx(1.0)
+    assert force_length(1.0 + reflex.FL_WIDTH) == pytest.approx(0.05)
+    assert force_length(1.0 - reflex.FL_WIDTH) == pytest.approx(0.05)
+    # Hand-computed: exp(ln 0.05 * (0.28 / 0.56)^3) = 0.05 ** 0.125 = 0.6877.
+    assert force_length(1.28) == pytest.approx(0.6877, abs=1e-4)
+
+
+def test_force_velocity_one_when_isometric_zero_at_max_shortening_and_eccentric_enhanced() -> None:
+    assert force_velocity(0.0) == pytest.approx(1.0)
+    assert force_velocity(-1.0) == pytest.approx(0.0)
+    # Hand-computed: shortening at half v_max, (1 - 0.5) / (1 + 5 * 0.5) = 0.142857.
+    assert force_velocity(-0.5) == pytest.approx(0.5 / 3.5)
+    # Lengthening at v_max: 1.5 + 0.5 * 0 = N.
+    assert force_velocity(1.0) == pytest.approx(1.5)
+    # Continuous at 0 from both sides.
+    assert force_velocity(1e-9) == pytest.approx(1.0, abs=1e-6)
+    v = np.linspace(-0.99, 0.99, 199)
+    np.testing.assert_allclose(inverse_force_velocity(force_velocity(v)), v, atol=1e-9)
+
+
+def test_tendon_force_is_zero_below_slack_and_max_at_reference_strain() -> None:
+    l_slack, f_max = np.array([0.26]), np.array([4000.0])
+    assert tendon_force(np.array([0.25]), l_slack, f_max)[0] == 0.0
+    assert tendon_force(l_slack, l_slack, f_max)[0] == 0.0
+    assert tendon_force(l_slack * 1.04, l_slack, f_max)[0] == pytest.approx(4000.0)
+    assert tendon_force(l_slack * 1.02, l_slack, f_max)[0] == pytest.approx(1000.0)  # a quarter at half strain
+
+
+def test_activation_follows_stimulation_with_a_ten_millisecond_time_constant() -> None:
+    dt = 1e-4
+    muscles = MuscleSet(np.ones(10), dt)
+    muscles.reset(STANDING, settle_steps=0)
+    for _ in range(round(ACTIVATION_TIME_S / dt)):
+        muscles.step(STANDING, np.ones(10))
+    # After one time constant: 1 - (1 - 0.01) / e, to the Euler step's accuracy.
+    expected = 1.0 - (1.0 - reflex.PRE_STIMULATION) * math.exp(-1.0)
+    np.testing.assert_allclose(muscles.activation, expected, atol=3e-3)
+
+
+def test_moment_arms_and_lengths_agree_by_virtual_work() -> None:
+    """Each link's moment arm (the torque per newton) equals minus its length change per
+    radian over rho: the muscle shortens as it turns the joint its way (G06's rho aside)."""
+    muscles = MuscleSet(np.ones(10), 1e-3)
+    phi = STANDING + np.array([-0.2, -0.3, -0.4, 0.1])
+    lengths, arms = muscles._geometry(phi)
+    step = 1e-6
+    for k, (muscle, joint, sign, _, _, _, rho) in enumerate(reflex.LINKS):
+        moved = phi.copy()
+        moved[joint] += step
+        dl = (muscles._geometry(moved)[0][muscle] - lengths[muscle]) / step
+        assert dl == pytest.approx(-sign * rho * arms[k], rel=1e-4, abs=1e-8), reflex.MUSCLE_NAMES[muscle]
+
+
+def test_a_stimulated_soleus_plantarflexes_and_vasti_extend() -> None:
+    muscles = MuscleSet(np.ones(10), 1e-3)
+    muscles.reset(STANDING)
+    stimulation = np.full(10, reflex.PRE_STIMULATION)
+    stimulation[[SOL, VAS]] = 1.0
+    for _ in range(100):
+        torque = muscles.step(STANDING, stimulation)
+    ankle, knee = torque[reflex.ANKLE], torque[reflex.KNEE]
+    # Geyer's angles grow in plantarflexion and extension. SOL alone at full force: about
+    # F_max * r0 cos(phi - phi_max) = 4000 * 0.05 * cos(-20 deg) = 188 Nm; it is not there
+    # after 100 ms, but well on its way and not beyond.
+    assert 40.0 < ankle < 200.0
+    assert knee > 40.0
+    assert muscles.force[TA] < 0.05 * muscles.f_max[TA]
+
+
+def test_the_residual_hip_has_its_length_fraction_of_the_sound_hip_force() -> None:
+    person = ReflexPerson(80.0, 0.55)
+    f_max = person.muscles.f_max
+    assert f_max[GLU_R] == pytest.approx(0.55 * f_max[GLU])
+    assert f_max[HFL_R] == pytest.approx(0.55 * 2000.0)
+    assert f_max[HAM_R] == pytest.approx(0.55 * 3000.0)
+    assert f_max[SOL] == pytest.approx(4000.0)
+
+
+def test_the_delay_line_returns_exactly_what_was_pushed_d_steps_ago() -> None:
+    line = DelayLine(3, 20)
+    for i in range(50):
+        line.push(np.array([i, 2 * i, -i], dtype=float))
+        for d in (0, 5, 10, 20):
+            expected = max(i - d, 0)  # before d pushes: the first value
+            np.testing.assert_array_equal(line.read(d), [expected, 2 * expected, -expected])
+
+
+def test_the_plant_walks_the_reflex_person_on_one_fixed_ground_with_a_free_trunk() -> None:
+    plant = Plant(load_subject("TF1"), load_task("level_ground"), seed=0, person="reflex")
+    assert plant.reactive and plant.reflex and len(plant.grounds) == 1
+    p = plant._p
+    start = p.getBasePositionAndOrientation(plant.grounds[0])
+    muscles = plant._person.muscles
+    peak = np.zeros(10)
+    for _ in range(1500):
+        plant.step(0.0)
+        assert p.getNumConstraints() == 0
+        peak = np.maximum(peak, muscles.force / muscles.f_max)
+        assert np.all(muscles.activation >= reflex.PRE_STIMULATION - 1e-12)
+        assert np.all(muscles.activation <= 1.0)
+        if plant.truth.fallen:
+            break
+    assert p.getBasePositionAndOrientation(plant.grounds[0]) == start
+    assert np.all(np.isfinite(muscles.l_ce))
+    # The muscles act: the stance leg's extensors and both hips carry force.
+    for muscle in (SOL, VAS, GLU, GLU_R, HFL_R):
+        assert peak[muscle] > 0.05, reflex.MUSCLE_NAMES[muscle]
+    assert plant.tether_force == 0.0  # level ground: no handrail
+    plant.close()
+
+
+def test_reflex_gains_are_per_plant() -> None:
+    gains = reflex.ReflexGains(trunk_kp=3.0)
+    plant = Plant(load_subject("AB1"), load_task("treadmill"), person="reflex", reflex_gains=gains)
+    assert plant._person.gains.trunk_kp == 3.0
+    assert plant._person.muscles.f_max[HFL_R] == pytest.approx(2000.0)  # AB1: a full-length thigh
+    plant.close()
