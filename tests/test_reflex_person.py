@@ -36,7 +36,7 @@ from gait_sim.subject import load_subject, load_task
 from gait_sim import reflex
 
 # Standing: Geyer angles of the sound ankle (90 deg: foot square to the shank), knee and hips.
-STANDING = np.array([0.5 * math.pi, math.radians(175.0), math.radians(175.0), math.radians(175.0)])
+STANDING = [0.5 * math.pi, math.radians(175.0), math.radians(175.0), math.radians(175.0)]
 
 
 def test_force_length_is_one_at_optimal_length_and_five_percent_at_its_width() -> None:
@@ -56,24 +56,45 @@ def test_force_velocity_one_when_isometric_zero_at_max_shortening_and_eccentric_
     assert force_velocity(1.0) == pytest.approx(1.5)
     # Continuous at 0 from both sides.
     assert force_velocity(1e-9) == pytest.approx(1.0, abs=1e-6)
-    v = np.linspace(-0.99, 0.99, 199)
-    np.testing.assert_allclose(inverse_force_velocity(force_velocity(v)), v, atol=1e-9)
+    for v in np.linspace(-0.99, 0.99, 199):
+        assert inverse_force_velocity(force_velocity(v)) == pytest.approx(v, abs=1e-9)
 
 
 def test_tendon_force_is_zero_below_slack_and_max_at_reference_strain() -> None:
-    l_slack, f_max = np.array([0.26]), np.array([4000.0])
-    assert tendon_force(np.array([0.25]), l_slack, f_max)[0] == 0.0
-    assert tendon_force(l_slack, l_slack, f_max)[0] == 0.0
-    assert tendon_force(l_slack * 1.04, l_slack, f_max)[0] == pytest.approx(4000.0)
-    assert tendon_force(l_slack * 1.02, l_slack, f_max)[0] == pytest.approx(1000.0)  # a quarter at half strain
+    l_slack = 0.26
+    assert tendon_force(0.25, l_slack) == 0.0
+    assert tendon_force(l_slack, l_slack) == 0.0
+    assert tendon_force(l_slack * 1.04, l_slack) == pytest.approx(1.0)  # F_max
+    assert tendon_force(l_slack * 1.02, l_slack) == pytest.approx(0.25)  # a quarter at half strain
+
+
+def test_the_muscle_step_is_the_documented_equations() -> None:
+    """MuscleSet.step writes tendon_force, force_length and inverse_force_velocity out inline:
+    one step from a stretched, partly active state agrees with them."""
+    muscles = MuscleSet([1.0] * 10, 1e-3)
+    muscles.reset(STANDING)
+    phi = [STANDING[0] - 0.3, STANDING[1] - 0.5, STANDING[2] - 0.4, STANDING[3] + 0.2]
+    muscles.activation = [0.3] * 10
+    lengths, _ = muscles.geometry(phi)
+    before = list(muscles.l_ce)
+    muscles.step(phi, [0.5] * 10)
+    for i in range(10):
+        l_opt, x = muscles.l_opt[i], before[i] / muscles.l_opt[i] - 1.0
+        f_se = tendon_force(lengths[i] - before[i], muscles.l_slack[i])
+        assert muscles.force[i] == pytest.approx(f_se * muscles.f_max[i])
+        parallel = (x / reflex.FL_WIDTH) ** 2 if x > 0 else 0.0
+        buffer = ((x + reflex.FL_WIDTH) / (0.5 * reflex.FL_WIDTH)) ** 2 if x < -reflex.FL_WIDTH else 0.0
+        v = inverse_force_velocity((f_se + buffer) / (parallel + 0.3 * force_length(before[i] / l_opt)))
+        assert muscles.l_ce[i] - before[i] == pytest.approx(1e-3 * v * muscles.v_max[i] * l_opt, abs=1e-12)
+        assert muscles.activation[i] == pytest.approx(0.3 + 0.1 * (0.5 - 0.3))
 
 
 def test_activation_follows_stimulation_with_a_ten_millisecond_time_constant() -> None:
     dt = 1e-4
-    muscles = MuscleSet(np.ones(10), dt)
+    muscles = MuscleSet([1.0] * 10, dt)
     muscles.reset(STANDING, settle_steps=0)
     for _ in range(round(ACTIVATION_TIME_S / dt)):
-        muscles.step(STANDING, np.ones(10))
+        muscles.step(STANDING, [1.0] * 10)
     # After one time constant: 1 - (1 - 0.01) / e, to the Euler step's accuracy.
     expected = 1.0 - (1.0 - reflex.PRE_STIMULATION) * math.exp(-1.0)
     np.testing.assert_allclose(muscles.activation, expected, atol=3e-3)
@@ -82,22 +103,23 @@ def test_activation_follows_stimulation_with_a_ten_millisecond_time_constant() -
 def test_moment_arms_and_lengths_agree_by_virtual_work() -> None:
     """Each link's moment arm (the torque per newton) equals minus its length change per
     radian over rho: the muscle shortens as it turns the joint its way (G06's rho aside)."""
-    muscles = MuscleSet(np.ones(10), 1e-3)
-    phi = STANDING + np.array([-0.2, -0.3, -0.4, 0.1])
-    lengths, arms = muscles._geometry(phi)
+    muscles = MuscleSet([1.0] * 10, 1e-3)
+    phi = [a + d for a, d in zip(STANDING, (-0.2, -0.3, -0.4, 0.1), strict=True)]
+    lengths, arms = muscles.geometry(phi)
     step = 1e-6
-    for k, (muscle, joint, sign, _, _, _, rho) in enumerate(reflex.LINKS):
-        moved = phi.copy()
+    for k, (muscle, joint, _, _, _, _, rho) in enumerate(reflex.LINKS):
+        moved = list(phi)
         moved[joint] += step
-        dl = (muscles._geometry(moved)[0][muscle] - lengths[muscle]) / step
-        assert dl == pytest.approx(-sign * rho * arms[k], rel=1e-4, abs=1e-8), reflex.MUSCLE_NAMES[muscle]
+        dl = (muscles.geometry(moved)[0][muscle] - lengths[muscle]) / step
+        # arms are signed (positive towards larger Geyer angle).
+        assert dl == pytest.approx(-rho * arms[k], rel=1e-4, abs=1e-8), reflex.MUSCLE_NAMES[muscle]
 
 
 def test_a_stimulated_soleus_plantarflexes_and_vasti_extend() -> None:
-    muscles = MuscleSet(np.ones(10), 1e-3)
+    muscles = MuscleSet([1.0] * 10, 1e-3)
     muscles.reset(STANDING)
-    stimulation = np.full(10, reflex.PRE_STIMULATION)
-    stimulation[[SOL, VAS]] = 1.0
+    stimulation = [reflex.PRE_STIMULATION] * 10
+    stimulation[SOL] = stimulation[VAS] = 1.0
     for _ in range(100):
         torque = muscles.step(STANDING, stimulation)
     ankle, knee = torque[reflex.ANKLE], torque[reflex.KNEE]
@@ -119,12 +141,12 @@ def test_the_residual_hip_has_its_length_fraction_of_the_sound_hip_force() -> No
 
 
 def test_the_delay_line_returns_exactly_what_was_pushed_d_steps_ago() -> None:
-    line = DelayLine(3, 20)
+    line = DelayLine(20)
     for i in range(50):
-        line.push(np.array([i, 2 * i, -i], dtype=float))
+        line.push([float(i), 2.0 * i, -i])
         for d in (0, 5, 10, 20):
             expected = max(i - d, 0)  # before d pushes: the first value
-            np.testing.assert_array_equal(line.read(d), [expected, 2 * expected, -expected])
+            assert line.read(d) == [expected, 2 * expected, -expected]
 
 
 def test_the_plant_walks_the_reflex_person_on_one_fixed_ground_with_a_free_trunk() -> None:
@@ -137,9 +159,9 @@ def test_the_plant_walks_the_reflex_person_on_one_fixed_ground_with_a_free_trunk
     for _ in range(1500):
         plant.step(0.0)
         assert p.getNumConstraints() == 0
-        peak = np.maximum(peak, muscles.force / muscles.f_max)
-        assert np.all(muscles.activation >= reflex.PRE_STIMULATION - 1e-12)
-        assert np.all(muscles.activation <= 1.0)
+        peak = np.maximum(peak, muscles.force_norm)
+        assert min(muscles.activation) >= reflex.PRE_STIMULATION - 1e-12
+        assert max(muscles.activation) <= 1.0
         if plant.truth.fallen:
             break
     assert p.getBasePositionAndOrientation(plant.grounds[0]) == start

@@ -41,16 +41,16 @@ Sign conventions at this module's interface are the plant's: hip, knee flexion a
 dorsiflexion positive [rad]; the thigh's angle from the vertical positive forward, the
 trunk's lean positive forward; torques [Nm] in the same senses.
 
-Muscle mechanics are vectorised over the ten units with numpy: measured on the development
-machine (``benchmarks/plant_rtf.py --person reflex``), see the README's plant section.
+Everything is scalar Python over lists: the ten units' step written so took 0.69 of the time of
+the same arithmetic vectorised with numpy over arrays of ten (372 against 539 us a step, timeit,
+on the shared development machine under load; arrays of ten cost numpy's per-call overhead on
+each of some forty operations).
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-
-import numpy as np
 
 from gait_sim.person import KNEE_STOP_NM_PER_RAD, KNEE_STOP_NMS_PER_RAD
 
@@ -100,143 +100,186 @@ LINKS = (
 )
 
 
-def force_length(l_ce_norm: np.ndarray | float) -> np.ndarray | float:
+# Inverse force-velocity: the largest f_v inverted (the eccentric branch's asymptote, less 1 %).
+_FV_ECCENTRIC_SLOPE = 7.56 * FV_SHAPE
+_FV_TOP = FV_ECCENTRIC + 0.99 * (FV_ECCENTRIC - 1.0) / _FV_ECCENTRIC_SLOPE
+
+
+def force_length(l_ce_norm: float) -> float:
     """CE force-length factor at fibre length ``l_ce_norm`` [l_opt]: 1 at 1, 0.05 at 1 +- w."""
-    return np.exp(FL_C * np.abs((np.asarray(l_ce_norm) - 1.0) / FL_WIDTH) ** 3)
+    x = abs(l_ce_norm - 1.0) / FL_WIDTH
+    return math.exp(FL_C * x * x * x)
 
 
-def force_velocity(v_norm: np.ndarray | float) -> np.ndarray | float:
+def force_velocity(v_norm: float) -> float:
     """CE force-velocity factor at velocity ``v_norm`` [v_max l_opt, shortening negative]."""
-    v = np.asarray(v_norm, dtype=float)
-    concentric = (1.0 + v) / (1.0 - FV_SHAPE * v)
-    eccentric = FV_ECCENTRIC + (FV_ECCENTRIC - 1.0) * (v - 1.0) / (1.0 + 7.56 * FV_SHAPE * v)
-    return np.where(v < 0.0, concentric, eccentric)
+    if v_norm < 0.0:
+        return (1.0 + v_norm) / (1.0 - FV_SHAPE * v_norm)
+    return FV_ECCENTRIC + (FV_ECCENTRIC - 1.0) * (v_norm - 1.0) / (1.0 + _FV_ECCENTRIC_SLOPE * v_norm)
 
 
-def inverse_force_velocity(f_v: np.ndarray) -> np.ndarray:
-    """The CE velocity [v_max l_opt] at which ``force_velocity`` gives ``f_v``, clipped to [-1, 1]."""
-    f = np.clip(f_v, 0.0, FV_ECCENTRIC + 0.99 * (FV_ECCENTRIC - 1.0) / (7.56 * FV_SHAPE))
-    concentric = (f - 1.0) / (1.0 + FV_SHAPE * f)
-    g = (f - FV_ECCENTRIC) / (FV_ECCENTRIC - 1.0)
-    eccentric = (1.0 + g) / (1.0 - 7.56 * FV_SHAPE * g)
-    return np.clip(np.where(f < 1.0, concentric, eccentric), -1.0, 1.0)
+def inverse_force_velocity(f_v: float) -> float:
+    """The CE velocity [v_max l_opt] at which :func:`force_velocity` gives ``f_v``, within [-1, 1]."""
+    if f_v < 1.0:
+        f = max(f_v, 0.0)
+        return (f - 1.0) / (1.0 + FV_SHAPE * f)
+    g = (min(f_v, _FV_TOP) - FV_ECCENTRIC) / (FV_ECCENTRIC - 1.0)
+    return min((1.0 + g) / (1.0 - _FV_ECCENTRIC_SLOPE * g), 1.0)
 
 
-def tendon_force(l_se: np.ndarray, l_slack: np.ndarray, f_max: np.ndarray) -> np.ndarray:
-    """Series-elastic force [N]: ``F_max ((l_se/l_slack - 1)/e_ref)^2`` above slack, 0 below."""
-    strain = np.maximum(l_se / l_slack - 1.0, 0.0) / TENDON_REF_STRAIN
-    return f_max * strain * strain
+def tendon_force(l_se: float, l_slack: float) -> float:
+    """Series-elastic force [F_max]: ``((l_se/l_slack - 1)/e_ref)^2`` above slack, 0 below."""
+    strain = l_se / l_slack - 1.0
+    if strain <= 0.0:
+        return 0.0
+    strain /= TENDON_REF_STRAIN
+    return strain * strain
 
 
 class DelayLine:
-    """A fixed delay of whole steps for a vector of signals: a ring buffer.
+    """A fixed delay of whole steps for a list of signals: a ring buffer.
 
     ``push(x)`` stores this step's signals; ``read(d)`` returns those pushed ``d`` steps
-    earlier (``d`` = 0: this step's), or the first pushed vector before there are ``d`` of them.
+    earlier (``d`` = 0: this step's), or the first pushed list before there are ``d`` of them.
 
     Parameters
     ----------
-    size : int
-        Signals per step.
     max_delay : int
         Longest delay [steps] that can be read.
     """
 
-    def __init__(self, size: int, max_delay: int) -> None:
-        self._buffer = np.zeros((max_delay + 1, size))
+    def __init__(self, max_delay: int) -> None:
         self._n = max_delay + 1
+        self._buffer: list[list[float]] = []
         self._index = -1
 
-    def push(self, x: np.ndarray) -> None:
+    def push(self, x: list[float]) -> None:
         if self._index < 0:
-            self._buffer[:] = x  # before the first push there is no past: hold the first value
+            self._buffer = [x] * self._n  # before the first push there is no past: hold the first value
             self._index = 0
         else:
             self._index = (self._index + 1) % self._n
             self._buffer[self._index] = x
 
-    def read(self, delay: int) -> np.ndarray:
+    def read(self, delay: int) -> list[float]:
         return self._buffer[(self._index - delay) % self._n]
 
 
 class MuscleSet:
     """The ten muscle-tendon units' state and mechanics, one explicit Euler step at a time.
 
+    Scalar Python over the ten units: faster per step than the same arithmetic vectorised
+    with numpy on arrays of ten (measured: 0.69 of its time, gait_sim.reflex's docstring).
+
     Parameters
     ----------
-    f_max_scale : numpy.ndarray, shape (10,)
+    f_max_scale : sequence of float, length 10
         Multiplies each unit's G06 ``F_max`` (the residual hip's by its length fraction).
     dt : float
         Step [s].
     """
 
-    def __init__(self, f_max_scale: np.ndarray, dt: float) -> None:
-        base = np.array([m[1:] for m in SOUND_MUSCLES])
-        rows = [base[i] for i in range(7)] + [base[GLU], base[HFL], base[HAM]]
-        table = np.array(rows)
-        self.f_max = table[:, 0] * f_max_scale
-        self.l_opt, self.v_max, self.l_slack = table[:, 1], table[:, 2], table[:, 3]
+    def __init__(self, f_max_scale: list[float], dt: float) -> None:
+        rows = [m[1:] for m in SOUND_MUSCLES]
+        rows += [rows[GLU], rows[HFL], rows[HAM]]
+        self.f_max = [row[0] * k for row, k in zip(rows, f_max_scale, strict=True)]
+        self.l_opt = [row[1] for row in rows]
+        self.v_max = [row[2] for row in rows]
+        self.l_slack = [row[3] for row in rows]
         self.dt = dt
-        links = np.array([(m, j, s, r, math.radians(p if p is not None else 0.0), math.radians(ref), rho)
-                          for m, j, s, r, p, ref, rho in LINKS])
-        self._muscle = links[:, 0].astype(int)
-        self._joint = links[:, 1].astype(int)
-        self._sign, self._r0, self._phi_max = links[:, 2], links[:, 3], links[:, 4]
-        self._phi_ref, self._rho = links[:, 5], links[:, 6]
-        self._variable = np.array([p is not None for *_, p, _, _ in LINKS])
-        # Link -> muscle summation and link -> joint summation as matrices: one product each.
-        self._to_muscle = np.zeros((10, len(LINKS)))
-        self._to_muscle[self._muscle, np.arange(len(LINKS))] = 1.0
-        self._to_joint = np.zeros((4, len(LINKS)))
-        self._to_joint[self._joint, np.arange(len(LINKS))] = 1.0
-        self._ref_sin = np.sin(self._phi_ref - self._phi_max)
-        self.activation = np.full(10, PRE_STIMULATION)
-        self.l_ce = self.l_opt.copy()
-        self.force = np.zeros(10)
+        # Per unit: (index, l_opt, the CE's length change per step at v = 1 [m], l_slack).
+        v_steps = [v * lo * dt for v, lo in zip(self.v_max, self.l_opt, strict=True)]
+        self._units = list(zip(range(10), self.l_opt, v_steps, self.l_slack, strict=True))
+        # Per link: (muscle, joint, sign * r0, phi_max or None, the length change per unit of
+        # sin(phi - phi_max) or of phi, and its value at phi_ref).
+        self._links = []
+        for muscle, joint, sign, r0, phi_max, phi_ref, rho in LINKS:
+            ref = math.radians(phi_ref)
+            if phi_max is None:
+                self._links.append((muscle, joint, sign * r0, None, -sign * rho * r0, ref))
+            else:
+                top = math.radians(phi_max)
+                self._links.append((muscle, joint, sign * r0, top, -sign * rho * r0, math.sin(ref - top)))
+        self._rest_length = [lo + ls for lo, ls in zip(self.l_opt, self.l_slack, strict=True)]
+        self.activation = [PRE_STIMULATION] * 10
+        self.l_ce = list(self.l_opt)
+        self.force = [0.0] * 10  # [N]
+        self.force_norm = [0.0] * 10  # [F_max]
 
-    def _geometry(self, phi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """MTU lengths [m] of the ten units and each link's moment arm [m] at Geyer angles ``phi`` (4,)."""
-        angle = phi[self._joint]
-        offset = angle - self._phi_max
-        variable = self._variable
-        arm = np.where(variable, self._r0 * np.cos(offset), self._r0)
-        change = np.where(variable, np.sin(offset) - self._ref_sin, angle - self._phi_ref)
-        dl = -self._sign * self._rho * self._r0 * change
-        return self.l_opt + self.l_slack + self._to_muscle @ dl, arm
+    def geometry(self, phi: list[float]) -> tuple[list[float], list[float]]:
+        """MTU lengths [m] of the ten units and each link's moment arm [m] (signed: positive
+        towards larger Geyer angle) at Geyer angles ``phi`` (4) [rad]."""
+        lengths = list(self._rest_length)
+        arms = []
+        for muscle, joint, arm, top, dl, ref in self._links:
+            angle = phi[joint]
+            if top is None:
+                arms.append(arm)
+                lengths[muscle] += dl * (angle - ref)
+            else:
+                arms.append(arm * math.cos(angle - top))
+                lengths[muscle] += dl * (math.sin(angle - top) - ref)
+        return lengths, arms
 
-    def reset(self, phi: np.ndarray, settle_steps: int = 200) -> None:
+    def reset(self, phi: list[float], settle_steps: int = 200) -> None:
         """Start at pre-activation, held ``settle_steps`` steps at ``phi`` so that each CE
         stands where its tendon balances it (from a CE that leaves the tendon at slack)."""
-        l_mtu, _ = self._geometry(phi)
-        self.activation = np.full(10, PRE_STIMULATION)
-        self.l_ce = np.clip(l_mtu - self.l_slack, 0.5 * self.l_opt, 1.5 * self.l_opt)
-        self.force = np.zeros(10)
-        rest = np.full(10, PRE_STIMULATION)
+        lengths, _ = self.geometry(phi)
+        self.activation = [PRE_STIMULATION] * 10
+        self.l_ce = [min(max(length - ls, 0.5 * lo), 1.5 * lo)
+                     for length, ls, lo in zip(lengths, self.l_slack, self.l_opt, strict=True)]
+        self.force = [0.0] * 10
+        self.force_norm = [0.0] * 10
+        rest = [PRE_STIMULATION] * 10
         for _ in range(settle_steps):
             self.step(phi, rest)
 
-    def step(self, phi: np.ndarray, stimulation: np.ndarray) -> np.ndarray:
-        """Advance one step at Geyer angles ``phi`` (4,) [rad]; the joint torques (4,) [Nm],
+    def step(self, phi: list[float], stimulation: list[float]) -> list[float]:
+        """Advance one step at Geyer angles ``phi`` (4) [rad]; the joint torques (4) [Nm],
         positive towards larger Geyer angle (plantarflexion, extension).
 
-        The torques are those of this step's tendon forces (:attr:`force`, [N]); then
-        activation and CE length advance by ``dt``.
+        The torques are those of this step's tendon forces (:attr:`force`); then activation
+        and CE length advance by ``dt``. The arithmetic is :func:`tendon_force`,
+        :func:`force_length` and :func:`inverse_force_velocity` written out (a call each
+        would cost a tenth of the step).
         """
-        l_mtu, arm = self._geometry(phi)
-        f_max, l_opt = self.f_max, self.l_opt
-        force = tendon_force(l_mtu - self.l_ce, self.l_slack, f_max)
-        x = self.l_ce / l_opt - 1.0
-        f_l = np.exp(FL_C * np.abs(x / FL_WIDTH) ** 3)
-        parallel = np.where(x > 0.0, (x / FL_WIDTH) ** 2, 0.0)
-        buffer_x = np.minimum(x + FL_WIDTH, 0.0) / (0.5 * FL_WIDTH)
-        buffer = buffer_x * buffer_x
-        # Song and Geyer's arrangement: f_v = (F_SE + F_BE) / (F_PE + A f_l), in F_max.
-        f_v = (force / f_max + buffer) / (parallel + np.maximum(self.activation, PRE_STIMULATION) * f_l)
-        self.l_ce = self.l_ce + self.dt * inverse_force_velocity(f_v) * self.v_max * l_opt
-        s = np.clip(stimulation, PRE_STIMULATION, 1.0)
-        self.activation = self.activation + (self.dt / ACTIVATION_TIME_S) * (s - self.activation)
-        self.force = force
-        return self._to_joint @ (self._sign * arm * force[self._muscle])
+        lengths, arms = self.geometry(phi)
+        l_ce, activation, force_norm = self.l_ce, self.activation, self.force_norm
+        rate = self.dt / ACTIVATION_TIME_S
+        for i, l_opt, v_step, l_slack in self._units:
+            lce = l_ce[i]
+            strain = (lengths[i] - lce) / l_slack - 1.0
+            if strain > 0.0:
+                strain /= TENDON_REF_STRAIN
+                f_se = strain * strain
+            else:
+                f_se = 0.0
+            force_norm[i] = f_se
+            x = lce / l_opt - 1.0
+            width = abs(x) / FL_WIDTH
+            f_l = math.exp(FL_C * width * width * width)
+            parallel = (x / FL_WIDTH) ** 2 if x > 0.0 else 0.0
+            b = x + FL_WIDTH
+            buffer = (b / (0.5 * FL_WIDTH)) ** 2 if b < 0.0 else 0.0
+            a = activation[i]
+            # Song and Geyer's arrangement: f_v = (F_SE + F_BE) / (F_PE + A f_l), in F_max.
+            f_v = (f_se + buffer) / (parallel + max(a, PRE_STIMULATION) * f_l)
+            if f_v < 1.0:
+                f = max(f_v, 0.0)
+                v = (f - 1.0) / (1.0 + FV_SHAPE * f)
+            else:
+                g = (min(f_v, _FV_TOP) - FV_ECCENTRIC) / (FV_ECCENTRIC - 1.0)
+                v = min((1.0 + g) / (1.0 - _FV_ECCENTRIC_SLOPE * g), 1.0)
+            l_ce[i] = lce + v * v_step
+            s = stimulation[i]
+            s = PRE_STIMULATION if s < PRE_STIMULATION else (1.0 if s > 1.0 else s)
+            activation[i] = a + rate * (s - a)
+        f_max = self.f_max
+        self.force = force = [fn * fm for fn, fm in zip(force_norm, f_max, strict=True)]
+        torque = [0.0, 0.0, 0.0, 0.0]
+        for (muscle, joint, *_), arm in zip(self._links, arms, strict=True):
+            torque[joint] += arm * force[muscle]
+        return torque
 
 
 @dataclass(frozen=True, slots=True)
@@ -296,17 +339,17 @@ class ReflexPerson:
         self.gains = gains
         self.dt = dt
         self.body_weight = mass_kg * 9.81
-        scale = np.ones(10)
-        scale[[GLU_R, HFL_R, HAM_R]] = residual_length_fraction
+        scale = [1.0] * 7 + [residual_length_fraction] * 3  # GLU_R, HFL_R, HAM_R
         self.muscles = MuscleSet(scale, dt)
         self._hip_delay, self._knee_delay, self._ankle_delay = (
             round(d / dt) for d in (HIP_DELAY_S, KNEE_DELAY_S, ANKLE_DELAY_S))
         # Sensed each step, read delayed: forces [F_max] (10), CE lengths [l_opt] (10), trunk
         # lean and rate, sound knee flexion, both feet's loads [BW].
-        self._senses = DelayLine(25, self._ankle_delay)
+        self._senses = DelayLine(self._ankle_delay)
+        self._inverse_l_opt = [1.0 / lo for lo in self.muscles.l_opt]
         self.reset()
 
-    def reset(self, phi: np.ndarray | None = None) -> None:
+    def reset(self, phi: list[float] | None = None) -> None:
         """Both feet down, the prosthetic leg leading (it has just landed)."""
         if phi is not None:
             self.muscles.reset(phi)
@@ -314,14 +357,14 @@ class ReflexPerson:
         self.stance_since = [0.0, self.dt]  # the prosthetic foot landed last
         self.takeoff_lean = [0.0, 0.0]
         self.t = 0.0
-        self.stimulation = np.full(10, PRE_STIMULATION)
+        self.stimulation = [PRE_STIMULATION] * 10
 
     @staticmethod
     def geyer_angles(lean: float, thighs: tuple[float, float], sound_knee: float,
-                     sound_ankle: float) -> np.ndarray:
+                     sound_ankle: float) -> list[float]:
         """Geyer's joint angles [rad] (sound ankle, sound knee, sound hip, residual hip)."""
-        return np.array([0.5 * math.pi - sound_ankle, math.pi - sound_knee,
-                         math.pi - (thighs[0] + lean), math.pi - (thighs[1] + lean)])
+        return [0.5 * math.pi - sound_ankle, math.pi - sound_knee,
+                math.pi - (thighs[0] + lean), math.pi - (thighs[1] + lean)]
 
     def torques(self, lean: float, lean_rate: float, thighs: tuple[float, float], sound_knee: float,
                 sound_knee_rate: float, sound_ankle: float, grf_sound: float,
@@ -344,13 +387,14 @@ class ReflexPerson:
             self.contact[leg] = on
         phi = self.geyer_angles(lean, thighs, sound_knee, sound_ankle)
         bw = self.body_weight
-        senses = np.concatenate((m.force / m.f_max, m.l_ce / m.l_opt,
-                                 (lean, lean_rate, sound_knee, grf_sound / bw, grf_prosthetic / bw)))
+        # Indices: forces [F_max] 0-9, CE lengths [l_opt] 10-19, trunk lean and rate 20-21,
+        # sound knee flexion 22, the feet's loads [BW] 23 (sound) and 24 (prosthetic).
+        senses = [*m.force_norm, *(lce * k for lce, k in zip(m.l_ce, self._inverse_l_opt, strict=True)),
+                  lean, lean_rate, sound_knee, grf_sound / bw, grf_prosthetic / bw]
         self._senses.push(senses)
         hip_s, knee_s, ankle_s = (self._senses.read(d) for d in
                                   (self._hip_delay, self._knee_delay, self._ankle_delay))
-        s = self.stimulation
-        s[:] = PRE_STIMULATION
+        self.stimulation = s = [PRE_STIMULATION] * 10
         both = self.contact[0] and self.contact[1]
         trailing = [both and self.stance_since[leg] < self.stance_since[1 - leg] for leg in (0, 1)]
         # Sound leg: ankle and knee muscles.
