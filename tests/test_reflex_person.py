@@ -179,3 +179,31 @@ def test_reflex_gains_are_per_plant() -> None:
     assert plant._person.gains.trunk_kp == 3.0
     assert plant._person.muscles.f_max[HFL_R] == pytest.approx(2000.0)  # AB1: a full-length thigh
     plant.close()
+
+
+def _step(person: ReflexPerson, grf_sound: float, grf_prosthetic: float, n: int = 1) -> None:
+    for _ in range(n):
+        person.torques(0.105, 0.0, (0.1, -0.1), 0.1, 0.0, 0.0, grf_sound, grf_prosthetic)
+
+
+def test_the_trailing_leg_in_double_support_gets_the_swing_initiation() -> None:
+    """G06's K_swing: in double support the leg that landed first (trailing) gets HFL + and
+    GLU -; a foot off the ground for less than min_flight_s bounced and keeps its stance."""
+    person = ReflexPerson(75.0, 0.55)
+    person.reset(STANDING)
+    weight = person.body_weight
+    _step(person, 0.5 * weight, 0.5 * weight, 200)  # past the start's settling
+    g = person.gains
+    assert person.stimulation[HFL_R] == pytest.approx(g.hip_pre)  # the prosthetic leg leads
+    assert person.stimulation[reflex.HFL] >= g.hip_pre + g.swing_init - 1e-12  # the sound leg trails
+    # The sound foot bounces (20 ms off): still trailing.
+    _step(person, 0.0, weight, 20)
+    _step(person, 0.5 * weight, 0.5 * weight, 10)
+    assert person.stimulation[reflex.HFL] >= g.hip_pre + g.swing_init - 1e-12
+    # It swings (0.3 s) and lands ahead: now the prosthetic leg trails.
+    _step(person, 0.0, weight, 300)
+    swing_glu = reflex.PRE_STIMULATION + g.glu_force * person.muscles.force_norm[GLU]  # its force 5 ms ago
+    assert person.stimulation[GLU] == pytest.approx(swing_glu, abs=0.05)
+    _step(person, 0.5 * weight, 0.5 * weight, 10)
+    assert person.stimulation[HFL_R] >= g.hip_pre + g.swing_init - 1e-12
+    assert person.stimulation[reflex.HFL] < g.hip_pre + g.swing_init

@@ -70,6 +70,7 @@ PERSONS = ("scripted", "reactive", "reflex")
 # never saw a flexion peak and held the knee stiff through pre-swing, the toe pressed
 # into the ground.
 REACTIVE_START_S = 0.02
+REFLEX_START_S = 0.02  # the reflex person's start, the same gait fraction (see gait_sim.reflex)
 FALL_LEAN_RAD = math.radians(45.0)  # a free trunk leaning further than this counts as a fall
 
 
@@ -244,7 +245,7 @@ class Plant:
         a = self.anthro
         if self.reactive:
             # The reference stride's pose only starts the walk; from then on the person reacts.
-            self.human.reset(s=REACTIVE_START_S, speed=self.speed)
+            self.human.reset(s=REFLEX_START_S if self.reflex else REACTIVE_START_S, speed=self.speed)
             prosthetic, sound = self.human.drive()
             q0 = {
                 "hip_sound": sound.hip, "knee_sound": sound.knee, "ankle_sound": sound.ankle,

@@ -65,6 +65,9 @@ FV_SHAPE = 5.0  # K
 TENDON_REF_STRAIN = 0.04  # e_ref: F_SE = F_max at this strain [l_slack]
 # Neural delays [s] (G06 = SCONE-GH).
 HIP_DELAY_S, KNEE_DELAY_S, ANKLE_DELAY_S = 0.005, 0.010, 0.020
+# The plant starts the body 2 mm above the ground: the feet's touches within this time [s]
+# are its settling onto the ground, not steps (the prosthetic leg leads, the sound leg trails).
+START_SETTLE_S = 0.1
 
 # Muscle-tendon units: (name, F_max [N], l_opt [m], v_max [l_opt/s], l_slack [m]), G06.
 SOUND_MUSCLES = (
@@ -316,6 +319,7 @@ class ReflexGains:
     # Contact (vertical foot force with hysteresis) [N].
     contact_on_n: float = 50.0
     contact_off_n: float = 20.0
+    min_flight_s: float = 0.05  # a foot off the ground for less than this has bounced, not stepped [s]
 
 
 class ReflexPerson:
@@ -354,8 +358,9 @@ class ReflexPerson:
         if phi is not None:
             self.muscles.reset(phi)
         self.contact = [True, True]
-        self.stance_since = [0.0, self.dt]  # the prosthetic foot landed last
-        self.takeoff_lean = [0.0, 0.0]
+        self.stance_since = [-1.0, 0.0]  # the prosthetic foot landed last
+        self.off_since = [-1.0, -1.0]
+        self.takeoff_lean = [self.gains.lean_ref] * 2
         self.t = 0.0
         self.stimulation = [PRE_STIMULATION] * 10
 
@@ -381,8 +386,11 @@ class ReflexPerson:
         for leg in (0, 1):
             on = loads[leg] > (g.contact_off_n if self.contact[leg] else g.contact_on_n)
             if on and not self.contact[leg]:
-                self.stance_since[leg] = self.t
+                # A shorter flight is a bounce; so are the feet's first touches at the start.
+                if self.t - self.off_since[leg] >= g.min_flight_s and self.t > START_SETTLE_S:
+                    self.stance_since[leg] = self.t
             elif self.contact[leg] and not on:
+                self.off_since[leg] = self.t
                 self.takeoff_lean[leg] = lean
             self.contact[leg] = on
         phi = self.geyer_angles(lean, thighs, sound_knee, sound_ankle)
