@@ -44,7 +44,8 @@ trunk's lean positive forward; torques [Nm] in the same senses.
 Everything is scalar Python over lists: the ten units' step written so took 0.69 of the time of
 the same arithmetic vectorised with numpy over arrays of ten (372 against 539 us a step, timeit,
 on the shared development machine under load; arrays of ten cost numpy's per-call overhead on
-each of some forty operations).
+each of some forty operations); binding the module's constants to locals then took the step
+from 104-118 to 22-37 us on the same machine, bit for bit the same torques.
 """
 
 from __future__ import annotations
@@ -249,33 +250,47 @@ class MuscleSet:
         lengths, arms = self.geometry(phi)
         l_ce, activation, force_norm = self.l_ce, self.activation, self.force_norm
         rate = self.dt / ACTIVATION_TIME_S
+        # Module constants as locals: a global look-up costs as much as an addition.
+        ref_strain, width_l, half_width, fl_c = TENDON_REF_STRAIN, FL_WIDTH, 0.5 * FL_WIDTH, FL_C
+        shape, top, n_ecc, slope = FV_SHAPE, _FV_TOP, FV_ECCENTRIC, _FV_ECCENTRIC_SLOPE
+        pre, exp = PRE_STIMULATION, math.exp
         for i, l_opt, v_step, l_slack in self._units:
             lce = l_ce[i]
             strain = (lengths[i] - lce) / l_slack - 1.0
             if strain > 0.0:
-                strain /= TENDON_REF_STRAIN
+                strain /= ref_strain
                 f_se = strain * strain
             else:
                 f_se = 0.0
             force_norm[i] = f_se
             x = lce / l_opt - 1.0
-            width = abs(x) / FL_WIDTH
-            f_l = math.exp(FL_C * width * width * width)
-            parallel = (x / FL_WIDTH) ** 2 if x > 0.0 else 0.0
-            b = x + FL_WIDTH
-            buffer = (b / (0.5 * FL_WIDTH)) ** 2 if b < 0.0 else 0.0
+            width = abs(x) / width_l
+            f_l = exp(fl_c * width * width * width)
+            if x > 0.0:
+                parallel = x / width_l
+                parallel *= parallel
+            else:
+                parallel = 0.0
+            b = x + width_l
+            if b < 0.0:
+                buffer = b / half_width
+                buffer *= buffer
+            else:
+                buffer = 0.0
             a = activation[i]
             # Song and Geyer's arrangement: f_v = (F_SE + F_BE) / (F_PE + A f_l), in F_max.
-            f_v = (f_se + buffer) / (parallel + max(a, PRE_STIMULATION) * f_l)
+            f_v = (f_se + buffer) / (parallel + (a if a > pre else pre) * f_l)
             if f_v < 1.0:
-                f = max(f_v, 0.0)
-                v = (f - 1.0) / (1.0 + FV_SHAPE * f)
+                f = f_v if f_v > 0.0 else 0.0
+                v = (f - 1.0) / (1.0 + shape * f)
             else:
-                g = (min(f_v, _FV_TOP) - FV_ECCENTRIC) / (FV_ECCENTRIC - 1.0)
-                v = min((1.0 + g) / (1.0 - _FV_ECCENTRIC_SLOPE * g), 1.0)
+                g = ((f_v if f_v < top else top) - n_ecc) / (n_ecc - 1.0)
+                v = (1.0 + g) / (1.0 - slope * g)
+                if v > 1.0:
+                    v = 1.0
             l_ce[i] = lce + v * v_step
             s = stimulation[i]
-            s = PRE_STIMULATION if s < PRE_STIMULATION else (1.0 if s > 1.0 else s)
+            s = pre if s < pre else (1.0 if s > 1.0 else s)
             activation[i] = a + rate * (s - a)
         f_max = self.f_max
         self.force = force = [fn * fm for fn, fm in zip(force_norm, f_max, strict=True)]
@@ -397,8 +412,8 @@ class ReflexPerson:
         bw = self.body_weight
         # Indices: forces [F_max] 0-9, CE lengths [l_opt] 10-19, trunk lean and rate 20-21,
         # sound knee flexion 22, the feet's loads [BW] 23 (sound) and 24 (prosthetic).
-        senses = [*m.force_norm, *(lce * k for lce, k in zip(m.l_ce, self._inverse_l_opt, strict=True)),
-                  lean, lean_rate, sound_knee, grf_sound / bw, grf_prosthetic / bw]
+        senses = m.force_norm + [lce * k for lce, k in zip(m.l_ce, self._inverse_l_opt, strict=True)]
+        senses += (lean, lean_rate, sound_knee, grf_sound / bw, grf_prosthetic / bw)
         self._senses.push(senses)
         hip_s, knee_s, ankle_s = (self._senses.read(d) for d in
                                   (self._hip_delay, self._knee_delay, self._ankle_delay))
