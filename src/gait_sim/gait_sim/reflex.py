@@ -44,8 +44,9 @@ trunk's lean positive forward; torques [Nm] in the same senses.
 Everything is scalar Python over lists: the ten units' step written so took 0.69 of the time of
 the same arithmetic vectorised with numpy over arrays of ten (372 against 539 us a step, timeit,
 on the shared development machine under load; arrays of ten cost numpy's per-call overhead on
-each of some forty operations); binding the module's constants to locals then took the step
-from 104-118 to 22-37 us on the same machine, bit for bit the same torques.
+each of some forty operations); binding the module's constants to locals then took the muscles'
+step from 20 to 12-16 us and the person's from 29 to 18-26 us (timeit, the two versions
+interleaved in one process), bit for bit the same torques.
 """
 
 from __future__ import annotations
