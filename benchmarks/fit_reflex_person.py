@@ -5,6 +5,7 @@ kneesim.walk.PUBLISHED_IMPEDANCE in each case of ``--cases`` (subject, task, noi
 to ``--seconds``. Its cost (lower is better) is
 
     (1 - mean over cases of the fraction of the walk survived times min(1, speed / v))
+    + (1 - mean over cases of min(1, alternating steps / (2 * seconds / T(v))))
     + 0.25 * mean over cases of min(1, |stride - T(v)| / T(v))
     + 0.25 * mean over cases of min(1, distance of the prosthetic stance fraction from 0.58-0.70 / 0.1)
     + 0.25 * mean over cases of min(1, |mean forward speed - v| / v)
@@ -12,7 +13,8 @@ to ``--seconds``. Its cost (lower is better) is
 with v the task's speed (so that standing still scores as a fall) and T(v) the normative
 stride time at that speed (gait_sim.subject.gait_timing, from normative-gait.md), the strides
 and stances the prosthetic leg's from the person's own contact events (contacts and flights
-under 50 ms are bounces). A
+under 50 ms are bounces). Alternating steps count the landings of a foot after the other
+foot's (a search that only scores survival finds shuffles and hops first). A
 case with fewer than two strides scores 1 on the stride and stance terms. Nothing about the
 knee controller's features or PICE outcomes enters the cost.
 
@@ -87,20 +89,23 @@ def walk_case(subject: str, task: str, seed: int, seconds: float, gains: ReflexG
     accepted, reason = controller.set_impedance(ImpedanceSet.from_array(PUBLISHED_IMPEDANCE))
     assert accepted, reason
     person = plant._person
-    events: list[tuple[float, bool]] = []
-    previous = person.contact[1]
+    events: list[list[tuple[float, bool]]] = [[], []]  # (sound, prosthetic) contact changes
+    previous = list(person.contact)
     torque = 0.0
     for _ in range(int(round(seconds / plant.dt))):
         sample = plant.step(torque)
         torque = controller.step(sample)
-        if person.contact[1] != previous:
-            previous = person.contact[1]
-            events.append((plant.t, previous))
+        for leg in (0, 1):
+            if person.contact[leg] != previous[leg]:
+                previous[leg] = person.contact[leg]
+                events[leg].append((plant.t, previous[leg]))
         if plant.truth.fallen:
             break
     x = plant._q[0]
     plant.close()
-    kept = _debounced(events)
+    landings = sorted((t, leg) for leg in (0, 1) for t, on in _debounced(events[leg]) if on)
+    alternating = sum(1 for (_, a), (_, b) in zip(landings[:-1], landings[1:], strict=True) if a != b)
+    kept = _debounced(events[1])
     strikes = [t for t, on in kept if on]
     toe_offs = [t for t, on in kept if not on]
     strides, stances = [], []
@@ -112,13 +117,15 @@ def walk_case(subject: str, task: str, seed: int, seconds: float, gains: ReflexG
     return {"walked_s": plant.t, "speed": x / plant.t,
             "stride_s": float(np.mean(strides)) if strides else math.nan,
             "stance": float(np.mean(stances)) if stances else math.nan, "strides": len(strides),
-            "target_speed": plant.task.speed_m_s,
+            "alternating_steps": alternating, "target_speed": plant.task.speed_m_s,
             "target_stride_s": gait_timing(plant.task.speed_m_s, plant.subject.gait.cadence_scale)[0]}
 
 
 def cost(walks: list[dict[str, float]], seconds: float) -> float:
     survived = np.mean([min(w["walked_s"] / seconds, 1.0) * min(max(w["speed"] / w["target_speed"], 0.0), 1.0)
                         for w in walks])
+    stepped = np.mean([min(1.0, w["alternating_steps"] * w["target_stride_s"] / (2.0 * seconds))
+                       for w in walks])
     stride_err, stance_err, speed_err = [], [], []
     for w in walks:
         speed_err.append(min(1.0, abs(w["speed"] - w["target_speed"]) / w["target_speed"]))
@@ -129,7 +136,8 @@ def cost(walks: list[dict[str, float]], seconds: float) -> float:
         stride_err.append(min(1.0, abs(w["stride_s"] - w["target_stride_s"]) / w["target_stride_s"]))
         lo, hi = STANCE_RANGE
         stance_err.append(min(1.0, max(lo - w["stance"], w["stance"] - hi, 0.0) / 0.1))
-    return float(1.0 - survived + 0.25 * (np.mean(stride_err) + np.mean(stance_err) + np.mean(speed_err)))
+    errors = np.mean(stride_err) + np.mean(stance_err) + np.mean(speed_err)
+    return float(2.0 - survived - stepped + 0.25 * errors)
 
 
 def evaluate(gains: ReflexGains, cases: list[tuple[str, str, int]], seconds: float
@@ -180,7 +188,8 @@ def main() -> None:
         print(f"gen {es.countiter}: min {min(scores):.4f} median {np.median(scores):.4f} "
               f"best {best['cost']:.4f} "
               f"walked {[round(w['walked_s'], 1) for w in best['walks']]} "
-              f"speed {[round(w['speed'], 2) for w in best['walks']]} ({time.time() - started:.0f} s)",
+              f"speed {[round(w['speed'], 2) for w in best['walks']]} "
+              f"steps {[w['alternating_steps'] for w in best['walks']]} ({time.time() - started:.0f} s)",
               flush=True)
 
 

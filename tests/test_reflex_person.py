@@ -207,3 +207,24 @@ def test_the_trailing_leg_in_double_support_gets_the_swing_initiation() -> None:
     _step(person, 0.5 * weight, 0.5 * weight, 10)
     assert person.stimulation[HFL_R] >= g.hip_pre + g.swing_init - 1e-12
     assert person.stimulation[reflex.HFL] < g.hip_pre + g.swing_init
+
+
+def test_a_loaded_flexed_sound_leg_pushes_into_extension_in_the_plants_senses() -> None:
+    """Stance reflexes on a loaded sound leg with a flexed knee and a dorsiflexed ankle: SOL
+    and VAS force feedback grow, and the torques, in the plant's senses (flexion and
+    dorsiflexion positive), extend the knee and plantarflex the ankle."""
+    person = ReflexPerson(75.0, 1.0)
+    lean, thighs, knee, ankle = 0.105, (0.3, -0.2), 0.4, 0.2
+    person.reset(ReflexPerson.geyer_angles(lean, thighs, knee, ankle))
+    weight = person.body_weight
+    sol = []
+    for _ in range(3):
+        for _ in range(200):
+            _, _, knee_torque, ankle_torque = person.torques(lean, 0.0, thighs, knee, 0.0, ankle, weight, 0.0)
+        sol.append(person.muscles.force_norm[SOL])
+    # Positive force feedback with a loop gain of 1.2: SOL's force keeps growing (measured
+    # 0.07, 0.14, 0.23 of F_max at 0.2, 0.4, 0.6 s); VAS holds at about 0.17.
+    assert sol[0] < sol[1] < sol[2] and sol[2] > 0.15
+    assert person.muscles.force_norm[VAS] > 0.1
+    assert knee_torque < -20.0
+    assert ankle_torque < -20.0
