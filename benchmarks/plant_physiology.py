@@ -25,10 +25,11 @@ Strides run from true prosthetic heel strike to the next; a contact or flight sh
 50 ms is taken for a bounce, not a step.
 
 ``--reactive-gains ab1_treadmill`` walks the reactive person with
-gait_sim.person.AB1_TREADMILL_GAINS (a CMA-ES search) instead of its defaults.
+gait_sim.person.AB1_TREADMILL_GAINS (a CMA-ES search) instead of its defaults;
+``--reflex-gains searched`` the reflex person with gait_sim.reflex.SEARCHED_GAINS.
 
 Run: .venv/bin/python benchmarks/plant_physiology.py [--seconds 120] [--persons scripted reactive reflex]
-     [--reactive-gains default|ab1_treadmill]
+     [--reactive-gains default|ab1_treadmill] [--reflex-gains default|searched]
 """
 
 from __future__ import annotations
@@ -41,11 +42,13 @@ import kneesim.walk
 import numpy as np
 from gait_sim.person import AB1_TREADMILL_GAINS
 from gait_sim.plant import PERSONS, Plant
+from gait_sim.reflex import SEARCHED_GAINS
 from gait_sim.subject import subject_names
 from kneesim.walk import WalkLog, walk
 
 TASKS = ("treadmill", "level_ground")
 REACTIVE_GAINS = {"default": None, "ab1_treadmill": AB1_TREADMILL_GAINS}
+REFLEX_GAINS = {"default": None, "searched": SEARCHED_GAINS}
 SKIP_STRIDES = 2  # gait initiation, as a gait lab drops it
 # Schwartz, Rozumalski and Trost 2008 (J Biomech 41:1639), mean knee flexion [deg] every 2 %
 # of the gait cycle (shared/reference/normative-gait.md).
@@ -177,11 +180,12 @@ if __name__ == "__main__":
     parser.add_argument("--subjects", nargs="+", default=subject_names())
     parser.add_argument("--tasks", nargs="+", choices=TASKS, default=list(TASKS))
     parser.add_argument("--reactive-gains", choices=REACTIVE_GAINS, default="default")
+    parser.add_argument("--reflex-gains", choices=REFLEX_GAINS, default="default")
     args = parser.parse_args()
-    if args.reactive_gains != "default":
-        # walk() builds its own Plant and takes no gains (kneesim.walk is another package's):
-        # hand it a Plant with these gains (a scripted person ignores them).
-        kneesim.walk.Plant = functools.partial(Plant, reactive_gains=REACTIVE_GAINS[args.reactive_gains])
+    # walk() builds its own Plant and takes no gains (kneesim.walk is another package's):
+    # hand it a Plant with these gains (the other persons ignore them).
+    kneesim.walk.Plant = functools.partial(Plant, reactive_gains=REACTIVE_GAINS[args.reactive_gains],
+                                           reflex_gains=REFLEX_GAINS[args.reflex_gains])
     header = f"{'person':9s} {'subject':7s} {'task':12s} " + " ".join(
         f"{name:>{len(_cell({}, key, fmt))}s}" for key, name, fmt in COLUMNS)
     print(header)

@@ -11,7 +11,10 @@ With ``--person reactive`` the plant's person is gait_sim.person's, with ``--per
 gait_sim.reflex's (both at kneesim.walk.PUBLISHED_IMPEDANCE). With this controller they fall
 after a few seconds (issue 19), so time them over what they walk: ``--person reactive --seconds 3.5``.
 
+``--reflex-gains searched``: the reflex person with gait_sim.reflex.SEARCHED_GAINS, which walk.
+
 Run: .venv/bin/python benchmarks/plant_rtf.py [--solver-iterations N] [--person reactive|reflex] [--seconds S]
+     [--reflex-gains default|searched]
 """
 
 from __future__ import annotations
@@ -21,6 +24,7 @@ import time
 from collections.abc import Callable
 
 from gait_sim.plant import PERSONS, SOLVER_ITERATIONS, Plant
+from gait_sim.reflex import SEARCHED_GAINS, ReflexGains
 from gait_sim.subject import load_subject, load_task
 from knee_fsm_ic.impedance import ImpedanceSet
 from knee_fsm_ic.reference import GroundTruthPhaseController
@@ -42,10 +46,11 @@ def _timed(call: Callable, totals: dict[str, float], name: str) -> Callable:
 
 
 def run(closed_loop: bool, solver_iterations: int, split: bool = False,
-        person: str = "scripted", seconds: float = SECONDS) -> tuple[float, dict[str, float]]:
+        person: str = "scripted", seconds: float = SECONDS,
+        reflex_gains: ReflexGains | None = None) -> tuple[float, dict[str, float]]:
     """Real-time factor, and (if ``split``) the seconds per step in each pybullet call and the controller."""
     plant = Plant(load_subject("AB1"), load_task("treadmill"), seed=0, solver_iterations=solver_iterations,
-                  person=person)
+                  person=person, reflex_gains=reflex_gains)
     impedance = PUBLISHED_IMPEDANCE if plant.reactive else DEFAULT_IMPEDANCE
     controller = GroundTruthPhaseController(ImpedanceSet.from_array(impedance),
                                             load_controller_config().impedance_bounds.to_bounds())
@@ -73,8 +78,11 @@ if __name__ == "__main__":
                         help=f"of Bullet's contact solver per step (the plant's default: {SOLVER_ITERATIONS})")
     parser.add_argument("--person", choices=PERSONS, default="scripted")
     parser.add_argument("--seconds", type=float, default=SECONDS, help="simulated per run [s]")
+    parser.add_argument("--reflex-gains", choices=("default", "searched"), default="default")
     args = parser.parse_args()
-    iterations, kwargs = args.solver_iterations, {"person": args.person, "seconds": args.seconds}
+    iterations = args.solver_iterations
+    kwargs = {"person": args.person, "seconds": args.seconds,
+              "reflex_gains": SEARCHED_GAINS if args.reflex_gains == "searched" else None}
     (bare, _), (closed, _) = run(False, iterations, **kwargs), run(True, iterations, **kwargs)
     print(f"plant alone (zero torque): {bare:6.1f} x real time at 1 kHz")
     print(f"closed loop (reference controller): {closed:6.1f} x real time at 1 kHz")

@@ -338,6 +338,15 @@ class ReflexGains:
     min_flight_s: float = 0.05  # a foot off the ground for less than this has bounced, not stepped [s]
 
 
+# PLACEHOLDER: a CMA-ES search (benchmarks/fit_reflex_person.py), see its comment once final.
+SEARCHED_GAINS = ReflexGains(
+    sol_force=2.0124, gas_force=0.9543, vas_force=1.4638, vas_pre=0.1424, vas_double_support=1.3363,
+    ta_length=1.1487, ta_length_off=0.6993, sol_ta=0.1878, trunk_kp=10.0777, trunk_kd=0.8978,
+    lean_ref=0.2083, hip_pre=0.0736, swing_init=0.4463, hfl_length=0.8787, hfl_length_off=0.4688,
+    hfl_lean=2.9227, ham_hfl=2.3091, ham_hfl_off=0.9707, ham_force=0.3036, glu_force=0.4368,
+)
+
+
 class ReflexPerson:
     """The person's neuromuscular controller: joint torques from muscles, once per step.
 
