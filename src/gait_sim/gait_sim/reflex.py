@@ -425,15 +425,18 @@ class ReflexPerson:
         senses = m.force_norm + [lce * k for lce, k in zip(m.l_ce, self._inverse_l_opt, strict=True)]
         senses += (lean, lean_rate, sound_knee, grf_sound / bw, grf_prosthetic / bw)
         self._senses.push(senses)
-        hip_s, knee_s, ankle_s = (self._senses.read(d) for d in
-                                  (self._hip_delay, self._knee_delay, self._ankle_delay))
+        read = self._senses.read
+        hip_s, knee_s, ankle_s = read(self._hip_delay), read(self._knee_delay), read(self._ankle_delay)
         self.stimulation = s = [PRE_STIMULATION] * 10
-        both = self.contact[0] and self.contact[1]
-        trailing = [both and self.stance_since[leg] < self.stance_since[1 - leg] for leg in (0, 1)]
-        # Sound leg: ankle and knee muscles.
-        f_sol, f_gas, l_ta = ankle_s[SOL], ankle_s[GAS], ankle_s[10 + TA]
-        s[TA] += g.ta_length * max(l_ta - g.ta_length_off, 0.0)
-        if self.contact[0]:
+        contact, since = self.contact, self.stance_since
+        both = contact[0] and contact[1]
+        trailing = (both and since[0] < since[1], both and since[1] < since[0])
+        # Sound leg: ankle and knee muscles. (Conditionals rather than max(): a builtin call
+        # costs as much as the arithmetic around it.)
+        f_sol, f_gas, l_ta = ankle_s[SOL], ankle_s[GAS], ankle_s[10 + TA] - g.ta_length_off
+        if l_ta > 0.0:
+            s[TA] += g.ta_length * l_ta
+        if contact[0]:
             s[SOL] += g.sol_force * f_sol
             s[GAS] += g.gas_force * f_gas
             s[TA] -= g.sol_ta * f_sol
@@ -445,9 +448,11 @@ class ReflexPerson:
         # Hips: (GLU, HFL, HAM) of each side, and the delayed signals they read.
         trunk = g.trunk_kp * (hip_s[20] - g.lean_ref) + g.trunk_kd * hip_s[21]
         for leg, (glu, hfl, ham) in enumerate(((GLU, HFL, HAM), (GLU_R, HFL_R, HAM_R))):
-            if self.contact[leg]:
-                share = min(hip_s[23 + leg], 1.0)
-                extend, flex = max(trunk, 0.0) * share, max(-trunk, 0.0) * share
+            if contact[leg]:
+                share = hip_s[23 + leg]
+                if share > 1.0:
+                    share = 1.0
+                extend, flex = (trunk * share, 0.0) if trunk > 0.0 else (0.0, -trunk * share)
                 s[glu] = g.hip_pre + extend
                 s[ham] = g.hip_pre + extend
                 s[hfl] = g.hip_pre + flex
@@ -455,9 +460,11 @@ class ReflexPerson:
                     s[hfl] += g.swing_init
                     s[glu] -= g.swing_init
             else:
+                hfl_stretch = hip_s[10 + hfl] - g.hfl_length_off
+                ham_stretch = hip_s[10 + ham] - g.ham_hfl_off
                 s[hfl] += (g.hfl_lean * (self.takeoff_lean[leg] - g.lean_ref)
-                           + g.hfl_length * max(hip_s[10 + hfl] - g.hfl_length_off, 0.0)
-                           - g.ham_hfl * max(hip_s[10 + ham] - g.ham_hfl_off, 0.0))
+                           + (g.hfl_length * hfl_stretch if hfl_stretch > 0.0 else 0.0)
+                           - (g.ham_hfl * ham_stretch if ham_stretch > 0.0 else 0.0))
                 s[ham] += g.ham_force * hip_s[ham]
                 s[glu] += g.glu_force * hip_s[glu]
         tau = m.step(phi, s)
