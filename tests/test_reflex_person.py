@@ -32,6 +32,10 @@ from gait_sim.reflex import (
     tendon_force,
 )
 from gait_sim.subject import load_subject, load_task
+from knee_fsm_ic.controller import FsmImpedanceController
+from knee_fsm_ic.impedance import ImpedanceSet
+from knee_fsm_ic.settings import load_controller_config
+from kneesim.walk import PUBLISHED_IMPEDANCE
 
 from gait_sim import reflex
 
@@ -228,3 +232,49 @@ def test_a_loaded_flexed_sound_leg_pushes_into_extension_in_the_plants_senses() 
     assert person.muscles.force_norm[VAS] > 0.1
     assert knee_torque < -20.0
     assert ankle_torque < -20.0
+
+
+def _walk_searched(subject: str, task: str, seconds: float, seed: int = 0) -> dict[str, object]:
+    """Walk the FSM at the published-range impedance with the reflex person at SEARCHED_GAINS;
+    its contact landings, progress and the invariants issue 19 asks for."""
+    plant = Plant(load_subject(subject), load_task(task), seed=seed, person="reflex",
+                  reflex_gains=reflex.SEARCHED_GAINS)
+    controller = FsmImpedanceController(load_controller_config(), body_weight_n=plant.body_weight)
+    assert controller.set_impedance(ImpedanceSet.from_array(PUBLISHED_IMPEDANCE))[0]
+    p, person = plant._p, plant._person
+    ground = p.getBasePositionAndOrientation(plant.grounds[0])
+    landings: list[tuple[float, int]] = []
+    off_since = [0.0, 0.0]
+    previous = list(person.contact)
+    torque, constraints = 0.0, set()
+    for _ in range(round(seconds / plant.dt)):
+        torque = controller.step(plant.step(torque))
+        constraints.add(p.getNumConstraints())
+        for leg in (0, 1):
+            if person.contact[leg] and not previous[leg] and plant.t - off_since[leg] > 0.1:
+                landings.append((plant.t, leg))  # a landing after a real swing, not a bounce
+            elif previous[leg] and not person.contact[leg]:
+                off_since[leg] = plant.t
+            previous[leg] = person.contact[leg]
+        if plant.truth.fallen:
+            break
+    result = {"t": plant.t, "fallen": plant.truth.fallen, "x": plant._q[0], "landings": landings,
+              "ground_moved": p.getBasePositionAndOrientation(plant.grounds[0]) != ground,
+              "constraints": constraints, "speed": plant.task.speed_m_s}
+    plant.close()
+    return result
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_the_searched_gains_walk_tf1_on_level_ground_by_alternating_steps(seed: int) -> None:
+    """SEARCHED_GAINS walk TF1 on level ground (measured 2026-12-20: 10 s on seeds 0 and 1,
+    14-15 landings that alternate after the first, 13.2-13.5 m), one fixed ground, no
+    constraint. Its start is fragile (gait_sim.reflex.SEARCHED_GAINS): re-measure after any
+    change to the person, the body or the controller, and do not lower the bar silently."""
+    result = _walk_searched("TF1", "level_ground", 10.0, seed)
+    assert not result["fallen"]
+    legs = [leg for _, leg in result["landings"]]
+    alternating = sum(a != b for a, b in zip(legs[:-1], legs[1:], strict=True))
+    assert alternating >= 11, legs
+    assert result["x"] > 8.0  # [m] at a self-selected 1.0 m/s mean
+    assert not result["ground_moved"] and result["constraints"] == {0}

@@ -338,12 +338,25 @@ class ReflexGains:
     min_flight_s: float = 0.05  # a foot off the ground for less than this has bounced, not stepped [s]
 
 
-# PLACEHOLDER: a CMA-ES search (benchmarks/fit_reflex_person.py), see its comment once final.
+# The first gains that walk: a CMA-ES search on physiology and survival only, started from the
+# defaults with trunk_kp 4, trunk_kd 0.5 and swing_init 0.5 (a hand change that walked AB1 on
+# level ground 5 s instead of 2.2 s), found on 2026-12-20 by
+#   benchmarks/fit_reflex_person.py --out fit4.json --start hand.json --sigma 0.7
+# (its default cases, 10 s; generation 30, cost 0.534 against 2.078 at the start), kept at full
+# precision: rounded to 4 decimals it falls at 0.5 s. TF1 walks on level ground 30 s on seeds
+# 0-2 (1.44 m/s); the other cases fall (benchmarks/plant_physiology.py --persons reflex
+# --reflex-gains searched; README). It is not a person's gait, nor a robust one: it starts with a
+# jump (both feet off the ground at 0.28 s, the trunk leaning 44 deg against the 45 deg fall
+# limit, the sound knee flexed to 160 deg), and one gain changed by 0.1 % falls at 0.5 s in 25 of
+# 40 one-at-a-time changes (TF1, level ground, seed 0).
 SEARCHED_GAINS = ReflexGains(
-    sol_force=2.0124, gas_force=0.9543, vas_force=1.4638, vas_pre=0.1424, vas_double_support=1.3363,
-    ta_length=1.1487, ta_length_off=0.6993, sol_ta=0.1878, trunk_kp=10.0777, trunk_kd=0.8978,
-    lean_ref=0.2083, hip_pre=0.0736, swing_init=0.4463, hfl_length=0.8787, hfl_length_off=0.4688,
-    hfl_lean=2.9227, ham_hfl=2.3091, ham_hfl_off=0.9707, ham_force=0.3036, glu_force=0.4368,
+    sol_force=4.056781791882262, gas_force=1.7605582627454563, vas_force=1.8882645986295439,
+    vas_pre=0.20297199035798075, vas_double_support=3.548979410440188, ta_length=1.008564636586809,
+    ta_length_off=0.6234923030103252, sol_ta=0.2086637187741148, trunk_kp=11.555886240764515,
+    trunk_kd=1.8881988694068446, lean_ref=0.2235875190555736, hip_pre=0.08969399900895247,
+    swing_init=0.7245045328344293, hfl_length=1.132652402789139, hfl_length_off=0.4558463926570485,
+    hfl_lean=6.022811716056169, ham_hfl=0.9946293432834223, ham_hfl_off=0.9595596987475671,
+    ham_force=0.45664850124188217, glu_force=0.0740804566429594,
 )
 
 
