@@ -69,8 +69,9 @@ PERSONS = ("scripted", "reactive", "reflex")
 # stance), the sound leg in pre-swing. Started in prosthetic mid-stance, the FSM's STF
 # never saw a flexion peak and held the knee stiff through pre-swing, the toe pressed
 # into the ground.
+# The reflex person starts there too: at its literature gains, started at 0.1-0.95 of the
+# stride, it fell sooner on AB1 and TF1 (level ground, treadmill) than from 0.02.
 REACTIVE_START_S = 0.02
-REFLEX_START_S = 0.02  # the reflex person's start, the same gait fraction (see gait_sim.reflex)
 FALL_LEAN_RAD = math.radians(45.0)  # a free trunk leaning further than this counts as a fall
 
 
@@ -245,7 +246,7 @@ class Plant:
         a = self.anthro
         if self.reactive:
             # The reference stride's pose only starts the walk; from then on the person reacts.
-            self.human.reset(s=REFLEX_START_S if self.reflex else REACTIVE_START_S, speed=self.speed)
+            self.human.reset(s=REACTIVE_START_S, speed=self.speed)
             prosthetic, sound = self.human.drive()
             q0 = {
                 "hip_sound": sound.hip, "knee_sound": sound.knee, "ankle_sound": sound.ankle,
