@@ -70,7 +70,7 @@ PERSONS = ("scripted", "reactive", "reflex")
 # never saw a flexion peak and held the knee stiff through pre-swing, the toe pressed
 # into the ground.
 # The reflex person starts there too: at its literature gains, started at 0.1-0.95 of the
-# stride (nine starts), it fell sooner than from 0.02 in 26 of 27 walks (AB1 on level ground
+# stride (ten starts), it fell sooner than from 0.02 in 29 of 30 walks (AB1 on level ground
 # and treadmill, TF1 on level ground); at 0.95 AB1 on level ground walked 2.4 s against 2.2 s.
 REACTIVE_START_S = 0.02
 FALL_LEAN_RAD = math.radians(45.0)  # a free trunk leaning further than this counts as a fall
