@@ -265,16 +265,16 @@ def _walk_searched(subject: str, task: str, seconds: float, seed: int = 0) -> di
     return result
 
 
-@pytest.mark.parametrize("seed", [0, 1])
-def test_the_searched_gains_walk_tf1_on_level_ground_by_alternating_steps(seed: int) -> None:
-    """SEARCHED_GAINS walk TF1 on level ground (measured 2026-12-20: 10 s on seeds 0 and 1,
-    14-15 landings that alternate after the first, 13.2-13.5 m), one fixed ground, no
-    constraint. Its start is fragile (gait_sim.reflex.SEARCHED_GAINS): re-measure after any
+@pytest.mark.parametrize(("subject", "seed"), [("TF1", 0), ("TF1", 1), ("AB1", 0)])
+def test_the_searched_gains_walk_on_level_ground_by_alternating_steps(subject: str, seed: int) -> None:
+    """SEARCHED_GAINS walk TF1 and AB1 on level ground (measured 2026-12-20, 10 s: 17-18
+    landings, 15-17 of them after the other foot's, 14.0-15.5 m), one fixed ground, no
+    constraint. The gains are fragile (gait_sim.reflex.SEARCHED_GAINS): re-measure after any
     change to the person, the body or the controller, and do not lower the bar silently."""
-    result = _walk_searched("TF1", "level_ground", 10.0, seed)
+    result = _walk_searched(subject, "level_ground", 10.0, seed)
     assert not result["fallen"]
     legs = [leg for _, leg in result["landings"]]
     alternating = sum(a != b for a, b in zip(legs[:-1], legs[1:], strict=True))
-    assert alternating >= 11, legs
-    assert result["x"] > 8.0  # [m] at a self-selected 1.0 m/s mean
+    assert alternating >= 13, legs
+    assert result["x"] > 12.0  # [m] in 10 s at a self-selected 1.0 m/s mean
     assert not result["ground_moved"] and result["constraints"] == {0}

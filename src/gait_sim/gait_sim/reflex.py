@@ -338,25 +338,29 @@ class ReflexGains:
     min_flight_s: float = 0.05  # a foot off the ground for less than this has bounced, not stepped [s]
 
 
-# The first gains that walk: a CMA-ES search on physiology and survival only, started from the
+# Gains that walk some cases: a CMA-ES search on physiology and survival only, started from the
 # defaults with trunk_kp 4, trunk_kd 0.5 and swing_init 0.5 (a hand change that walked AB1 on
 # level ground 5 s instead of 2.2 s), found on 2026-12-20 by
-#   benchmarks/fit_reflex_person.py --out fit4.json --start hand.json --sigma 0.7
-# (its default cases, 10 s; generation 30, cost 0.534 against 2.078 at the start), kept at full
-# precision: rounded to 4 decimals it falls at 0.5 s. TF1 walks on level ground 30 s on seeds
-# 0-2 (1.44 m/s); the other cases fall (benchmarks/plant_physiology.py --persons reflex
-# --reflex-gains searched; README). It is not a person's gait, nor a robust one: it starts with a
-# jump (both feet off the ground at 0.28 s, the trunk leaning 44 deg against the 45 deg fall
-# limit, the sound knee flexed to 160 deg), and one gain changed by 0.1 % falls at 0.5 s in 25 of
-# 40 one-at-a-time changes (TF1, level ground, seed 0).
+#   benchmarks/fit_reflex_person.py --out fit4.json --start hand.json --sigma 0.7  (run twice:
+#   stopped at generation 34, resumed from its checkpoint)
+# (its default cases, 10 s; generation 68, cost 0.413 against 2.078 at the start), as the search
+# left them (rounded to 4 decimals they walk the same three cases 30 s; an earlier best of the
+# same search, rounded so, fell at 0.5 s instead of walking 30 s). 120 s on AB1 and TF1 on
+# level ground and AB2 on the treadmill; the other cases
+# fall within 2-12 s (benchmarks/plant_physiology.py --persons reflex --reflex-gains searched;
+# README). It is not Geyer and Herr's circuit at physiological gains any more: the search drove
+# SOL's force gain to 18.7 (literature 1.2), the swing HFL's lean gain to 26 (1.15), the swing
+# initiation to 1.9 (0.25) and VAS's double-support inhibition to 29 (1.2), so those
+# stimulations saturate at 0 or 1 and act as switches; nor a person's gait (the sound foot
+# lands at 4.5-5.2 BW, the prosthetic toe scuffs, the trunk leans up to 32-41 deg).
 SEARCHED_GAINS = ReflexGains(
-    sol_force=4.056781791882262, gas_force=1.7605582627454563, vas_force=1.8882645986295439,
-    vas_pre=0.20297199035798075, vas_double_support=3.548979410440188, ta_length=1.008564636586809,
-    ta_length_off=0.6234923030103252, sol_ta=0.2086637187741148, trunk_kp=11.555886240764515,
-    trunk_kd=1.8881988694068446, lean_ref=0.2235875190555736, hip_pre=0.08969399900895247,
-    swing_init=0.7245045328344293, hfl_length=1.132652402789139, hfl_length_off=0.4558463926570485,
-    hfl_lean=6.022811716056169, ham_hfl=0.9946293432834223, ham_hfl_off=0.9595596987475671,
-    ham_force=0.45664850124188217, glu_force=0.0740804566429594,
+    sol_force=18.661426677191404, gas_force=4.628396496470463, vas_force=0.7688314599171873,
+    vas_pre=0.9536609227129613, vas_double_support=29.214578393623906, ta_length=4.227015338780269,
+    ta_length_off=0.5869948840188216, sol_ta=0.8840285219457225, trunk_kp=8.868182848373802,
+    trunk_kd=0.9208297287715947, lean_ref=0.2834594701372812, hip_pre=0.1509637378985719,
+    swing_init=1.9287751911013538, hfl_length=2.3220116967730817, hfl_length_off=0.7748291523350546,
+    hfl_lean=25.875899434314437, ham_hfl=0.711030345240989, ham_hfl_off=1.1449357537976361,
+    ham_force=0.506110261537339, glu_force=0.06426006688722113,
 )
 
 
