@@ -352,7 +352,9 @@ class ReflexGains:
 # SOL's force gain to 18.7 (literature 1.2), the swing HFL's lean gain to 26 (1.15), the swing
 # initiation to 1.9 (0.25) and VAS's double-support inhibition to 29 (1.2), so those
 # stimulations saturate at 0 or 1 and act as switches; nor a person's gait (the sound foot
-# lands at 4.5-5.2 BW, the prosthetic toe scuffs, the trunk leans up to 32-41 deg).
+# lands at 4.5-5.2 BW, the prosthetic toe scuffs, the trunk leans up to 32-41 deg). Each of
+# the twenty changed by -1 % or +1 %, one at a time: TF1 still walked 10 s on level ground in
+# 40 of 40 walks (seed 0).
 SEARCHED_GAINS = ReflexGains(
     sol_force=18.661426677191404, gas_force=4.628396496470463, vas_force=0.7688314599171873,
     vas_pre=0.9536609227129613, vas_double_support=29.214578393623906, ta_length=4.227015338780269,
