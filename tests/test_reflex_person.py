@@ -3,8 +3,9 @@
 The muscle model is checked against values computed by hand from its equations (G06's
 constants, shared/reference/gait-models.md section 1); the delay line for exactness; the
 plant hook for the invariants issue 19 asks of a physics-driven person (one ground never
-moved, no constraint on the trunk). The reflex person does not walk yet (README, "The
-plant's persons"), so no test asserts a gait.
+moved, no constraint on the trunk). At its literature gains the reflex person falls within
+1.6-3.1 s everywhere, so no test asserts a gait there; gait_sim.reflex.SEARCHED_GAINS walk
+AB1 and TF1 on level ground (README, "The plant in brief"), which the last test asserts.
 """
 
 from __future__ import annotations
