@@ -1,9 +1,10 @@
 """Does the plant walk like a person with a prosthetic knee? Issue 19's acceptance numbers.
 
 For each shipped subject and task, and for each person (``scripted``: the reference-stride
-playback of gait_sim.human; ``reactive``: the physics-driven person of gait_sim.person), walks
-the FSM controller (Dempster-Shafer detector) at the person's default impedance (the FSM's
-configured one for the scripted person, kneesim.walk.PUBLISHED_IMPEDANCE for the reactive one)
+playback of gait_sim.human; ``reactive``: the physics-driven person of gait_sim.person;
+``reflex``: the muscle-reflex person of gait_sim.reflex), walks the FSM controller
+(Dempster-Shafer detector) at the person's default impedance (the FSM's configured one for the
+scripted person, knee_fsm_ic.factory.PUBLISHED_IMPEDANCE for the reactive and reflex ones)
 and prints, over the strides between true prosthetic heel strikes after the first two:
 
 - walked: seconds without a fall (goal 120); n, stride: strides measured, mean stride [s]
@@ -24,10 +25,11 @@ Strides run from true prosthetic heel strike to the next; a contact or flight sh
 50 ms is taken for a bounce, not a step.
 
 ``--reactive-gains ab1_treadmill`` walks the reactive person with
-gait_sim.person.AB1_TREADMILL_GAINS (a CMA-ES search) instead of its defaults.
+gait_sim.person.AB1_TREADMILL_GAINS (a CMA-ES search) instead of its defaults;
+``--reflex-gains searched`` the reflex person with gait_sim.reflex.SEARCHED_GAINS.
 
-Run: .venv/bin/python benchmarks/plant_physiology.py [--seconds 120] [--persons scripted reactive]
-     [--reactive-gains default|ab1_treadmill]
+Run: .venv/bin/python benchmarks/plant_physiology.py [--seconds 120] [--persons scripted reactive reflex]
+     [--reactive-gains default|ab1_treadmill] [--reflex-gains default|searched]
 """
 
 from __future__ import annotations
@@ -38,11 +40,13 @@ import math
 import numpy as np
 from gait_sim.person import AB1_TREADMILL_GAINS
 from gait_sim.plant import PERSONS, Plant
+from gait_sim.reflex import SEARCHED_GAINS
 from gait_sim.subject import subject_names
 from kneesim.walk import WalkLog, walk
 
 TASKS = ("treadmill", "level_ground")
 REACTIVE_GAINS = {"default": None, "ab1_treadmill": AB1_TREADMILL_GAINS}
+REFLEX_GAINS = {"default": None, "searched": SEARCHED_GAINS}
 SKIP_STRIDES = 2  # gait initiation, as a gait lab drops it
 # Schwartz, Rozumalski and Trost 2008 (J Biomech 41:1639), mean knee flexion [deg] every 2 %
 # of the gait cycle (shared/reference/normative-gait.md).
@@ -174,6 +178,7 @@ if __name__ == "__main__":
     parser.add_argument("--subjects", nargs="+", default=subject_names())
     parser.add_argument("--tasks", nargs="+", choices=TASKS, default=list(TASKS))
     parser.add_argument("--reactive-gains", choices=REACTIVE_GAINS, default="default")
+    parser.add_argument("--reflex-gains", choices=REFLEX_GAINS, default="default")
     args = parser.parse_args()
     header = f"{'person':9s} {'subject':7s} {'task':12s} " + " ".join(
         f"{name:>{len(_cell({}, key, fmt))}s}" for key, name, fmt in COLUMNS)
@@ -185,7 +190,8 @@ if __name__ == "__main__":
             for task in args.tasks:
                 clearance = ToeClearance()
                 plant, log = walk(subject, task, args.seconds, seed=0, person=person, on_step=clearance,
-                                  reactive_gains=REACTIVE_GAINS[args.reactive_gains])
+                                  reactive_gains=REACTIVE_GAINS[args.reactive_gains],
+                                  reflex_gains=REFLEX_GAINS[args.reflex_gains])
                 row = measure(log, plant, clearance)
                 print(f"{person:9s} {subject:7s} {task:12s} "
                       + " ".join(_cell(row, key, fmt) for key, _, fmt in COLUMNS), flush=True)

@@ -22,6 +22,7 @@ from collections.abc import Callable
 
 from gait_sim.person import ReactiveGains
 from gait_sim.plant import SOLVER_ITERATIONS, Plant
+from gait_sim.reflex import ReflexGains
 from gait_sim.subject import load_subject, load_task
 from knee_fsm_ic.controller import ImpedanceControllerBase
 from knee_fsm_ic.factory import make_controller
@@ -39,6 +40,7 @@ def start(
     impedance: ImpedanceSet | None = None,
     person: str = "scripted",
     reactive_gains: ReactiveGains | None = None,
+    reflex_gains: ReflexGains | None = None,
     solver_iterations: int = SOLVER_ITERATIONS,
 ) -> tuple[Plant, ImpedanceControllerBase]:
     """The plant of ``subject`` on ``task`` and the controller that closes it (both open).
@@ -53,10 +55,12 @@ def start(
         See :func:`knee_fsm_ic.factory.make_controller`.
     impedance : ImpedanceSet, optional
         In force from the first sample; default: the controller configuration's.
-    person : {"scripted", "reactive"}
+    person : {"scripted", "reactive", "reflex"}
         The plant's person (:class:`~gait_sim.plant.Plant`).
     reactive_gains : ReactiveGains, optional
-        The reactive person's gains (default: the plant's; a scripted person ignores them).
+        The reactive person's gains (default: the plant's; the other persons ignore them).
+    reflex_gains : ReflexGains, optional
+        The reflex person's gains (default: the plant's; the other persons ignore them).
     solver_iterations : int
         Iterations of Bullet's contact solver per step.
 
@@ -66,7 +70,7 @@ def start(
         If the controller is unknown or ``impedance`` is refused; the plant is closed then.
     """
     plant = Plant(load_subject(subject), load_task(task), seed=seed, solver_iterations=solver_iterations,
-                  person=person, reactive_gains=reactive_gains)
+                  person=person, reactive_gains=reactive_gains, reflex_gains=reflex_gains)
     try:
         return plant, make_controller(controller, body_weight_n=plant.body_weight, truth=lambda: plant.truth,
                                       impedance=impedance)

@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 from gait_sim.person import ReactiveGains
 from gait_sim.plant import SOLVER_ITERATIONS, Plant
+from gait_sim.reflex import ReflexGains
 from knee_fsm_ic.controller import FaultEvent, FsmImpedanceController, GaitEvent
 from knee_fsm_ic.factory import CONTROLLERS, PUBLISHED_IMPEDANCE, REFERENCE_IMPEDANCE
 from knee_fsm_ic.features import StrideFeatures, Targets
@@ -77,6 +78,7 @@ def walk(
     person: str = "scripted",
     on_step: Callable[[Plant], None] | None = None,
     reactive_gains: ReactiveGains | None = None,
+    reflex_gains: ReflexGains | None = None,
 ) -> tuple[Plant, WalkLog]:
     """Walk ``subject`` on ``task`` for ``seconds`` with the controller ``detector`` names.
 
@@ -100,13 +102,15 @@ def walk(
     solver_iterations : int
         Iterations of Bullet's contact solver per step (:class:`~gait_sim.plant.Plant`).
     person : str
-        ``"scripted"`` or ``"reactive"`` (:class:`~gait_sim.plant.Plant`). The reactive
-        person walks with :data:`~knee_fsm_ic.factory.PUBLISHED_IMPEDANCE` unless ``impedance``
-        is given.
+        ``"scripted"``, ``"reactive"`` or ``"reflex"`` (:class:`~gait_sim.plant.Plant`). The
+        physics-driven persons (reactive, reflex) walk with
+        :data:`~knee_fsm_ic.factory.PUBLISHED_IMPEDANCE` unless ``impedance`` is given.
     on_step : callable, optional
         Called with the plant after every step (for measurements the log does not keep).
     reactive_gains : ReactiveGains, optional
-        The reactive person's gains (default: the plant's; a scripted person ignores them).
+        The reactive person's gains (default: the plant's; the other persons ignore them).
+    reflex_gains : ReflexGains, optional
+        The reflex person's gains (default: the plant's; the other persons ignore them).
 
     Returns
     -------
@@ -122,13 +126,13 @@ def walk(
     """
     if detector not in CONTROLLERS:  # before a plant is built for nothing
         raise ValueError(f"detector must be one of {', '.join(CONTROLLERS)}, got {detector!r}")
-    if person == "reactive" and impedance is None:
+    if person != "scripted" and impedance is None:
         impedance = ImpedanceSet.from_array(PUBLISHED_IMPEDANCE)
     if detector == "reference":
         impedance = impedance or ImpedanceSet.from_array(REFERENCE_IMPEDANCE)
     plant, controller = closed_loop.start(subject, task, seed=seed, controller=detector, impedance=impedance,
                                           person=person, reactive_gains=reactive_gains,
-                                          solver_iterations=solver_iterations)
+                                          reflex_gains=reflex_gains, solver_iterations=solver_iterations)
     fsm = controller if isinstance(controller, FsmImpedanceController) else None  # its events are logged
     log = WalkLog(detector)
 
