@@ -1,9 +1,10 @@
 """Does the plant walk like a person with a prosthetic knee? Issue 19's acceptance numbers.
 
 For each shipped subject and task, and for each person (``scripted``: the reference-stride
-playback of gait_sim.human; ``reactive``: the physics-driven person of gait_sim.person), walks
-the FSM controller (Dempster-Shafer detector) at the person's default impedance (the FSM's
-configured one for the scripted person, knee_fsm_ic.factory.PUBLISHED_IMPEDANCE for the reactive one)
+playback of gait_sim.human; ``reactive``: the physics-driven person of gait_sim.person;
+``reflex``: the muscle-reflex person of gait_sim.reflex), walks the FSM controller
+(Dempster-Shafer detector) at the person's default impedance (the FSM's configured one for the
+scripted person, knee_fsm_ic.factory.PUBLISHED_IMPEDANCE for the reactive and reflex ones)
 and prints, over the strides between true prosthetic heel strikes after the first two:
 
 - walked: seconds without a fall (goal 120); n, stride: strides measured, mean stride [s]
@@ -25,7 +26,8 @@ Strides run from true prosthetic heel strike to the next; a contact or flight sh
 
 ``--reactive-gains ab1_treadmill`` (``ab1_treadmill_swing``, ``treadmill``, ``both_tasks``) walks
 the reactive person with gait_sim.person.AB1_TREADMILL_GAINS (AB1_TREADMILL_SWING_GAINS,
-TREADMILL_GAINS, BOTH_TASKS_GAINS; CMA-ES searches) instead of its defaults.
+TREADMILL_GAINS, BOTH_TASKS_GAINS; CMA-ES searches) instead of its defaults;
+``--reflex-gains searched`` the reflex person with gait_sim.reflex.SEARCHED_GAINS.
 
 ``--directions`` prints instead, per subject and task (reactive person), whether the person
 reacts to the impedance in the physically expected direction (issue 19): the FSM's stride
@@ -34,9 +36,9 @@ features (knee_fsm_ic.features, strides 3 on, noise seeds ``--direction-seeds``,
 by :data:`DIRECTIONS` (STF K up should lower the STF peak, SWF theta_e down lower the SWF
 peak, SWE C up lengthen SWE), or the time of a fall.
 
-Run: .venv/bin/python benchmarks/plant_physiology.py [--seconds 120] [--persons scripted reactive]
+Run: .venv/bin/python benchmarks/plant_physiology.py [--seconds 120] [--persons scripted reactive reflex]
      [--reactive-gains default|ab1_treadmill|ab1_treadmill_swing|treadmill|both_tasks]
-     [--directions [--direction-seconds 30] [--direction-seeds 0 1]]
+     [--reflex-gains default|searched] [--directions [--direction-seconds 30] [--direction-seeds 0 1]]
 """
 
 from __future__ import annotations
@@ -53,6 +55,7 @@ from gait_sim.person import (
     ReactiveGains,
 )
 from gait_sim.plant import PERSONS, Plant
+from gait_sim.reflex import SEARCHED_GAINS
 from gait_sim.subject import subject_names
 from knee_fsm_ic.factory import PUBLISHED_IMPEDANCE
 from knee_fsm_ic.features import average_features
@@ -63,6 +66,7 @@ TASKS = ("treadmill", "level_ground")
 REACTIVE_GAINS = {"default": None, "ab1_treadmill": AB1_TREADMILL_GAINS,
                   "ab1_treadmill_swing": AB1_TREADMILL_SWING_GAINS, "treadmill": TREADMILL_GAINS,
                   "both_tasks": BOTH_TASKS_GAINS}
+REFLEX_GAINS = {"default": None, "searched": SEARCHED_GAINS}
 SKIP_STRIDES = 2  # gait initiation, as a gait lab drops it
 # Schwartz, Rozumalski and Trost 2008 (J Biomech 41:1639), mean knee flexion [deg] every 2 %
 # of the gait cycle (shared/reference/normative-gait.md).
@@ -231,6 +235,7 @@ if __name__ == "__main__":
     parser.add_argument("--directions", action="store_true", help="the impedance-direction check instead")
     parser.add_argument("--direction-seconds", type=float, default=30.0)
     parser.add_argument("--direction-seeds", nargs="+", type=int, default=[0, 1])
+    parser.add_argument("--reflex-gains", choices=REFLEX_GAINS, default="default")
     args = parser.parse_args()
     if args.directions:
         for subject in args.subjects:
@@ -248,7 +253,8 @@ if __name__ == "__main__":
             for task in args.tasks:
                 clearance = ToeClearance()
                 plant, log = walk(subject, task, args.seconds, seed=0, person=person, on_step=clearance,
-                                  reactive_gains=REACTIVE_GAINS[args.reactive_gains])
+                                  reactive_gains=REACTIVE_GAINS[args.reactive_gains],
+                                  reflex_gains=REFLEX_GAINS[args.reflex_gains])
                 row = measure(log, plant, clearance)
                 print(f"{person:9s} {subject:7s} {task:12s} "
                       + " ".join(_cell(row, key, fmt) for key, _, fmt in COLUMNS), flush=True)

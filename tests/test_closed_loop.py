@@ -18,8 +18,9 @@ from kneesim import closed_loop
 
 ROOT = Path(__file__).resolve().parents[1]
 # Loops of their own, for what they time or search: the split of the plant's and the controller's
-# wall time (controller_cost, plant_rtf) and the reactive person's gain search.
-OWN_LOOPS = {"benchmarks/controller_cost.py", "benchmarks/plant_rtf.py", "benchmarks/fit_reactive_person.py"}
+# wall time (controller_cost, plant_rtf) and the reflex person's gain search (the reactive
+# person's walks through kneesim.walk.walk, and so the one loop).
+OWN_LOOPS = {"benchmarks/controller_cost.py", "benchmarks/plant_rtf.py", "benchmarks/fit_reflex_person.py"}
 
 
 def test_the_runner_stops_at_the_stride_its_callback_asks_and_records_every_sample() -> None:

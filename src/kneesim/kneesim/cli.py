@@ -55,7 +55,7 @@ def _walk(args: argparse.Namespace) -> int:
     out = Path(args.out)
     subject = plant.subject.name  # a subject given as a path is named by its name, not the path
     name = f"{file_label(args.subject)}_{args.task}_{args.detector}"
-    name += "_reactive" if args.person == "reactive" else ""
+    name += "" if args.person == "scripted" else f"_{args.person}"
     walk_png = plot_walk(log, targets, out / f"walk_{name}.png",
                          f"{subject}, {args.task}, {args.detector}: knee angle over the gait cycle")
     features_png = plot_features(log, targets, out / f"features_{name}.png",
@@ -88,9 +88,10 @@ def build_parser() -> argparse.ArgumentParser:
     walk.add_argument("--detector", default="ds", choices=["ds", "threshold", "reference"],
                       help="FSM gait-event detector: ds (Dempster-Shafer, default) or threshold "
                       "(the lab's hard rules); reference: phases from the simulator's ground truth")
-    walk.add_argument("--person", default="scripted", choices=["scripted", "reactive"],
-                      help="the plant's person: scripted (reference-stride playback, default) or "
-                      "reactive (physics-driven, issue 19; at the published-range impedance)")
+    walk.add_argument("--person", default="scripted", choices=["scripted", "reactive", "reflex"],
+                      help="the plant's person: scripted (reference-stride playback, default), "
+                      "reactive (SIMBICON-style) or reflex (Geyer-Herr muscle reflexes), both "
+                      "physics-driven (issue 19) and at the published-range impedance")
     walk.add_argument("--out", default="out/walk", help="folder for the plots")
     walk.set_defaults(run=_walk)
     from kneesim import bag, drl_commands, launch, subjects_commands, topic
