@@ -14,6 +14,7 @@ import signal
 import subprocess
 import time
 from array import array
+from pathlib import Path
 
 import test_graph_bad_input as bad_input
 from kneesim_core.codecs import decode_impedance, decode_status
@@ -43,6 +44,29 @@ def _just_after(stamp):
     """A stamp 1 ns after ``stamp``: the newest command the real-time plant would apply."""
     after = type(stamp)(sec=stamp.sec, nanosec=stamp.nanosec + 1)
     return after if after.nanosec < 1_000_000_000 else type(stamp)(sec=stamp.sec + 1, nanosec=0)
+
+
+PERIOD_NS = round(1e9 / c.DEFAULT_RATE_HZ)  # the plants here run at the default rate
+
+
+def _ns(msg) -> int:
+    return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+
+
+def _lost_since(faults: list, after_ns: int) -> int | None:
+    """The sample time [ns] from which the plant has had no command, once it has reported the controller lost.
+
+    That is the ``t`` of the ``plant/command_timeout`` that began the run of missing commands which
+    ``plant/controller_lost`` ends; None until such a run, begun at or after ``after_ns``, is reported.
+    A loaded controller may miss a command before it is killed: those earlier runs are passed over.
+    """
+    began = None
+    for status in map(decode_status, faults):
+        if status.name == "plant/command_timeout":
+            began = round(float(status.values["t"]) * 1e9)
+        elif status.name == "plant/controller_lost" and began is not None and began >= after_ns:
+            return began
+    return None
 
 
 def _graph(domain: int, duration_s: float, *plant_args: str) -> tuple[subprocess.Popen, subprocess.Popen]:
@@ -244,8 +268,14 @@ def test_without_commands_the_plant_applies_the_damping_only_safe_torque():
         assert peer.spin_until(lambda: len(joints) > 1500, timeout=60), "the plant did not step"
         fsm.send_signal(signal.SIGKILL)
         fsm.wait()
-        killed_at = len(joints)
-        assert peer.spin_until(lambda: len(joints) > killed_at + 80, timeout=30)
+        # The plant is at least this far: the peer can only lag behind it (by 80 samples and more at load
+        # ~7 on two cores), so a count of samples received after the kill says nothing of how long the
+        # plant has been without commands. Wait for its own reports and for 80 samples stamped after them.
+        killed_ns = _ns(joints[-1])
+        assert peer.spin_until(lambda: _lost_since(faults, killed_ns) is not None, timeout=30), \
+            [decode_status(m).message for m in faults]
+        missing_ns = _lost_since(faults, killed_ns)
+        assert peer.spin_until(lambda: _ns(joints[-1]) > missing_ns + 80 * PERIOD_NS, timeout=30)
         assert plant.poll() is None
         rc, output = stop(plant)
     finally:
@@ -255,17 +285,31 @@ def test_without_commands_the_plant_applies_the_damping_only_safe_torque():
                 proc.wait()
         peer.close()
     assert rc == 0, output
-    names = [decode_status(m).name for m in faults]
-    assert "plant/command_timeout" in names and "plant/controller_lost" in names
     timeout = next(decode_status(m).message for m in faults if decode_status(m).name == "plant/command_timeout")
     assert "safe mode: damping only (0.05 Nms/deg)" in timeout
-    # Each step after the kill (a few samples were in flight) applied -C * omega of the step before (the
-    # plant's own velocity; the published one carries the encoder's noise), not the last command.
-    after = list(zip(joints[killed_at + 5:-1], joints[killed_at + 6:], strict=True))
+    # Each step from the first sample without a command (the plant's report of it) applied -C * omega of
+    # the step before (the plant's own velocity; the published one carries the encoder's noise), not the
+    # last command. Pairs of consecutive samples by stamp: a sample lost to the peer drops a pair, not the
+    # pairing.
+    by_ns = {_ns(m): m for m in joints}
+    after = [(by_ns[t], by_ns[t + PERIOD_NS]) for t in sorted(by_ns)
+             if t >= missing_ns and t + PERIOD_NS in by_ns]
     assert len(after) > 60
     errors = [abs(m.effort[0] + 0.05 * math.degrees(prev.velocity[0])) for prev, m in after]
     assert max(errors) < 0.5, max(errors)
     assert len({round(m.effort[0], 6) for _, m in after}) > len(after) // 2  # it follows omega: not held
+
+
+JOINED = r"joined a walk in progress at t=([0-9.]+) s: phase (\w+)"
+
+
+def _logged_ramp(log: Path) -> tuple[int, int] | None:
+    """(join, ramped-in) sample times [ns] from a restarted fsm_ic's log, once it has logged both."""
+    text = log.read_text()
+    joined, caught_up = re.search(JOINED, text), re.search(r"torque ramped in at t=([0-9.]+) s", text)
+    if not (joined and caught_up):
+        return None
+    return round(float(joined.group(1)) * 1e9), round(float(caught_up.group(1)) * 1e9)
 
 
 def test_a_restarted_controller_joins_in_the_phase_of_the_sensors_and_ramps_its_torque_in(tmp_path):
@@ -287,15 +331,25 @@ def test_a_restarted_controller_joins_in_the_phase_of_the_sensors_and_ramps_its_
         assert peer.spin_until(lambda: len(joints) > 1500, timeout=60), "the plant did not step"
         first.send_signal(signal.SIGKILL)
         first.wait()
-        killed_at = len(joints)
-        assert peer.spin_until(lambda: len(joints) > killed_at + 20, timeout=30)
+        killed_ns = _ns(joints[-1])  # the plant is at least this far (the peer lags, never leads)
+        assert peer.spin_until(lambda: _ns(joints[-1]) > killed_ns + 20 * PERIOD_NS, timeout=30)
         commands.clear()
         with open(tmp_path / "fsm.log", "w") as log:
             # Unbuffered: the join line is read from this log, whatever way the node ends.
             second = subprocess.Popen(FSM_IC, stdout=log, stderr=subprocess.STDOUT,
                                       env={**env, "RCUTILS_LOGGING_BUFFERED_STREAM": "0",
                                            "PYTHONUNBUFFERED": "1"})
-        assert peer.spin_until(lambda: len(commands) > 300, timeout=60), len(commands)
+        # Until the new fsm_ic has logged its join and its ramp's end, and the peer holds the samples and
+        # commands up to there: a count of commands received (300 once) can be met by the killed
+        # fsm_ic's backlog on a loaded machine, before the new one has caught up or even joined.
+        deadline = time.monotonic() + 60
+        while not (ramp := _logged_ramp(tmp_path / "fsm.log")):
+            assert time.monotonic() < deadline and second.poll() is None, (tmp_path / "fsm.log").read_text()
+            peer.spin_until(lambda: False, timeout=0.2)
+        join_ns, caught_up_ns = ramp
+        assert peer.spin_until(lambda: joints and wrenches and commands and _ns(joints[-1]) >= join_ns
+                               and _ns(wrenches[-1]) >= join_ns and _ns(commands[-1]) >= caught_up_ns,
+                               timeout=30), (join_ns, caught_up_ns, len(commands))
         assert second.poll() is None and plant.poll() is None
         rc, output = stop(plant)
     finally:
@@ -311,32 +365,25 @@ def test_a_restarted_controller_joins_in_the_phase_of_the_sensors_and_ramps_its_
     assert rc == 0, output
     log = (tmp_path / "fsm.log").read_text()
     assert "Traceback" not in log, log
-
-    def ns(msg) -> int:
-        return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-
     # fsm_ic's log says when and in which phase it joined (its /knee/fault report of it can go out
     # before our subscription has matched its new publisher).
-    joined = re.search(r"joined a walk in progress at t=([0-9.]+) s: phase (\w+)", log)
-    assert joined, log[-3000:]
-    join_ns = round(float(joined.group(1)) * 1e9)
+    joined = re.search(JOINED, log)
     # The phase is the one the sensors of that sample say, not STF by default.
-    joint = next(m for m in joints if ns(m) == join_ns)
-    wrench = next(m for m in wrenches if ns(m) == join_ns)
+    joint = next(m for m in joints if _ns(m) == join_ns)
+    wrench = next(m for m in wrenches if _ns(m) == join_ns)
     sample = SensorSample(join_ns * 1e-9, joint.position[0], joint.velocity[0], wrench.wrench.force.z,
                           joint.effort[0])
     assert joined.group(2) == phase_from_sensors(sample, load_subject("AB1").body.mass_kg * 9.81).name
     # Its commands ramp in from 0 Nm: no step beyond the stated 2 Nm per sample until they have caught up
     # with the controller's torque (logged with the sample time), so the n-th sample after the join
     # gets at most 2n Nm (the first few commands can go out before our subscription has matched).
-    caught_up_ns = round(float(re.search(r"torque ramped in at t=([0-9.]+) s", log).group(1)) * 1e9)
-    ramp = [(round((ns(m) - join_ns) / 1e6) + 1, m.effort[0])
-            for m in commands if join_ns <= ns(m) < caught_up_ns]
+    ramp = [(round((_ns(m) - join_ns) / 1e6) + 1, m.effort[0])
+            for m in commands if join_ns <= _ns(m) < caught_up_ns]
     for n, tau in ramp:
         assert abs(tau) <= 2.0 * n + 1e-9, ramp
     for (n0, tau0), (n1, tau1) in zip(ramp, ramp[1:], strict=False):
         assert n1 != n0 + 1 or abs(tau1 - tau0) <= 2.0 + 1e-9, ramp
-    assert [m for m in commands if ns(m) >= join_ns]
+    assert [m for m in commands if _ns(m) >= join_ns]
 
 
 def test_a_restarted_controller_takes_the_impedance_in_force_from_the_latched_commands(tmp_path):
@@ -395,7 +442,7 @@ FLOOD = 600  # malformed requests
 
 def test_a_flood_of_malformed_requests_is_counted_and_logged_once_a_second(tmp_path):
     """Issue 24 leftover: the policy server logged each malformed request; now once a second, with the count."""
-    domain = domain_id(42)
+    domain = domain_id(45)
     server = _server(domain, "-p", f"request_publisher:={PEER}")
     peer = Peer(domain)
     try:
@@ -442,7 +489,7 @@ def test_only_impedance_update_s_requests_are_served(tmp_path):
     """Issue 24 leftover: /pice/request is taken only from impedance_update's publishers."""
     from rclpy.node import Node
 
-    domain = domain_id(43)
+    domain = domain_id(46)
     server = _server(domain)
     peer = Peer(domain)  # bad_input_peer: not impedance_update
     owner = Node(c.UPDATE_NODE, context=peer.context)  # the expected node, by name (see SenderGuard)
