@@ -529,7 +529,9 @@ class HotTopics:
         for item in self._unknown:
             taken_at, data, gid, kind, guarded, source_ns = item
             if gid not in verdicts:
-                verdicts[gid] = guarded.guard.accepts(gid)
+                verdicts[gid] = guarded.guard.accepts(gid)  # counts this message if refused ...
+            elif verdicts[gid] is False:
+                guarded.guard.refused += 1  # ... and each further one of that publisher held with it
             verdict = verdicts[gid]
             if verdict is None and now - taken_at < UNKNOWN_WAIT_S:
                 still.append(item)
