@@ -54,6 +54,9 @@ SUBSCRIBER = textwrap.dedent("""
 """)
 
 # Publishes /knee/joint_state at rate_1 and /knee/fsm/state at rate_2 for `seconds`.
+# Each `kneesim topic` run takes 7-11 s to start at load ~9 on two cores (measured), so the
+# test's five runs outlasted a 40 s publisher and the last `hz` found no publisher: it runs
+# until the test kills it, PUBLISH_S at most.
 RATE_PUBLISHER = textwrap.dedent("""
     import sys, time, rclpy
     from kneesim_core import contract as c
@@ -78,6 +81,9 @@ RATE_PUBLISHER = textwrap.dedent("""
             j += 1
         time.sleep(max(0.0, min(k / rate_1, j / rate_2) - (time.monotonic() - t0)))
 """)
+
+
+PUBLISH_S = 600
 
 
 @pytest.fixture
@@ -219,7 +225,7 @@ def test_play_as_fast_as_possible(tmp_path: Path, ros_env) -> None:
 
 
 def test_topic_list_echo_hz(tmp_path: Path, ros_env) -> None:
-    pub = subprocess.Popen([sys.executable, "-c", RATE_PUBLISHER, "200", "50", "40"], env=ros_env,
+    pub = subprocess.Popen([sys.executable, "-c", RATE_PUBLISHER, "200", "50", str(PUBLISH_S)], env=ros_env,
                            stdout=subprocess.PIPE, text=True)
     try:
         # On a loaded CI machine the publisher's imports alone can outlast `--wait`.
@@ -298,7 +304,10 @@ def test_play_truncated_bag_plays_what_is_readable(tmp_path: Path, ros_env) -> N
 
 def test_topic_hz_use_sim_time_reads_the_sim_rate(tmp_path: Path, ros_env) -> None:
     """A 200 Hz (bag time) topic replayed at half speed with its /clock: 100 Hz wall, 200 Hz sim time."""
-    n, period_ns = 1600, 5_000_000  # 8 s of bag time, 16 s at rate 0.5
+    # 24 s of bag time, 48 s at rate 0.5: at load ~9 on two cores the player's first message came 3.6 to
+    # 15.5 s after its start and each `kneesim topic hz` took 7-11 s to start (measured), so both hz runs
+    # end well before the bag does; each waits for the player's publisher as long as that takes.
+    n, period_ns = 4800, 5_000_000
     _timed_bag(tmp_path / "bag", n, period_ns)  # its /clock: sim time, every 10th sample
     env = {**ros_env, "PYTHONUNBUFFERED": "1"}
     player = subprocess.Popen([sys.executable, "-m", "kneesim.cli", "bag", "play", str(tmp_path / "bag"),
@@ -307,7 +316,8 @@ def test_topic_hz_use_sim_time_reads_the_sim_rate(tmp_path: Path, ros_env) -> No
     try:
         rates = {}
         for flags in ([], ["--use-sim-time"]):
-            out = kneesim(["topic", "hz", c.JOINT_STATE.name, "--window", "2", "--duration", "4", *flags], env)
+            out = kneesim(["topic", "hz", c.JOINT_STATE.name, "--window", "2", "--duration", "4",
+                           "--wait", "30", *flags], env)
             assert out.returncode == 0, out.stderr
             measured = [float(v) for v in re.findall(r"average rate: ([0-9.]+)", out.stdout)]
             assert measured, out.stdout
