@@ -53,20 +53,20 @@ def _ns(msg) -> int:
     return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
 
 
-def _lost_since(faults: list, after_ns: int) -> int | None:
+def _lost_since(faults: list) -> int | None:
     """The sample time [ns] from which the plant has had no command, once it has reported the controller lost.
 
     That is the ``t`` of the ``plant/command_timeout`` that began the run of missing commands which
-    ``plant/controller_lost`` ends; None until such a run, begun at or after ``after_ns``, is reported.
-    A loaded controller may miss a command before it is killed: those earlier runs are passed over.
+    the latest ``plant/controller_lost`` ends; None while the latest run (a loaded controller may miss
+    a command or two before it is killed) has not been reported lost.
     """
-    began = None
+    began = lost = None
     for status in map(decode_status, faults):
         if status.name == "plant/command_timeout":
-            began = round(float(status.values["t"]) * 1e9)
-        elif status.name == "plant/controller_lost" and began is not None and began >= after_ns:
-            return began
-    return None
+            began, lost = round(float(status.values["t"]) * 1e9), None
+        elif status.name == "plant/controller_lost":
+            lost = began
+    return lost
 
 
 def _graph(domain: int, duration_s: float, *plant_args: str) -> tuple[subprocess.Popen, subprocess.Popen]:
@@ -268,13 +268,13 @@ def test_without_commands_the_plant_applies_the_damping_only_safe_torque():
         assert peer.spin_until(lambda: len(joints) > 1500, timeout=60), "the plant did not step"
         fsm.send_signal(signal.SIGKILL)
         fsm.wait()
-        # The plant is at least this far: the peer can only lag behind it (by 80 samples and more at load
-        # ~7 on two cores), so a count of samples received after the kill says nothing of how long the
-        # plant has been without commands. Wait for its own reports and for 80 samples stamped after them.
-        killed_ns = _ns(joints[-1])
-        assert peer.spin_until(lambda: _lost_since(faults, killed_ns) is not None, timeout=30), \
+        # A count of samples received after the kill says nothing of how long the plant has been without
+        # commands: the peer can lag it (at load ~6, 80 samples came after the kill and no controller_lost,
+        # due after 25 of them at 20 ms). Wait for the plant's own reports, then for 80 samples stamped
+        # after the first missing command.
+        assert peer.spin_until(lambda: _lost_since(faults) is not None, timeout=30), \
             [decode_status(m).message for m in faults]
-        missing_ns = _lost_since(faults, killed_ns)
+        missing_ns = _lost_since(faults)
         assert peer.spin_until(lambda: _ns(joints[-1]) > missing_ns + 80 * PERIOD_NS, timeout=30)
         assert plant.poll() is None
         rc, output = stop(plant)
