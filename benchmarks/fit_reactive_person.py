@@ -46,12 +46,10 @@ import argparse
 import dataclasses
 import json
 import math
-import pickle
-import time
 from pathlib import Path
 
-import cma
 import numpy as np
+from gain_search import search
 from gait_sim.person import AB1_TREADMILL_GAINS, ReactiveGains
 from kneesim.walk import walk
 from plant_physiology import ToeClearance, measure
@@ -168,37 +166,9 @@ def main() -> None:
         base = AB1_TREADMILL_GAINS
     else:
         base = ReactiveGains(**json.loads(args.start.read_text())["gains"])
-    state_path = args.out.with_suffix(".pkl")
-    if state_path.exists():
-        es, best = pickle.loads(state_path.read_bytes())
-        print(f"resumed at generation {es.countiter}, best cost {best['cost']:.4f}", flush=True)
-    else:
-        es = cma.CMAEvolutionStrategy(np.zeros(len(SEARCH)), args.sigma,
-                                      {"popsize": args.popsize, "seed": args.seed, "verbose": -9})
-        score, walks = evaluate(base, cases, args.seconds)
-        best = {"cost": score, "walks": walks, "gains": dataclasses.asdict(base), "x": [0.0] * len(SEARCH),
-                "generation": 0, "cases": args.cases, "seconds": args.seconds}
-        print(f"start: cost {score:.4f} {_summary(walks)}", flush=True)
-    while not es.stop():
-        started = time.time()
-        xs = es.ask()
-        scores = []
-        for x in xs:
-            gains = gains_from(np.asarray(x), base)
-            score, walks = evaluate(gains, cases, args.seconds)
-            scores.append(score)
-            if score < best["cost"]:
-                best = {"cost": score, "walks": walks, "gains": dataclasses.asdict(gains),
-                        "x": [*map(float, x)],
-                        "generation": es.countiter + 1, "cases": args.cases, "seconds": args.seconds,
-                        "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())}
-                args.out.write_text(json.dumps(best, indent=1))
-        es.tell(xs, scores)
-        state_path.write_bytes(pickle.dumps((es, best)))
-        print(f"gen {es.countiter}: min {min(scores):.4f} median {np.median(scores):.4f} "
-              f"best {best['cost']:.4f} "
-              f"{_summary(best['walks'])} ({time.time() - started:.0f} s)",
-              flush=True)
+    search(lambda gains: evaluate(gains, cases, args.seconds), gains_from, base, len(SEARCH), args.out,
+           sigma=args.sigma, popsize=args.popsize, seed=args.seed,
+           record={"cases": args.cases, "seconds": args.seconds}, summary=_summary)
 
 
 if __name__ == "__main__":
