@@ -145,11 +145,13 @@ def test_launch_runs_updates_and_every_topic_is_seen_at_its_rate(graph_run):
     assert sim_s / 1.6 <= strides <= sim_s / 0.9
     assert abs(counts[c.TRUTH_EVENT.name] - 2 * strides) <= 2
     assert abs(counts[c.GAIT_EVENT.name] - 4 * strides) <= 4
-    # /knee/phase is latched with depth 1 (a state, not a stream): the start phase, then each change,
-    # of which a stalled subscriber keeps only the latest.
+    # /knee/phase is latched with depth 1 (a state, not a stream): the start phase, which the first
+    # sample gives (no placeholder before it), then each change, of which a stalled subscriber keeps
+    # only the latest.
     phases = graph_run.probe["data"][c.PHASE.name]
+    events = graph_run.probe["data"][c.GAIT_EVENT.name]
     assert 0.97 * counts[c.GAIT_EVENT.name] <= len(phases) <= counts[c.GAIT_EVENT.name] + 1
-    assert phases[0] == "STF" and phases[-1] == graph_run.probe["data"][c.GAIT_EVENT.name][-1]["to"]
+    assert phases[0] == events[0]["from"] and phases[-1] == events[-1]["to"]
     # One message per update on each update topic, indices in order.
     for name in UPDATE_TOPICS:
         assert counts[name] == UPDATES, name

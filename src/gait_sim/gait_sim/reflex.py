@@ -83,9 +83,10 @@ SOUND_MUSCLES = (
 )
 RESIDUAL_MUSCLES = ("GLU", "HFL", "HAM")  # residual hip; its HAM crosses only the hip
 MUSCLE_NAMES = tuple(m[0] for m in SOUND_MUSCLES) + tuple(f"{m}_r" for m in RESIDUAL_MUSCLES)
-SOL, TA, GAS, VAS, HAM, GLU, HFL, GLU_R, HFL_R, HAM_R = range(10)
+SOL, TA, GAS, VAS, HAM, GLU, HFL, GLU_R, HFL_R, HAM_R = range(len(MUSCLE_NAMES))
 # Joints in Geyer's angles: sound ankle, sound knee, sound hip, residual hip.
-ANKLE, KNEE, HIP, HIP_R = range(4)
+JOINT_NAMES = ("ankle", "knee", "hip", "hip_r")
+ANKLE, KNEE, HIP, HIP_R = range(len(JOINT_NAMES))
 # Muscle-joint links, G06: (muscle, joint, sign, r0 [m], phi_max [deg] or None for a constant
 # moment arm, phi_ref [deg], rho). sign +1: the muscle turns the joint towards larger
 # Geyer angle (plantarflexion, extension). The MTU's length is l_opt + l_slack at phi_ref.

@@ -110,7 +110,7 @@ from kneesim_core.sample import SensorSample
 from std_msgs.msg import String
 
 from knee_fsm_ic.controller import FsmImpedanceController, phase_from_sensors
-from knee_fsm_ic.impedance import ImpedanceSet
+from knee_fsm_ic.impedance import ImpedanceSet, Phase
 from knee_fsm_ic.settings import load_controller_config
 from knee_fsm_ic.watchdog import (
     RECOVERED,
@@ -170,6 +170,11 @@ def _joint_state_values(msg) -> tuple:
 
 def _wrench_values(msg) -> tuple:
     return msg.header.stamp.sec, msg.header.stamp.nanosec, msg.wrench.force.z
+
+
+def _phase_name(phase: Phase | None) -> str:
+    """The phase as /knee/phase names it (safe mode has no phase)."""
+    return c.SAFE_PHASE_NAME if phase is None else phase.name
 
 
 class FsmNode(GraphNode):
@@ -259,7 +264,8 @@ class FsmNode(GraphNode):
         self._index_pending: float | None = None
         self.refused_updates = 0
         self._publish_impedance()
-        self._publish_phase()
+        # /knee/phase waits for the first sample: a fresh controller takes its phase from it.
+        self._phase_shown: str | None = None
         self.diagnostics = Diagnostics(self, self._health, p["diagnostics_period_s"])
 
     # -- sensor samples -------------------------------------------------------------------
@@ -364,7 +370,7 @@ class FsmNode(GraphNode):
             self._publish_event(event, stamp)
         for fault in controller.drain_faults():
             self._publish_fault(fault.kind, fault.message, stamp, DiagnosticStatus.ERROR)
-        if events or self._phase_shown != phase:
+        if events or self._phase_shown != _phase_name(phase):
             self._publish_phase()
 
     def _join(self, sample: SensorSample, stamp) -> None:
@@ -404,7 +410,7 @@ class FsmNode(GraphNode):
         self._last_rejected, self._last_t, self._newest_ns = 0, -math.inf, -1
         self.get_logger().warn(message)
         self._publish_fault("plant_restart", message, stamp, DiagnosticStatus.WARN)
-        self._publish_phase()
+        self._phase_shown = None  # the fresh controller's phase, from its first sample
 
     def _limited(self, torque: float) -> float:
         """The command within the device limit; a non-finite torque is sent as 0 Nm."""
@@ -558,9 +564,8 @@ class FsmNode(GraphNode):
         self._pub_impedance.publish(encode_impedance(in_force, self._index_in_force))
 
     def _publish_phase(self) -> None:
-        phase = self.controller.phase
-        self._phase_shown = phase
-        self._pub_phase.publish(String(data=c.SAFE_PHASE_NAME if phase is None else phase.name))
+        self._phase_shown = _phase_name(self.controller.phase)
+        self._pub_phase.publish(String(data=self._phase_shown))
 
     def _publish_event(self, event, stamp) -> None:
         old = "SAFE" if event.from_phase is None else event.from_phase.name
