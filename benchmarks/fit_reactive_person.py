@@ -2,7 +2,7 @@
 
 Each candidate :class:`gait_sim.person.ReactiveGains` walks the FSM controller (DS detector)
 at knee_fsm_ic.factory.PUBLISHED_IMPEDANCE in each case of ``--cases`` (subject, task, noise seed)
-for up to ``--seconds``, through kneesim.walk.walk, and each walk is measured by
+for up to ``--seconds``, through kneesim.sim.walk.walk, and each walk is measured by
 benchmarks/plant_physiology.py's :func:`measure` (the acceptance numbers, one code for both).
 Its cost (lower is better) is
 
@@ -51,7 +51,7 @@ from pathlib import Path
 import numpy as np
 from gain_search import search
 from gait_sim.person import AB1_TREADMILL_GAINS, ReactiveGains
-from kneesim.walk import walk
+from kneesim.sim.walk import walk
 from plant_physiology import ToeClearance, measure
 
 STRIDE_TARGET_S = 1.35  # normative-gait.md, 0.6 m/s treadmill

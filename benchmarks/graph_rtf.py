@@ -47,7 +47,7 @@ import tempfile
 import textwrap
 from pathlib import Path
 
-from kneesim.launch import NODE_NAMES, Supervisor, graph_commands, graph_env
+from kneesim.ros_tools.launch import NODE_NAMES, Supervisor, graph_commands, graph_env
 
 from kneesim_core import contract as c
 

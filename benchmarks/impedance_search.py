@@ -4,7 +4,7 @@ Reachability (issue 2, test 3) asks whether some impedance set puts the
 features in the target set; the tuner (issue 4) can only succeed where one
 exists. This searches the twelve parameters with CMA-ES (the ``cma`` package)
 and walks every candidate with the same code a tuning trial runs
-(:func:`kneesim.tuning.check_feasible`: plant, controller, feature tracker).
+(:func:`kneesim.sim.tuning.check_feasible`: plant, controller, feature tracker).
 
 Objective, on the features averaged over ``--strides`` strides: the largest
 error in units of its tolerance (1.5 deg for peaks, 0.03 of the cycle for
@@ -27,7 +27,7 @@ import cma
 import numpy as np
 from knee_fsm_ic.factory import CONTROLLERS
 from knee_fsm_ic.settings import load_controller_config
-from kneesim.tuning import check_feasible
+from kneesim.sim.tuning import check_feasible
 from pice_tuner.config import load_tuner_config
 
 PHASES = ("stf", "ste", "swf", "swe")

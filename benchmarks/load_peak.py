@@ -33,7 +33,7 @@ import argparse
 import numpy as np
 from gait_sim.subject import gait_timing, subject_names
 from knee_fsm_ic.factory import CONTROLLERS
-from kneesim.walk import walk
+from kneesim.sim.walk import walk
 
 TASKS = ("treadmill", "level_ground")
 LOAD_LIMIT_BW = 1.3  # the plant issue's upper bound on the loading peak

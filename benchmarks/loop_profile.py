@@ -35,7 +35,7 @@ import threading
 import time
 from pathlib import Path
 
-from kneesim.launch import NODE_NAMES, Supervisor, graph_commands, graph_env
+from kneesim.ros_tools.launch import NODE_NAMES, Supervisor, graph_commands, graph_env
 
 from kneesim_core import contract as c
 

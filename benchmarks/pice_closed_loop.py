@@ -1,6 +1,6 @@
 """Issue 4 test 4 in full: online PICE from pre-trained vs random initial policies (seed Table I).
 
-Per seed: a random feasible initial impedance (kneesim.tuning), then two trials
+Per seed: a random feasible initial impedance (kneesim.sim.tuning), then two trials
 on the same plant seed: from policies pre-trained offline on this subject's
 collected data (>= 105 samples per phase, trials under random behaviour
 policies, seeds 100+), and from random policies. Prints both trials per seed
@@ -21,7 +21,7 @@ import time
 
 import numpy as np
 from knee_fsm_ic.factory import CONTROLLERS
-from kneesim.tuning import collect_samples, compare_initial_policies, comparison_table
+from kneesim.sim.tuning import collect_samples, compare_initial_policies, comparison_table
 from pice_tuner.config import PRESETS, load_tuner_config
 from pice_tuner.policy_bank import PolicyBank
 from pice_tuner.samples import SampleSet

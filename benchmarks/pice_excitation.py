@@ -20,7 +20,7 @@ import argparse
 import numpy as np
 from knee_fsm_ic.impedance import PHASE_NAMES
 from knee_fsm_ic.settings import load_controller_config
-from kneesim.tuning import run_trial
+from kneesim.sim.tuning import run_trial
 from pice_tuner.config import PRESETS, load_tuner_config
 from pice_tuner.policy_bank import PolicyBank
 from pice_tuner.qfunction import quadratic_features

@@ -31,7 +31,7 @@ import sys
 import numpy as np
 from knee_fsm_ic.impedance import ImpedanceSet
 from knee_fsm_ic.settings import load_controller_config
-from kneesim.walk import walk
+from kneesim.sim.walk import walk
 from pice_tuner.config import load_tuner_config
 from pice_tuner.samples import SampleSet
 

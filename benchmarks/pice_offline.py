@@ -14,7 +14,7 @@ phase model per phase, seeded):
 
 A third data set, "plant", is 105 samples per phase collected on AB1 treadmill
 (``--samples FILE`` from ``kneesim collect``, or collected here with
-``kneesim.tuning.collect_samples``), the seed's "105 samples, all four phases".
+``kneesim.sim.tuning.collect_samples``), the seed's "105 samples, all four phases".
 ``--trial`` also times one full tuning trial (135 updates, random policies,
 ground-truth phases) in the fast in-process path.
 
@@ -86,7 +86,7 @@ def plant_phases(path: str | None, targets: str | None) -> list[SampleSet]:
     if path is not None:
         data = SampleSet.load(path)
     else:
-        from kneesim.tuning import collect_samples
+        from kneesim.sim.tuning import collect_samples
 
         t0 = time.perf_counter()
         data, trials = collect_samples("AB1", "treadmill", N_SAMPLES, targets_path=targets)
@@ -103,7 +103,7 @@ def time_trial(targets: str | None) -> None:
     """Wall time of one full trial (135 updates unless it succeeds or falls first)."""
     from knee_fsm_ic.factory import REFERENCE_IMPEDANCE
     from knee_fsm_ic.features import load_targets
-    from kneesim.tuning import run_trial
+    from kneesim.sim.tuning import run_trial
     from pice_tuner.config import load_tuner_config
     from pice_tuner.policy_bank import PolicyBank
 

@@ -18,7 +18,7 @@ import numpy as np
 from knee_fsm_ic.factory import REFERENCE_IMPEDANCE
 from knee_fsm_ic.features import average_features, load_targets
 from knee_fsm_ic.impedance import ImpedanceSet
-from kneesim.walk import walk
+from kneesim.sim.walk import walk
 
 NAMES = ("K", "theta_e", "C")
 # Per parameter: the multiples of the seed's unit action step that are tried.

@@ -26,7 +26,7 @@ import sys
 from pathlib import Path
 
 from gait_sim.population import sample_subjects, write_subjects
-from kneesim.experiment import run_experiment
+from kneesim.experiments.suite import run_experiment
 
 
 def main() -> int:

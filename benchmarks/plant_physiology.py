@@ -60,7 +60,7 @@ from gait_sim.subject import subject_names
 from knee_fsm_ic.factory import PUBLISHED_IMPEDANCE
 from knee_fsm_ic.features import average_features
 from knee_fsm_ic.impedance import ImpedanceSet
-from kneesim.walk import WalkLog, walk
+from kneesim.sim.walk import WalkLog, walk
 
 TASKS = ("treadmill", "level_ground")
 REACTIVE_GAINS = {"default": None, "ab1_treadmill": AB1_TREADMILL_GAINS,

@@ -23,7 +23,7 @@ import textwrap
 import time
 from pathlib import Path
 
-from kneesim.bag import info, read_raw
+from kneesim.ros_tools.bag import info, read_raw
 
 GRAPH_RATE_HZ = 8000.0
 
@@ -91,8 +91,8 @@ def recorded(size: int, rate: float, seconds: float, folder: Path, env: dict[str
              batch_period: float | None = None) -> dict[str, float]:
     bag = folder / f"bag_{size}_{int(rate)}_{batch_period}"
     extra = [] if batch_period is None else ["--batch-period", str(batch_period)]
-    recorder = subprocess.Popen([sys.executable, "-m", "kneesim.recorder_node", "-o", str(bag), "--topics",
-                                 "/bench", "--discovery-period", "0.2", *extra], env=env,
+    recorder = subprocess.Popen([sys.executable, "-m", "kneesim.ros_tools.recorder_node", "-o", str(bag),
+                                 "--topics", "/bench", "--discovery-period", "0.2", *extra], env=env,
                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         publisher = subprocess.Popen([sys.executable, "-c", PUBLISHER, str(size), str(rate), str(seconds)],

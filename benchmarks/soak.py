@@ -41,8 +41,8 @@ import time
 from pathlib import Path
 
 import numpy as np
-from kneesim.bag import info, read_messages
-from kneesim.launch import Supervisor, graph_commands, graph_env
+from kneesim.ros_tools.bag import info, read_messages
+from kneesim.ros_tools.launch import Supervisor, graph_commands, graph_env
 from kneesim_core.codecs import decode_status
 
 from kneesim_core import contract as c

@@ -1,11 +1,11 @@
 """Has Bullet's contact solver converged at the plant's iteration count?
 
 Walks each subject on each task with the reference controller (ground-truth
-phases, the plant test's) and with the FSM controller (``kneesim.walk.walk``),
+phases, the plant test's) and with the FSM controller (``kneesim.sim.walk.walk``),
 at several values of ``Plant(solver_iterations=...)``, and prints per run the
 median peak features P [deg] and durations D [fraction of the cycle] of the
 steady strides (the first two left out), the median and largest loading peak
-[BW] and the median prosthetic stance fraction (``kneesim.walk.stride_table``).
+[BW] and the median prosthetic stance fraction (``kneesim.sim.walk.stride_table``).
 Where the rows of two iteration counts agree, the solver had converged at the
 smaller. What the iterations cost: ``benchmarks/plant_rtf.py --solver-iterations N``.
 
@@ -18,7 +18,7 @@ import argparse
 
 import numpy as np
 from gait_sim.subject import subject_names
-from kneesim.walk import stride_table, walk
+from kneesim.sim.walk import stride_table, walk
 
 TASKS = ("treadmill", "level_ground")
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-from kneesim.provenance import README_BEGIN, README_END
+from kneesim.experiments.provenance import README_BEGIN, README_END
 
 from kneesim import cli
 

@@ -15,8 +15,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from kneesim.bag import info
-from kneesim.topic import interval_stats, to_yaml
+from kneesim.ros_tools.bag import info
+from kneesim.ros_tools.topic import interval_stats, to_yaml
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore

@@ -1,4 +1,4 @@
-"""Issue 21, point 4: one closed loop (kneesim.closed_loop) under walk, tune, subject starts and benchmarks.
+"""Issue 21, point 4: one closed loop (kneesim.sim.closed_loop) under walk, tune, subject starts and benchmarks.
 
 The runner stops where its callbacks say and at a fall, and records what the controller answered;
 no other module of kneesim steps the plant itself.
@@ -13,13 +13,12 @@ import pytest
 from gait_sim.person import ReactiveGains
 from knee_fsm_ic.factory import REFERENCE_IMPEDANCE
 from knee_fsm_ic.impedance import ImpedanceSet
-
-from kneesim import closed_loop
+from kneesim.sim import closed_loop
 
 ROOT = Path(__file__).resolve().parents[1]
 # Loops of their own, for what they time or search: the split of the plant's and the controller's
 # wall time (controller_cost, plant_rtf) and the reflex person's gain search (the reactive
-# person's walks through kneesim.walk.walk, and so the one loop).
+# person's walks through kneesim.sim.walk.walk, and so the one loop).
 OWN_LOOPS = {"benchmarks/controller_cost.py", "benchmarks/plant_rtf.py", "benchmarks/fit_reflex_person.py"}
 
 
@@ -66,5 +65,5 @@ def _steps_a_plant(path: Path) -> bool:
 def test_no_other_module_steps_the_plant_itself() -> None:
     steppers = {str(path.relative_to(ROOT)) for folder in ("src/kneesim", "benchmarks")
                 for path in (ROOT / folder).rglob("*.py") if _steps_a_plant(path)}
-    assert steppers - OWN_LOOPS == {"src/kneesim/kneesim/closed_loop.py"}
+    assert steppers - OWN_LOOPS == {"src/kneesim/kneesim/sim/closed_loop.py"}
     assert steppers >= OWN_LOOPS  # the exceptions are real loops

@@ -17,9 +17,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 from knee_fsm_ic.settings import load_controller_config
-from kneesim.bag import info, main_plot, read_messages
-from kneesim.bag_plot import walk_log_from_bag
-from kneesim.launch import NodeProcess, Supervisor, graph_definition
+from kneesim.ros_tools.bag import info, main_plot, read_messages
+from kneesim.ros_tools.bag_plot import walk_log_from_bag
+from kneesim.ros_tools.launch import NodeProcess, Supervisor, graph_definition
 from kneesim_core.codecs import decode_status
 
 from kneesim_core import contract as c

@@ -105,7 +105,7 @@ def test_the_launchers_give_fsm_ic_the_subjects_body_weight(subject) -> None:
     the value the in-process loop gives the controller (Plant.body_weight)."""
     from gait_sim.plant import Plant
     from gait_sim.subject import body_weight_n, load_subject, load_task
-    from kneesim.launch import graph_definition
+    from kneesim.ros_tools.launch import graph_definition
 
     spec = next(s for s in graph_definition(subject, "treadmill", "lockstep", 0, 0, None) if s.name == "fsm_ic")
     overrides = dict(spec.overrides)

@@ -207,7 +207,7 @@ def _body(path: str, function: str) -> str:
 
 def test_the_nodes_and_bag_tools_unpack_no_topic_by_position() -> None:
     """The node modules go through the codecs for these topics: none reads msg.data or a status itself there."""
-    for path in ("src/pice_tuner/pice_tuner/policy_server_node.py", "src/kneesim/kneesim/bag_plot.py",
+    for path in ("src/pice_tuner/pice_tuner/policy_server_node.py", "src/kneesim/kneesim/ros_tools/bag_plot.py",
                  "src/knee_fsm_ic/knee_fsm_ic/fsm_node.py", "tests/graph_probe.py"):
         text = (ROOT / path).read_text()
         assert "msg.data[" not in text and "status[0]" not in text and "kv.key" not in text, path
@@ -215,7 +215,7 @@ def test_the_nodes_and_bag_tools_unpack_no_topic_by_position() -> None:
                                                             "_on_impedance", "_on_bounds", "_on_state",
                                                             "_complete"),
                 "src/knee_fsm_ic/knee_fsm_ic/fsm_node.py": ("_on_impedance_command", "_publish_impedance"),
-                "src/kneesim/kneesim/bag_plot.py": ("walk_log_from_bag",)}
+                "src/kneesim/kneesim/ros_tools/bag_plot.py": ("walk_log_from_bag",)}
     for path, functions in handlers.items():
         for function in functions:
             body = _body(path, function)

@@ -19,8 +19,8 @@ from pathlib import Path
 
 import pytest
 from knee_fsm_ic.impedance import PHASE_NAMES
-from kneesim.experiment import QUICK, run_experiment
-from kneesim.experiment_runner import LocalBackend, run_task, trial_seed
+from kneesim.experiments.runner import LocalBackend, run_task, trial_seed
+from kneesim.experiments.suite import QUICK, run_experiment
 from pice_tuner.update_loop import END_REASONS
 
 from kneesim import cli

@@ -13,7 +13,7 @@ from gait_sim.plant import Plant
 from gait_sim.subject import gait_timing, subject_names
 from knee_fsm_ic.impedance import Phase
 from kneesim.cli import build_parser, main
-from kneesim.walk import WalkLog, detection_report, stride_table, walk
+from kneesim.sim.walk import WalkLog, detection_report, stride_table, walk
 
 SECONDS = 60.0
 TASKS = ("treadmill", "level_ground")

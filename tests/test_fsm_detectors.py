@@ -17,7 +17,7 @@ from knee_fsm_ic.evidence import MassAssignment, combine, ramp_mass
 from knee_fsm_ic.impedance import Phase
 from knee_fsm_ic.reference import SyntheticGait, stance_load_profile, synthetic_gait
 from knee_fsm_ic.settings import load_controller_config
-from kneesim.walk import match_events
+from kneesim.sim.walk import match_events
 from kneesim_core.sample import SensorSample
 
 BODY_WEIGHT_N = 700.0

@@ -3,7 +3,7 @@
 One lockstep run of ``kneesim launch --updates 10`` (plant, fsm_ic,
 impedance_update, pice_policy_server, recorder) is watched by an independent
 plain-rclpy subscriber process (``tests/graph_probe.py``) and then compared
-with the in-process fast path (``kneesim.tuning.run_trial``) and replayed from
+with the in-process fast path (``kneesim.sim.tuning.run_trial``) and replayed from
 its first ``REPLAY_SIM_S`` seconds of walking into a fresh ``fsm_ic``. Each run has its own
 ``ROS_DOMAIN_ID``.
 """
@@ -172,7 +172,7 @@ def test_graph_and_in_process_trial_make_the_same_updates(graph_run):
     stride it was computed in).
     """
     from knee_fsm_ic.settings import load_controller_config
-    from kneesim.tuning import run_trial
+    from kneesim.sim.tuning import run_trial
     from pice_tuner.config import load_tuner_config
     from pice_tuner.policy_bank import PolicyBank
 
@@ -233,7 +233,7 @@ def bag_seconds_until(bag: Path, sim_s: float) -> float:
     depends on how fast the graph ran (0.3x to 2x real time on the same 2-core machine); the
     replay asks for a window of walking instead.
     """
-    from kneesim.bag import info, read_messages
+    from kneesim.ros_tools.bag import info, read_messages
 
     start = info(bag).start_ns
     for _, log_ns, msg in read_messages(bag, [c.JOINT_STATE.name]):

@@ -29,7 +29,7 @@ from kneesim_core import contract as c
 BIN = Path(sys.executable).parent
 PEER = "bad_input_peer"
 # fsm_ic has no body weight of its own: it needs the subject's, as the launchers pass it
-# (kneesim.launch.graph_definition). More -p or --params-file arguments may follow.
+# (kneesim.ros_tools.launch.graph_definition). More -p or --params-file arguments may follow.
 BODY_WEIGHT = f"body_weight_n:={body_weight_n(load_subject('AB1'))!r}"
 FSM_IC = [str(BIN / "kneesim-fsm-ic"), "--ros-args", "-p", BODY_WEIGHT]
 
@@ -242,7 +242,7 @@ def test_runtime_parameter_changes_are_checked(tmp_path):
 
 
 def test_supervisor_reports_a_dead_node_and_stops_the_others(capfd):
-    from kneesim.launch import NodeProcess, Supervisor
+    from kneesim.ros_tools.launch import NodeProcess, Supervisor
 
     sleeper = [sys.executable, "-c", "import time\nwhile True: time.sleep(0.1)"]
     crasher = [sys.executable, "-c", "import time, sys; time.sleep(1); sys.exit(3)"]

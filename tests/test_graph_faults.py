@@ -42,7 +42,7 @@ import numpy as np
 import pytest
 from knee_fsm_ic.impedance import Phase
 from knee_fsm_ic.watchdog import damping_torque
-from kneesim.bag import info, read_messages, recover
+from kneesim.ros_tools.bag import info, read_messages, recover
 from kneesim_core.codecs import (
     FSM_STATE_WIDTH,
     IMPEDANCE_INDEX,
@@ -105,7 +105,7 @@ def run_graph(tmp_path: Path, mode: str, faults: str, duration_s: float) -> dict
     fault_file.write_text(faults)
     bag = tmp_path / "bag"
     logs = {name: open(tmp_path / f"{name}.log", "w") for name in ("recorder", "fsm", "plant")}  # noqa: SIM115
-    recorder = subprocess.Popen([sys.executable, "-m", "kneesim.recorder_node", "-o", str(bag),
+    recorder = subprocess.Popen([sys.executable, "-m", "kneesim.ros_tools.recorder_node", "-o", str(bag),
                                  "--flush-interval", "0.2", "--discovery-period", "0.2"],
                                 env=env, stdout=logs["recorder"], stderr=subprocess.STDOUT)
     fsm = subprocess.Popen([*FSM_IC, "-p", f"mode:={mode}"],
@@ -291,8 +291,8 @@ def test_tuning_survives_the_policy_server_being_killed_and_resumes_with_it(tmp_
 
     server = [str(BIN / "kneesim-policy-server"), "--ros-args", "-p", f"save_path:={save}"]
     try:
-        start("recorder", [sys.executable, "-m", "kneesim.recorder_node", "-o", str(bag), "--flush-interval",
-                           "0.2", "--discovery-period", "0.2"])
+        start("recorder", [sys.executable, "-m", "kneesim.ros_tools.recorder_node", "-o", str(bag),
+                           "--flush-interval", "0.2", "--discovery-period", "0.2"])
         start("server", server)
         start("update", [str(BIN / "kneesim-impedance-update"), "--ros-args",
                          "-p", f"stop_after_updates:={updates}", "-p", "action_timeout_s:=1.0",

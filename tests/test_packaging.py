@@ -15,7 +15,7 @@ import tomllib
 from pathlib import Path
 
 import pytest
-from kneesim.launch import (
+from kneesim.ros_tools.launch import (
     FINISH,
     NODE_NAMES,
     RESTART,
@@ -47,9 +47,10 @@ def _console_scripts(setup_py: Path) -> dict[str, str]:
 
 
 def _launch_imports() -> set[str]:
-    """The names the launch file imports from kneesim.launch."""
+    """The names the launch file imports from kneesim.ros_tools.launch."""
     return {alias.name for node in ast.walk(ast.parse(LAUNCH_FILE.read_text()))
-            if isinstance(node, ast.ImportFrom) and node.module == "kneesim.launch" for alias in node.names}
+            if isinstance(node, ast.ImportFrom) and node.module == "kneesim.ros_tools.launch"
+            for alias in node.names}
 
 
 def _pyproject_scripts() -> dict[str, str]:
@@ -57,7 +58,8 @@ def _pyproject_scripts() -> dict[str, str]:
 
 
 def test_ros2_launch_reads_the_native_graph_definition() -> None:
-    """graph.launch.py builds its nodes, supervision and stop order from kneesim.launch's definition."""
+    """graph.launch.py builds its nodes, supervision and stop order from kneesim.ros_tools.launch's
+    definition."""
     shared = {"graph_definition", "exit_action", "finishers", "shutdown_order", "parse_restart", "bag_path_for"}
     assert shared <= _launch_imports()
     tree = ast.parse(LAUNCH_FILE.read_text())
@@ -110,7 +112,8 @@ def test_composed_pair_is_one_process_keeping_each_node_s_parameters() -> None:
     composed = graph_definition("AB1", "treadmill", "realtime", 3, 7, None, seconds="15", compose=True)
     assert [s.name for s in composed] == [s.name for s in separate if s.name != c.FSM_NODE]
     pair = composed[-1]
-    assert pair.name == c.PLANT_NODE and _pyproject_scripts()[pair.executable] == "kneesim.loop_pair:main"
+    assert pair.name == c.PLANT_NODE
+    assert _pyproject_scripts()[pair.executable] == "kneesim.ros_tools.loop_pair:main"
     assert pair.members == tuple(s for s in separate if s.name in (c.FSM_NODE, c.PLANT_NODE))
 
     def config(package: str) -> Path:

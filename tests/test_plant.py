@@ -13,8 +13,8 @@ from gait_sim.subject import anthropometry, load_subject, load_task, subject_nam
 from knee_fsm_ic.factory import REFERENCE_IMPEDANCE
 from knee_fsm_ic.features import average_features, load_targets
 from knee_fsm_ic.impedance import ImpedanceSet
-from kneesim.tuning import random_feasible_impedance
-from kneesim.walk import stride_table, walk
+from kneesim.sim.tuning import random_feasible_impedance
+from kneesim.sim.walk import stride_table, walk
 from kneesim_core.config import ConfigError
 
 SUBJECTS = ["AB1", "AB2", "TF1", "TF2"]

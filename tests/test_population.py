@@ -94,8 +94,8 @@ def test_a_sampled_population_of_three_walks_and_tunes_a_few_updates(tmp_path):
     """Acceptance (issue 23): three sampled transfemoral subjects get a safe start of their own
     (target-free: they walk without a fall, invalid strides or safe mode) and tune 2 updates.
     Short walks and few updates keep this a CI test; benchmarks/pice_population.py runs more."""
-    from kneesim.subject_start import subject_start
-    from kneesim.tuning import run_trial
+    from kneesim.sim.subject_start import subject_start
+    from kneesim.sim.tuning import run_trial
     from pice_tuner.config import load_tuner_config
     from pice_tuner.policy_bank import PolicyBank
     from pice_tuner.update_loop import END_REASONS

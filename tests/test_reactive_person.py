@@ -33,7 +33,7 @@ from knee_fsm_ic.factory import PUBLISHED_IMPEDANCE
 from knee_fsm_ic.features import average_features
 from knee_fsm_ic.impedance import ImpedanceSet
 from knee_fsm_ic.settings import load_controller_config
-from kneesim.walk import walk
+from kneesim.sim.walk import walk
 
 SLIDE_Z = 1  # the pelvis link hangs from this joint; its reaction holds the pelvis's pitch
 

@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from kneesim.bag import BagError, format_info, format_size, info, read_messages, read_raw
+from kneesim.ros_tools.bag import BagError, format_info, format_size, info, read_messages, read_raw
 from kneesim_core.codecs import decode_fsm_state, decode_status
 from mcap.reader import make_reader
 from rosbags.rosbag2 import Reader, StoragePlugin, Writer
@@ -134,8 +134,8 @@ def wait_for_text(log: Path, text: str, proc: subprocess.Popen, timeout: float =
 
 
 def recorder_args(bag: Path) -> list[str]:
-    return [sys.executable, "-m", "kneesim.recorder_node", "-o", str(bag), "--flush-interval", str(FLUSH_S),
-            "--discovery-period", "0.2"]
+    return [sys.executable, "-m", "kneesim.ros_tools.recorder_node", "-o", str(bag),
+            "--flush-interval", str(FLUSH_S), "--discovery-period", "0.2"]
 
 
 def seq_of(topic: str, msg) -> int:
@@ -349,7 +349,7 @@ def test_truncated_and_corrupt_files(tmp_path: Path) -> None:
 @pytest.mark.parametrize("flag, value", [("--flush-interval", "0"), ("--batch-period", "-0.1"),
                                          ("--batch-period", "nan")])
 def test_bad_options_are_refused_by_name(tmp_path: Path, flag: str, value: str) -> None:
-    argv = [sys.executable, "-m", "kneesim.recorder_node", "-o", str(tmp_path / "bag"), flag, value]
+    argv = [sys.executable, "-m", "kneesim.ros_tools.recorder_node", "-o", str(tmp_path / "bag"), flag, value]
     cli = subprocess.run(argv, capture_output=True, text=True, timeout=60)
     assert cli.returncode == 2 and flag in cli.stderr and "Traceback" not in cli.stderr, cli.stderr
     assert not (tmp_path / "bag").exists()  # nothing created for a refused start

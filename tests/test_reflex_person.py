@@ -36,7 +36,7 @@ from gait_sim.subject import load_subject, load_task
 from knee_fsm_ic.controller import FsmImpedanceController
 from knee_fsm_ic.impedance import ImpedanceSet
 from knee_fsm_ic.settings import load_controller_config
-from kneesim.walk import PUBLISHED_IMPEDANCE
+from kneesim.sim.walk import PUBLISHED_IMPEDANCE
 
 from gait_sim import reflex
 

@@ -12,8 +12,7 @@ import csv
 import json
 from pathlib import Path
 
-from kneesim.experiment import SEED_EXPERIMENTS
-from kneesim.provenance import (
+from kneesim.experiments.provenance import (
     COMPONENTS,
     README_BEGIN,
     README_END,
@@ -23,6 +22,7 @@ from kneesim.provenance import (
     readme_block,
     stale_components,
 )
+from kneesim.experiments.suite import SEED_EXPERIMENTS
 from pice_tuner.config import PRESETS
 
 from kneesim import cli
@@ -116,7 +116,7 @@ def test_readme_block_is_what_the_published_summary_renders():
 
 
 def test_table_one_statistics_give_mean_median_and_a_seeded_interval():
-    from kneesim.experiment import _interval_text
+    from kneesim.experiments.suite import _interval_text
 
     text = _interval_text([63.0, 78.0, 64.0, 66.0, 135.0], seed=0)
     assert text.startswith("81.2 mean, 66.0 median [95 % CI ") and text.endswith("(n=5)")

@@ -1,6 +1,6 @@
 """Issue 23, item 2: a per-subject starting impedance that does not look at the targets.
 
-``kneesim.subject_start``: the packaged start's K and C scaled by body mass / 75 kg,
+``kneesim.sim.subject_start``: the packaged start's K and C scaled by body mass / 75 kg,
 walked, and the stance adjusted until the person walks safely (no fall, at most one
 invalid stride, no safe mode); no safe start is an error with the measured reasons.
 """
@@ -12,7 +12,7 @@ import pytest
 import yaml
 from gait_sim.subject import CONFIG_DIR
 from knee_fsm_ic.settings import load_controller_config
-from kneesim.subject_start import NoSafeStartError, ranges_around, subject_start, walks_safely
+from kneesim.sim.subject_start import NoSafeStartError, ranges_around, subject_start, walks_safely
 
 FSM_DEFAULT = load_controller_config().impedance.to_set().as_array()
 INITIAL_RANGES = load_controller_config().initial_ranges()

@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import numpy as np
 from knee_fsm_ic.settings import load_controller_config
-from kneesim.tuning import random_feasible_impedance, run_trial
+from kneesim.sim.tuning import random_feasible_impedance, run_trial
 from pice_tuner.config import load_tuner_config
 from pice_tuner.policy_bank import PolicyBank
 

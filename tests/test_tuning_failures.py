@@ -27,7 +27,7 @@ import yaml
 from gait_sim.subject import CONFIG_DIR
 from knee_fsm_ic.features import DEFAULT_TARGETS_PATH
 from knee_fsm_ic.settings import load_controller_config
-from kneesim.tuning import random_feasible_impedance, run_trial
+from kneesim.sim.tuning import random_feasible_impedance, run_trial
 from pice_tuner.config import load_tuner_config
 from pice_tuner.policy_bank import PolicyBank
 

@@ -17,7 +17,7 @@ setup(
     zip_safe=True,
     entry_points={"console_scripts": [
         "kneesim = kneesim.cli:main",
-        "kneesim-recorder = kneesim.recorder_node:main",
-        "kneesim-loop-pair = kneesim.loop_pair:main",
+        "kneesim-recorder = kneesim.ros_tools.recorder_node:main",
+        "kneesim-loop-pair = kneesim.ros_tools.loop_pair:main",
     ]},
 )

@@ -137,7 +137,7 @@ class Plant:
             raise ValueError(f"person must be one of {', '.join(PERSONS)}, got {person!r}")
         self.person = person
         # Both physics-driven persons (reactive, reflex) share one ground, the free trunk and
-        # the handrail; ``reactive`` says so for the rest of the project (kneesim.walk picks
+        # the handrail; ``reactive`` says so for the rest of the project (kneesim.sim.walk picks
         # the published-range impedance by it).
         self.reactive = person != "scripted"
         self.reflex = person == "reflex"

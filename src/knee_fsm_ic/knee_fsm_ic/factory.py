@@ -1,6 +1,6 @@
 """The one way to build a knee controller: the FSM with a detector, or the ground-truth reference.
 
-Every closed loop (``kneesim.closed_loop``, and through it walk, tune, the experiments and
+Every closed loop (``kneesim.sim.closed_loop``, and through it walk, tune, the experiments and
 the benchmarks) builds its controller here, and every controller steps with one signature,
 ``step(sample) -> torque [Nm]``, so no loop branches on the controller's type.
 """

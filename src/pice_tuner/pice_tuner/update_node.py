@@ -1,7 +1,7 @@
 """The ``impedance_update`` node: per-stride features, an impedance update every window.
 
 A thin wrapper of :class:`pice_tuner.update_loop.ImpedanceUpdateLoop`, fed from
-``/knee/fsm/state`` exactly as the in-process trial (``kneesim.tuning``) feeds
+``/knee/fsm/state`` exactly as the in-process trial (``kneesim.sim.tuning``) feeds
 it: every sample goes to a :class:`~knee_fsm_ic.features.StrideFeatureTracker`,
 every closed stride to :meth:`~ImpedanceUpdateLoop.on_stride`. A request goes
 to the policy server on ``/pice/request``; its ``/pice/action`` completes the
@@ -35,7 +35,7 @@ of range, or a phase missing from most strides of the window) and, at the update
 that ends the trial, why it ended (``end_reason`` success, cap or infeasible, with
 ``end_message``). A window with a missing phase has no state to act on: it is
 completed here as a reset, without a request to the policy server. Falls and the
-time guard are the in-process trial's (``kneesim.tuning``); in the graph the plant
+time guard are the in-process trial's (``kneesim.sim.tuning``); in the graph the plant
 reports a fall on ``/knee/fault``.
 
 ``/diagnostics`` (1 Hz, wall time): updates, local updates, requests

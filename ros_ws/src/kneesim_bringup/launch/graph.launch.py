@@ -1,13 +1,13 @@
 """ros2 launch kneesim_bringup graph.launch.py [subject:=AB1] [task:=treadmill] [mode:=lockstep] ...
 
 The graph of ``kneesim launch``, read from the same definition
-(``kneesim.launch.graph_definition``): the same console scripts with the same
+(``kneesim.ros_tools.launch.graph_definition``): the same console scripts with the same
 command lines (packaged YAML parameters, installed under share/<package>/config,
 then the same ``-p`` overrides), the recorder writing ``--output <bag_dir>/kneesim_<subject>_<time>``.
-The same supervision rule (``kneesim.launch.exit_action``): impedance_update ending
+The same supervision rule (``kneesim.ros_tools.launch.exit_action``): impedance_update ending
 with 0 ends the run; any other node that exits stops the graph, unless it is named in
 ``restart:=`` and may still be restarted. The graph stops in ``kneesim launch``'s order
-(``kneesim.launch.shutdown_order``): SIGINT to the plant, PLANT_STOP_S later to the
+(``kneesim.ros_tools.launch.shutdown_order``): SIGINT to the plant, PLANT_STOP_S later to the
 others with the recorder last, SIGTERM and SIGKILL GRACE_S apart for what still runs.
 Ctrl-C in a terminal reaches every node at once (they share the terminal's process
 group, as in any ros2 launch); the recorder still writes what it has taken.
@@ -19,7 +19,7 @@ from __future__ import annotations
 import os
 
 from ament_index_python.packages import get_package_share_directory
-from kneesim.launch import (
+from kneesim.ros_tools.launch import (
     FINISH,
     GRACE_S,
     PLANT_STOP_S,

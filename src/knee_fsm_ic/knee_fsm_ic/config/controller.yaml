@@ -53,7 +53,7 @@ impedance:
   swe: {stiffness_nm_per_deg: 1.36, equilibrium_deg: 0.0, damping_nms_per_deg: 0.157}
 
 # A tuning trial's random initial impedance ("randomly selected, but feasible for walking";
-# kneesim.tuning.random_feasible_impedance, which still walks every draw) lies around the
+# kneesim.sim.tuning.random_feasible_impedance, which still walks every draw) lies around the
 # `impedance` above: K and C within +-relative_spread of it, rounded; a damping that is 0 there
 # (STE's) in [0, zero_damping_high_nms_per_deg]; theta_e within +-equilibrium_half_range_deg
 # (the swing peak moves about 0.8 deg per deg of SWF theta_e); both ends clipped to the bounds.

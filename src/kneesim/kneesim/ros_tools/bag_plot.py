@@ -24,9 +24,9 @@ from knee_fsm_ic.features import StrideFeatureTracker, load_targets
 from knee_fsm_ic.impedance import Phase
 from kneesim_core.codecs import CodecError, decode_fsm_state, decode_impedance, decode_status
 
-from kneesim.bag import BagError, read_messages
 from kneesim.plots import save_figure
-from kneesim.walk import WalkLog, plot_features, plot_walk
+from kneesim.ros_tools.bag import BagError, read_messages
+from kneesim.sim.walk import WalkLog, plot_features, plot_walk
 from kneesim_core import contract as c
 
 PARAMETERS = (("K", "K (Nm/deg)"), ("theta_e", "theta_e (deg)"), ("C", "C (Nms/deg)"))

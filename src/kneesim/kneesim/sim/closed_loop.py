@@ -1,6 +1,6 @@
 """The closed loop: the plant stepped with a knee controller, one sample at a time, at full speed.
 
-The in-process fast path that ``kneesim walk``, ``kneesim tune`` (:mod:`kneesim.tuning`), the
+The in-process fast path that ``kneesim walk``, ``kneesim tune`` (:mod:`kneesim.sim.tuning`), the
 experiments and the benchmarks share: the same plant and controller objects the ROS nodes wrap.
 Per 1 ms sample::
 

@@ -148,7 +148,7 @@ def echo(topic: str, count: int | None = None, wait_s: float = 5.0, domain_id: i
     """Print ``count`` messages of ``topic`` (default: until Ctrl-C); the number printed."""
     from kneesim_core.contract import msg_type
 
-    from kneesim.recorder_node import subscription_qos
+    from kneesim.ros_tools.recorder_node import subscription_qos
 
     with _Session(domain_id) as session:
         found = session.wait_for_topic(topic, wait_s)
@@ -181,7 +181,7 @@ def hz(topic: str, window_s: float = 5.0, duration_s: float | None = None, wait_
     """
     from kneesim_core.contract import msg_type
 
-    from kneesim.recorder_node import subscription_qos
+    from kneesim.ros_tools.recorder_node import subscription_qos
 
     with _Session(domain_id, use_sim_time) as session:
         found = session.wait_for_topic(topic, wait_s)

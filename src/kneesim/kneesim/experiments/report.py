@@ -10,7 +10,7 @@
 * ``timing.csv``: wall-clock times, kept apart so that the other CSVs are
   identical whatever the number of workers;
 * ``provenance.json``: commit, date, cores, tuner preset and the code fingerprint
-  (:mod:`kneesim.provenance`) that ``kneesim experiment check`` compares;
+  (:mod:`kneesim.experiments.provenance`) that ``kneesim experiment check`` compares;
 * the figures (:data:`FIGURES`) and ``report.md``: the setup, each point of the
   seed beside ours with whether it matched (the rule is stated in the row and
   evaluated on the data), the trials table and the figures.

@@ -16,7 +16,7 @@ def _walk(args: argparse.Namespace) -> int:
     from kneesim_core.config import ConfigError
     from tqdm import tqdm
 
-    from kneesim.walk import detection_report, plot_features, plot_walk, stride_table, walk
+    from kneesim.sim.walk import detection_report, plot_features, plot_walk, stride_table, walk
 
     try:
         with tqdm(total=args.seconds, unit="sim s", disable=not sys.stderr.isatty()) as bar:
@@ -94,17 +94,18 @@ def build_parser() -> argparse.ArgumentParser:
                       "physics-driven (issue 19) and at the published-range impedance")
     walk.add_argument("--out", default="out/walk", help="folder for the plots")
     walk.set_defaults(run=_walk)
-    from kneesim import bag, drl_commands, launch, subjects_commands, topic
+    from kneesim.cli import drl, subjects
+    from kneesim.ros_tools import bag, launch, topic
 
     topic.add_cli(commands)
     bag.add_cli(commands)
     launch.add_cli(commands)
-    drl_commands.add_cli(commands)
-    subjects_commands.add_cli(commands)
-    from kneesim.tuning_commands import add_tuning_commands
+    drl.add_cli(commands)
+    subjects.add_cli(commands)
+    from kneesim.cli.tuning import add_tuning_commands
 
     add_tuning_commands(commands)
-    from kneesim.experiment import add_cli as add_experiment_command
+    from kneesim.experiments.suite import add_cli as add_experiment_command
 
     add_experiment_command(commands)
     return parser
@@ -119,7 +120,3 @@ def main(argv: list[str] | None = None) -> int:
         # Python flushes stdout again at exit; pointing it at /dev/null keeps that quiet too.
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 141  # 128 + SIGPIPE, what a shell reports for a writer killed by the pipe
-
-
-if __name__ == "__main__":
-    sys.exit(main())

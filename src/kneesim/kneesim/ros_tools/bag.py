@@ -674,7 +674,7 @@ def main_plot(bag: str, out: str | None, task: str) -> int:
     """``kneesim bag plot BAG``: 0 written, 2 unreadable bag or unknown task."""
     from kneesim_core.config import ConfigError
 
-    from kneesim.bag_plot import plot_bag
+    from kneesim.ros_tools.bag_plot import plot_bag
 
     try:
         paths = plot_bag(bag, out if out is not None else Path("out/bag_plot") / Path(bag).name, task)

@@ -1,7 +1,7 @@
 """A walking session: the plant closed with a knee controller, recorded per sample and per stride.
 
 This is the in-process fast path: the same plant and controller objects that the
-ROS nodes wrap, stepped by :mod:`kneesim.closed_loop` at full speed. The controller is the FSM
+ROS nodes wrap, stepped by :mod:`kneesim.sim.closed_loop` at full speed. The controller is the FSM
 impedance controller with the Dempster-Shafer (``"ds"``) or hard-threshold
 (``"threshold"``) detector, or the ground-truth-phase reference controller
 (``"reference"``), which takes its phases from the simulator and so separates
@@ -25,8 +25,8 @@ from knee_fsm_ic.features import StrideFeatures, Targets
 from knee_fsm_ic.impedance import ImpedanceSet, Phase
 from kneesim_core.sample import GroundTruth, SensorSample
 
-from kneesim import closed_loop
 from kneesim.plots import save_figure
+from kneesim.sim import closed_loop
 
 
 @dataclass

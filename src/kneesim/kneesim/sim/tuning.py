@@ -1,7 +1,7 @@
 """PICE tuning trials in process: plant, controller, features, update loop and policies in one loop.
 
 The fast path of the tuner: the same objects the ROS nodes wrap, stepped at
-full speed by :mod:`kneesim.closed_loop`. Per 1 ms sample::
+full speed by :mod:`kneesim.sim.closed_loop`. Per 1 ms sample::
 
     sample = plant.step(torque)
     torque = controller.step(sample)                       # FSM (or ground-truth phases)
@@ -54,7 +54,7 @@ from pice_tuner.policy_bank import PolicyBank
 from pice_tuner.samples import SampleSet
 from pice_tuner.update_loop import ImpedanceUpdateLoop, LoopCounters, UpdateResult, serve_update
 
-from kneesim import closed_loop
+from kneesim.sim import closed_loop
 
 Detector = Controller  # the phase source of a trial: an FSM detector or the ground truth
 
@@ -387,7 +387,7 @@ def collect_samples(
         data = data.concatenate(trial.samples())
         if min(len(data.for_phase(p)) for p in range(N_PHASES)) >= n_samples:
             break
-    meta = {"subject": subject, "task": task, "created_by": "kneesim.tuning.collect_samples",
+    meta = {"subject": subject, "task": task, "created_by": "kneesim.sim.tuning.collect_samples",
             "scaling": {"peak_error_deg": config.scaling.peak_error_deg,
                         "duration_error_fraction": config.scaling.duration_error_fraction}}
     return SampleSet(data.phase, data.x, data.u, data.g, data.x_next, meta=meta), trials

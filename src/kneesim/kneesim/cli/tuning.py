@@ -27,8 +27,8 @@ def _initial(args: argparse.Namespace, config) -> np.ndarray:
     from knee_fsm_ic.factory import REFERENCE_IMPEDANCE
     from knee_fsm_ic.settings import load_controller_config
 
-    from kneesim.subject_start import ranges_around, subject_start
-    from kneesim.tuning import random_feasible_impedance
+    from kneesim.sim.subject_start import ranges_around, subject_start
+    from kneesim.sim.tuning import random_feasible_impedance
 
     if args.initial == "default":
         # Each controller's own default: the reference's plant-validation set, the FSM's config.
@@ -67,7 +67,7 @@ def _tune(args: argparse.Namespace) -> int:
     from kneesim_core.config import ConfigError
     from pice_tuner.policy_bank import PolicyBank
 
-    from kneesim.tuning import run_trial
+    from kneesim.sim.tuning import run_trial
 
     try:
         config, targets = _load_common(args)
@@ -113,7 +113,7 @@ def _collect(args: argparse.Namespace) -> int:
     from pice_tuner.policy_bank import PolicyBank
     from pice_tuner.samples import SampleSet
 
-    from kneesim.tuning import run_trial
+    from kneesim.sim.tuning import run_trial
 
     try:
         config, targets = _load_common(args)
@@ -237,7 +237,7 @@ def _common(parser: argparse.ArgumentParser) -> None:
                         choices=["random", "default", "subject", "subject-random"],
                         help="random: feasible draw (seeded) around the FSM's default (the seed's "
                         "protocol); default: the controller's default; subject: the subject's own "
-                        "target-free start (kneesim.subject_start: scaled by body mass, walked, stance "
+                        "target-free start (kneesim.sim.subject_start: scaled by body mass, walked, stance "
                         "adjusted); subject-random: feasible draw around the subject's start")
     _config_options(parser)
     parser.add_argument("--targets", default=None, help="targets YAML (default: packaged)")

@@ -27,7 +27,7 @@ the controller configuration's initial ranges
 
 Whether a safe start can be *tuned* is a separate question that depends on the
 targets: the update loop refuses a start whose peak errors leave the safety
-range (``infeasible``), and :func:`kneesim.tuning.random_feasible_impedance`
+range (``infeasible``), and :func:`kneesim.sim.tuning.random_feasible_impedance`
 says how far the closest candidate was.
 """
 
@@ -41,8 +41,8 @@ from knee_fsm_ic.features import StrideFeatures
 from knee_fsm_ic.impedance import ImpedanceBounds, ImpedanceSet, PhaseImpedance
 from knee_fsm_ic.settings import load_controller_config
 
-from kneesim import closed_loop
-from kneesim.tuning import Detector
+from kneesim.sim import closed_loop
+from kneesim.sim.tuning import Detector
 
 REFERENCE_MASS_KG = 75.0  # AB1, on whom the packaged starts were found
 STANCE_LADDER = (1.0, 1.25, 1.5, 0.8)  # step 3: stance K and C multipliers, tried in order

@@ -1,6 +1,6 @@
 """The PICE seed's experiments (Section V) and the DRL comparison, one command each (issue 7).
 
-``kneesim experiment NAME`` (or ``python -m kneesim.experiment NAME``) with NAME one of:
+``kneesim experiment NAME`` (or ``python -m kneesim.experiments.suite NAME``) with NAME one of:
 
 ``offline-convergence`` (seed Fig. 4a)
     ``--trials`` independent offline data sets of 105 samples per phase
@@ -30,7 +30,7 @@
     ``kneesim subjects sample``; default the four shipped ones) on both tasks,
     from two starts: the seed's random feasible draw (around the FSM default
     found on AB1) and a random feasible draw around the subject's own
-    target-free start (``kneesim.subject_start``), ``--trials`` each, random
+    target-free start (``kneesim.sim.subject_start``), ``--trials`` each, random
     initial policies. Success rate, updates to success, resets, falls and end
     reasons per kind of subject (AB, TF). With ``--initial default`` the two
     starts are the default itself and the subject's start itself.
@@ -40,7 +40,7 @@
     ``drl_agents.evaluate`` (mean action, the same start states for every agent).
 
 Every trial is seeded from (``--seed``, trial index) by
-:func:`kneesim.experiment_runner.trial_seed`, so the CSVs do not depend on
+:func:`kneesim.experiments.runner.trial_seed`, so the CSVs do not depend on
 ``--workers`` or the backend; wall times go to ``timing.csv`` only. A trial
 that raises (no feasible start, a config error) is a row with its ``error``;
 a fall is a row with ``fell_at_s``. ``--quick`` shrinks every budget (update
@@ -48,14 +48,14 @@ cap, data sets, DRL steps) for CI; the numbers of a quick run say nothing about
 PICE. ``--targets`` replaces the packaged target features, as in ``kneesim tune``.
 
 Outputs under ``--out/NAME``: ``report.md``, ``trials.csv``, series CSVs,
-``timing.csv``, ``provenance.json`` and PNG figures (:mod:`kneesim.experiment_report`).
+``timing.csv``, ``provenance.json`` and PNG figures (:mod:`kneesim.experiments.report`).
 
 ``kneesim experiment all --out docs/results [--readme README.md]`` (``make results``)
 runs experiments 1-4 and the subject matrix and writes, beside their folders, ``docs/results/summary.json``
 and ``docs/results.md`` (generated, never edited), and rewrites the README's status
 block from the summary. ``kneesim experiment check [--out docs/results]`` says which
 published experiments no longer match the tree's code fingerprint
-(:mod:`kneesim.provenance`), and exits 1 if any is out of date.
+(:mod:`kneesim.experiments.provenance`), and exits 1 if any is out of date.
 """
 
 from __future__ import annotations
@@ -76,9 +76,9 @@ from knee_fsm_ic.impedance import PHASE_NAMES
 from kneesim_core.phases import N_PHASES
 from pice_tuner.config import PRESETS
 
-from kneesim import provenance
-from kneesim.experiment_report import Comparison, Outcome, write_outcome, write_summary
-from kneesim.experiment_runner import Backend, make_backend, trial_seed
+from kneesim.experiments import provenance
+from kneesim.experiments.report import Comparison, Outcome, write_outcome, write_summary
+from kneesim.experiments.runner import Backend, make_backend, trial_seed
 
 MATRIX_TASKS = ("treadmill", "level_ground")
 
@@ -108,7 +108,7 @@ class Budget:
     profile_s : float
         Simulated seconds walked for each Fig. 5 knee profile (the first two strides are dropped).
     start_strides : int
-        Strides walked per candidate of a subject's own start (``kneesim.subject_start``).
+        Strides walked per candidate of a subject's own start (``kneesim.sim.subject_start``).
     """
 
     max_updates: int = 135
@@ -161,7 +161,7 @@ def collect_task(spec: dict[str, Any]) -> dict[str, Any]:
     """Collect ``n_samples`` per phase on (subject, task) and train offline on them."""
     from pice_tuner.policy_bank import PolicyBank
 
-    from kneesim.tuning import collect_samples
+    from kneesim.sim.tuning import collect_samples
 
     config = _config(spec.get("preset"))
     if spec["mode"] == "default":
@@ -195,7 +195,7 @@ def _collect_from_default(spec: dict[str, Any], config):
     from pice_tuner.policy_bank import PolicyBank
     from pice_tuner.samples import SampleSet
 
-    from kneesim.tuning import run_trial
+    from kneesim.sim.tuning import run_trial
 
     targets = load_targets(spec["task"], spec["targets"])
     data, trials = SampleSet.empty(), []
@@ -241,8 +241,8 @@ def initial_task(spec: dict[str, Any]) -> dict[str, Any]:
     the FSM default), "default", "subject" (the subject's own start) or "subject-random"."""
     from knee_fsm_ic.factory import REFERENCE_IMPEDANCE
 
-    from kneesim.subject_start import ranges_around, subject_start
-    from kneesim.tuning import random_feasible_impedance
+    from kneesim.sim.subject_start import ranges_around, subject_start
+    from kneesim.sim.tuning import random_feasible_impedance
 
     mode = spec["mode"]
     if mode == "default":
@@ -285,7 +285,7 @@ def tune_task(spec: dict[str, Any]) -> dict[str, Any]:
     from knee_fsm_ic.features import load_targets
     from pice_tuner.policy_bank import PolicyBank
 
-    from kneesim.tuning import run_trial
+    from kneesim.sim.tuning import run_trial
 
     config = _config(spec.get("preset"))
     seed, policy = spec["seed"], spec["policy"]
@@ -355,7 +355,7 @@ def _profiles(spec: dict[str, Any], seconds: float, impedances: dict[str, np.nda
     """
     from knee_fsm_ic.impedance import ImpedanceSet
 
-    from kneesim.walk import gait_cycle_profiles, walk
+    from kneesim.sim.walk import gait_cycle_profiles, walk
 
     rows = []
     for label, impedance in impedances.items():
@@ -1141,7 +1141,7 @@ def _write_all(args: argparse.Namespace, out: Path, presets: list[str], outcomes
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """The experiment options, shared by ``kneesim experiment`` and ``python -m kneesim.experiment``."""
+    """The experiment options, shared by ``kneesim experiment`` and ``python -m kneesim.experiments.suite``."""
     summaries = "; ".join(f"{k}: {e.summary}" for k, e in EXPERIMENTS.items())
     parser.add_argument("name", choices=[*EXPERIMENTS, "all", "check"],
                         help=summaries + "; all: experiments 1-4 and subject-matrix, <out>/summary.json and "
@@ -1155,7 +1155,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--quick", action="store_true", help="tiny CI budget (numbers meaningless)")
     parser.add_argument("--targets", default=None, help="targets YAML (default: packaged)")
     parser.add_argument("--initial", default="random", choices=["random", "default"],
-                        help="initial impedance: random feasible draws (the seed's) or kneesim.walk's default")
+                        help="initial impedance: random feasible draws (the seed's) or the reference's "
+                        "default (knee_fsm_ic.factory)")
     parser.add_argument("--readme", default=None, metavar="README",
                         help="with 'all': rewrite this file's results block from the summary")
     parser.add_argument("--subjects", default=None, metavar="DIR",
@@ -1184,7 +1185,7 @@ def add_cli(commands: argparse._SubParsersAction) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m kneesim.experiment",
+    parser = argparse.ArgumentParser(prog="python -m kneesim.experiments.suite",
                                      description="Run the seeds' experiments; 'all' runs 1-4 and a summary.")
     add_arguments(parser)
     args = parser.parse_args(argv)

@@ -350,7 +350,7 @@ class Recorder(Node):
         """Write the last chunk, the MCAP summary and metadata.yaml; log the counts per topic."""
         if self._writer.storage is None:
             return
-        from kneesim.bag import bag_size, format_size
+        from kneesim.ros_tools.bag import bag_size, format_size
 
         self.flush()
         self._writer.close()
