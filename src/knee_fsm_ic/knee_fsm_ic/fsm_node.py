@@ -172,9 +172,8 @@ def _wrench_values(msg) -> tuple:
     return msg.header.stamp.sec, msg.header.stamp.nanosec, msg.wrench.force.z
 
 
-def _phase_name(phase: Phase | None) -> str:
-    """The phase as /knee/phase names it (safe mode has no phase)."""
-    return c.SAFE_PHASE_NAME if phase is None else phase.name
+# `_phase_shown` before /knee/phase has shown anything (None already means safe mode).
+NOTHING_SHOWN = object()
 
 
 class FsmNode(GraphNode):
@@ -265,7 +264,7 @@ class FsmNode(GraphNode):
         self.refused_updates = 0
         self._publish_impedance()
         # /knee/phase waits for the first sample: a fresh controller takes its phase from it.
-        self._phase_shown: str | None = None
+        self._phase_shown: Phase | None | object = NOTHING_SHOWN
         self.diagnostics = Diagnostics(self, self._health, p["diagnostics_period_s"])
 
     # -- sensor samples -------------------------------------------------------------------
@@ -370,7 +369,7 @@ class FsmNode(GraphNode):
             self._publish_event(event, stamp)
         for fault in controller.drain_faults():
             self._publish_fault(fault.kind, fault.message, stamp, DiagnosticStatus.ERROR)
-        if events or self._phase_shown != _phase_name(phase):
+        if events or self._phase_shown is not phase:
             self._publish_phase()
 
     def _join(self, sample: SensorSample, stamp) -> None:
@@ -410,7 +409,7 @@ class FsmNode(GraphNode):
         self._last_rejected, self._last_t, self._newest_ns = 0, -math.inf, -1
         self.get_logger().warn(message)
         self._publish_fault("plant_restart", message, stamp, DiagnosticStatus.WARN)
-        self._phase_shown = None  # the fresh controller's phase, from its first sample
+        self._phase_shown = NOTHING_SHOWN  # the fresh controller's phase, from its first sample
 
     def _limited(self, torque: float) -> float:
         """The command within the device limit; a non-finite torque is sent as 0 Nm."""
@@ -564,8 +563,8 @@ class FsmNode(GraphNode):
         self._pub_impedance.publish(encode_impedance(in_force, self._index_in_force))
 
     def _publish_phase(self) -> None:
-        self._phase_shown = _phase_name(self.controller.phase)
-        self._pub_phase.publish(String(data=self._phase_shown))
+        self._phase_shown = self.controller.phase
+        self._pub_phase.publish(String(data=self._phase_name()))
 
     def _publish_event(self, event, stamp) -> None:
         old = "SAFE" if event.from_phase is None else event.from_phase.name

@@ -139,9 +139,9 @@ def train_offline(
     cycle: tuple[int, ...] = ()
     fallbacks = 0
     # Secant acceleration: plain[i] is whether H_i = T(H_(i-1)); `secant_from` the plain
-    # point (T(H_i) and its residual) an extrapolated H_(i+1) must beat.
+    # point (T(H_i), its greedy policy and its residual) an extrapolated H_(i+1) must beat.
     plain: list[bool] = []
-    secant_from: tuple[NDArray[np.float64], float] | None = None
+    secant_from: tuple[NDArray[np.float64], GreedyPolicy, float] | None = None
     refused: set[int] = set()  # iterations that evaluated a refused extrapolation
     extrapolations = 0
     for i in range(config.max_offline_iterations):
@@ -158,14 +158,13 @@ def train_offline(
         infos.append(info)
         plain.append(i == 0 or secant_from is None)
         if secant_from is not None:
-            fallback, residual = secant_from
+            fallback, fallback_policy, residual = secant_from
             secant_from = None
             if distances[-1] >= residual:
                 # The safeguard: the extrapolated iterate's residual did not drop below the
                 # plain step's, so resume from the plain point (the next step is plain).
                 refused.add(i)
-                H = fallback
-                policy = make_policy(H, config)
+                H, policy = fallback, fallback_policy
                 continue
         if distances[-1] <= config.eps_a:
             break
@@ -187,7 +186,7 @@ def train_offline(
             extrapolated = _secant_step(iterates[i - 1], iterates[i], H, config)
             if extrapolated is not None:
                 extrapolations += 1
-                secant_from = (H, distances[-1])
+                secant_from = (H, policy, distances[-1])
                 H = extrapolated
                 policy = make_policy(H, config)
     return OfflineResult(
