@@ -17,8 +17,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 from knee_fsm_ic.settings import load_controller_config
-from kneesim.ros_tools.bag import info, main_plot, read_messages
-from kneesim.ros_tools.bag_plot import walk_log_from_bag
+from kneesim.ros_tools.bag import info, read_messages
+from kneesim.ros_tools.bag_plot import main_plot, walk_log_from_bag
 from kneesim.ros_tools.launch import NodeProcess, Supervisor, graph_definition
 from kneesim_core.codecs import decode_status
 

@@ -26,11 +26,13 @@ The transitions, in the only order the FSM allows:
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import NamedTuple, Protocol
 
 from kneesim_core.sample import SensorSample
 
+from knee_fsm_ic.controller_kinds import Detector
 from knee_fsm_ic.evidence import MassAssignment, Masses, dempster, ramp_masses
 from knee_fsm_ic.impedance import Phase
 from knee_fsm_ic.settings import (
@@ -498,8 +500,14 @@ class DempsterShaferDetector:
         )
 
 
+# Each name of knee_fsm_ic.controller_kinds.DETECTORS, and how its detector is built from the
+# configuration (a test checks that the two name the same detectors).
+DETECTOR_BUILDERS: dict[Detector, Callable[[ControllerConfig], TransitionDetector]] = {
+    "ds": lambda config: DempsterShaferDetector(config.dempster_shafer, config.dwell_s),
+    "threshold": lambda config: ThresholdDetector(config.threshold, config.dwell_s),
+}
+
+
 def make_detector(config: ControllerConfig) -> TransitionDetector:
     """The detector ``config.detector`` names, with its settings and ``dwell_s``."""
-    if config.detector == "ds":
-        return DempsterShaferDetector(config.dempster_shafer, config.dwell_s)
-    return ThresholdDetector(config.threshold, config.dwell_s)
+    return DETECTOR_BUILDERS[config.detector](config)

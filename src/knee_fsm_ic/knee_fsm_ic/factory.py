@@ -8,18 +8,15 @@ the benchmarks) builds its controller here, and every controller steps with one 
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Literal
 
 import numpy as np
 from kneesim_core.sample import GroundTruth
 
 from knee_fsm_ic.controller import FsmImpedanceController, ImpedanceControllerBase
+from knee_fsm_ic.controller_kinds import CONTROLLERS, DETECTORS  # CONTROLLERS: also for the factory's users
 from knee_fsm_ic.impedance import ImpedanceSet
 from knee_fsm_ic.reference import GroundTruthPhaseController
 from knee_fsm_ic.settings import ControllerConfig, load_controller_config
-
-Controller = Literal["ds", "threshold", "reference"]
-CONTROLLERS: tuple[Controller, ...] = ("ds", "threshold", "reference")
 
 # The impedance sets a closed loop starts from when it is given none, besides the FSM's own (the
 # `impedance` block of config/controller.yaml), shape (N_PHASES, N_PARAMS).
@@ -82,7 +79,7 @@ def make_controller(
         if truth is None:
             raise ValueError("the reference controller needs the ground truth (truth=...)")
         controller: ImpedanceControllerBase = GroundTruthPhaseController.from_config(config, truth)
-    elif kind in CONTROLLERS:
+    elif kind in DETECTORS:
         controller = FsmImpedanceController(config.model_copy(update={"detector": kind}),
                                             body_weight_n=body_weight_n)
     else:

@@ -11,13 +11,14 @@ meant to be retuned against the plant, not constants of the method.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated, Literal
+from typing import Annotated
 
 import numpy as np
 from kneesim_core.config import StrictModel, load_model
 from kneesim_core.phases import PHASE_NAMES
 from pydantic import ConfigDict, Field, NonNegativeFloat, PositiveFloat, RootModel, model_validator
 
+from knee_fsm_ic.controller_kinds import Detector
 from knee_fsm_ic.impedance import ImpedanceBounds, ImpedanceSet, PhaseImpedance
 
 DEFAULT_CONFIG_PATH = Path(__file__).parent / "config" / "controller.yaml"
@@ -278,7 +279,7 @@ class ControllerConfig(Settings):
     """Everything :class:`knee_fsm_ic.controller.FsmImpedanceController` needs."""
 
     torque_limit_nm: float = Field(gt=0.0, le=200.0, description="torque saturation [Nm]")
-    detector: Literal["ds", "threshold"] = Field(description="transition detector")
+    detector: Detector = Field(description="transition detector")
     dwell_s: float = Field(ge=0.0, lt=1.0, description="minimum time in a phase [s]")
     timeout_s: float = Field(gt=0.0, description="longest time in one phase before safe mode [s]")
     hold_rejected_samples: int = Field(

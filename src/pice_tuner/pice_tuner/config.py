@@ -20,10 +20,8 @@ from kneesim_core.config import ConfigError, StrictModel, load_model
 from pydantic import Field, PositiveFloat, PositiveInt, model_validator
 
 from pice_tuner.pice import OnlineConfig, PiceConfig
+from pice_tuner.presets import DEFAULT_PRESET, PRESETS
 
-CONFIG_DIR = Path(__file__).parent / "config"
-PRESETS = {"seed": CONFIG_DIR / "tuner.yaml", "calibrated": CONFIG_DIR / "tuner-calibrated.yaml"}
-DEFAULT_PRESET = "seed"
 DEFAULT_CONFIG_PATH = PRESETS[DEFAULT_PRESET]
 
 

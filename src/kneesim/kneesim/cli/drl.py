@@ -26,15 +26,35 @@ import json
 import math
 import sys
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from gait_sim.subject import anthropometry, load_subject
+from kneesim_core.config import ConfigError
 
-from kneesim.plots import save_figure
+from kneesim.plots import pyplot, save_figure
 
-if TYPE_CHECKING:
-    from drl_agents.evaluate import Evaluation
+# The drl extra (torch, stable-baselines3, gymnasium) is optional: without it both commands say
+# how to install it instead of failing on import.
+try:
+    import torch
+    from drl_agents.body import LEG_JOINTS
+    from drl_agents.env import ACTUATOR_NAMES, CONTROL_DT_S, load_env_config
+    from drl_agents.evaluate import (
+        Evaluation,
+        evaluate,
+        format_tables,
+        load_env_config_of,
+        phase_profile,
+        random_policy,
+        resolve_run,
+        run_episodes,
+    )
+    from drl_agents.reference import ImitationReference
+    from drl_agents.train import resume, train
+except ModuleNotFoundError as error:
+    MISSING_EXTRA: ModuleNotFoundError | None = error
+else:
+    MISSING_EXTRA = None
 
 BAND_DEG = 25.0
 COLOURS = ("tab:red", "tab:blue", "tab:green", "tab:purple", "tab:orange")
@@ -48,16 +68,10 @@ def _missing_extra(command: str, error: ModuleNotFoundError) -> int:
     return 2
 
 
-def _train(args: argparse.Namespace) -> int:
-    from kneesim_core.config import ConfigError
-
-    try:
-        import torch
-        from drl_agents.env import load_env_config
-        from drl_agents.train import resume, train
-    except ModuleNotFoundError as error:
-        return _missing_extra("train", error)
-
+def train_command(args: argparse.Namespace) -> int:
+    """``kneesim drl train``: 0 trained, 2 bad input or no drl extra."""
+    if MISSING_EXTRA is not None:
+        return _missing_extra("train", MISSING_EXTRA)
     torch.set_num_threads(args.threads)
     try:
         if args.resume:
@@ -76,24 +90,10 @@ def _train(args: argparse.Namespace) -> int:
     return 0
 
 
-def _eval(args: argparse.Namespace) -> int:
-    from kneesim_core.config import ConfigError
-
-    try:
-        import torch
-        from drl_agents.evaluate import (
-            Evaluation,
-            evaluate,
-            format_tables,
-            load_env_config_of,
-            random_policy,
-            resolve_run,
-            run_episodes,
-        )
-        from drl_agents.reference import ImitationReference
-    except ModuleNotFoundError as error:
-        return _missing_extra("eval", error)
-
+def eval_command(args: argparse.Namespace) -> int:
+    """``kneesim drl eval``: 0 evaluated, 2 bad input or no drl extra."""
+    if MISSING_EXTRA is not None:
+        return _missing_extra("eval", MISSING_EXTRA)
     torch.set_num_threads(args.threads)
     try:
         evaluations = [evaluate(run, args.episodes, args.seed, deterministic=not args.stochastic)
@@ -130,8 +130,6 @@ def _colour(k: int, ev: Evaluation) -> str:
 
 
 def _progress_rows(run: str | Path) -> list[dict[str, float]]:
-    from drl_agents.evaluate import resolve_run
-
     path = resolve_run(run)[0] / "progress.csv"
     with path.open() as file:
         return [{key: float(value) for key, value in row.items()} for row in csv.DictReader(file)]
@@ -139,11 +137,7 @@ def _progress_rows(run: str | Path) -> list[dict[str, float]]:
 
 def plot_learning_curves(runs: list[str | Path], names: list[str], path: Path) -> Path:
     """Fig. 4: mean episode reward and duration per iteration against the episodes trained."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     fig, (ax_reward, ax_duration) = plt.subplots(1, 2, figsize=(11, 4))
     for k, (run, name) in enumerate(zip(runs, names, strict=True)):
         rows = [r for r in _progress_rows(run) if not math.isnan(r["mean_return"])]
@@ -170,13 +164,7 @@ def plot_learning_curves(runs: list[str | Path], names: list[str], path: Path) -
 
 def plot_kinematics(evaluations: list[Evaluation], path: Path) -> Path:
     """Fig. 5: leg joint angles over the gait phase on the reference +-25 deg band; ground forces."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from drl_agents.body import LEG_JOINTS
-    from drl_agents.evaluate import phase_profile
-
+    plt = pyplot()
     fig, axes = plt.subplots(2, 4, figsize=(15, 6.5))
     angle_axes = [axes[0, 0], axes[0, 1], axes[0, 2], axes[1, 0], axes[1, 1], axes[1, 2]]
     centres, _, reference_mean = evaluations[0].angle_profiles()
@@ -208,12 +196,7 @@ def plot_kinematics(evaluations: list[Evaluation], path: Path) -> Path:
 
 def plot_actuators(evaluations: list[Evaluation], path: Path) -> Path:
     """Fig. 6: each actuator's torque against time in the episode, mean over running episodes."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from drl_agents.env import ACTUATOR_NAMES, CONTROL_DT_S
-
+    plt = pyplot()
     fig, axes = plt.subplots(2, 5, figsize=(17, 6), sharex=True)
     for k, ev in enumerate(evaluations):
         longest = max(len(e.torque) for e in ev.episodes)
@@ -234,48 +217,3 @@ def plot_actuators(evaluations: list[Evaluation], path: Path) -> Path:
     axes[0, 0].legend(fontsize=7)
     fig.suptitle("Actuator torques, mean over the episodes still running")
     return save_figure(fig, path)
-
-
-def add_cli(commands: Any) -> None:
-    """Add ``kneesim drl train|eval`` to the CLI's subcommands."""
-    parser = commands.add_parser("drl", help="deep-RL agents learning to walk with the prosthesis "
-                                 "(train, eval; needs the drl extra)", description=__doc__.splitlines()[0])
-    sub = parser.add_subparsers(dest="drl_command", required=True, metavar="ACTION")
-    train = sub.add_parser(
-        "train", help="train PPO+IL or PPO-CMA+IL",
-        description="Train a deep-RL agent on the planar transfemoral walking environment "
-        "(drl_agents/TransfemoralWalk-v0) with the thesis's imitation reward. Writes to --out: "
-        "run.yaml, progress.csv (per iteration: episodes, return, duration, angle RMSE, actuator "
-        "torques), checkpoints/ and the final model. --resume continues a run (stopped or "
-        "finished) from its newest model.",
-    )
-    train.add_argument("--algo", choices=["ppo", "ppo-cma"],
-                       help="ppo: PPO+IL (stable-baselines3); ppo-cma: PPO-CMA+IL (not with --resume)")
-    train.add_argument("--steps", type=int, default=1_000_000,
-                       help="environment steps (0.005 s each); with --resume the new total")
-    train.add_argument("--resume", action="store_true",
-                       help="go on training the run in --out from its newest model, with its own settings")
-    train.add_argument("--seed", type=int, default=0)
-    train.add_argument("--out", default="out/drl/run", help="folder of the run")
-    train.add_argument("--envs", type=int, default=1,
-                       help="environments side by side, each in its own process when more than one")
-    train.add_argument("--checkpoint-every", type=int, default=100_000, metavar="STEPS",
-                       help="environment steps between checkpoints")
-    train.add_argument("--env-config", default=None, help="environment YAML (default: the packaged one)")
-    train.add_argument("--threads", type=int, default=1, help="torch CPU threads")
-    train.set_defaults(run=_train)
-    ev = sub.add_parser(
-        "eval", help="Tables V-VII and Figs. 4-6 of one or more runs, against a random policy",
-        description="Evaluate trained runs (a run folder, or a checkpoint file in its checkpoints/) "
-        "for --episodes episodes each from the same start states, print the thesis's Tables V "
-        "(reward, duration), VI (angle difference to the reference per joint) and VII (actuator "
-        "torque) with a random policy as the baseline, and write tables.md, evaluation.json and "
-        "the three figures to --out.",
-    )
-    ev.add_argument("runs", nargs="+", help="run folders or checkpoint files")
-    ev.add_argument("--episodes", type=int, default=50)
-    ev.add_argument("--seed", type=int, default=1000, help="episode k starts from reset(seed=SEED + k)")
-    ev.add_argument("--stochastic", action="store_true", help="sample actions instead of the policy's mean")
-    ev.add_argument("--out", default=None, help="output folder (default: FIRST_RUN/eval)")
-    ev.add_argument("--threads", type=int, default=1, help="torch CPU threads")
-    ev.set_defaults(run=_eval)

@@ -1,6 +1,6 @@
 """The ``kneesim tune``, ``kneesim collect`` and ``kneesim train-offline`` subcommands and plots.
 
-Registered on the umbrella parser by :func:`add_tuning_commands` (``kneesim.cli``).
+Their arguments are in :mod:`kneesim.cli.parser`.
 """
 
 from __future__ import annotations
@@ -10,26 +10,27 @@ import sys
 from pathlib import Path
 
 import numpy as np
+from gait_sim.subject import file_label
+from knee_fsm_ic.factory import REFERENCE_IMPEDANCE
+from knee_fsm_ic.features import load_targets
 from knee_fsm_ic.impedance import PHASE_NAMES
-from kneesim_core.phases import N_PHASES
+from knee_fsm_ic.settings import load_controller_config
+from kneesim_core.config import ConfigError
+from kneesim_core.phases import IMPEDANCE_SHAPE, N_PARAMS, N_PHASES, STATE_DIM
+from pice_tuner.config import load_tuner_config
+from pice_tuner.policy_bank import PolicyBank
+from pice_tuner.samples import SampleSet
 
-from kneesim.plots import save_figure
+from kneesim.plots import pyplot, save_figure
+from kneesim.sim.subject_start import ranges_around, subject_start
+from kneesim.sim.tuning import random_feasible_impedance, run_trial
 
 
 def _load_common(args: argparse.Namespace):
-    from knee_fsm_ic.features import load_targets
-    from pice_tuner.config import load_tuner_config
-
     return load_tuner_config(args.config, args.preset), load_targets(args.task, args.targets)
 
 
 def _initial(args: argparse.Namespace, config) -> np.ndarray:
-    from knee_fsm_ic.factory import REFERENCE_IMPEDANCE
-    from knee_fsm_ic.settings import load_controller_config
-
-    from kneesim.sim.subject_start import ranges_around, subject_start
-    from kneesim.sim.tuning import random_feasible_impedance
-
     if args.initial == "default":
         # Each controller's own default: the reference's plant-validation set, the FSM's config.
         if args.detector == "reference":
@@ -62,13 +63,8 @@ def _format_update(r, events) -> str:
             + f"  {reset}K/th/C {imp}" + (f"  [{marks}]" if marks else ""))
 
 
-def _tune(args: argparse.Namespace) -> int:
-    from gait_sim.subject import file_label
-    from kneesim_core.config import ConfigError
-    from pice_tuner.policy_bank import PolicyBank
-
-    from kneesim.sim.tuning import run_trial
-
+def tune(args: argparse.Namespace) -> int:
+    """``kneesim tune``: 0 success, 1 no success (cap, fall, guard), 2 bad input or an unsafe start."""
     try:
         config, targets = _load_common(args)
         subject = file_label(args.subject)  # a path names its files by the subject's name
@@ -80,7 +76,7 @@ def _tune(args: argparse.Namespace) -> int:
     except (ConfigError, ValueError, OSError, RuntimeError) as error:
         print(f"kneesim tune: {error}", file=sys.stderr)
         return 2
-    print("   k   t [s]  peak error [deg] STF STE SWF SWE     duration error [%]       "
+    print(f"   k   t [s]  peak error [deg] {' '.join(PHASE_NAMES)}     duration error [%]       "
           "stage cost            impedance K/theta_e/C per phase")
     trial = run_trial(args.subject, args.task, args.seed, bank, initial,
                       max_updates=args.max_updates, detector=args.detector,
@@ -108,13 +104,8 @@ def _tune(args: argparse.Namespace) -> int:
     return 0 if trial.success else 2 if trial.end_reason == "infeasible" else 1
 
 
-def _collect(args: argparse.Namespace) -> int:
-    from kneesim_core.config import ConfigError
-    from pice_tuner.policy_bank import PolicyBank
-    from pice_tuner.samples import SampleSet
-
-    from kneesim.sim.tuning import run_trial
-
+def collect(args: argparse.Namespace) -> int:
+    """``kneesim collect``: 0 samples written, 1 none or a trial without a feasible start, 2 bad input."""
     try:
         config, targets = _load_common(args)
     except (ConfigError, ValueError, OSError) as error:
@@ -143,17 +134,13 @@ def _collect(args: argparse.Namespace) -> int:
                     "duration_error_fraction": config.scaling.duration_error_fraction},
     })
     data.save(args.out)
-    print(f"{len(data)} samples ({', '.join(str(len(data.for_phase(p))) for p in range(4))} "
+    print(f"{len(data)} samples ({', '.join(str(len(data.for_phase(p))) for p in range(N_PHASES))} "
           f"per phase) -> {args.out}")
     return 0 if len(data) else 1
 
 
-def _train_offline(args: argparse.Namespace) -> int:
-    from kneesim_core.config import ConfigError
-    from pice_tuner.config import load_tuner_config
-    from pice_tuner.policy_bank import PolicyBank
-    from pice_tuner.samples import SampleSet
-
+def train_offline(args: argparse.Namespace) -> int:
+    """``kneesim train-offline``: 0 every phase converged, 1 one did not, 2 bad input."""
     try:
         config = load_tuner_config(args.config, args.preset)
         data = SampleSet.load(args.data)
@@ -173,15 +160,11 @@ def _train_offline(args: argparse.Namespace) -> int:
 
 def plot_trial(trial, targets, config, out: Path, stem: str) -> list[Path]:
     """The seed's Fig. 6-8 style plots of a trial; returns the PNG paths."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     k = np.arange(trial.n_updates)
-    errors = np.array([r.errors for r in trial.updates]).reshape(-1, 4, 2)
-    impedance = np.array([r.impedance for r in trial.updates]).reshape(-1, 4, 3)
-    cost = np.array([r.cost for r in trial.updates]).reshape(-1, 4)
+    errors = np.array([r.errors for r in trial.updates]).reshape(-1, N_PHASES, STATE_DIM)
+    impedance = np.array([r.impedance for r in trial.updates]).reshape(-1, *IMPEDANCE_SHAPE)
+    cost = np.array([r.cost for r in trial.updates]).reshape(-1, N_PHASES)
     loop = config.loop
     paths = []
 
@@ -198,7 +181,7 @@ def plot_trial(trial, targets, config, out: Path, stem: str) -> list[Path]:
     fig.suptitle(f"{stem}: errors per phase")
     paths.append(_save(fig, out / f"tune_errors_{stem}.png"))
 
-    fig, axes = plt.subplots(3, 4, figsize=(11, 6), sharex=True)
+    fig, axes = plt.subplots(N_PARAMS, N_PHASES, figsize=(11, 6), sharex=True)
     for p in range(N_PHASES):
         for j, name in enumerate(("K (Nm/deg)", "theta_e (deg)", "C (Nms/deg)")):
             axes[j, p].plot(k, impedance[:, p, j])
@@ -226,70 +209,3 @@ def plot_trial(trial, targets, config, out: Path, stem: str) -> list[Path]:
 
 def _save(fig, path: Path) -> Path:
     return save_figure(fig, path, dpi=110)
-
-
-def _common(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--subject", default="AB1", help="AB1, AB2, TF1, TF2 or a subject YAML")
-    parser.add_argument("--task", default="treadmill", choices=["treadmill", "level_ground"])
-    parser.add_argument("--detector", default="reference", choices=["reference", "ds", "threshold"],
-                        help="phase source: ground-truth phases or the FSM's detector")
-    parser.add_argument("--initial", default="random",
-                        choices=["random", "default", "subject", "subject-random"],
-                        help="random: feasible draw (seeded) around the FSM's default (the seed's "
-                        "protocol); default: the controller's default; subject: the subject's own "
-                        "target-free start (kneesim.sim.subject_start: scaled by body mass, walked, stance "
-                        "adjusted); subject-random: feasible draw around the subject's start")
-    _config_options(parser)
-    parser.add_argument("--targets", default=None, help="targets YAML (default: packaged)")
-
-
-def _config_options(parser: argparse.ArgumentParser) -> None:
-    from pice_tuner.config import PRESETS
-
-    parser.add_argument("--config", default=None, help="tuner YAML (instead of a preset)")
-    parser.add_argument("--preset", default=None, choices=list(PRESETS),
-                        help="packaged tuner preset: seed (the default, the seed's method) or "
-                        "calibrated (the project's changes, config/tuner-calibrated.yaml)")
-
-
-def add_tuning_commands(commands: argparse._SubParsersAction) -> None:
-    """Register ``tune``, ``collect`` and ``train-offline`` on the umbrella parser."""
-    tune = commands.add_parser(
-        "tune", help="one PICE tuning trial: per-update lines, summary, policies, plots",
-        description="Tune the twelve impedance parameters online with PICE from a random or "
-        "pre-trained policy; print one line per impedance update, a summary, save the final "
-        "policies (pice-policies/1 .npz) and the seed's Fig. 6-8 style plots. The summary says "
-        "why the trial ended (success, cap, infeasible, fall, guard). Output files are named by the "
-        "subject's name, also for a subject given as a path. Exit status: 0 success; 1 no success "
-        "(cap, fall, guard); 2 bad input, or an initial impedance that is not safe for the subject "
-        "(refused with the phase and the error measured).",
-    )
-    _common(tune)
-    tune.add_argument("--policy", default="random", help="'random' or a policy file (.npz)")
-    tune.add_argument("--seed", type=int, default=0, help="seed of plant, policies, initial")
-    tune.add_argument("--max-updates", type=int, default=135, help="update cap (the seed: 135)")
-    tune.add_argument("--out", default="out/tune", help="folder for policies, samples, plots")
-    tune.set_defaults(run=_tune)
-
-    collect = commands.add_parser(
-        "collect", help="trials under varied random behaviour policies; save the samples",
-        description="Run tuning trials under a different random policy each and save all "
-        "transition samples (x, u, g, x') in the pice-samples/1 .npz format.",
-    )
-    _common(collect)
-    collect.add_argument("--trials", type=int, default=5)
-    collect.add_argument("--updates", type=int, default=30, help="impedance updates per trial")
-    collect.add_argument("--seed", type=int, default=100, help="seed of the first trial")
-    collect.add_argument("--out", required=True, help="sample file (.npz)")
-    collect.set_defaults(run=_collect)
-
-    train = commands.add_parser(
-        "train-offline", help="offline PICE on a sample file; print the convergence per phase",
-        description="Offline PICE (Algorithm 1) per phase on a pice-samples/1 file; prints "
-        "||r_i - r_(i-1)|| per iteration and writes a pice-policies/1 file.",
-    )
-    train.add_argument("data", help="sample file written by kneesim collect")
-    train.add_argument("-o", "--output", required=True, help="policy file (.npz)")
-    _config_options(train)
-    train.add_argument("--seed", type=int, default=0, help="exploration seed stored in the file")
-    train.set_defaults(run=_train_offline)

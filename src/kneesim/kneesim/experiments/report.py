@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 from knee_fsm_ic.impedance import PHASE_NAMES
 
-from kneesim.plots import save_figure
+from kneesim.plots import pyplot, save_figure
 
 COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:red")
 
@@ -151,9 +151,6 @@ def write_outcome(outcome: Outcome, out: Path) -> Path:
         write_csv(out / f"{name}.csv", rows)
     write_csv(out / "timing.csv", outcome.timing)
     (out / "provenance.json").write_text(json.dumps(outcome.provenance, indent=2) + "\n")
-    import matplotlib
-
-    matplotlib.use("Agg")
     outcome.figures = [p for p in FIGURES[outcome.name](outcome, out) if p is not None]
     report = out / "report.md"
     report.write_text(render_report(outcome))
@@ -270,8 +267,7 @@ def _floats(rows: list[dict[str, Any]], key: str) -> np.ndarray:
 
 
 def _fig_convergence(outcome: Outcome, out: Path) -> list[Path | None]:
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     rows = outcome.series.get("iterations", [])
     if not rows:
         return []
@@ -290,8 +286,7 @@ def _fig_convergence(outcome: Outcome, out: Path) -> list[Path | None]:
 
 
 def _fig_data_size(outcome: Outcome, out: Path) -> list[Path | None]:
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     ok = [r for r in outcome.rows if not r.get("error")]
     if not ok:
         return []
@@ -316,8 +311,7 @@ def _trial_series(outcome: Outcome, **match: Any) -> list[dict[str, Any]]:
 
 
 def _fig_online(outcome: Outcome, out: Path) -> list[Path | None]:
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     paths: list[Path | None] = []
     ok = [r for r in outcome.rows if not r.get("error") and r.get("n_updates")]
     pre = [r for r in ok if r["condition"] == "pretrained"]
@@ -375,8 +369,7 @@ def _fig_online(outcome: Outcome, out: Path) -> list[Path | None]:
 
 
 def _fig_robustness(outcome: Outcome, out: Path) -> list[Path | None]:
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     paths: list[Path | None] = []
     for r in outcome.rows:
         if r.get("error") or not r.get("n_updates") or r["condition"].endswith("(validation)") or r["trial"]:
@@ -414,8 +407,7 @@ def _fig_robustness(outcome: Outcome, out: Path) -> list[Path | None]:
 
 def _fig_matrix(outcome: Outcome, out: Path) -> list[Path | None]:
     """Updates per trial, per subject and task and condition; hollow: the trial did not succeed."""
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     ok = [r for r in outcome.rows if not r.get("error")]
     if not ok:
         return []
@@ -434,8 +426,7 @@ def _fig_matrix(outcome: Outcome, out: Path) -> list[Path | None]:
 
 
 def _fig_drl(outcome: Outcome, out: Path) -> list[Path | None]:
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     rows = outcome.series.get("iterations", [])
     if not rows:
         return []
@@ -457,8 +448,7 @@ def _fig_drl(outcome: Outcome, out: Path) -> list[Path | None]:
 
 def _fig_drl_kinematics(outcome: Outcome, out: Path) -> Path | None:
     """Thesis Fig. 5: evaluated joint angles over the gait phase on the reference +-25 deg band."""
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     rows = outcome.series.get("kinematics", [])
     if not rows:
         return None

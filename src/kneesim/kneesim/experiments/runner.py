@@ -139,7 +139,7 @@ class RayBackend:
     """
 
     def __init__(self, address: str, num_cpus: int | None = None) -> None:
-        try:
+        try:  # deferred on purpose: ray is the optional ray extra, needed only with --ray
             import ray
         except ModuleNotFoundError as error:
             raise RuntimeError("--ray needs the ray extra: pip install -e '.[ray]'") from error

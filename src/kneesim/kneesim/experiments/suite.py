@@ -61,24 +61,37 @@ published experiments no longer match the tree's code fingerprint
 from __future__ import annotations
 
 import argparse
+import csv
 import json
 import sys
 import tempfile
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from gait_sim.subject import subject_paths
-from knee_fsm_ic.impedance import PHASE_NAMES
+from gait_sim.subject import load_subject, subject_names, subject_paths
+from knee_fsm_ic.factory import REFERENCE_IMPEDANCE
+from knee_fsm_ic.features import load_targets
+from knee_fsm_ic.impedance import PHASE_NAMES, ImpedanceSet
+from kneesim_core.config import ConfigError
 from kneesim_core.phases import N_PHASES
-from pice_tuner.config import PRESETS
+from pice_tuner.config import PRESETS, load_tuner_config
+from pice_tuner.lq_check import closed_loop_cost, discounted_lqr, fitted_model, optimal_cost
+from pice_tuner.pice import make_policy, train_offline
+from pice_tuner.policy_bank import PolicyBank
+from pice_tuner.samples import SampleSet
+from scipy.stats import bootstrap
 
 from kneesim.experiments import provenance
+from kneesim.experiments.catalog import SEED_EXPERIMENTS
 from kneesim.experiments.report import Comparison, Outcome, write_outcome, write_summary
 from kneesim.experiments.runner import Backend, make_backend, trial_seed
+from kneesim.sim.subject_start import ranges_around, subject_start
+from kneesim.sim.tuning import collect_samples, random_feasible_impedance, run_trial
+from kneesim.sim.walk import gait_cycle_profiles, walk
 
 MATRIX_TASKS = ("treadmill", "level_ground")
 
@@ -152,17 +165,11 @@ class Context:
 # ---------------------------------------------------------------------------
 
 def _config(preset: str | None = None):
-    from pice_tuner.config import load_tuner_config
-
     return load_tuner_config(preset=preset)
 
 
 def collect_task(spec: dict[str, Any]) -> dict[str, Any]:
     """Collect ``n_samples`` per phase on (subject, task) and train offline on them."""
-    from pice_tuner.policy_bank import PolicyBank
-
-    from kneesim.sim.tuning import collect_samples
-
     config = _config(spec.get("preset"))
     if spec["mode"] == "default":
         data, trials = _collect_from_default(spec, config)
@@ -190,13 +197,6 @@ def _collect_from_default(spec: dict[str, Any], config):
 
     Trial i: plant and random policy seeded ``seed + i``, as in ``collect_samples``.
     """
-    from knee_fsm_ic.factory import REFERENCE_IMPEDANCE
-    from knee_fsm_ic.features import load_targets
-    from pice_tuner.policy_bank import PolicyBank
-    from pice_tuner.samples import SampleSet
-
-    from kneesim.sim.tuning import run_trial
-
     targets = load_targets(spec["task"], spec["targets"])
     data, trials = SampleSet.empty(), []
     for i in range(spec["max_trials"]):
@@ -212,8 +212,6 @@ def _collect_from_default(spec: dict[str, Any], config):
 
 def _first_per_phase(data, n: int):
     """The first ``n`` samples of each phase (nested subsets of one collection)."""
-    from pice_tuner.samples import SampleSet
-
     keep = np.concatenate([np.flatnonzero(data.phase == p)[:n] for p in range(N_PHASES)])
     keep.sort()
     return SampleSet(data.phase[keep], data.x[keep], data.u[keep], data.g[keep], data.x_next[keep],
@@ -229,8 +227,6 @@ def _offline_summary(results) -> dict[str, Any]:
 
 def train_task(spec: dict[str, Any]) -> dict[str, Any]:
     """Offline PICE per phase on the first ``n_samples`` per phase of ``data``."""
-    from pice_tuner.policy_bank import PolicyBank
-
     bank = PolicyBank(_config(spec.get("preset")), seed=spec["seed"])
     results = bank.pretrain(_first_per_phase(spec["data"], spec["n_samples"]))
     return {"H": bank.snapshot(), **_offline_summary(results)}
@@ -239,11 +235,6 @@ def train_task(spec: dict[str, Any]) -> dict[str, Any]:
 def initial_task(spec: dict[str, Any]) -> dict[str, Any]:
     """The initial impedance for (subject, task, seed) by ``mode``: "random" (feasible draw around
     the FSM default), "default", "subject" (the subject's own start) or "subject-random"."""
-    from knee_fsm_ic.factory import REFERENCE_IMPEDANCE
-
-    from kneesim.sim.subject_start import ranges_around, subject_start
-    from kneesim.sim.tuning import random_feasible_impedance
-
     mode = spec["mode"]
     if mode == "default":
         return {"impedance": REFERENCE_IMPEDANCE.copy(), "tries": 0}
@@ -264,8 +255,6 @@ class FrozenPolicies:
     """The greedy policies of fixed Q matrices: no exploration, no online update (Fig. 4b)."""
 
     def __init__(self, H: np.ndarray, preset: str | None = None) -> None:
-        from pice_tuner.pice import make_policy
-
         pice = _config(preset).pice_config()
         self._policies = [make_policy(H[p], pice) for p in range(N_PHASES)]
 
@@ -282,11 +271,6 @@ def tune_task(spec: dict[str, Any]) -> dict[str, Any]:
     Returns the summary row, the per-update series and, for learning banks, the
     final Q matrices and training data (the robustness experiment's validation).
     """
-    from knee_fsm_ic.features import load_targets
-    from pice_tuner.policy_bank import PolicyBank
-
-    from kneesim.sim.tuning import run_trial
-
     config = _config(spec.get("preset"))
     seed, policy = spec["seed"], spec["policy"]
     if policy == "random":
@@ -353,10 +337,6 @@ def _profiles(spec: dict[str, Any], seconds: float, impedances: dict[str, np.nda
     Walks ``seconds`` with the reference controller on the trial's plant seed;
     the first two strides (start-up) are left out.
     """
-    from knee_fsm_ic.impedance import ImpedanceSet
-
-    from kneesim.sim.walk import gait_cycle_profiles, walk
-
     rows = []
     for label, impedance in impedances.items():
         _, log = walk(spec["subject"], spec["task"], seconds, spec["seed"],
@@ -376,8 +356,8 @@ DRL_TABLE_KEYS = ("reward_mean", "reward_sd", "duration_mean_s", "duration_sd_s"
 
 def drl_task(spec: dict[str, Any]) -> dict[str, Any]:
     """Train one DRL agent for ``steps`` and evaluate it: Tables V-VII and the learning curve."""
-    import csv
-
+    # Deferred on purpose: torch and the agents are the optional drl extra, and a worker that
+    # runs PICE trials (every other experiment) should not load them.
     import torch
     from drl_agents.body import LEG_JOINTS
     from drl_agents.evaluate import evaluate
@@ -431,8 +411,6 @@ def _interval_text(values: list[float], seed: int) -> str:
         return "n/a"
     text = f"{np.mean(values):.1f} mean, {np.median(values):.1f} median"
     if len(set(values)) >= 3:
-        from scipy.stats import bootstrap
-
         ci = bootstrap((np.asarray(values, float),), np.mean, n_resamples=9999, confidence_level=0.95,
                        random_state=np.random.default_rng(seed)).confidence_interval
         text += f" [95 % CI {ci.low:.1f}-{ci.high:.1f}]"
@@ -516,8 +494,6 @@ def offline_convergence(ctx: Context) -> Outcome:
 
 def _solvers() -> dict[str, Any]:
     """The offline solvers Fig. 4a is explained with: the seed's schedule, the two presets'."""
-    from dataclasses import replace
-
     seed, calibrated = _config("seed").pice_config(), _config("calibrated").pice_config()
     return {"paper schedule": replace(seed, evaluation="paper", cycle_rule="none"),
             "seed preset": seed, "calibrated preset": calibrated}
@@ -533,9 +509,6 @@ def _solver_comparison(results: list[tuple[int, dict[str, Any]]], n: int) -> lis
     model's discounted LQR gain. Where the model has no stabilising LQR solution
     both are left empty.
     """
-    from pice_tuner.lq_check import closed_loop_cost, discounted_lqr, fitted_model, optimal_cost
-    from pice_tuner.pice import train_offline
-
     rows = []
     solvers = _solvers()
     for trial, res in results:
@@ -695,8 +668,6 @@ def _pretrained_vs_random(ctx: Context, blocks: list[tuple[str, str]], name: str
 
 def online_vs_pretrained(ctx: Context) -> Outcome:
     """Table I and Figs. 5-7: pre-trained vs random initial policies, per block."""
-    from knee_fsm_ic.features import load_targets
-
     b = ctx.budget
     blocks = ([("AB1", "treadmill")] * ctx.trials + [("TF1", "treadmill")] * max(1, ctx.trials // 3))
     subjects = sorted({s for s, _ in blocks})
@@ -741,8 +712,6 @@ def online_vs_pretrained(ctx: Context) -> Outcome:
 
 def subject_matrix(ctx: Context) -> Outcome:
     """Beyond the seed: Table I's comparison on every shipped subject and both tasks."""
-    from gait_sim.subject import subject_names
-
     cells = [(s, t) for s in ctx.budget.matrix_subjects or subject_names() for t in MATRIX_TASKS]
     blocks = [cell for cell in cells for _ in range(ctx.trials)]
     rows, timing, series, _, collections = _pretrained_vs_random(ctx, blocks, "subject-matrix")
@@ -847,8 +816,6 @@ POPULATION_GOAL = 0.8  # issue 23: success on >= 80 % of sampled subjects within
 
 def population(ctx: Context) -> Outcome:
     """Issue 23: tuning success over a folder of subjects, both tasks, two starting procedures."""
-    from gait_sim.subject import load_subject, subject_names
-
     b = ctx.budget
     subjects = list(ctx.subjects) or subject_names()
     starts = ("default", "subject") if ctx.initial == "default" else ("random", "subject-random")
@@ -956,23 +923,19 @@ class Experiment:
 
     run: Callable[[Context], Outcome]
     default_trials: int
-    summary: str
 
 
+# One entry per name of kneesim.experiments.catalog.SUMMARIES (their --help lines are there).
 EXPERIMENTS: dict[str, Experiment] = {
-    "offline-convergence": Experiment(offline_convergence, 3, "seed Fig. 4a: offline convergence"),
-    "offline-data-size": Experiment(offline_data_size, 5, "seed Fig. 4b: phases succeeding vs data size"),
+    "offline-convergence": Experiment(offline_convergence, 3),
+    "offline-data-size": Experiment(offline_data_size, 5),
     # Ten blocks, not the seed's three, so that the mean updates have a usable interval.
-    "online-vs-pretrained": Experiment(online_vs_pretrained, 10, "seed Table I, Figs. 5-7"),
-    "robustness": Experiment(robustness, 3, "seed Fig. 8: AB2 level ground, TF2 treadmill"),
-    "subject-matrix": Experiment(subject_matrix, 1, "beyond the seed: Table I on every subject and task"),
-    "drl-compare": Experiment(drl_compare, 3, "thesis Tables V-VII: PPO+IL vs PPO-CMA+IL"),
-    "population": Experiment(population, 1, "issue 23: tuning success over a folder of subjects"),
+    "online-vs-pretrained": Experiment(online_vs_pretrained, 10),
+    "robustness": Experiment(robustness, 3),
+    "subject-matrix": Experiment(subject_matrix, 1),
+    "drl-compare": Experiment(drl_compare, 3),
+    "population": Experiment(population, 1),
 }
-# What ``all`` runs: the seed's experiments 1-4 and the matrix beyond them (the DRL comparison,
-# hours of training, runs on its own).
-SEED_EXPERIMENTS = ("offline-convergence", "offline-data-size", "online-vs-pretrained", "robustness",
-                    "subject-matrix")
 
 
 def run_experiment(name: str, out: str | Path, trials: int | None = None, workers: int = 1, seed: int = 0,
@@ -1022,8 +985,6 @@ def run_experiment(name: str, out: str | Path, trials: int | None = None, worker
         raise ValueError(f"--subjects is for the population experiment; {name} uses the seed's subjects")
     subject_files = tuple(subject_paths(subjects)) if subjects is not None else ()
     if targets is not None:
-        from knee_fsm_ic.features import load_targets
-
         load_targets("treadmill", targets)  # a bad file is one clear ConfigError, not N failed trials
     own = backend is None
     backend = backend or make_backend(workers, ray)
@@ -1075,8 +1036,6 @@ def _check(results_dir: Path) -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from kneesim_core.config import ConfigError
-
     if args.name == "check":
         return _check(Path(args.out))
     # ``all`` runs every seed experiment once per preset, side by side, unless --preset names one.
@@ -1140,57 +1099,15 @@ def _write_all(args: argparse.Namespace, out: Path, presets: list[str], outcomes
         print(f"status block -> {args.readme}")
 
 
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """The experiment options, shared by ``kneesim experiment`` and ``python -m kneesim.experiments.suite``."""
-    summaries = "; ".join(f"{k}: {e.summary}" for k, e in EXPERIMENTS.items())
-    parser.add_argument("name", choices=[*EXPERIMENTS, "all", "check"],
-                        help=summaries + "; all: experiments 1-4 and subject-matrix, <out>/summary.json and "
-                             "<out>.md; check: which results under --out no longer match the code")
-    parser.add_argument("--trials", type=int, default=None, help="trials (default per experiment)")
-    parser.add_argument("--workers", type=int, default=1, help="local worker processes")
-    parser.add_argument("--out", default=None, help="output folder (default out/experiment/NAME)")
-    parser.add_argument("--seed", type=int, default=0, help="experiment seed")
-    parser.add_argument("--ray", default=None, metavar="ADDRESS",
-                        help="run trials as Ray tasks on this cluster, or 'local' to start one")
-    parser.add_argument("--quick", action="store_true", help="tiny CI budget (numbers meaningless)")
-    parser.add_argument("--targets", default=None, help="targets YAML (default: packaged)")
-    parser.add_argument("--initial", default="random", choices=["random", "default"],
-                        help="initial impedance: random feasible draws (the seed's) or the reference's "
-                        "default (knee_fsm_ic.factory)")
-    parser.add_argument("--readme", default=None, metavar="README",
-                        help="with 'all': rewrite this file's results block from the summary")
-    parser.add_argument("--subjects", default=None, metavar="DIR",
-                        help="population: a folder of subject YAMLs (kneesim subjects sample) or one "
-                        "subject; default the shipped subjects")
-    parser.add_argument("--preset", default=None, choices=list(PRESETS),
-                        help="tuner preset: the seed's method (seed, the default) or the project's changes "
-                        "(calibrated); 'all' runs both side by side unless one is named")
-    parser.set_defaults(run=_run_with_default_out)
-
-
-def _run_with_default_out(args: argparse.Namespace) -> int:
+def run_command(args: argparse.Namespace) -> int:
+    """``kneesim experiment NAME``; its arguments are in :mod:`kneesim.cli.parser`."""
     if args.out is None:
         defaults = {"all": "out/experiment", "check": "docs/results"}
         args.out = defaults.get(args.name, f"out/experiment/{args.name}")
     return _run(args)
 
 
-def add_cli(commands: argparse._SubParsersAction) -> None:
-    """Register ``kneesim experiment`` on the umbrella parser."""
-    parser = commands.add_parser(
-        "experiment", help="reproduce one of the seeds' experiments: report, CSV, figures",
-        description=__doc__.split("\n\n")[0] + " Writes report.md, trials.csv, series CSVs and PNGs.",
-    )
-    add_arguments(parser)
+if __name__ == "__main__":  # python -m kneesim.experiments.suite NAME ...: the same as kneesim experiment
+    from kneesim.cli import main
 
-
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m kneesim.experiments.suite",
-                                     description="Run the seeds' experiments; 'all' runs 1-4 and a summary.")
-    add_arguments(parser)
-    args = parser.parse_args(argv)
-    return args.run(args)
-
-
-if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(main(["experiment", *sys.argv[1:]]))

@@ -1,4 +1,4 @@
-"""Read, inspect and replay rosbag2 MCAP bags, finished or not.
+"""Read, inspect and recover rosbag2 MCAP bags, finished or not.
 
 A bag is a rosbag2 directory (``metadata.yaml`` and one or more ``.mcap``
 files) as written by the recorder node, or a bare ``.mcap`` file. The reader
@@ -8,11 +8,12 @@ chunk) is read up to its last complete chunk and reported as truncated; MCAP
 chunks are self-contained, which is what makes that possible.
 
 Reading needs no rclpy: messages are deserialised with the ``rosbags``
-typestore of ROS 2 Jazzy. Only :func:`play` imports rclpy.
+typestore of ROS 2 Jazzy. Replaying a bag over ROS is :mod:`kneesim.ros_tools.bag_play`.
 """
 
 from __future__ import annotations
 
+import argparse
 import mmap
 import struct
 import sys
@@ -23,7 +24,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, NamedTuple
 
+import lz4.frame
 import yaml
+from backports import zstd  # both codecs come with rosbags (and mcap)
+from mcap.exceptions import McapError
+from mcap.records import Channel, Message, Schema
+from mcap.stream_reader import StreamReader
+from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.rosbag2.metadata import parse_qos
+from rosbags.typesys import Stores, get_typestore
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 # MCAP opcodes (https://mcap.dev/spec).
@@ -32,7 +41,6 @@ _RECORD_HEAD = struct.Struct("<BQ")
 _RECORD_NAMES = {0x01: "header", 0x02: "footer", 0x03: "schema", 0x04: "channel", 0x05: "message",
                  0x06: "chunk", 0x07: "message index", 0x08: "chunk index", 0x0B: "statistics",
                  0x0C: "metadata", 0x0D: "metadata index", 0x0E: "summary offset", 0x0F: "data end"}
-NOT_REPLAYED = ("/rosout", "/parameter_events")  # unless asked for by name
 _MESSAGE_HEAD = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
 _CHUNK_HEAD = struct.Struct("<QQQI")  # start, end, uncompressed size, uncompressed crc
 
@@ -189,13 +197,9 @@ class _Scan:
         (n,) = struct.unpack_from("<Q", body, pos)
         records = body[pos + 8:pos + 8 + n]
         if compression == "zstd":
-            from backports import zstd
-
             records = zstd.decompress(records)
         elif compression == "lz4":
-            from lz4.frame import decompress
-
-            records = decompress(records)
+            records = lz4.frame.decompress(records)
         elif compression:
             raise ValueError(f"unsupported chunk compression {compression!r}")
         if len(records) != size:
@@ -290,8 +294,6 @@ def read_messages(bag: str | Path, topics: Iterable[str] | None = None,
     numpy arrays); the sample time of stamped messages is in ``msg.header.stamp``.
     See :func:`read_raw` for the parameters.
     """
-    from rosbags.typesys import Stores, get_typestore
-
     store = get_typestore(Stores.ROS2_JAZZY)
     for raw in read_raw(bag, topics, problems):
         if raw.msgtype not in store.types:
@@ -367,172 +369,6 @@ def format_info(summary: BagInfo) -> str:
     return "\n".join(lines)
 
 
-def qos_from_offered(offered: str, fallback_depth: int = 1000) -> Any:
-    """The rclpy QoS profile to replay a topic with, from its recorded ``offered_qos_profiles``.
-
-    Reliability and durability follow the recorded publishers (transient_local
-    only if all were, reliable only if all were), so latched topics are
-    republished latched. The depth of a volatile topic is ``fallback_depth``:
-    DDS discovery does not carry the publisher's depth, and a deep queue keeps a
-    fast replay from overwriting samples a slow subscriber has not yet taken.
-    """
-    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-
-    try:
-        profiles = yaml.safe_load(offered) or []
-    except yaml.YAMLError:
-        profiles = []
-    reliable = all(p.get("reliability") != "best_effort" for p in profiles)
-    latched = bool(profiles) and all(p.get("durability") == "transient_local" for p in profiles)
-    depth = max([int(p.get("depth", 0)) for p in profiles] + [1]) if latched else fallback_depth
-    return QoSProfile(
-        history=HistoryPolicy.KEEP_LAST, depth=depth,
-        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
-        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
-    )
-
-
-def replay_qos(topic: str, offered: str, fallback_depth: int = 1000) -> Any:
-    """QoS to replay ``topic`` with: the contract's for a graph topic (a deep queue if
-    volatile, its own depth if latched, which discovery does not record), else
-    :func:`qos_from_offered`."""
-    from kneesim_core.contract import TOPICS, Qos, qos_profile
-
-    spec = next((t.qos for t in TOPICS if t.name == topic), None)
-    if spec is None:
-        return qos_from_offered(offered, fallback_depth)
-    depth = spec.depth if spec.transient_local else max(spec.depth, fallback_depth)
-    return qos_profile(Qos(depth, spec.reliable, spec.transient_local))
-
-
-@dataclass
-class PlayResult:
-    """What :func:`play` published."""
-
-    counts: dict[str, int]
-    wall_s: float
-    bag_s: float
-    problems: list[str]
-
-
-def play(bag: str | Path, rate: float = 1.0, topics: Iterable[str] | None = None, clock: bool = False,
-         wait_for_subscribers_s: float = 0.0, delay_s: float = 0.0, start_offset_s: float = 0.0,
-         duration_s: float | None = None, node: Any = None) -> PlayResult:
-    """Republish a bag's messages with their recorded timing, scaled by ``rate``.
-
-    Parameters
-    ----------
-    bag : path
-        Bag directory or ``.mcap`` file (a truncated bag plays up to its last complete chunk).
-    rate : float
-        Playback speed: 2 plays twice as fast; 0 plays as fast as possible.
-    topics : iterable of str, optional
-        Only these topics (default: all recorded topics but ``/rosout`` and
-        ``/parameter_events``: replayed logs and parameter events would pollute
-        the live graph's own).
-    clock : bool
-        Publish ``/clock`` (rosgraph_msgs/Clock) with each message's recorded
-        (receive, wall-clock) time before the message, as ``ros2 bag play
-        --clock`` does. The recorded ``/clock`` topic is then not replayed. To
-        replay the sim-time graph, leave this off: its recorded ``/clock`` (sim
-        time, matching the header stamps) is replayed like any topic.
-    wait_for_subscribers_s : float
-        Before playing, wait up to this long [s] until every played topic has a
-        matched subscription (DDS discovery takes a moment; a publisher that
-        starts sending at once loses the first messages).
-    delay_s : float
-        Extra wait [s] before the first message.
-    start_offset_s : float
-        Start this far [s] after the bag's first message (``ros2 bag play
-        --start-offset``). The latest message before that point on each latched
-        topic (``/knee/phase``) is published first, so the graph starts in the
-        state the bag was in.
-    duration_s : float, optional
-        Play only this much [s] of bag time from the start point
-        (``--playback-duration``); default: to the end.
-    node : rclpy Node, optional
-        Publish from this node (default: a new ``kneesim_bag_player`` node in an
-        rclpy context initialised here).
-    """
-    import rclpy
-    from kneesim_core.contract import msg_type
-    from rclpy.duration import Duration
-    from rclpy.qos import DurabilityPolicy
-    from rclpy.signals import SignalHandlerOptions
-
-    if rate < 0:
-        raise ValueError(f"rate must be >= 0, got {rate}")
-    if start_offset_s < 0 or (duration_s is not None and duration_s <= 0):
-        raise ValueError(f"start offset must be >= 0 and duration > 0, got {start_offset_s}, {duration_s}")
-    summary = info(bag)
-    selected = set(summary.topics) - set(NOT_REPLAYED) if topics is None else set(topics)
-    unknown = selected - set(summary.topics)
-    if unknown:
-        raise BagError(f"{summary.path}: no topics {sorted(unknown)} in the bag")
-    if clock:
-        selected.discard("/clock")
-    own = node is None
-    if own:
-        rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
-        node = rclpy.create_node("kneesim_bag_player")
-    try:
-        publishers = {name: node.create_publisher(msg_type(t.msgtype), name, replay_qos(name, t.offered_qos))
-                      for name, t in summary.topics.items() if name in selected}
-        clock_pub = None
-        if clock:
-            from kneesim_core.contract import CLOCK, qos_profile
-            from rosgraph_msgs.msg import Clock
-
-            clock_pub = node.create_publisher(Clock, CLOCK.name, qos_profile(CLOCK.qos))
-        deadline = time.monotonic() + wait_for_subscribers_s
-        while time.monotonic() < deadline and any(p.get_subscription_count() == 0 for p in publishers.values()):
-            time.sleep(0.05)
-        time.sleep(delay_s)
-        counts = dict.fromkeys(publishers, 0)
-        problems: list[str] = []
-        first = last_clock = None
-        window_start = summary.start_ns + round(start_offset_s * 1e9)
-        window_end = None if duration_s is None else window_start + round(duration_s * 1e9)
-        latched = {name for name, p in publishers.items()
-                   if p.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL}
-        state_before: dict[str, RawMessage] = {}  # latest latched message before the window
-        wall0 = time.monotonic()
-        for message in read_raw(bag, publishers, problems):
-            if message.log_time_ns < window_start:
-                if message.topic in latched:
-                    state_before[message.topic] = message
-                continue
-            if window_end is not None and message.log_time_ns > window_end:
-                break
-            if first is None:
-                first = message.log_time_ns
-                for held in state_before.values():
-                    publishers[held.topic].publish(held.data)
-                    counts[held.topic] += 1
-            if rate > 0:
-                wait = wall0 + (message.log_time_ns - first) * 1e-9 / rate - time.monotonic()
-                if wait > 0:
-                    time.sleep(wait)
-            if clock_pub is not None and (last_clock is None or message.log_time_ns > last_clock):
-                stamp = Clock()
-                stamp.clock.sec, stamp.clock.nanosec = divmod(message.log_time_ns, 1_000_000_000)
-                clock_pub.publish(stamp)
-                last_clock = message.log_time_ns
-            publishers[message.topic].publish(message.data)
-            counts[message.topic] += 1
-        wall = time.monotonic() - wall0
-        # Reliable samples still in flight are lost if the process exits now.
-        for publisher in publishers.values():
-            publisher.wait_for_all_acked(Duration(seconds=5))
-        last = summary.end_ns if window_end is None else min(summary.end_ns, window_end)
-        bag_s = 0.0 if first is None else (last - first) * 1e-9
-        return PlayResult(counts, wall, bag_s, problems)
-    finally:
-        if own:
-            node.destroy_node()
-            rclpy.try_shutdown()
-
-
 @dataclass
 class RecoverResult:
     """What :func:`recover` did: messages rewritten per topic, and the original files' new names."""
@@ -545,9 +381,6 @@ class RecoverResult:
 
 def _readable_records(file: Path, problems: list[str]) -> Iterator[Any]:
     """The records of an MCAP file up to where it is cut or damaged, chunks decompressed (mcap's reader)."""
-    from mcap.exceptions import McapError
-    from mcap.stream_reader import StreamReader
-
     with file.open("rb") as stream:
         try:
             yield from StreamReader(stream, emit_chunks=False, validate_crcs=True).records
@@ -570,11 +403,6 @@ def recover(bag: str | Path) -> RecoverResult:
     BagError
         The bag is unreadable, or a bare ``.mcap`` file (a rosbag2 directory is needed).
     """
-    from mcap.records import Channel, Message, Schema
-    from rosbags.rosbag2 import StoragePlugin, Writer
-    from rosbags.rosbag2.metadata import parse_qos
-    from rosbags.typesys import Stores, get_typestore
-
     path, files, _ = mcap_files(bag)
     if Path(bag).is_file():
         raise BagError(f"{bag}: recover needs the bag directory")
@@ -649,90 +477,11 @@ def main_info(bag: str) -> int:
     return 0 if summary.complete else 1
 
 
-def main_play(bag: str, rate: float, topics: list[str] | None, clock: bool, wait_s: float,
-              delay_s: float, start_offset_s: float = 0.0, duration_s: float | None = None) -> int:
-    """``kneesim bag play BAG``."""
-    try:
-        result = play(bag, rate, topics, clock, wait_s, delay_s, start_offset_s, duration_s)
-    except (BagError, ValueError) as error:
-        print(f"kneesim bag play: {error}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("kneesim bag play: interrupted", file=sys.stderr)
-        return 130
-    for problem in result.problems:
-        print(f"kneesim bag play: warning: {problem}", file=sys.stderr)
-    total = sum(result.counts.values())
-    print(f"played {total} messages on {len(result.counts)} topics in {result.wall_s:.3f} s "
-          f"(bag span {result.bag_s:.3f} s)")
-    for name, count in sorted(result.counts.items()):
-        print(f"  {name}: {count}")
-    return 0
+def info_command(args: argparse.Namespace) -> int:
+    """``kneesim bag info BAG``: 0 complete, 1 truncated, 2 unreadable."""
+    return main_info(args.bag)
 
 
-def main_plot(bag: str, out: str | None, task: str) -> int:
-    """``kneesim bag plot BAG``: 0 written, 2 unreadable bag or unknown task."""
-    from kneesim_core.config import ConfigError
-
-    from kneesim.ros_tools.bag_plot import plot_bag
-
-    try:
-        paths = plot_bag(bag, out if out is not None else Path("out/bag_plot") / Path(bag).name, task)
-    except (BagError, ConfigError) as error:
-        print(f"kneesim bag plot: {error}", file=sys.stderr)
-        return 2
-    print("plots: " + " ".join(str(p) for p in paths))
-    return 0
-
-
-def _cli(args: Any) -> int:
-    if args.bag_command == "info":
-        return main_info(args.bag)
-    if args.bag_command == "plot":
-        return main_plot(args.bag, args.out, args.task)
-    if args.bag_command == "recover":
-        return main_recover(args.bag)
-    if args.domain_id is not None:
-        import os
-
-        os.environ["ROS_DOMAIN_ID"] = str(args.domain_id)
-    rate = 0.0 if args.as_fast_as_possible else args.rate
-    return main_play(args.bag, rate, args.topics, args.clock, args.wait_for_subscribers, args.delay,
-                     args.start_offset, args.playback_duration)
-
-
-def add_cli(commands: Any) -> None:
-    """Add ``kneesim bag info|recover|play|plot`` to the CLI's subcommands."""
-    parser = commands.add_parser("bag", help="inspect, recover, replay and plot rosbag2 MCAP bags",
-                                 description=__doc__.splitlines()[0])
-    sub = parser.add_subparsers(dest="bag_command", required=True, metavar="ACTION")
-    inf = sub.add_parser("info", help="duration, topics, types, counts; says if the bag is truncated "
-                         "(exit 1) or unreadable (exit 2)")
-    inf.add_argument("bag", help="bag directory or .mcap file")
-    rec = sub.add_parser("recover", help="rewrite a truncated bag (recorder killed) with its summary and "
-                         "metadata.yaml, as ros2 bag reindex does; the originals are kept as *.truncated")
-    rec.add_argument("bag", help="bag directory")
-    ply = sub.add_parser("play", help="republish a bag with its recorded timing")
-    ply.add_argument("bag", help="bag directory or .mcap file")
-    ply.add_argument("--rate", type=float, default=1.0, help="speed factor; 0 = as fast as possible")
-    ply.add_argument("--as-fast-as-possible", action="store_true", help="same as --rate 0")
-    ply.add_argument("--topics", nargs="+", help="only these topics")
-    ply.add_argument("--clock", action="store_true",
-                     help="publish /clock from the recorded receive times instead of replaying the bag's "
-                     "/clock (for a sim-time graph leave it off: its /clock is replayed with the rest)")
-    ply.add_argument("--wait-for-subscribers", type=float, default=0.0, metavar="S",
-                     help="wait up to S seconds until every played topic has a subscriber")
-    ply.add_argument("--delay", type=float, default=0.0, help="wait [s] before the first message")
-    ply.add_argument("--start-offset", type=float, default=0.0, metavar="S",
-                     help="start S seconds after the bag's first message (latched topics start in "
-                          "the state they were in then)")
-    ply.add_argument("--playback-duration", type=float, metavar="S",
-                     help="play only S seconds of bag time from the start point")
-    ply.add_argument("--domain-id", type=int, help="ROS domain id (default: ROS_DOMAIN_ID)")
-    plot = sub.add_parser("plot", help="PNGs of a bag: knee angle over the gait cycle, features against "
-                          "targets, impedance updates")
-    plot.add_argument("bag", help="bag directory or .mcap file")
-    plot.add_argument("--out", help="folder of the PNGs (default: out/bag_plot/<bag name>)")
-    plot.add_argument("--task", default="treadmill",
-                      help="task whose targets are drawn (treadmill, level_ground)")
-    parser.set_defaults(run=_cli)
+def recover_command(args: argparse.Namespace) -> int:
+    """``kneesim bag recover BAG``: 0 recovered (or complete already), 2 unreadable."""
+    return main_recover(args.bag)

@@ -16,15 +16,18 @@ and the impedance from ``/knee/impedance``. The same figures as ``kneesim walk``
 
 from __future__ import annotations
 
+import argparse
 import math
+import sys
 from pathlib import Path
 
 import numpy as np
 from knee_fsm_ic.features import StrideFeatureTracker, load_targets
 from knee_fsm_ic.impedance import Phase
 from kneesim_core.codecs import CodecError, decode_fsm_state, decode_impedance, decode_status
+from kneesim_core.config import ConfigError
 
-from kneesim.plots import save_figure
+from kneesim.plots import pyplot, save_figure
 from kneesim.ros_tools.bag import BagError, read_messages
 from kneesim.sim.walk import WalkLog, plot_features, plot_walk
 from kneesim_core import contract as c
@@ -86,11 +89,7 @@ def walk_log_from_bag(bag: str | Path) -> tuple[WalkLog, list[tuple[int, np.ndar
 
 def plot_impedance(impedance: list[tuple[int, np.ndarray]], path: Path, title: str) -> Path:
     """K, theta_e and C of each phase against the update that put them in force."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     fig, axes = plt.subplots(1, 3, figsize=(12.0, 4.0), sharex=True)
     index = np.array([i for i, _ in impedance])
     values = np.array([v for _, v in impedance]).reshape(-1, 4, 3)
@@ -114,3 +113,19 @@ def plot_bag(bag: str | Path, out: str | Path, task: str = "treadmill") -> list[
     if impedance:
         paths.append(plot_impedance(impedance, out / "impedance.png", name))
     return paths
+
+
+def main_plot(bag: str, out: str | None, task: str) -> int:
+    """``kneesim bag plot BAG``: 0 written, 2 unreadable bag or unknown task."""
+    try:
+        paths = plot_bag(bag, out if out is not None else Path("out/bag_plot") / Path(bag).name, task)
+    except (BagError, ConfigError) as error:
+        print(f"kneesim bag plot: {error}", file=sys.stderr)
+        return 2
+    print("plots: " + " ".join(str(p) for p in paths))
+    return 0
+
+
+def plot_command(args: argparse.Namespace) -> int:
+    """``kneesim bag plot BAG``: 0 written, 2 unreadable bag or unknown task."""
+    return main_plot(args.bag, args.out, args.task)

@@ -59,6 +59,8 @@ from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, Qo
 from rosbags.rosbag2 import StoragePlugin, Writer, WriterError
 from rosbags.typesys import Stores, get_typestore
 
+from kneesim.ros_tools.bag import bag_size, format_size
+
 _INFINITE_NS = 2**63 - 1
 STAMP_BACKWARDS = "/recorder/stamp_backwards"  # the recorder's marks in the bag (not published)
 # Whose stamps are checked: the per-sample topics, one publisher each and stamped with the sample
@@ -350,8 +352,6 @@ class Recorder(Node):
         """Write the last chunk, the MCAP summary and metadata.yaml; log the counts per topic."""
         if self._writer.storage is None:
             return
-        from kneesim.ros_tools.bag import bag_size, format_size
-
         self.flush()
         self._writer.close()
         total = sum(self.counts.values())

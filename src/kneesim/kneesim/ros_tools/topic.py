@@ -20,8 +20,13 @@ from dataclasses import fields, is_dataclass
 from typing import Any
 
 import numpy as np
+import rclpy
 import yaml
-from kneesim_core.contract import DISCOVERY_RANGE
+from kneesim_core.contract import DISCOVERY_RANGE, msg_type
+from rclpy.parameter import Parameter
+from rclpy.signals import SignalHandlerOptions
+
+from kneesim.ros_tools.recorder_node import subscription_qos
 
 
 def to_plain(msg: Any) -> Any:
@@ -90,10 +95,6 @@ class _Session:
     """An rclpy context and node for one command, closed on exit."""
 
     def __init__(self, domain_id: int | None, use_sim_time: bool = False) -> None:
-        import rclpy
-        from rclpy.parameter import Parameter
-        from rclpy.signals import SignalHandlerOptions
-
         os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", DISCOVERY_RANGE)
         self.rclpy = rclpy
         # Python's own SIGINT handling: Ctrl-C raises KeyboardInterrupt between spins.
@@ -146,10 +147,6 @@ def list_topics(wait_s: float = 3.0, domain_id: int | None = None) -> list[tuple
 def echo(topic: str, count: int | None = None, wait_s: float = 5.0, domain_id: int | None = None,
          out: Any = sys.stdout) -> int:
     """Print ``count`` messages of ``topic`` (default: until Ctrl-C); the number printed."""
-    from kneesim_core.contract import msg_type
-
-    from kneesim.ros_tools.recorder_node import subscription_qos
-
     with _Session(domain_id) as session:
         found = session.wait_for_topic(topic, wait_s)
         if found is None:
@@ -179,10 +176,6 @@ def hz(topic: str, window_s: float = 5.0, duration_s: float | None = None, wait_
     The window ``window_s`` is of the same clock; a clock that goes back (a restarted plant)
     starts the window afresh.
     """
-    from kneesim_core.contract import msg_type
-
-    from kneesim.ros_tools.recorder_node import subscription_qos
-
     with _Session(domain_id, use_sim_time) as session:
         found = session.wait_for_topic(topic, wait_s)
         if found is None:
@@ -235,29 +228,3 @@ def main(args: Any) -> int:
     except KeyboardInterrupt:
         return 0
     return 0
-
-
-def add_cli(commands: Any) -> None:
-    """Add ``kneesim topic list|echo|hz`` to the CLI's subcommands."""
-    parser = commands.add_parser("topic", help="inspect live topics (list, echo, hz)",
-                                 description=__doc__.splitlines()[0])
-    sub = parser.add_subparsers(dest="topic_command", required=True, metavar="ACTION")
-    common = {"--domain-id": {"type": int, "help": "ROS domain id (default: ROS_DOMAIN_ID)"}}
-    lst = sub.add_parser("list", help="names and types of the graph's topics")
-    lst.add_argument("--wait", type=float, default=3.0, help="time [s] given to discovery")
-    lst.add_argument("-v", "--verbose", action="store_true", help="also publisher and subscriber counts")
-    ech = sub.add_parser("echo", help="print messages of a topic as YAML-like text")
-    ech.add_argument("topic")
-    ech.add_argument("--count", type=int, help="exit after this many messages")
-    ech.add_argument("--wait", type=float, default=5.0, help="most time [s] to wait for a publisher")
-    rate = sub.add_parser("hz", help="receive rate of a topic, min/max/std of intervals")
-    rate.add_argument("topic")
-    rate.add_argument("--window", type=float, default=5.0, help="averaging window [s]")
-    rate.add_argument("--duration", type=float, help="stop after this long [s] (default: Ctrl-C)")
-    rate.add_argument("--wait", type=float, default=5.0, help="most time [s] to wait for a publisher")
-    rate.add_argument("--use-sim-time", action="store_true",
-                      help="time the arrivals (and the window) on /clock's sim time instead of wall time")
-    for action in (lst, ech, rate):
-        for flag, options in common.items():
-            action.add_argument(flag, **options)
-    parser.set_defaults(run=main)

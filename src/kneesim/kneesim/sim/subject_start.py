@@ -37,6 +37,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from gait_sim.subject import load_subject
+from knee_fsm_ic.factory import REFERENCE_IMPEDANCE
 from knee_fsm_ic.features import StrideFeatures
 from knee_fsm_ic.impedance import ImpedanceBounds, ImpedanceSet, PhaseImpedance
 from knee_fsm_ic.settings import load_controller_config
@@ -65,8 +66,6 @@ class StartCheck:
 
 def packaged_start(detector: Detector) -> np.ndarray:
     """The packaged starting impedance of a controller (4, 3): K [Nm/deg], theta_e [deg], C [Nms/deg]."""
-    from knee_fsm_ic.factory import REFERENCE_IMPEDANCE
-
     if detector == "reference":
         return REFERENCE_IMPEDANCE.copy()
     return load_controller_config().impedance.to_set().as_array()

@@ -38,7 +38,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from gait_sim.subject import load_subject
-from knee_fsm_ic.factory import Controller
+from knee_fsm_ic.controller_kinds import Controller
 from knee_fsm_ic.features import (
     StrideFeatures,
     Targets,

@@ -21,11 +21,12 @@ from gait_sim.plant import SOLVER_ITERATIONS, Plant
 from gait_sim.reflex import ReflexGains
 from knee_fsm_ic.controller import FaultEvent, FsmImpedanceController, GaitEvent
 from knee_fsm_ic.factory import CONTROLLERS, PUBLISHED_IMPEDANCE, REFERENCE_IMPEDANCE
-from knee_fsm_ic.features import StrideFeatures, Targets
+from knee_fsm_ic.features import StrideFeatures, Targets, normative_knee_curve
 from knee_fsm_ic.impedance import ImpedanceSet, Phase
+from kneesim_core.phases import N_PHASES
 from kneesim_core.sample import GroundTruth, SensorSample
 
-from kneesim.plots import save_figure
+from kneesim.plots import pyplot, save_figure
 from kneesim.sim import closed_loop
 
 
@@ -255,10 +256,7 @@ def stride_table(log: WalkLog, body_weight: float) -> list[dict[str, float]]:
             "stride": i + 1,
             "start_s": stride.t_start,
             "duration_s": stride.duration_s,
-            "P_STF_deg": stride.peak_angle_deg[0],
-            "P_STE_deg": stride.peak_angle_deg[1],
-            "P_SWF_deg": stride.peak_angle_deg[2],
-            "P_SWE_deg": stride.peak_angle_deg[3],
+            **{f"P_{phase.name}_deg": stride.peak_angle_deg[phase] for phase in Phase},
             "load_peak_bw": float(load[in_stride].max() / body_weight),
             "stance_fraction": float(stance),
             "valid": stride.valid,
@@ -278,7 +276,8 @@ def gait_cycle_profiles(log: WalkLog, points: int = 101) -> np.ndarray:
 
 
 def phase_boundaries(log: WalkLog) -> np.ndarray:
-    """Where each stride's STE, SWF and SWE began, % of its gait cycle: shape (strides, 3).
+    """Where each stride entered each phase after its first (STE, SWF, SWE), % of its gait cycle:
+    shape (strides, N_PHASES - 1).
 
     From the controller's phase per sample; NaN where a stride has no entry to the phase.
     """
@@ -286,10 +285,10 @@ def phase_boundaries(log: WalkLog) -> np.ndarray:
     phase = np.asarray(log.phase)
     change = np.flatnonzero(np.diff(phase) != 0) + 1
     entry_t, entry_phase = t[change], phase[change]
-    rows = np.full((len(log.strides), 3), np.nan)
+    rows = np.full((len(log.strides), N_PHASES - 1), np.nan)
     for i, stride in enumerate(log.strides):
         inside = (entry_t > stride.t_start) & (entry_t < stride.t_start + stride.duration_s)
-        for column, p in enumerate((Phase.STE, Phase.SWF, Phase.SWE)):
+        for column, p in enumerate(tuple(Phase)[1:]):  # every phase a stride enters after its start
             times = entry_t[inside & (entry_phase == p)]
             if times.size:
                 rows[i, column] = 100.0 * (times[0] - stride.t_start) / stride.duration_s
@@ -307,7 +306,7 @@ def true_toe_off_percent(log: WalkLog) -> np.ndarray:
     return out
 
 
-_PHASE_COLOURS = ("tab:blue", "tab:green", "tab:orange", "tab:purple")
+_PHASE_COLOURS = tuple(f"C{int(phase)}" for phase in Phase)  # matplotlib's colour cycle, in phase order
 
 
 def plot_walk(log: WalkLog, targets: Targets, path: Path, title: str,
@@ -320,12 +319,7 @@ def plot_walk(log: WalkLog, targets: Targets, path: Path, title: str,
     angle and pylon load against time on the controller's phases (shaded), with the true
     heel strikes and toe-offs marked.
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from knee_fsm_ic.features import normative_knee_curve
-
+    plt = pyplot()
     profiles = gait_cycle_profiles(log)
     percent = np.linspace(0, 100, profiles.shape[1])
     fig, (ax, trace) = plt.subplots(2, 1, figsize=(7.0, 7.5))
@@ -334,7 +328,7 @@ def plot_walk(log: WalkLog, targets: Targets, path: Path, title: str,
         ax.fill_between(percent, mean - sd, mean + sd, alpha=0.3, label="prosthetic knee, +-SD")
         ax.plot(percent, mean, lw=2, label=f"mean of {len(profiles)} strides")
         boundaries = np.nanmean(phase_boundaries(log), axis=0) if len(log.strides) else []
-        for p, x in zip((Phase.STE, Phase.SWF, Phase.SWE), boundaries, strict=False):
+        for p, x in zip(tuple(Phase)[1:], boundaries, strict=False):
             if math.isfinite(x):
                 ax.axvline(x, color=_PHASE_COLOURS[p], lw=1.2, label=f"{p.name} entry ({log.detector})")
         toe_off = true_toe_off_percent(log)
@@ -366,7 +360,7 @@ def plot_walk(log: WalkLog, targets: Targets, path: Path, title: str,
             inside = [x for x in times if x >= ts[0]]
             trace.plot(inside, np.zeros(len(inside)), marker, color="k", ls="none", ms=6,
                        label=f"{name} (truth)")
-        handles = [matplotlib.patches.Patch(color=_PHASE_COLOURS[p], alpha=0.3, label=p.name)
+        handles = [plt.Rectangle((0, 0), 1, 1, color=_PHASE_COLOURS[p], alpha=0.3, label=p.name)
                    for p in Phase]
         trace.legend(handles=handles + trace.get_legend_handles_labels()[0], fontsize=7, ncol=3,
                      loc="upper left")
@@ -382,16 +376,12 @@ def plot_features(log: WalkLog, targets: Targets, path: Path, title: str) -> Pat
     Valid strides are dots, invalid ones crosses at the values they have; the targets of
     ``targets`` are red lines.
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     number = np.arange(1, len(log.strides) + 1)
-    P = np.array([s.peak_angle_deg for s in log.strides]).reshape(-1, 4)
-    D = np.array([s.duration_fraction for s in log.strides]).reshape(-1, 4)
+    P = np.array([s.peak_angle_deg for s in log.strides]).reshape(-1, N_PHASES)
+    D = np.array([s.duration_fraction for s in log.strides]).reshape(-1, N_PHASES)
     valid = np.array([s.valid for s in log.strides], dtype=bool)
-    fig, axes = plt.subplots(2, 4, figsize=(12.0, 5.5), sharex=True)
+    fig, axes = plt.subplots(2, N_PHASES, figsize=(12.0, 5.5), sharex=True)
     for row, (values, target, unit) in enumerate(
         ((P, targets.peak_angle_deg, "P (deg)"), (D, targets.duration_fraction, "D (fraction)"))
     ):
