@@ -11,7 +11,12 @@ from __future__ import annotations
 import argparse
 import ast
 import json
+import os
+import re
+import subprocess
+import sys
 import tomllib
+import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import pytest
@@ -26,6 +31,13 @@ from kneesim.ros_tools.launch import (
     graph_definition,
     parse_restart,
     shutdown_order,
+)
+from kneesim.ros_tools.sros2_policy import (
+    ENCLAVES,
+    NODE_TOPICS_PUBLISHED,
+    NODE_TOPICS_SUBSCRIBED,
+    node_permissions,
+    policy_xml,
 )
 from rosbags.typesys.base import Nodetype
 
@@ -246,3 +258,83 @@ def test_foxglove_layout_shows_the_contract_topics() -> None:
 def test_readme_contract_table_is_the_contracts() -> None:
     """The README's topic table is ``python -m kneesim_core.contract --markdown``, never a hand copy."""
     assert c.markdown_table() in (ROOT / "README.md").read_text()
+
+
+_NODE_MODULES = {c.PLANT_NODE: "gait_sim/gait_sim/plant_node.py",
+                 c.FSM_NODE: "knee_fsm_ic/knee_fsm_ic/fsm_node.py",
+                 c.UPDATE_NODE: "pice_tuner/pice_tuner/update_node.py",
+                 c.POLICY_NODE: "pice_tuner/pice_tuner/policy_server_node.py"}
+
+
+def test_sros2_policy_gives_each_node_exactly_the_topics_its_code_uses() -> None:
+    """Issue 24, item 6: the enclaves' permissions, from the contract's routes, are what the nodes do.
+
+    Read from each node module: the topics it publishes (``publisher(self, c.X)``) and subscribes
+    (``subscription(self, c.X, ...)``); every node publishes /diagnostics (node_support's
+    Diagnostics) and, but the plant, takes /clock (use_sim_time); the recorder takes every topic.
+    """
+    permissions = node_permissions()
+    for node, module in _NODE_MODULES.items():
+        source = (ROOT / "src" / module).read_text()
+        used = {kind: {getattr(c, name).name for name in re.findall(pattern, source)}
+                for kind, pattern in (("publish", r"\bpublisher\(self, c\.([A-Z_]+)\)"),
+                                      ("subscribe", r"\bsubscription\(self, c\.([A-Z_]+),"))}
+        used["publish"] |= {c.DIAGNOSTICS.name, *NODE_TOPICS_PUBLISHED}
+        used["subscribe"] |= {*NODE_TOPICS_SUBSCRIBED, *([c.CLOCK.name] if node != c.PLANT_NODE else [])}
+        assert used["publish"] == permissions[node]["publish"], node
+        assert used["subscribe"] == permissions[node]["subscribe"], node
+    recorder = permissions[c.RECORDER_NODE]
+    assert recorder["subscribe"] == {t.name for t in c.TOPICS} | set(NODE_TOPICS_SUBSCRIBED)
+    assert recorder["publish"] == {c.DIAGNOSTICS.name, *NODE_TOPICS_PUBLISHED}
+    # The policy file says the same, per enclave and node; the composed pair holds both profiles.
+    policy = ET.fromstring(policy_xml())
+    assert policy.get("version") == "0.2.0"
+    for enclave in policy.iter("enclave"):
+        profiles = enclave.findall("profiles/profile")
+        assert [p.get("node") for p in profiles] == list(ENCLAVES[enclave.get("path")])
+        for profile in profiles:
+            for kind in ("publish", "subscribe"):
+                listed = [t.text for group in profile.findall(f"topics[@{kind}='ALLOW']") for t in group]
+                assert set(listed) == permissions[profile.get("node")][kind]
+    assert {e.get("path") for e in policy.iter("enclave")} == set(ENCLAVES)
+
+
+def test_sros2_keystore_script_makes_every_enclave_with_the_policy(tmp_path, monkeypatch) -> None:
+    """ros_ws/sros2_keystore.sh, run against a ros2 that logs its calls (no sros2 here)."""
+    script, entrypoint = ROOT / "ros_ws/sros2_keystore.sh", ROOT / "ros_ws/entrypoint.sh"
+    for shell in (script, entrypoint):
+        subprocess.run(["bash", "-n", str(shell)], check=True)
+    fake = tmp_path / "bin"
+    fake.mkdir()
+    (fake / "ros2").write_text('#!/bin/bash\necho "$*" >> "$ROS2_CALLS"\n'
+                               '[ "$2" = create_keystore ] && mkdir -p "$3/enclaves"\n'
+                               '[ "$2" = create_enclave ] && mkdir -p "$3/enclaves$4"\nexit 0\n')
+    (fake / "ros2").chmod(0o755)
+    (fake / "python3").write_text(f'#!/bin/bash\nexec {sys.executable} "$@"\n')  # the venv's, with kneesim
+    (fake / "python3").chmod(0o755)
+    keystore, calls = tmp_path / "keystore", tmp_path / "calls"
+    env = {**os.environ, "PATH": f"{fake}:{os.environ['PATH']}", "ROS_SECURITY_KEYSTORE": str(keystore),
+           "ROS2_CALLS": str(calls)}
+    for _ in range(2):  # the second run keeps the keystore and enclaves, signs the permissions again
+        subprocess.run(["bash", str(script)], env=env, check=True, capture_output=True, timeout=60)
+    policy = keystore / "kneesim_policy.xml"
+    assert policy.read_text() == policy_xml()
+    lines = calls.read_text().splitlines()
+    assert lines.count(f"security create_keystore {keystore}") == 1
+    for enclave in ENCLAVES:
+        assert lines.count(f"security create_enclave {keystore} {enclave}") == 1
+        assert lines.count(f"security create_permission {keystore} {enclave} {policy}") == 2
+    text = entrypoint.read_text()
+    assert 'KNEESIM_SECURE:-0}" = 1' in text and "ros_ws/sros2_keystore.sh" in text
+    assert "ROS_SECURITY_ENABLE=true" in text and "ROS_SECURITY_STRATEGY=Enforce" in text
+
+
+@pytest.mark.parametrize("compose", [False, True])
+def test_secure_mode_starts_each_process_in_its_enclave(tmp_path, monkeypatch, compose: bool) -> None:
+    specs = graph_definition("AB1", "treadmill", "lockstep", 0, 0, tmp_path / "bag", compose=compose)
+    assert not [s for s in specs if "--enclave" in s.ros_arguments(tmp_path)]  # natively: no enclave
+    monkeypatch.setenv("KNEESIM_SECURE", "1")
+    for spec in specs:
+        argv = spec.ros_arguments(tmp_path)
+        enclave = argv[argv.index("--enclave") + 1]
+        assert set(ENCLAVES[enclave]) == {m.name for m in (spec.members or (spec,))}

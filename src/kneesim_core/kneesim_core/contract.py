@@ -134,7 +134,8 @@ PHASE = Topic("/knee/phase", "std_msgs/msg/String", Qos(1, transient_local=True)
 GAIT_EVENT = Topic("/knee/gait_event", "diagnostic_msgs/msg/DiagnosticArray", Qos(100), "fsm_ic",
                    "one status per transition, name fsm_ic/gait_event, message SWE->STF; values t, from, to, "
                    "belief, conflict, stride, <source>.m_T/m_N/m_Theta")
-IMPEDANCE = Topic("/knee/impedance", "std_msgs/msg/Float64MultiArray", Qos(1, transient_local=True), "fsm_ic",
+IMPEDANCE = Topic("/knee/impedance", "std_msgs/msg/Float64MultiArray", Qos(1, transient_local=True),
+                  "fsm_ic -> impedance_update",
                   "impedance in force, dims phase(4) x param(3): K [Nm/deg], theta_e [deg], C [Nms/deg], "
                   "then the update index that set it (-1 initial)")
 # transient_local: whoever starts later (impedance_update) still receives the bounds.
@@ -171,7 +172,7 @@ DIAGNOSTICS = Topic("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", Qos(1
                     "loop rate [Hz], latency, fault state, counters (ROS convention, shown by kneesim "
                     "topic echo)", "diagnostics")
 PICE_POLICY = Topic("/pice/policy", "std_msgs/msg/Float64MultiArray", Qos(1, transient_local=True),
-                    "pice_policy_server", "version, H (4x5x5)")
+                    "pice_policy_server -> impedance_update", "version, H (4x5x5)")
 
 TOPICS = (CLOCK, JOINT_STATE, PYLON_WRENCH, TORQUE_COMMAND, FSM_STATE, PHASE, GAIT_EVENT, IMPEDANCE,
           IMPEDANCE_BOUNDS, IMPEDANCE_COMMAND, FAULT, TRUTH_EVENT, TUNER_UPDATE, PICE_REQUEST, PICE_ACTION,

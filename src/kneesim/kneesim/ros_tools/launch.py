@@ -50,6 +50,7 @@ from pathlib import Path
 
 from gait_sim.subject import body_weight_n, load_subject
 
+from kneesim.ros_tools.sros2_policy import enclave_of
 from kneesim_core import contract as c
 
 GRACE_S = 5.0  # SIGINT -> SIGTERM -> SIGKILL steps
@@ -90,10 +91,15 @@ class NodeSpec:
         composed process's members come from several packages).
         """
         folder = config_dir if callable(config_dir) else lambda package: config_dir
+        # KNEESIM_SECURE=1 (the image's SROS2 mode, ros_ws/sros2_keystore.sh): the process's own
+        # enclave, whose permissions allow its nodes only their topics.
+        members = self.members or (self,)
+        enclave = ["--enclave", enclave_of(tuple(m.name for m in members))] \
+            if os.environ.get("KNEESIM_SECURE") == "1" else []
         if self.members:
             return [arg for member in self.members
-                    for arg in member._own_arguments(folder(member.package), f"{member.name}:")]
-        return self._own_arguments(folder(self.package), "")
+                    for arg in member._own_arguments(folder(member.package), f"{member.name}:")] + enclave
+        return self._own_arguments(folder(self.package), "") + enclave
 
     def _own_arguments(self, config_dir: Path | str, node_prefix: str) -> list[str]:
         argv = [] if self.params_file is None else ["--params-file", str(Path(config_dir) / self.params_file)]
