@@ -26,6 +26,7 @@ from kneesim_core import contract as c
 fsm_graph = bad_input.fsm_graph  # fsm_ic alone, fed by the test's peer
 
 ROGUE_TORQUE_NM = 60.0
+IMPOSTOR_TORQUE_NM = 61.0  # from a second node that names itself fsm_ic
 
 
 def _values(msg) -> dict[str, str]:
@@ -80,16 +81,19 @@ def _graph(domain: int, duration_s: float, *plant_args: str) -> tuple[subprocess
 
 
 def test_a_rogue_node_moves_no_knee_and_is_reported(tmp_path):
-    """Rows 2, 4 and 5: a second node's torque commands, impedance update and forged sensor samples."""
+    """Rows 2, 4 and 5: a second node's torque commands, impedance update and forged sensor samples;
+    and torque commands from a second node named fsm_ic, once the real one is in use."""
     domain = domain_id(40)
     fsm, plant = _graph(domain, 5.0)
     peer = Peer(domain)  # named bad_input_peer: a node the graph does not expect on any topic
+    impostor = Peer(domain, name=c.FSM_NODE)
     try:
         joints = peer.listen(c.JOINT_STATE)
         faults = peer.listen(c.FAULT)
         impedance = peer.listen(c.IMPEDANCE)
         diagnostics = peer.listen(c.DIAGNOSTICS)
         pub_command, pub_update = peer.publisher(c.TORQUE_COMMAND), peer.publisher(c.IMPEDANCE_COMMAND)
+        pub_impostor = impostor.publisher(c.TORQUE_COMMAND)
         pub_joint, pub_wrench = peer.publisher(c.JOINT_STATE), peer.publisher(c.PYLON_WRENCH)
         assert peer.spin_until(lambda: len(joints) > 0 and impedance, timeout=60), "the plant did not start"
         answered = 0
@@ -102,6 +106,8 @@ def test_a_rogue_node_moves_no_knee_and_is_reported(tmp_path):
                 answered += 1
                 name = "evil_joint" if answered % 2 else c.JOINT_NAME
                 pub_command.publish(_command(_just_after(stamp), name, [ROGUE_TORQUE_NM]))
+                if answered > 500:  # once the real fsm_ic's commands are in use
+                    pub_impostor.publish(_command(_just_after(stamp), c.JOINT_NAME, [IMPOSTOR_TORQUE_NM]))
             t = len(joints) * 1e-3
             if t > 2.0 and "update" not in attacked:  # a small, valid change of the set in force
                 attacked.add("update")
@@ -131,11 +137,12 @@ def test_a_rogue_node_moves_no_knee_and_is_reported(tmp_path):
                 proc.kill()
                 proc.wait()
         peer.close()
+        impostor.close()
     assert plant.returncode == 0 and rc_fsm == 0, plant_out + fsm_out
     # No rogue torque reached the physics: the joint state's effort is the torque applied.
     applied = [m.effort[0] for m in joints]
     assert len(applied) > 3000
-    assert not [tau for tau in applied if abs(tau - ROGUE_TORQUE_NM) < 1e-9]
+    assert not [tau for tau in applied if min(abs(tau - ROGUE_TORQUE_NM), abs(tau - IMPOSTOR_TORQUE_NM)) < 1e-9]
     # Each foreign publisher is reported: on the torque command (plant), the impedance command and the
     # sensor topics (fsm_ic); the update did not come into force and no restart was taken.
     reported = {(decode_status(m).name, decode_status(m).message.split(":")[0]) for m in faults}
@@ -148,7 +155,9 @@ def test_a_rogue_node_moves_no_knee_and_is_reported(tmp_path):
     # /diagnostics says so too, with the refused messages counted.
     plant_health = [_values(m) for m in diagnostics if decode_status(m).name == c.PLANT_NODE]
     fsm_health = [_values(m) for m in diagnostics if decode_status(m).name == c.FSM_NODE]
-    assert int(plant_health[-1]["foreign_publishers"]) == 1
+    assert int(plant_health[-1]["foreign_publishers"]) == 2  # bad_input_peer and the second fsm_ic
+    impostors = [decode_status(m).message for m in faults if "another node named fsm_ic" in decode_status(m).message]
+    assert len(impostors) == 1 and impostors[0].startswith(f"second publisher on {c.TORQUE_COMMAND.name}")
     assert int(plant_health[-1]["foreign_commands_refused"]) > 2000
     assert int(fsm_health[-1]["foreign_publishers"]) == 3
     assert int(fsm_health[-1]["foreign_messages_refused"]) >= 2000 + 2 * 29 + 1

@@ -45,11 +45,11 @@ def env_for(domain: int) -> dict[str, str]:
 class Peer:
     """The test's side of the graph: its own rclpy context and node on ``domain``."""
 
-    def __init__(self, domain: int) -> None:
+    def __init__(self, domain: int, name: str = PEER) -> None:
         os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
         self.context = rclpy.Context()
         rclpy.init(context=self.context, domain_id=domain)
-        self.node = Node(PEER, context=self.context)
+        self.node = Node(name, context=self.context)
         self.executor = rclpy.executors.SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self.received: dict[str, list] = {}

@@ -277,7 +277,11 @@ class SenderGuard:
     :meth:`check_graph` (called with each /diagnostics) sees it.
 
     The node name is what the graph says: a rogue node can take the expected
-    name; only DDS Security (SROS2, see the README) authenticates it.
+    name; only DDS Security (SROS2, see the README) authenticates it. What the
+    guard can do without it, it does: one publisher of the expected name is in
+    use at a time (the first to send), and another of that name is refused and
+    reported until the one in use has been silent for ``HANDOVER_S``, as a node
+    restarted after a SIGKILL is (about 1.6 s).
 
     Parameters
     ----------
@@ -292,6 +296,7 @@ class SenderGuard:
     """
 
     _KEEP = 256  # GIDs remembered; beyond, the table is rebuilt from the graph
+    HANDOVER_S = 0.5  # silence of the publisher in use before another of its node's name takes over [s]
 
     def __init__(self, node: Node, topic: Topic, expected_node: str, on_foreign: Callable[[str], None]) -> None:
         self._node = node
@@ -302,6 +307,8 @@ class SenderGuard:
         self._reported: set[bytes] = set()
         self.refused = 0
         self.foreign_publishers = 0
+        self._in_use: bytes | None = None  # GID of the expected node's publisher in use ...
+        self._in_use_at = 0.0  # ... and when it last sent [s, monotonic]
         # When the message being delivered was published [ns since the epoch, the publisher's clock]:
         # a latched topic's history is older than the subscriber.
         self.source_ns = 0
@@ -312,6 +319,8 @@ class SenderGuard:
         verdict = self._verdicts.get(gid)
         if verdict is None:
             verdict = self._look_up(gid)
+        if verdict and self.expected_node:
+            verdict = self._in_use_by(gid)
         if verdict is False:
             self.refused += 1
         return verdict
@@ -329,6 +338,21 @@ class SenderGuard:
                     self._report(gid, info)
                 return ok
         return None
+
+    def _in_use_by(self, gid: bytes) -> bool:
+        """Whether ``gid``, a publisher of the expected node's name, is (now) the one in use."""
+        now = time.monotonic()
+        if gid != self._in_use and self._in_use is not None and now - self._in_use_at < self.HANDOVER_S:
+            if gid not in self._reported:
+                self._reported.add(gid)
+                self.foreign_publishers += 1
+                self._on_foreign(f"second publisher on {self.topic.name}: another node named "
+                                 f"{self.expected_node} (gid {gid.hex()}) while gid {self._in_use.hex()} "
+                                 f"is in use; only the one in use is accepted until it is silent for "
+                                 f"{self.HANDOVER_S} s")
+            return False
+        self._in_use, self._in_use_at = gid, now
+        return True
 
     def check_graph(self) -> None:
         """Report every publisher of the topic that is not the expected node's.
