@@ -302,6 +302,7 @@ class Plant:
         self._stance = False
         self._sound_stance = True
         self._fallen = False
+        self._fall_reason: str | None = None
         self._velocity_estimate = 0.0
         self._last_measured_angle = None
         self._read_state()
@@ -341,6 +342,11 @@ class Plant:
     def truth(self) -> GroundTruth:
         """Ground truth of the last step (evaluation only)."""
         return self._truth
+
+    @property
+    def fall_reason(self) -> str | None:
+        """Why the person fell, with the measured value (the first step that counted), or None."""
+        return self._fall_reason
 
     @property
     def tether_force(self) -> float:
@@ -493,6 +499,11 @@ class Plant:
     def _make_truth(self, heel_strike: bool, toe_off: bool, grf: float) -> GroundTruth:
         height = self._q[_SLIDE_Z]
         if height < self._fall_height or (self.reactive and abs(self._q[_TRUNK]) > FALL_LEAN_RAD):
+            if not self._fallen:
+                self._fall_reason = (
+                    f"pelvis at {height:.3f} m, below {self._fall_height:.3f} m" if height < self._fall_height
+                    else f"trunk leaning {math.degrees(self._q[_TRUNK]):+.1f} deg, beyond "
+                         f"{math.degrees(FALL_LEAN_RAD):.0f} deg")
             self._fallen = True
         return GroundTruth(self.t, self._stance, heel_strike, toe_off, self._q[_KNEE_P],
                            self._qd[_KNEE_P], grf, self._last_grf[1], height, self._fallen)

@@ -37,6 +37,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
+from gait_sim.person import ReactiveGains
 from gait_sim.subject import load_subject
 from knee_fsm_ic.factory import Controller
 from knee_fsm_ic.features import (
@@ -244,6 +245,8 @@ def check_feasible(
     margin: float = 0.75,
     config: TunerConfig | None = None,
     targets_path: str | None = None,
+    person: str = "scripted",
+    reactive_gains: ReactiveGains | None = None,
 ) -> FeasibilityCheck:
     """Walk ``impedance`` for 2 + ``strides`` strides; feasible if no fall and peak errors are safe.
 
@@ -253,7 +256,8 @@ def check_feasible(
     marginal impedances of this plant fall only after 10-30 s (measured: one
     passed 15 strides and fell at 26.6 s). The peak errors are judged first on
     6 strides, and a candidate that already fails then is refused without
-    walking the rest.
+    walking the rest. ``person`` and ``reactive_gains``: the plant's person and its gains
+    (:func:`kneesim.sim.closed_loop.start`).
     """
     config = config or load_tuner_config()
     targets = load_targets(task, targets_path)
@@ -278,14 +282,15 @@ def check_feasible(
         return n >= strides or (n == first and unsafe() is not None)
 
     plant, controller = closed_loop.start(subject, task, seed=seed, controller=detector,
-                                          impedance=ImpedanceSet.from_array(impedance))
+                                          impedance=ImpedanceSet.from_array(impedance), person=person,
+                                          reactive_gains=reactive_gains)
     try:
         fell = closed_loop.run(plant, controller, 3.0 * (strides + 2) + 5.0, on_stride=on_stride)
     finally:
         plant.close()
     P, D, _ = average_features(collected[2:])
     errors = targets.errors(P, D)
-    reason = f"fell at {fell:.2f} s" if fell is not None else unsafe()
+    reason = f"fell at {fell:.2f} s ({plant.fall_reason})" if fell is not None else unsafe()
     if reason is None and len(collected) - 2 < strides:
         reason = f"only {len(collected) - 2} strides in {3.0 * (strides + 2) + 5.0:.0f} s"
     return FeasibilityCheck(np.asarray(impedance, float), reason is None, errors, reason)
@@ -300,6 +305,9 @@ def random_feasible_impedance(
     ranges: np.ndarray | None = None,
     config: TunerConfig | None = None,
     targets_path: str | None = None,
+    person: str = "scripted",
+    reactive_gains: ReactiveGains | None = None,
+    margin: float = 0.75,
 ) -> tuple[np.ndarray, list[FeasibilityCheck]]:
     """A seeded random initial impedance that walks and starts inside the safety range.
 
@@ -307,7 +315,9 @@ def random_feasible_impedance(
     (``ranges`` (2, 4, 3), default the controller configuration's
     :meth:`~knee_fsm_ic.settings.ControllerConfig.initial_ranges`) until
     :func:`check_feasible` accepts one, walked on plant seed ``seed`` (the
-    trial's, so that the check sees the same start-up as the trial).
+    trial's, so that the check sees the same start-up as the trial), with the plant's
+    ``person`` and ``reactive_gains``, and :func:`check_feasible`'s ``margin`` on the safety
+    range (``inf``: feasible for walking, whatever the peak errors).
 
     Returns
     -------
@@ -328,7 +338,8 @@ def random_feasible_impedance(
         candidate = rng.uniform(ranges[0], ranges[1])
         # The trial's own plant seed: the check walks exactly the trial's first strides.
         check = check_feasible(subject, task, candidate, seed=seed, detector=detector,
-                               config=config, targets_path=targets_path)
+                               config=config, targets_path=targets_path, person=person,
+                               reactive_gains=reactive_gains, margin=margin)
         checks.append(check)
         if check.accepted:
             return candidate, checks

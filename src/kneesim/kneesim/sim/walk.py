@@ -53,6 +53,7 @@ class WalkLog:
     faults: list[FaultEvent] = field(default_factory=list)  # FSM timeouts, sensor faults
     strides: list[StrideFeatures] = field(default_factory=list)
     fell_at: float | None = None
+    fall_reason: str | None = None  # the plant's (gait_sim.plant.Plant.fall_reason), with fell_at
 
     def arrays(self) -> dict[str, np.ndarray]:
         return {name: np.asarray(getattr(self, name))
@@ -166,6 +167,8 @@ def walk(
         log.fell_at = closed_loop.run(plant, controller, seconds, record, keep)
     finally:
         plant.close()
+    if log.fell_at is not None:
+        log.fall_reason = plant.fall_reason
     return plant, log
 
 
