@@ -501,7 +501,7 @@ class Plant:
         if height < self._fall_height or (self.reactive and abs(self._q[_TRUNK]) > FALL_LEAN_RAD):
             if not self._fallen:
                 self._fall_reason = (
-                    f"pelvis at {height:.3f} m, below {self._fall_height:.3f} m" if height < self._fall_height
+                    f"pelvis at {height:.4f} m, below {self._fall_height:.4f} m" if height < self._fall_height
                     else f"trunk leaning {math.degrees(self._q[_TRUNK]):+.1f} deg, beyond "
                          f"{math.degrees(FALL_LEAN_RAD):.0f} deg")
             self._fallen = True
