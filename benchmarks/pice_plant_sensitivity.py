@@ -27,7 +27,7 @@ the controller's bounds is left out of its fit; a walk that falls is left out an
 
 Run: .venv/bin/python benchmarks/pice_plant_sensitivity.py [--person reactive|scripted]
      [--reactive-gains both_tasks|...] [--subject AB1] [--task treadmill] [--seconds 30]
-     [--noise-seconds 120] [--multiples 2 4] [--seed 0] [--markdown]
+     [--noise-seconds 120] [--multiples 2 4] [--seed 0] [--only SWF:K SWE:K] [--markdown]
 """
 
 from __future__ import annotations
@@ -150,6 +150,8 @@ def measure(args: argparse.Namespace) -> dict:
     rows, falls = [], []
     for phase in range(4):
         for column in range(3):
+            if args.only and f"{PHASE_NAMES[phase]}:{PARAMETERS[column]}" not in args.only:
+                continue
             ks, means = [], {"P": [], "D": []}
             for k in multiples:
                 impedance = base.copy()
@@ -225,6 +227,8 @@ def report(args: argparse.Namespace, result: dict, markdown: bool) -> str:
     lines += ["", "Expected directions (issue 19), from the fits above:"]
     by_key = {(r["phase"], r["column"]): r for r in result["rows"]}
     for phase, column, kind, sign, words in EXPECTED:
+        if (phase, column) not in by_key:
+            continue
         slope = by_key[(phase, column)][kind]
         unit = "deg" if kind == "P" else "%"
         verdict = ("expected" if slope.per_step * sign > 0 else "WRONG") + " sign"
@@ -249,8 +253,13 @@ def main() -> None:
     parser.add_argument("--multiples", nargs="+", type=int, default=[2, 4],
                         help="action steps each way fitted (0 is always included)")
     parser.add_argument("--seed", type=int, default=0, help="plant seed of every walk")
+    parser.add_argument("--only", nargs="+", metavar="PHASE:PARAMETER",
+                        help="only these rows, e.g. SWF:K SWE:K (a rerun at other --multiples)")
     parser.add_argument("--markdown", action="store_true", help="a markdown table (the README's)")
     args = parser.parse_args()
+    known = {f"{phase}:{name}" for phase in PHASE_NAMES for name in PARAMETERS}
+    if args.only and not set(args.only) <= known:
+        parser.error(f"--only takes {', '.join(sorted(known))}; got {', '.join(sorted(set(args.only) - known))}")
     if any(m <= 0 for m in args.multiples):
         parser.error("--multiples must be positive (each is tried both ways)")
     print(report(args, measure(args), args.markdown))

@@ -11,10 +11,13 @@ With ``--person reactive`` the plant's person is gait_sim.person's, with ``--per
 gait_sim.reflex's (both at knee_fsm_ic.factory.PUBLISHED_IMPEDANCE). With this controller they
 fall after a few seconds (issue 19), so time them over what they walk: ``--person reactive --seconds 3.5``.
 
-``--reflex-gains searched``: the reflex person with gait_sim.reflex.SEARCHED_GAINS, which walk.
+``--reflex-gains searched``: the reflex person with gait_sim.reflex.SEARCHED_GAINS, which walk;
+``--reactive-gains both_tasks`` (any of benchmarks/plant_physiology.py's names): the reactive
+person with those gains. The last line is the closed loop's real-time factor over the ceiling
+of the same run (issue 19's goal: >= 0.5).
 
 Run: .venv/bin/python benchmarks/plant_rtf.py [--solver-iterations N] [--person reactive|reflex] [--seconds S]
-     [--reflex-gains default|searched]
+     [--reflex-gains default|searched] [--reactive-gains default|both_tasks|...]
 """
 
 from __future__ import annotations
@@ -23,6 +26,7 @@ import argparse
 import time
 from collections.abc import Callable
 
+from gait_sim.person import ReactiveGains
 from gait_sim.plant import PERSONS, SOLVER_ITERATIONS, Plant
 from gait_sim.reflex import SEARCHED_GAINS, ReflexGains
 from gait_sim.subject import load_subject, load_task
@@ -30,6 +34,7 @@ from knee_fsm_ic.factory import PUBLISHED_IMPEDANCE, REFERENCE_IMPEDANCE
 from knee_fsm_ic.impedance import ImpedanceSet
 from knee_fsm_ic.reference import GroundTruthPhaseController
 from knee_fsm_ic.settings import load_controller_config
+from plant_physiology import REACTIVE_GAINS
 
 SECONDS = 20.0
 # The plant's bound pybullet calls (gait_sim.plant.Plant.__init__), timed in the split run.
@@ -47,10 +52,11 @@ def _timed(call: Callable, totals: dict[str, float], name: str) -> Callable:
 
 def run(closed_loop: bool, solver_iterations: int, split: bool = False,
         person: str = "scripted", seconds: float = SECONDS,
-        reflex_gains: ReflexGains | None = None) -> tuple[float, dict[str, float]]:
+        reflex_gains: ReflexGains | None = None,
+        reactive_gains: ReactiveGains | None = None) -> tuple[float, dict[str, float]]:
     """Real-time factor, and (if ``split``) the seconds per step in each pybullet call and the controller."""
     plant = Plant(load_subject("AB1"), load_task("treadmill"), seed=0, solver_iterations=solver_iterations,
-                  person=person, reflex_gains=reflex_gains)
+                  person=person, reflex_gains=reflex_gains, reactive_gains=reactive_gains)
     impedance = PUBLISHED_IMPEDANCE if plant.reactive else REFERENCE_IMPEDANCE
     controller = GroundTruthPhaseController(ImpedanceSet.from_array(impedance),
                                             load_controller_config().impedance_bounds.to_bounds(),
@@ -64,12 +70,17 @@ def run(closed_loop: bool, solver_iterations: int, split: bool = False,
     steps = int(seconds / plant.dt)
     torque = 0.0
     start = time.perf_counter()
+    fell_at = None
     for _ in range(steps):
         sample = plant.step(torque)
         if closed_loop:
             torque = control(sample)
+            if fell_at is None and plant.truth.fallen:
+                fell_at = plant.t
     elapsed = time.perf_counter() - start
     plant.close()
+    if fell_at is not None and not split:  # the rest of the run timed a body on the floor
+        print(f"  (the person fell at {fell_at:.2f} s of {seconds:g}: {plant.fall_reason})")
     return seconds / elapsed, {name: total / steps for name, total in totals.items()}
 
 
@@ -80,10 +91,12 @@ if __name__ == "__main__":
     parser.add_argument("--person", choices=PERSONS, default="scripted")
     parser.add_argument("--seconds", type=float, default=SECONDS, help="simulated per run [s]")
     parser.add_argument("--reflex-gains", choices=("default", "searched"), default="default")
+    parser.add_argument("--reactive-gains", choices=REACTIVE_GAINS, default="default")
     args = parser.parse_args()
     iterations = args.solver_iterations
     kwargs = {"person": args.person, "seconds": args.seconds,
-              "reflex_gains": SEARCHED_GAINS if args.reflex_gains == "searched" else None}
+              "reflex_gains": SEARCHED_GAINS if args.reflex_gains == "searched" else None,
+              "reactive_gains": REACTIVE_GAINS[args.reactive_gains]}
     (bare, _), (closed, _) = run(False, iterations, **kwargs), run(True, iterations, **kwargs)
     print(f"plant alone (zero torque): {bare:6.1f} x real time at 1 kHz")
     print(f"closed loop (reference controller): {closed:6.1f} x real time at 1 kHz")
@@ -102,4 +115,6 @@ if __name__ == "__main__":
           f"(torques {us['_set_motors']:.1f}, joint states {us['_get_joint_states']:.1f}, "
           f"contacts {us['_get_contact_points']:.1f})")
     print(f"  the plant's Python {plant_python:5.1f} us, the controller {controller:4.1f} us")
-    print(f"ceiling: the pybullet calls alone allow {1e3 / (bullet + other_calls):.1f} x real time")
+    ceiling = 1e3 / (bullet + other_calls)
+    print(f"ceiling: the pybullet calls alone allow {ceiling:.1f} x real time")
+    print(f"closed loop / ceiling = {closed / ceiling:.2f} (goal >= 0.5)")
