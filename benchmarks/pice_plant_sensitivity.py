@@ -259,7 +259,8 @@ def main() -> None:
     args = parser.parse_args()
     known = {f"{phase}:{name}" for phase in PHASE_NAMES for name in PARAMETERS}
     if args.only and not set(args.only) <= known:
-        parser.error(f"--only takes {', '.join(sorted(known))}; got {', '.join(sorted(set(args.only) - known))}")
+        unknown = ", ".join(sorted(set(args.only) - known))
+        parser.error(f"--only takes {', '.join(sorted(known))}; got {unknown}")
     if any(m <= 0 for m in args.multiples):
         parser.error("--multiples must be positive (each is tried both ways)")
     print(report(args, measure(args), args.markdown))
