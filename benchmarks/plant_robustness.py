@@ -43,7 +43,7 @@ from gait_sim.subject import subject_names
 from knee_fsm_ic.factory import PUBLISHED_IMPEDANCE
 from knee_fsm_ic.impedance import ImpedanceSet
 from kneesim.sim.subject_start import ranges_around
-from kneesim.sim.tuning import random_feasible_impedance
+from kneesim.sim.tuning import NoFeasibleImpedanceError, random_feasible_impedance
 from kneesim.sim.walk import walk
 from plant_physiology import REACTIVE_GAINS, TASKS
 
@@ -60,17 +60,15 @@ def draw_and_walk(args: argparse.Namespace, subject: str, task: str, seed: int) 
         impedance, checks = random_feasible_impedance(
             subject, task, seed, detector=args.detector, max_tries=args.max_tries, ranges=ranges,
             person=args.person, reactive_gains=gains, margin=FEASIBLE_MARGIN[args.feasible])
-    except RuntimeError as error:
-        if not str(error).startswith("no feasible initial impedance"):
-            raise
-        return {"outcome": "no draw", "message": str(error)}  # the tuner's own message says why
+    except NoFeasibleImpedanceError as error:  # the tuner's own message says why
+        return {"outcome": "no draw", "message": str(error), "checks": error.checks}
     refused = Counter("fall" if c.reason.startswith("fell") else c.reason.split(" ")[0]
                       for c in checks[:-1])
     _, log = walk(subject, task, args.seconds, seed=seed, person=args.person,
                   impedance=ImpedanceSet.from_array(impedance), detector=args.detector, reactive_gains=gains)
     walked = log.fell_at if log.fell_at is not None else log.t[-1]
     return {"outcome": "walked" if log.fell_at is None else "fell", "walked_s": walked,
-            "reason": log.fall_reason, "impedance": impedance, "refused": refused}
+            "reason": log.fall_reason, "impedance": impedance, "refused": refused, "checks": checks}
 
 
 def main() -> None:
@@ -113,13 +111,13 @@ def main() -> None:
                     detail = f"{result['outcome']}: {result['message']}"
                 print(f"{subject:4s} {task:12s} seed {seed:2d}: {detail} ({wall:.0f} s wall)", flush=True)
             walked = sum(r["outcome"] == "walked" for r in outcomes)
-            refused = sum((r.get("refused") or Counter()).total() for r in outcomes)
-            fell_in_check = sum((r.get("refused") or Counter())["fall"] for r in outcomes)
+            checks = [c for r in outcomes for c in r.get("checks", [])]
+            fell_in_check = sum(1 for c in checks if not c.accepted and c.reason.startswith("fell"))
             falls = [f"{r['walked_s']:.1f} s ({r['reason']})" for r in outcomes if r["outcome"] == "fell"]
             other = Counter(r["outcome"] for r in outcomes if r["outcome"] not in ("walked", "fell"))
-            summary.append((subject, task, walked, falls, other, f"{fell_in_check} / {refused}"))
+            summary.append((subject, task, walked, falls, other, f"{fell_in_check} of {len(checks)}"))
     print(f"\n| subject | task | walked {args.seconds:g} s | falls (time, reason) "
-          "| candidates refused before a kept draw: fell / all | no feasible draw / exception |")
+          "| candidates that fell in the 30-stride check | no feasible draw / exception |")
     print("|---|---|---|---|---|---|")
     for subject, task, walked, falls, other, refused in summary:
         print(f"| {subject} | {task} | {walked} of {args.draws} | {'; '.join(falls) or '-'} | {refused} | "

@@ -13,7 +13,8 @@ fall after a few seconds (issue 19), so time them over what they walk: ``--perso
 
 ``--reflex-gains searched``: the reflex person with gait_sim.reflex.SEARCHED_GAINS, which walk;
 ``--reactive-gains both_tasks`` (any of benchmarks/plant_physiology.py's names): the reactive
-person with those gains. The last line is the closed loop's real-time factor over the ceiling
+person with those gains (with this controller it falls at 8.4 s: ``--seconds 8``). A run in
+which the person falls says when. The last line is the closed loop's real-time factor over the ceiling
 of the same run (issue 19's goal: >= 0.5).
 
 Run: .venv/bin/python benchmarks/plant_rtf.py [--solver-iterations N] [--person reactive|reflex] [--seconds S]

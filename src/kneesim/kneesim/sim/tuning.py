@@ -215,6 +215,14 @@ def _end_of(trial: TrialResult, loop: ImpedanceUpdateLoop, guard_s: float) -> tu
                      f"(most common: {reasons}), {trial.timeouts} safe-mode entries")
 
 
+class NoFeasibleImpedanceError(RuntimeError):
+    """No random candidate was feasible; the message says why, ``checks`` holds every candidate."""
+
+    def __init__(self, message: str, checks: list[FeasibilityCheck]) -> None:
+        super().__init__(message)
+        self.checks = checks
+
+
 @dataclass(frozen=True)
 class FeasibilityCheck:
     """Why a candidate initial impedance was accepted or refused.
@@ -327,8 +335,8 @@ def random_feasible_impedance(
 
     Raises
     ------
-    RuntimeError
-        If no candidate is feasible in ``max_tries``, with the reasons.
+    NoFeasibleImpedanceError
+        If no candidate is feasible in ``max_tries``, with the reasons (a RuntimeError).
     """
     if ranges is None:
         ranges = load_controller_config().initial_ranges()
@@ -343,7 +351,7 @@ def random_feasible_impedance(
         checks.append(check)
         if check.accepted:
             return candidate, checks
-    raise RuntimeError(infeasible_message(checks, subject, task))
+    raise NoFeasibleImpedanceError(infeasible_message(checks, subject, task), checks)
 
 
 def infeasible_message(checks: list[FeasibilityCheck], subject: str, task: str) -> str:
