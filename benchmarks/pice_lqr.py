@@ -23,8 +23,9 @@ cap, last iterate); the seed preset (config/tuner.yaml: exact evaluation, an
 exact cycle ends in its member of lowest Q estimate); the calibrated preset
 (config/tuner-calibrated.yaml) and that preset with each of its solver changes
 undone in turn (its cycle_tol of 0.2 also at 0, 0.05 and 0.5; its safeguarded
-secant acceleration, :func:`pice_tuner.offline.train_offline`, off); the seed
-preset with that acceleration added; and, for scale,
+secant acceleration, :func:`pice_tuner.offline.train_offline`, off; its final
+check of the returned policy on a fitted linear model off); the seed preset with
+that acceleration added, and with that check added; and, for scale,
 the unconstrained LQR gain clipped to the box (true model, not learned). Two
 online rows run each preset's Algorithm 2 on the true system for 135 updates
 from the identity (9 batches of 15); their first
@@ -35,7 +36,8 @@ stop the first batch of a system whose state box is small).
 Every column is given for each set of systems, side by side: by default 0-59, on
 which the solver options were chosen, and 60-119, held out from the choices up to
 cycle_tol (then looked at: its misses motivated the secant option). 120-239
-(``--sets 120 180``) had been seen by nobody when the secant option was chosen.
+(``--sets 120 180``) had been seen by nobody when the secant option was chosen;
+system 135's divergence there motivated the final model check (chosen on 0-59).
 
 Run: .venv/bin/python benchmarks/pice_lqr.py [--systems 60] [--sets 0 60] [--detail]
      [--methods SUBSTRING ...] [--no-online]
@@ -68,7 +70,9 @@ METHODS = {
     "  calibrated, cycle_tol 0.5": dataclasses.replace(CALIBRATED, cycle_tol=0.5),
     "  calibrated, Q estimate": dataclasses.replace(CALIBRATED, cycle_estimate="q"),
     "  calibrated, no secant": dataclasses.replace(CALIBRATED, acceleration="none"),
+    "  calibrated, no final check": dataclasses.replace(CALIBRATED, final_check="none"),
     "seed preset + secant": dataclasses.replace(SEED, acceleration="secant"),
+    "seed preset + final check": dataclasses.replace(SEED, final_check="model"),
 }
 
 

@@ -15,8 +15,8 @@ from functools import cache
 import numpy as np
 import pytest
 from pice_tuner.config import load_tuner_config
-from pice_tuner.lq_check import LqSystem, make_system
-from pice_tuner.pice import train_offline
+from pice_tuner.lq_check import LqSystem, fitted_model, make_system
+from pice_tuner.pice import model_cost, train_offline
 from pice_tuner.qfunction import matrix_to_weights
 from pice_tuner.solvers import evaluate_policy, initial_matrix, make_policy, project_feasible
 
@@ -24,6 +24,7 @@ from pice_tuner import offline
 
 SYSTEMS = (1, 3, 6, 16, 44)
 SLOW = 51  # inactive box, 1 % noise, 15 samples: plain iteration contracts by 0.63 a step
+DIVERGING = 135  # inactive box, 5 % noise, 15 samples: a fixed point whose closed loop diverges
 
 
 @cache
@@ -97,14 +98,15 @@ def _plain_iterates(lq: LqSystem, config, steps: int):
 def test_without_acceleration_the_iteration_is_the_plain_one_bit_for_bit(preset):
     lq = system(SLOW)
     config = load_tuner_config(preset=preset).pice_config()
-    assert load_tuner_config(preset="seed").pice_config().acceleration == "none"
+    seed = load_tuner_config(preset="seed").pice_config()
+    assert seed.acceleration == "none" and seed.final_check == "none"
     config = dataclasses.replace(config, r_a_diag=lq.config.r_a_diag, acceleration="none",
-                                 cycle_rule="none", max_offline_iterations=12)
+                                 final_check="none", cycle_rule="none", max_offline_iterations=12)
     result = train_offline(lq.samples, config=config)
     H, distances = _plain_iterates(lq, config, 12)
     assert result.distances.tolist() == distances  # exactly, no tolerance
     assert np.array_equal(result.H, H)
-    assert result.extrapolations == 0
+    assert result.extrapolations == 0 and result.returned_iterate is None
 
 
 def test_the_secant_acceleration_ends_a_slow_steady_convergence_within_ten_iterations():
@@ -138,3 +140,28 @@ def test_a_refused_secant_step_resumes_from_the_plain_point(monkeypatch):
     # Each refusal cost exactly one evaluation; otherwise the plain iterates, to round-off.
     assert result.iterations == plain.iterations + result.rejected_extrapolations
     assert np.linalg.norm(result.H - plain.H) <= 1e-9
+
+
+def _discounted_radius(lq: LqSystem, A, B, policy) -> float:
+    """sqrt(alpha) max |eig(A + B K)|: >= 1 where the gain's discounted cost is unbounded."""
+    return float(np.sqrt(lq.config.alpha) * np.abs(np.linalg.eigvals(A + B @ policy.gain)).max())
+
+
+def test_the_final_model_check_refuses_a_diverging_fixed_point():
+    """System 135: 15 noisy samples for the 15 entries of H; training settles on a diverging policy."""
+    lq = system(DIVERGING)
+    assert not lq.box_active and lq.noise == 0.05 and len(lq.samples.x) == 15
+    A_fit, B_fit = fitted_model(lq.samples)
+    config = dataclasses.replace(calibrated(lq), final_check="none")
+    last = train_offline(lq.samples, config=config)
+    assert last.converged  # a fixed point of the sampled evaluation, ...
+    assert _discounted_radius(lq, lq.A, lq.B, last.policy) > 2.0  # ... whose true closed loop diverges
+    assert _discounted_radius(lq, A_fit, B_fit, last.policy) > 2.0  # and the data's model says so
+    assert lq.closed_loop_cost(last.policy.batch) > 1e4 * lq.optimal_cost
+    checked = train_offline(lq.samples, config=dataclasses.replace(config, final_check="model"))
+    assert checked.distances.tolist() == last.distances.tolist()  # the same iteration, ...
+    assert checked.returned_iterate == 0  # ... but it keeps the start (u = 0) it made worse
+    assert np.array_equal(checked.H, initial_matrix(None, config))
+    assert model_cost(checked.policy, lq.samples, config) < 1e-3 * model_cost(last.policy, lq.samples, config)
+    assert lq.closed_loop_cost(checked.policy.batch) < 1e-3 * lq.closed_loop_cost(last.policy.batch)
+

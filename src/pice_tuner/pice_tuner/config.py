@@ -45,6 +45,8 @@ class PiceSettings(StrictModel):
     cost_floor: bool = Field(default=False, description="evaluate over H - blkdiag(R_s, R_a) PSD")
     acceleration: Literal["none", "secant"] = Field(
         default="none", description="offline step: plain, or a safeguarded secant extrapolation")
+    final_check: Literal["none", "model"] = Field(
+        default="none", description="return the last policy, or the evaluated one cheapest on a fitted model")
 
     @model_validator(mode="after")
     def _psd(self) -> PiceSettings:
@@ -131,6 +133,7 @@ class TunerConfig(StrictModel):
             eps_a=p.eps_a, max_offline_iterations=p.max_offline_iterations,
             evaluation=p.evaluation, cycle_rule=p.cycle_rule, cycle_tol=p.cycle_tol,
             cycle_estimate=p.cycle_estimate, cost_floor=p.cost_floor, acceleration=p.acceleration,
+            final_check=p.final_check,
         )
 
     def online_config(self) -> OnlineConfig:

@@ -6,7 +6,9 @@ matrices are within eps_a, the iteration cap, or a revisited iterate (a cycle),
 which ends in its member of lowest estimated cost (:func:`estimated_cost`,
 :func:`model_cost`). An option not in the seed (``acceleration="secant"``)
 replaces a step of a slow geometric convergence by the limit it is heading for,
-kept only if that point's residual is smaller (:func:`_secant_step`).
+kept only if that point's residual is smaller (:func:`_secant_step`). Another
+(``final_check="model"``) returns an earlier policy where the data's linear
+model rates the last one worse (:func:`_cheaper_on_model`).
 """
 
 from __future__ import annotations
@@ -64,6 +66,10 @@ class OfflineResult:
     extrapolations, rejected_extrapolations : int
         Secant steps tried (``acceleration="secant"``) and those the safeguard
         refused; each refused one cost an evaluation, counted in ``distances``.
+    returned_iterate : int or None
+        With ``final_check="model"``, the iteration whose policy (greedy of
+        H_k, k = 0 the initial guess) was returned instead of the last, because
+        it costs less on the data's linear model; None where the last was kept.
     """
 
     H: NDArray[np.float64]
@@ -78,6 +84,7 @@ class OfflineResult:
     cycle: tuple[int, ...] = ()
     extrapolations: int = 0
     rejected_extrapolations: int = 0
+    returned_iterate: int | None = None
 
     @property
     def iterations(self) -> int:
@@ -111,6 +118,10 @@ def train_offline(
     from cycles) and training goes on from the plain point. Every evaluation
     counts as an iteration, refused ones included; the returned H is always
     an evaluation (or a cycle's member), never an extrapolation.
+    With ``final_check="model"``, the returned policy is then checked against
+    every evaluated one on the data's linear model (:func:`_cheaper_on_model`);
+    the cheapest replaces it if it is cheaper (H_0 included: training then
+    keeps its start).
     Select the phase first (:meth:`SampleSet.for_phase`); all given samples
     are used.
 
@@ -189,6 +200,16 @@ def train_offline(
                 secant_from = (H, policy, distances[-1])
                 H = extrapolated
                 policy = make_policy(H, config)
+    returned_iterate = None
+    if config.final_check == "model":
+        evaluated = [k for k in range(len(iterates)) if k not in refused]
+        returned_iterate = _cheaper_on_model(
+            policy, [iterates[k] for k in evaluated],
+            [costs[k] for k in evaluated] if config.cycle_estimate == "model" else None, clean, config)
+        if returned_iterate is not None:
+            returned_iterate = evaluated[returned_iterate]
+            H = iterates[returned_iterate]
+            policy = make_policy(H, config)
     return OfflineResult(
         H=H,
         policy=policy,
@@ -202,6 +223,7 @@ def train_offline(
         cycle=cycle,
         extrapolations=extrapolations,
         rejected_extrapolations=len(refused),
+        returned_iterate=returned_iterate,
     )
 
 
@@ -247,6 +269,29 @@ def model_cost(policy: GreedyPolicy, samples: SampleSet, config: PiceConfig) -> 
         if not np.isfinite(x).all() or np.abs(x).max() > 1e6:
             return float("inf")
     return float(total.mean())
+
+
+def _cheaper_on_model(
+    policy: GreedyPolicy, candidates: list[NDArray[np.float64]], candidate_costs: list[float] | None,
+    samples: SampleSet, config: PiceConfig,
+) -> int | None:
+    """Index of the candidate H whose greedy policy is cheapest on the model, if cheaper than ``policy``.
+
+    Costs are :func:`model_cost` (``candidate_costs`` where training already
+    computed them); an infinite one is a closed loop that leaves the model's
+    |x| <= 1e6. None where ``policy`` costs no more than every candidate (a tie
+    keeps it). No margin: on systems 0-59 of benchmarks/pice_lqr.py, requiring
+    the candidate to be 1.05-10x cheaper changed no system, 1.02x two, and
+    none (1x) gave the lowest mean cost over the optimum (1.0183, the last
+    iterate 1.0197) with the same shares and gain errors.
+    """
+    if candidate_costs is None:
+        candidate_costs = [model_cost(make_policy(H, config), samples, config) for H in candidates]
+    if not candidates:
+        return None
+    best = int(np.argmin(candidate_costs))
+    last = model_cost(policy, samples, config)
+    return best if last > candidate_costs[best] else None
 
 
 # Smallest |rho| extrapolated. Exact evaluation makes policy iteration Newton-like where the

@@ -123,6 +123,18 @@ class PiceConfig:
         ||T(H_e) - H_e|| is below the plain step's ||f_i|| (the projected Bellman
         residual drops), otherwise training resumes from T(H_i), one evaluation
         later. **Not in the seed.** See :func:`pice_tuner.offline.train_offline`.
+    final_check : {"none", "model"}
+        Which policy offline training returns. "none" (default, the seed's): the
+        last iterate's (or a cycle's chosen member). "model": that policy's
+        discounted cost on a linear model fitted to the data
+        (:func:`pice_tuner.offline.model_cost`) is compared with that of every
+        policy training evaluated, the initial one included, and the cheapest is
+        returned where it costs less than the last.
+        **Not in the seed.** Exact policy improvement never raises the cost, so
+        a last policy the data's own model rates worse than an earlier one is
+        an artefact of the sampled evaluation: on 15 noisy samples
+        (15 equations for the 15 entries of H) LSTD can settle on a policy whose
+        closed loop diverges, at 4e5x the optimum (benchmarks/pice_lqr.py, system 135).
     """
 
     alpha: float = 0.9
@@ -143,6 +155,7 @@ class PiceConfig:
     cycle_estimate: Literal["q", "model"] = "q"
     cost_floor: bool = False
     acceleration: Literal["none", "secant"] = "none"
+    final_check: Literal["none", "model"] = "none"
 
     def __post_init__(self) -> None:
         if not 0.0 < self.alpha < 1.0:
@@ -169,6 +182,8 @@ class PiceConfig:
             raise ValueError(f"unknown cycle estimate {self.cycle_estimate!r}")
         if self.acceleration not in ("none", "secant"):
             raise ValueError(f"unknown acceleration {self.acceleration!r}")
+        if self.final_check not in ("none", "model"):
+            raise ValueError(f"unknown final check {self.final_check!r}")
 
     @property
     def n_x(self) -> int:

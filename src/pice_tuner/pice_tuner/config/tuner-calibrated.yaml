@@ -40,6 +40,17 @@ pice:
                                    # way); chosen on systems 0-59 alone. Held out: 93 %
                                    # against 92 % on 60-119, 97 % / 95 % either way on
                                    # 120-179 / 180-239
+  final_check: model               # the policy returned is the cheapest one training evaluated
+                                   # (its start included) on a linear model fitted to the data,
+                                   # where it is cheaper than the last (pice_tuner.offline):
+                                   # on 15 noisy samples, one per entry of H, LSTD can settle
+                                   # on a diverging policy (system 135: 4.1e5x the optimum; the
+                                   # start, u = 0, costs 18x). Chosen on systems 0-59: cost 97 %
+                                   # either way, mean cost over the optimum 1.0183 against
+                                   # 1.0197, same gain errors; the iterations are unchanged.
+                                   # 60-119 / 120-179 / 180-239: cost 93 / 93 / 95 % against
+                                   # 92 / 92 / 93 %, worst 1.8 / 18 / 1.9x against 11 / 4.1e5 /
+                                   # 3.0x (135 was seen before the choice)
 
 online:
   batch_size: 15                   # N_b (printed in the seed)

@@ -19,6 +19,7 @@ pice:
   cycle_tol: 0.0                   # a cycle is an exact repeat (within eps_a)
   cycle_estimate: q                # that cost from the policy's own Q (model-free)
   cost_floor: false                # E = PSD cone and ball, as in the seed
+  final_check: none                # the last policy (or a cycle's member) is returned
 
 online:
   batch_size: 15                   # N_b (printed in the seed)
