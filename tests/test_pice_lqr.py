@@ -4,7 +4,10 @@ The systems, their optimum (long-horizon MPC with the true model) and the
 scores are those of benchmarks/pice_lqr.py, which runs 60 of them; here a few
 that cover an inactive box with R_a = 1e-5 and 1e-2, an active box with and
 without process noise, one that cycles, the seed preset's 2-cycle (system 20),
-and one whose near-cycle the calibrated cycle_tol ends in time (system 36).
+and one whose near-cycle the calibrated cycle_tol ends in time (system 36);
+the secant option on a slow convergence (system 51); the final model check on
+a fixed point whose closed loop diverges (system 135); and Fig. 4a's scoring of
+each solver against a fitted linear model, on four noise-free systems as phases.
 """
 
 from __future__ import annotations
@@ -164,4 +167,44 @@ def test_the_final_model_check_refuses_a_diverging_fixed_point():
     assert np.array_equal(checked.H, initial_matrix(None, config))
     assert model_cost(checked.policy, lq.samples, config) < 1e-3 * model_cost(last.policy, lq.samples, config)
     assert lq.closed_loop_cost(checked.policy.batch) < 1e-3 * lq.closed_loop_cost(last.policy.batch)
+
+
+
+def test_fig4a_scores_each_solver_against_the_fitted_model_per_phase():
+    """The offline-convergence experiment's explanation, on four noise-free LQ systems as its phases.
+
+    Noise-free, the least-squares model of each phase's data is the true system, so the
+    experiment's error against it must be the benchmark's error against the truth.
+    """
+    from knee_fsm_ic.impedance import PHASE_NAMES
+    from kneesim.experiments.suite import _solver_comparison, _solver_notes
+    from pice_tuner.samples import SampleSet
+
+    # 15 samples each, R_a 1e-5 as in both presets; the box inactive on three, active on one.
+    lqs = [system(i) for i in (1, 37, 73, 0)]
+    parts = [lq.samples for lq in lqs]
+    data = SampleSet(np.concatenate([np.full(len(s.x), p, np.int8) for p, s in enumerate(parts)]),
+                     *(np.concatenate([getattr(s, f) for s in parts]) for f in ("x", "u", "g", "x_next")),
+                     meta={"subject": "LQ"})
+    rows = _solver_comparison([(0, {"data": data})], max(len(s.x) for s in parts))
+    solvers = ("paper schedule", "seed preset", "calibrated preset")
+    assert [(r["phase"], r["solver"]) for r in rows] == [(p, s) for p in PHASE_NAMES for s in solvers]
+    for lq, name in zip(lqs, PHASE_NAMES, strict=True):
+        mine = {r["solver"]: r for r in rows if r["phase"] == name}
+        for label in ("seed preset", "calibrated preset"):
+            assert mine[label]["model_cost_ratio"] >= 1.0 - 1e-6
+            if not lq.box_active:
+                preset = "seed" if label == "seed preset" else "calibrated"
+                result = train_offline(lq.samples, config=load_tuner_config(preset=preset).pice_config())
+                assert mine[label]["iterations"] == result.iterations
+                assert mine[label]["model_gain_error"] == pytest.approx(lq.gain_error(result.policy), abs=1e-7)
+                assert mine[label]["model_cost_ratio"] <= 1.0 + 1e-4
+        if not lq.box_active:  # the benchmark's goal, met by the calibrated solver
+            assert mine["calibrated preset"]["model_gain_error"] <= 1e-6
+            # The seed's schedule ends far from the gain (its steps vanish first).
+            assert mine["paper schedule"]["model_gain_error"] > 0.1
+    notes = _solver_notes(rows)
+    for name in PHASE_NAMES:
+        line = next(n for n in notes if n.startswith(f"{name}, medians over data sets:"))
+        assert all(f"{label} " in line for label in solvers) and "gain error" in line
 

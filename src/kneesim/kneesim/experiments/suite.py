@@ -564,6 +564,12 @@ def _solver_comparison(results: list[tuple[int, dict[str, Any]]], n: int) -> lis
 
 
 def _solver_notes(rows: list[dict[str, Any]]) -> list[str]:
+    """Report lines of :func:`_solver_comparison`'s rows: each solver over all phases, then per phase.
+
+    Per phase and solver: median iterations, how many trainings converged or
+    resolved a cycle within 10, and the median cost ratio and gain error on
+    the phase's fitted linear model ("n/a" where it has no LQR solution).
+    """
     notes = []
     for label in _solvers():
         mine = [r for r in rows if r["solver"] == label]
@@ -576,6 +582,21 @@ def _solver_notes(rows: list[dict[str, Any]]) -> list[str]:
                      f"linear model fitted to each phase's data, closed-loop cost over the model's "
                      f"box-constrained optimum median {_num(float(np.median(ratios)) if ratios else np.nan, 3)}"
                      f" (max {_num(max(ratios, default=np.nan), 3)}); solvers.csv per phase.")
+    for name in PHASE_NAMES:
+        cells = []
+        for label in _solvers():
+            mine = [r for r in rows if r["solver"] == label and r["phase"] == name]
+            if not mine:
+                continue
+            ended = sum((r["converged"] or r["cycle"]) and r["iterations"] <= 10 for r in mine)
+            ratios = [r["model_cost_ratio"] for r in mine if r["model_cost_ratio"] is not None]
+            gains = [r["model_gain_error"] for r in mine if r["model_gain_error"] is not None]
+            cells.append(f"{label} {np.median([r['iterations'] for r in mine]):g} iterations "
+                         f"({ended} of {len(mine)} ended within 10), model cost "
+                         f"{_num(float(np.median(ratios)) if ratios else np.nan, 3)}x, gain error "
+                         f"{f'{np.median(gains):.2g}' if gains else 'n/a'}")
+        if cells:
+            notes.append(f"{name}, medians over data sets: " + "; ".join(cells) + ".")
     return notes
 
 
