@@ -50,7 +50,9 @@ pice:
                                    # 1.0197, same gain errors; the iterations are unchanged.
                                    # 60-119 / 120-179 / 180-239: cost 93 / 93 / 95 % against
                                    # 92 / 92 / 93 %, worst 1.8 / 18 / 1.9x against 11 / 4.1e5 /
-                                   # 3.0x (135 was seen before the choice)
+                                   # 3.0x (135 was seen before the choice). Offline training
+                                   # only (the policy bank's pretraining included), not the
+                                   # online updates
 
 online:
   batch_size: 15                   # N_b (printed in the seed)
