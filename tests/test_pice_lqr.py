@@ -4,7 +4,10 @@ The systems, their optimum (long-horizon MPC with the true model) and the
 scores are those of benchmarks/pice_lqr.py, which runs 60 of them; here a few
 that cover an inactive box with R_a = 1e-5 and 1e-2, an active box with and
 without process noise, one that cycles, the seed preset's 2-cycle (system 20),
-and one whose near-cycle the calibrated cycle_tol ends in time (system 36).
+and one whose near-cycle the calibrated cycle_tol ends in time (system 36);
+the secant option on a slow convergence (system 51); the final model check on
+a fixed point whose closed loop diverges (system 135); and Fig. 4a's scoring of
+each solver against a fitted linear model, on four noise-free systems as phases.
 """
 
 from __future__ import annotations
@@ -15,8 +18,8 @@ from functools import cache
 import numpy as np
 import pytest
 from pice_tuner.config import load_tuner_config
-from pice_tuner.lq_check import LqSystem, make_system
-from pice_tuner.pice import train_offline
+from pice_tuner.lq_check import LqSystem, fitted_model, make_system
+from pice_tuner.pice import model_cost, train_offline
 from pice_tuner.qfunction import matrix_to_weights
 from pice_tuner.solvers import evaluate_policy, initial_matrix, make_policy, project_feasible
 
@@ -24,6 +27,7 @@ from pice_tuner import offline
 
 SYSTEMS = (1, 3, 6, 16, 44)
 SLOW = 51  # inactive box, 1 % noise, 15 samples: plain iteration contracts by 0.63 a step
+DIVERGING = 135  # inactive box, 5 % noise, 15 samples: a fixed point whose closed loop diverges
 
 
 @cache
@@ -97,14 +101,15 @@ def _plain_iterates(lq: LqSystem, config, steps: int):
 def test_without_acceleration_the_iteration_is_the_plain_one_bit_for_bit(preset):
     lq = system(SLOW)
     config = load_tuner_config(preset=preset).pice_config()
-    assert load_tuner_config(preset="seed").pice_config().acceleration == "none"
+    seed = load_tuner_config(preset="seed").pice_config()
+    assert seed.acceleration == "none" and seed.final_check == "none"
     config = dataclasses.replace(config, r_a_diag=lq.config.r_a_diag, acceleration="none",
-                                 cycle_rule="none", max_offline_iterations=12)
+                                 final_check="none", cycle_rule="none", max_offline_iterations=12)
     result = train_offline(lq.samples, config=config)
     H, distances = _plain_iterates(lq, config, 12)
     assert result.distances.tolist() == distances  # exactly, no tolerance
     assert np.array_equal(result.H, H)
-    assert result.extrapolations == 0
+    assert result.extrapolations == 0 and result.returned_iterate is None
 
 
 def test_the_secant_acceleration_ends_a_slow_steady_convergence_within_ten_iterations():
@@ -138,3 +143,68 @@ def test_a_refused_secant_step_resumes_from_the_plain_point(monkeypatch):
     # Each refusal cost exactly one evaluation; otherwise the plain iterates, to round-off.
     assert result.iterations == plain.iterations + result.rejected_extrapolations
     assert np.linalg.norm(result.H - plain.H) <= 1e-9
+
+
+def _discounted_radius(lq: LqSystem, A, B, policy) -> float:
+    """sqrt(alpha) max |eig(A + B K)|: >= 1 where the gain's discounted cost is unbounded."""
+    return float(np.sqrt(lq.config.alpha) * np.abs(np.linalg.eigvals(A + B @ policy.gain)).max())
+
+
+def test_the_final_model_check_refuses_a_diverging_fixed_point():
+    """System 135: 15 noisy samples for the 15 entries of H; training settles on a diverging policy."""
+    lq = system(DIVERGING)
+    assert not lq.box_active and lq.noise == 0.05 and len(lq.samples.x) == 15
+    A_fit, B_fit = fitted_model(lq.samples)
+    config = dataclasses.replace(calibrated(lq), final_check="none")
+    last = train_offline(lq.samples, config=config)
+    assert last.converged  # a fixed point of the sampled evaluation, ...
+    assert _discounted_radius(lq, lq.A, lq.B, last.policy) > 2.0  # ... whose true closed loop diverges
+    assert _discounted_radius(lq, A_fit, B_fit, last.policy) > 2.0  # and the data's model says so
+    assert lq.closed_loop_cost(last.policy.batch) > 1e4 * lq.optimal_cost
+    checked = train_offline(lq.samples, config=dataclasses.replace(config, final_check="model"))
+    assert checked.distances.tolist() == last.distances.tolist()  # the same iteration, ...
+    assert checked.returned_iterate == 0  # ... but it keeps the start (u = 0) it made worse
+    assert np.array_equal(checked.H, initial_matrix(None, config))
+    assert model_cost(checked.policy, lq.samples, config) < 1e-3 * model_cost(last.policy, lq.samples, config)
+    assert lq.closed_loop_cost(checked.policy.batch) < 1e-3 * lq.closed_loop_cost(last.policy.batch)
+
+
+
+def test_fig4a_scores_each_solver_against_the_fitted_model_per_phase():
+    """The offline-convergence experiment's explanation, on four noise-free LQ systems as its phases.
+
+    Noise-free, the least-squares model of each phase's data is the true system, so the
+    experiment's error against it must be the benchmark's error against the truth.
+    """
+    from knee_fsm_ic.impedance import PHASE_NAMES
+    from kneesim.experiments.suite import _solver_comparison, _solver_notes
+    from pice_tuner.samples import SampleSet
+
+    # 15 samples each, R_a 1e-5 as in both presets; the box inactive on three, active on one.
+    lqs = [system(i) for i in (1, 37, 73, 0)]
+    parts = [lq.samples for lq in lqs]
+    data = SampleSet(np.concatenate([np.full(len(s.x), p, np.int8) for p, s in enumerate(parts)]),
+                     *(np.concatenate([getattr(s, f) for s in parts]) for f in ("x", "u", "g", "x_next")),
+                     meta={"subject": "LQ"})
+    rows = _solver_comparison([(0, {"data": data})], max(len(s.x) for s in parts))
+    solvers = ("paper schedule", "seed preset", "calibrated preset")
+    assert [(r["phase"], r["solver"]) for r in rows] == [(p, s) for p in PHASE_NAMES for s in solvers]
+    for lq, name in zip(lqs, PHASE_NAMES, strict=True):
+        mine = {r["solver"]: r for r in rows if r["phase"] == name}
+        for label in ("seed preset", "calibrated preset"):
+            assert mine[label]["model_cost_ratio"] >= 1.0 - 1e-6
+            if not lq.box_active:
+                preset = "seed" if label == "seed preset" else "calibrated"
+                result = train_offline(lq.samples, config=load_tuner_config(preset=preset).pice_config())
+                assert mine[label]["iterations"] == result.iterations
+                assert mine[label]["model_gain_error"] == pytest.approx(lq.gain_error(result.policy), abs=1e-7)
+                assert mine[label]["model_cost_ratio"] <= 1.0 + 1e-4
+        if not lq.box_active:  # the benchmark's goal, met by the calibrated solver
+            assert mine["calibrated preset"]["model_gain_error"] <= 1e-6
+            # The seed's schedule ends far from the gain (its steps vanish first).
+            assert mine["paper schedule"]["model_gain_error"] > 0.1
+    notes = _solver_notes(rows)
+    for name in PHASE_NAMES:
+        line = next(n for n in notes if n.startswith(f"{name}, medians over data sets:"))
+        assert all(f"{label} " in line for label in solvers) and "gain error" in line
+
