@@ -1,8 +1,12 @@
-"""The node-side helpers that need no running graph: serialised message templates and their reading."""
+"""The node-side helpers that need no running graph: serialised message templates and their reading,
+the loop nodes' garbage-collection parameter."""
 
 from __future__ import annotations
 
 import math
+import os
+import subprocess
+import sys
 from array import array
 
 import numpy as np
@@ -145,3 +149,31 @@ def test_decoded_reads_other_layouts_through_its_message_reader():
     assert seen == [(9, 3)]
     with pytest.raises(RuntimeError):
         decoded.decode(serialize_message(other)[:20], cls)  # truncated: rclpy cannot read it
+
+
+# A process of one node that declares the loop nodes' gc parameter; its run() exits with the
+# number of objects gc.freeze() moved out of the collector's generations (capped at 1).
+GC_NODE = """
+import gc, sys
+from kneesim_core.node_support import GraphNode, declare, gc_param, run_node
+
+class Node(GraphNode):
+    def __init__(self):
+        super().__init__("gc_probe")
+        declare(self, [gc_param()])
+
+    def run(self, executor):
+        return min(gc.get_freeze_count(), 1)
+
+sys.exit(run_node("gc_probe", Node))
+"""
+
+
+@pytest.mark.parametrize(("mode", "frozen"), [(None, 1), ("default", 0)])
+def test_gc_parameter_freezes_the_start_up_s_objects_before_the_loop(mode, frozen):
+    """``gc`` (freeze by default): run_nodes calls gc.freeze() once the node is built; default leaves
+    Python's collector alone."""
+    argv = [sys.executable, "-c", GC_NODE] + ([] if mode is None else ["--ros-args", "-p", f"gc:={mode}"])
+    done = subprocess.run(argv, capture_output=True, text=True, timeout=60,
+                          env={**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"})
+    assert done.returncode == frozen, done.stderr[-2000:]

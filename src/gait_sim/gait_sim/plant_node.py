@@ -60,6 +60,7 @@ import math
 import sys
 import time
 from array import array
+from collections import deque
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -81,6 +82,7 @@ from kneesim_core.node_support import (
     Rejections,
     SenderGuard,
     declare,
+    gc_param,
     joint_state_template,
     publisher,
     pylon_wrench_template,
@@ -139,9 +141,15 @@ PARAMS = (
     Param("fault_probability", 0.05, "run time: encoder_spikes probability per sample", range=(0.0, 1.0),
           read_only=False),
     Param("diagnostics_period_s", 1.0, "period of /diagnostics [s of wall time]", range=(0.05, 60.0)),
+    gc_param(),
 )
 FAULT_PARAMS = ("fault_kind", "fault_magnitude", "fault_duration_s", "fault_delay_s", "fault_probability")
 EXIT_FELL = 3
+# Realtime: the missed deadlines kept for the statistics file, each as (tick, published, deadline),
+# and the overruns, whose ticks are skipped (lost samples), as (missed tick, resumed) [s,
+# time.perf_counter, the monotonic clock every process shares], for benchmarks/loop_profile.py
+# to set beside the collections and executor turns of the same moments.
+MISSED_KEPT = 20000
 SAFE_TORQUE_LIMIT_NM = 80.0  # the device's torque limit (fsm_ic's torque_limit_nm default)
 
 
@@ -248,6 +256,8 @@ class PlantNode(GraphNode):
         self.late_commands = 0
         self.command_timeouts = 0
         self.missed_deadlines = 0
+        self._missed_windows: deque = deque(maxlen=MISSED_KEPT)
+        self._overruns: deque = deque(maxlen=MISSED_KEPT)
         self._missing_since: float | None = None
         self._controller_lost = False
         self._lockstep = p["mode"] == "lockstep"
@@ -534,9 +544,10 @@ class PlantNode(GraphNode):
                 self._held_torque(), self.plant.t))
             self._ahead = None
             self._publish(sample)
-            self._publish_offset.add(time.perf_counter() - next_step)
+            published = time.perf_counter()
+            self._publish_offset.add(published - next_step)
             answered = self._sample_ns
-            next_step += period
+            tick, next_step = next_step, next_step + period
             more = (steps is None or self.plant.steps < steps) and not self._stop_now()
             while (remaining := next_step - time.perf_counter()) > 0.0:
                 if self._ahead is None and more and self._command_ns == answered:
@@ -546,8 +557,11 @@ class PlantNode(GraphNode):
             self._service(executor)
             if self._command_ns != answered:
                 self.missed_deadlines += 1
+                self._missed_windows.append((tick, published, next_step))
             if -remaining > period:
-                next_step = time.perf_counter()  # overran by a whole period: do not try to catch up
+                resumed = time.perf_counter()  # overran by a whole period: do not try to catch up
+                self._overruns.append((next_step, resumed))
+                next_step = resumed
 
     def _held_torque(self) -> float:
         """Realtime: the latest command (the answer, or at a tick without it the last one); safe if missing."""
@@ -604,6 +618,8 @@ class PlantNode(GraphNode):
 
     def _report(self) -> None:
         stats = self.statistics()
+        windows = {name: list(kept) for name, kept in (("missed_windows", self._missed_windows),
+                                                        ("overruns", self._overruns)) if kept}
         print(f"[{c.PLANT_NODE}] {stats['samples']} samples, {stats['sim_s']:.2f} sim s in "
               f"{stats['wall_s']:.2f} s "
               f"(RTF {stats['rtf']:.2f}); command timeouts {self.command_timeouts}, "
@@ -611,7 +627,7 @@ class PlantNode(GraphNode):
         if self.params["stats_path"]:
             path = Path(self.params["stats_path"])
             path.parent.mkdir(parents=True, exist_ok=True)
-            path.write_text(json.dumps(stats, indent=2))
+            path.write_text(json.dumps({**stats, **windows}, indent=2))
 
     def close(self) -> None:
         self.plant.close()

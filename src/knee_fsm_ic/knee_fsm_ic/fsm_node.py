@@ -97,6 +97,7 @@ from kneesim_core.node_support import (
     StartupError,
     declare,
     fsm_state_template,
+    gc_param,
     index_problem,
     joint_state_template,
     publisher,
@@ -156,6 +157,7 @@ PARAMS = (
           "tests and bag replay)"),
     Param("impedance_publisher", c.UPDATE_NODE, "the only node whose impedance commands are taken "
           "('' = any: tests and tools)"),
+    gc_param(),
 )
 
 

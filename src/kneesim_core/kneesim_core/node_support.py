@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import ctypes
 import functools
+import gc
 import math
 import signal
 import struct
@@ -120,6 +121,29 @@ class GraphNode(Node):
         self.refused_parameters += 1
         self.get_logger().warn(f"refused parameter change {names[:200]}: {reason} "
                                f"({self.refused_parameters} refused so far)")
+
+
+# Garbage collection of a 1 kHz node (its ``gc`` parameter, applied by run_nodes once the
+# nodes are built). A full collection traverses every tracked object, and after start-up
+# (rclpy, pybullet, scipy, numpy) that took 76-445 ms inside the loop, hundreds of late
+# samples in real time (benchmarks/loop_profile.py); gc.freeze() moves the start-up's
+# objects out of the collector's reach, so a collection traverses only what the loop made.
+GC_MODES = {"default": lambda: None, "freeze": gc.freeze}
+GC_PARAM_NAME = "gc"
+
+
+def gc_param(default: str = "freeze") -> Param:
+    """The ``gc`` parameter of a loop node: what happens to the start-up's objects before the loop."""
+    return Param(GC_PARAM_NAME, default, "garbage collection in the loop: freeze (gc.freeze() once the node "
+                 "is built: collections leave the start-up's objects alone) or default (Python's, "
+                 "unchanged)", choices=tuple(GC_MODES))
+
+
+def _apply_gc_mode(nodes: Sequence[Node]) -> None:
+    """The driver's (the last node's) ``gc`` mode, or the first that declares one."""
+    declared = [node for node in nodes if node.has_parameter(GC_PARAM_NAME)]
+    if declared:
+        GC_MODES[(nodes[-1] if nodes[-1] in declared else declared[0]).get_parameter(GC_PARAM_NAME).value]()
 
 
 _REQUIRED_TYPES = {float: Parameter.Type.DOUBLE, int: Parameter.Type.INTEGER, str: Parameter.Type.STRING}
@@ -837,16 +861,16 @@ def run_node(name: str, factory: Callable[[], Node], args: list[str] | None = No
     return run_nodes(name, [factory], args)
 
 
-def run_nodes(name: str, factories: Sequence[Callable[[], Node]], args: list[str] | None = None,
-              started: Callable[[], None] = lambda: None) -> int:
+def run_nodes(name: str, factories: Sequence[Callable[[], Node]], args: list[str] | None = None) -> int:
     """:func:`run_node` for several nodes in one process, on one executor (``kneesim launch --compose``).
 
     Each node keeps its name, parameters (node-specific ``-p node:name:=value``
     and its parameter file's section) and topics. The last node drives:
     it is given the others (``drive(others)``: their subscriptions join its
     loop) and its ``run(executor)`` is the process's; the executor serves
-    every node's parameter services and timers. ``started()`` is called once
-    the nodes are built, before the driver runs.
+    every node's parameter services and timers. Once the nodes are built, before the
+    driver runs, the ``gc`` parameter (:func:`gc_param`; the driver's where it has one) is
+    applied to the process.
     Returns the exit code as :func:`run_node`.
     """
     args = sys.argv if args is None else args
@@ -872,7 +896,7 @@ def run_nodes(name: str, factories: Sequence[Callable[[], Node]], args: list[str
         *driven, driver = nodes
         if driven:
             driver.drive(driven)
-        started()
+        _apply_gc_mode(nodes)
         run = getattr(driver, "run", None)
         if run is not None:
             code = run(executor)

@@ -17,3 +17,4 @@ plant:
     settle_s: 1.5             # > the recorder's discovery period, so it records from the first sample
     stats_path: ""
     stop_on_fall: true        # a fall ends the run: the plant exits with code 3
+    gc: freeze                # freeze | default: gc.freeze() after start-up, collections skip its objects

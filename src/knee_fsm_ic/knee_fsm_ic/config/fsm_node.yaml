@@ -16,3 +16,4 @@ fsm_ic:
     # max_impedance_step: 3 values [dK Nm/deg, d theta_e deg, dC Nms/deg], the impedance rate
     # limit. Unset = the controller configuration's `max_impedance_step`.
     diagnostics_period_s: 1.0     # /diagnostics, wall time
+    gc: freeze                    # freeze | default: gc.freeze() after start-up (kneesim_core.node_support)

@@ -10,18 +10,13 @@ sensor samples in the same wait as it waits for the commands
 (``PlantNode.drive``): a sample's round trip needs no second process to be
 scheduled, and DDS delivers between the two inside the process.
 
-``--gc freeze`` (before ``--ros-args``): ``gc.freeze()`` once the nodes are
-built, so that a full collection in the loop no longer traverses the
-start-up's objects (imports, pybullet, scipy): ``benchmarks/loop_profile.py``
-timed one such gen-2 collection in an 8 s lockstep run at 214-445 ms, a stall
-of hundreds of samples in real time; frozen, the longest pause was 1.4 ms.
-``benchmarks/graph_rtf.py --variants`` measures it against the default.
+Garbage collection is each node's ``gc`` parameter (``freeze`` by default, see
+``kneesim_core.node_support.GC_MODES``); the plant's, the driver's, holds for the process
+(``-p plant:gc:=default`` for Python's own).
 """
 
 from __future__ import annotations
 
-import argparse
-import gc
 import sys
 
 from gait_sim.plant_node import PlantNode
@@ -30,18 +25,9 @@ from kneesim_core.node_support import run_nodes
 
 from kneesim_core import contract as c
 
-GC_MODES = {"default": lambda: None, "freeze": gc.freeze}
-
 
 def main(args: list[str] | None = None) -> int:
-    args = sys.argv if args is None else args
-    parser = argparse.ArgumentParser(prog="kneesim-loop-pair", description=__doc__.splitlines()[0])
-    parser.add_argument("--gc", default="default", choices=list(GC_MODES),
-                        help="freeze: gc.freeze() after start-up")
-    split = args.index("--ros-args") if "--ros-args" in args else len(args)
-    options = parser.parse_args(args[1:split])
-    return run_nodes(f"{c.PLANT_NODE}+{c.FSM_NODE}", [FsmNode, PlantNode], [args[0], *args[split:]],
-                     started=GC_MODES[options.gc])
+    return run_nodes(f"{c.PLANT_NODE}+{c.FSM_NODE}", [FsmNode, PlantNode], sys.argv if args is None else args)
 
 
 if __name__ == "__main__":
