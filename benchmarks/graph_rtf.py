@@ -21,11 +21,12 @@ Usage::
     python benchmarks/graph_rtf.py --variants [--repeat 2] [--lockstep-seconds 10] [--realtime-seconds 30]
     python benchmarks/graph_rtf.py --observers 0 1 3 [--repeat 2] [--lockstep-seconds 10]
 
-``--variants`` compares the pair's process set-ups (``kneesim launch --compose``
-and ``kneesim-loop-pair``'s options) in rounds, each variant once a round:
-lockstep RTF of the pair alone and of the full graph, over the separate
-pair's of the same round, and the realtime full graph's late commands (a
-command not back before the next tick) as a fraction of the samples.
+``--variants`` compares the pair's set-ups (separate processes or ``kneesim launch
+--compose``; the pair's ``gc`` parameter, default or freeze) in rounds, each
+variant once a round: lockstep RTF of the pair alone and of the full graph, and
+the realtime full graph's late commands (a command not back before the next
+tick) as a fraction of the samples, each over the baseline's (separate, gc
+default) of the same round.
 
 ``--observers N ...`` measures what outside readers cost the loop: the lockstep
 full graph, separate and composed, with N rclpy subscriber processes on every
@@ -59,11 +60,12 @@ ATTRIBUTION = {"pair+recorder": (c.FSM_NODE, c.RECORDER_NODE),
 
 
 def run_graph(mode: str, seconds: float, name: str, others: tuple[str, ...], record: bool, domain: int,
-              out: Path, compose: bool = False, pair_options: tuple[str, ...] = ()) -> dict:
+              out: Path, compose: bool = False, gc_mode: str | None = None) -> dict:
     """Run the plant and the nodes ``others`` for ``seconds`` of sim time; the plant's statistics.
 
     The recorder is left out when ``record`` is false. ``compose``: plant and fsm_ic in one
-    process (``kneesim launch --compose``), started with ``pair_options`` (``kneesim-loop-pair``'s).
+    process (``kneesim launch --compose``); ``gc_mode``: the pair's ``gc`` parameter (None: the
+    YAML's).
     """
     args = argparse.Namespace(subject="AB1", task="treadmill", mode=mode, updates=0, seed=0, compose=compose)
     record = record and c.RECORDER_NODE in others
@@ -74,59 +76,72 @@ def run_graph(mode: str, seconds: float, name: str, others: tuple[str, ...], rec
     node = f"{c.PLANT_NODE}:" if compose else ""
     for n in commands:
         if n.name == c.PLANT_NODE:
-            n.argv[1:1] = pair_options
             n.argv += ["-p", f"{node}duration_s:={seconds}", "-p", f"{node}stats_path:={stats}",
                        "-p", f"{node}wait_for_nodes:={','.join(started)}"]
+            if gc_mode is not None and compose:
+                n.argv += ["-p", f"{c.PLANT_NODE}:gc:={gc_mode}", "-p", f"{c.FSM_NODE}:gc:={gc_mode}"]
+        if gc_mode is not None and not compose and n.name in (c.PLANT_NODE, c.FSM_NODE):
+            n.argv += ["-p", f"gc:={gc_mode}"]
     code = Supervisor(commands, graph_env(domain)).run(finisher=c.PLANT_NODE)
     if not stats.exists():
         raise RuntimeError(f"{mode} {name} graph failed (exit {code}) before the plant ran")
-    return {**json.loads(stats.read_text()), "exit": code}
+    result = json.loads(stats.read_text())
+    for windows in ("missed_windows", "overruns"):  # benchmarks/loop_profile.py's
+        result.pop(windows, None)
+    return {**result, "exit": code}
 
 
-# --variants: the pair's process set-ups compared, interleaved, in one invocation.
+# --variants: the pair's process set-ups compared, interleaved, in one invocation: (compose, gc).
+# The first is the baseline the lockstep RTFs are divided by.
+BASELINE = "separate gc=default"
 VARIANTS = {
-    "separate": (False, ()),
-    "composed": (True, ()),
-    "composed+gc_freeze": (True, ("--gc", "freeze")),
+    BASELINE: (False, "default"),
+    "separate gc=freeze": (False, "freeze"),
+    "composed gc=default": (True, "default"),
+    "composed gc=freeze": (True, "freeze"),
 }
 
 
 def compare_variants(args: argparse.Namespace, out: Path) -> int:
-    """Each variant in lockstep (the pair alone; the full graph for the two process layouts) and in
-    realtime (full graph), ``--repeat`` rounds interleaved; lockstep RTF over the separate pair's of
-    the same round, realtime late-command fraction."""
+    """Each variant in lockstep (the pair alone, the full graph) and in realtime (full graph),
+    ``--repeat`` rounds interleaved; over the baseline's same run of the same round: lockstep RTF,
+    realtime late-command fraction."""
     rows = []
     for round_ in range(args.repeat):
-        for variant, (compose, options) in VARIANTS.items():
+        for variant, (compose, gc_mode) in VARIANTS.items():
             for mode, graph, others, seconds in (("lockstep", "pair", PAIR, args.lockstep_seconds),
                                                  ("lockstep", "full", ALL, args.lockstep_seconds),
                                                  ("realtime", "full", ALL, args.realtime_seconds)):
-                # The full graph in lockstep: the process layouts only (the options act on the pair).
-                if seconds <= 0 or (mode, graph) == ("lockstep", "full") and options:
+                if seconds <= 0:
                     continue
-                name = f"{graph}_{variant}_{round_}"
+                name = f"{graph}_{variant.replace(' ', '_').replace('=', '_')}_{round_}"
                 try:
                     stats = run_graph(mode, seconds, name, others, not args.no_bag, args.domain_id, out,
-                                      compose, options)
+                                      compose, gc_mode)
                 except RuntimeError as error:
                     stats = {"error": str(error)}
                 rows.append({"round": round_, "variant": variant, "mode": mode, "graph": graph,
                              "load": os.getloadavg()[0], **stats})
-    print(f"{'round':>5s} {'variant':20s} {'run':14s} {'RTF':>6s} {'/sep.pair':>9s} {'late %':>7s} "
-          f"{'p99 ms':>7s} {'timeouts':>8s} {'load':>5s}")
+    print(f"{'round':>5s} {'variant':20s} {'run':14s} {'RTF':>6s} {'late %':>7s} {'/base':>6s} "
+          f"{'p99 ms':>7s} {'max ms':>7s} {'timeouts':>8s} {'load':>5s}")
     for row in rows:
         run = f"{row['mode']} {row['graph']}"
         if "error" in row:
             print(f"{row['round']:5d} {row['variant']:20s} {run:14s} {row['error']}")
             continue
-        base = next((r for r in rows if r["round"] == row["round"] and r["variant"] == "separate"
-                     and r["mode"] == "lockstep" and r["graph"] == "pair" and "rtf" in r), None)
-        ratio = row["rtf"] / base["rtf"] if base and row["mode"] == "lockstep" else math.nan
+        base = next((r for r in rows if r["round"] == row["round"] and r["variant"] == BASELINE
+                     and r["mode"] == row["mode"] and r["graph"] == row["graph"] and "rtf" in r), None)
         realtime = row["mode"] == "realtime"
-        late = 100.0 * row["missed_deadlines"] / max(row["samples"], 1) if realtime else math.nan
-        print(f"{row['round']:5d} {row['variant']:20s} {run:14s} {row['rtf']:6.2f} "
-              f"{ratio:9.2f} {late:7.2f} {row['latency_p99_ms']:7.3f} {row['command_timeouts']:8d} "
-              f"{row['load']:5.2f}")
+
+        def late(r: dict) -> float:
+            return 100.0 * r["missed_deadlines"] / max(r["samples"], 1) if r["mode"] == "realtime" else math.nan
+
+        # lockstep: RTF over the baseline's; realtime: late fraction over the baseline's
+        ratio = math.nan if base is None else late(row) / late(base) if realtime and late(base) > 0 \
+            else math.nan if realtime else row["rtf"] / base["rtf"]
+        print(f"{row['round']:5d} {row['variant']:20s} {run:14s} {row['rtf']:6.2f} {late(row):7.2f} "
+              f"{ratio:6.2f} {row['latency_p99_ms']:7.3f} {row['latency_max_ms']:7.1f} "
+              f"{row['command_timeouts']:8d} {row['load']:5.2f}")
     print(json.dumps(rows, indent=2))
     return 0
 
