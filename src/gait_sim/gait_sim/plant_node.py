@@ -481,7 +481,13 @@ class PlantNode(GraphNode):
         while self._command_ns != ns:
             remaining = deadline - time.perf_counter()
             if remaining <= 0.0:
-                return self._command_missing(timeout)
+                # What came while this process itself stood still (a collection, preemption) is
+                # taken before the command is called missing.
+                while self._command_ns != ns and self._hot.spin_once(0.0):
+                    pass
+                if self._command_ns != ns:
+                    return self._command_missing(timeout)
+                break
             self._hot.spin_once(min(remaining, 0.1))
         if self._missing_since is not None:
             self.get_logger().info(f"torque commands are back at t={self.plant.t:.3f} s")
