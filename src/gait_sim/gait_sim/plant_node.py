@@ -568,6 +568,12 @@ class PlantNode(GraphNode):
                 resumed = time.perf_counter()  # overran by a whole period: do not try to catch up
                 self._overruns.append((next_step, resumed))
                 next_step = resumed
+        # The answers still on their way to the last samples (a loaded controller lags by some)
+        # are taken, and counted late or rejected, within command_timeout_s: the statistics
+        # then account for the answers to every sample published.
+        deadline = time.perf_counter() + self.get_parameter("command_timeout_s").value
+        while rclpy.ok() and self._command_ns != self._sample_ns and time.perf_counter() < deadline:
+            self._hot.spin_once(max(0.0, deadline - time.perf_counter()))
 
     def _held_torque(self) -> float:
         """Realtime: the latest command (the answer, or at a tick without it the last one); safe if missing."""
