@@ -19,7 +19,7 @@ Usage::
 
     python benchmarks/graph_rtf.py [--lockstep-seconds 30] [--realtime-seconds 300] [--no-bag] [--attribute]
     python benchmarks/graph_rtf.py --variants [--repeat 2] [--lockstep-seconds 10] [--realtime-seconds 30]
-    python benchmarks/graph_rtf.py --observers 0 1 3 [--repeat 2] [--lockstep-seconds 10]
+    python benchmarks/graph_rtf.py --observers 0 1 3 [--observer-qos reliable best_effort] [--repeat 2]
 
 ``--variants`` compares the pair's set-ups (separate processes or ``kneesim launch
 --compose``; the pair's ``gc`` parameter, default or freeze) in rounds, each
@@ -30,9 +30,9 @@ default) of the same round.
 
 ``--observers N ...`` measures what outside readers cost the loop: the lockstep
 full graph, separate and composed, with N rclpy subscriber processes on every
-1 kHz topic (each with the contract's QoS, taking serialised messages as a bridge
-such as foxglove_bridge does), in rounds; RTF over the same layout's with no observer in the
-same round, and the messages each observer got.
+1 kHz topic (each with the contract's QoS, or best effort with ``--observer-qos``,
+taking serialised messages as a bridge such as foxglove_bridge does), in rounds; RTF over the
+same layout's with no observer in the same round, and the messages each observer got.
 """
 
 from __future__ import annotations
@@ -148,7 +148,7 @@ def compare_variants(args: argparse.Namespace, out: Path) -> int:
 
 # An outside reader of the 1 kHz topics; prints how many messages it took when SIGINT ends it.
 OBSERVER = textwrap.dedent("""
-    import json, signal, rclpy
+    import dataclasses, json, signal, sys, rclpy
     from rclpy.executors import ExternalShutdownException
     from kneesim_core import contract as c
     rclpy.init()
@@ -156,8 +156,11 @@ OBSERVER = textwrap.dedent("""
     got = [0]
     def count(msg):
         got[0] += 1
+    # The contract's QoS, or best effort with it (argv[1]), as a viewer may ask for.
+    def qos(t):
+        return c.qos_profile(dataclasses.replace(t.qos, reliable=sys.argv[1] == "reliable"))
     # raw: serialised messages, as a bridge (foxglove_bridge, a recorder) takes them.
-    subs = [node.create_subscription(c.msg_type(t.type), t.name, count, c.qos_profile(t.qos), raw=True)
+    subs = [node.create_subscription(c.msg_type(t.type), t.name, count, qos(t), raw=True)
             for t in c.TOPICS if t in (c.JOINT_STATE, c.PYLON_WRENCH, c.TORQUE_COMMAND, c.FSM_STATE)]
     print("ready", flush=True)
     try:
@@ -174,8 +177,8 @@ def compare_observers(args: argparse.Namespace, out: Path) -> int:
     env = graph_env(args.domain_id)
     for round_ in range(args.repeat):
         for compose in (False, True):
-            for count in args.observers:
-                observers = [subprocess.Popen([sys.executable, "-c", OBSERVER], env=env, text=True,
+            for count, qos in [(n, q) for n in args.observers for q in (args.observer_qos if n else ["-"])]:
+                observers = [subprocess.Popen([sys.executable, "-c", OBSERVER, qos], env=env, text=True,
                                               stdout=subprocess.PIPE) for _ in range(count)]
                 for observer in observers:
                     observer.stdout.readline()  # "ready": subscribed before the plant's first sample
@@ -189,10 +192,10 @@ def compare_observers(args: argparse.Namespace, out: Path) -> int:
                     observer.send_signal(signal.SIGINT)
                 taken = [json.loads(observer.communicate(timeout=30)[0].split()[-1] or "0")
                          for observer in observers]
-                rows.append({"round": round_, "layout": layout, "observers": count, "taken": taken,
+                rows.append({"round": round_, "layout": layout, "observers": count, "qos": qos, "taken": taken,
                              "load": os.getloadavg()[0], **stats})
-    print(f"{'round':>5s} {'layout':9s} {'observers':>9s} {'RTF':>6s} {'/none':>6s} {'timeouts':>8s} "
-          f"{'load':>5s}  messages taken per observer")
+    print(f"{'round':>5s} {'layout':9s} {'observers':>9s} {'qos':11s} {'RTF':>6s} {'/none':>6s} "
+          f"{'timeouts':>8s} {'load':>5s}  messages taken per observer")
     for row in rows:
         if "error" in row:
             print(f"{row['round']:5d} {row['layout']:9s} {row['observers']:9d} {row['error']}")
@@ -200,8 +203,8 @@ def compare_observers(args: argparse.Namespace, out: Path) -> int:
         base = next((r for r in rows if r["round"] == row["round"] and r["layout"] == row["layout"]
                      and r["observers"] == 0 and "rtf" in r), None)
         ratio = row["rtf"] / base["rtf"] if base else math.nan
-        print(f"{row['round']:5d} {row['layout']:9s} {row['observers']:9d} {row['rtf']:6.2f} {ratio:6.2f} "
-              f"{row['command_timeouts']:8d} {row['load']:5.2f}  {row['taken']}")
+        print(f"{row['round']:5d} {row['layout']:9s} {row['observers']:9d} {row['qos']:11s} {row['rtf']:6.2f} "
+              f"{ratio:6.2f} {row['command_timeouts']:8d} {row['load']:5.2f}  {row['taken']}")
     print(json.dumps(rows, indent=2))
     return 0
 
@@ -219,6 +222,8 @@ def main() -> int:
                         "gc.freeze), interleaved")
     parser.add_argument("--observers", type=int, nargs="+", metavar="N",
                         help="lockstep full graph with N outside subscribers on the 1 kHz topics, each N")
+    parser.add_argument("--observer-qos", nargs="+", default=["reliable"], choices=["reliable", "best_effort"],
+                        help="--observers: the observers' reliability, each in turn (history: the contract's)")
     parser.add_argument("--repeat", type=int, default=2, help="--variants, --observers: rounds")
     parser.add_argument("--domain-id", type=int, default=90 + os.getpid() % 10)
     args = parser.parse_args()
