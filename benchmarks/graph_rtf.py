@@ -184,7 +184,7 @@ def compare_observers(args: argparse.Namespace, out: Path) -> int:
                     observer.stdout.readline()  # "ready": subscribed before the plant's first sample
                 layout = "composed" if compose else "separate"
                 try:
-                    stats = run_graph("lockstep", args.lockstep_seconds, f"obs{count}_{layout}_{round_}",
+                    stats = run_graph("lockstep", args.lockstep_seconds, f"obs{count}_{qos}_{layout}_{round_}",
                                       ALL, not args.no_bag, args.domain_id, out, compose)
                 except RuntimeError as error:
                     stats = {"error": str(error)}
