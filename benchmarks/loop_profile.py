@@ -17,7 +17,7 @@ realtime the plant's missed deadlines are set beside them: which share of the
 late commands' periods each kind of event overlaps, against the share of all
 periods it overlaps (chance).
 
-Needs py-spy (the bench extra) and ptrace rights on the node processes.
+Needs py-spy (the bench extra) and ptrace rights on the node processes, unless ``--no-py-spy``.
 
 Usage::
 
