@@ -125,9 +125,11 @@ class GraphNode(Node):
 
 # Garbage collection of a 1 kHz node (its ``gc`` parameter, applied by run_nodes once the
 # nodes are built). A full collection traverses every tracked object, and after start-up
-# (rclpy, pybullet, scipy, numpy) that took 76-445 ms inside the loop, hundreds of late
-# samples in real time (benchmarks/loop_profile.py); gc.freeze() moves the start-up's
-# objects out of the collector's reach, so a collection traverses only what the loop made.
+# (rclpy, pybullet, scipy, numpy) that took 76-445 ms inside the plant's loop
+# (benchmarks/loop_profile.py), a stall in which the realtime plant publishes nothing (lost
+# samples) and the lockstep one uses up most of its command timeout; gc.freeze() moves the
+# start-up's objects out of the collector's reach, so a collection traverses only what the
+# loop made (longest pause 0.9-13 ms at load 7-9).
 GC_MODES = {"default": lambda: None, "freeze": gc.freeze}
 GC_PARAM_NAME = "gc"
 
