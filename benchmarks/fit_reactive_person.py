@@ -98,6 +98,9 @@ SEARCH = (
     ("residual_swing_lift", 0.1, 0.0, 0.6),
     ("residual_lift_s", 0.05, 0.0, 0.5),
     ("swing_knee_guard", 1.0, 0.0, 15.0),
+    # From the defaults' inf it stays at 4.0, above every hip's strength (2.5 Nm/kg), where it does
+    # not act: start from finite gains (--start) to search it. Searches before it, 24 gains.
+    ("pre_swing_hip_limit", 0.4, 0.3, 4.0),
 )
 DEFAULT_CASES = ("AB1:treadmill:0", "AB1:treadmill:1", "AB1:treadmill:2", "TF1:treadmill:0")
 

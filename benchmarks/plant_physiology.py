@@ -5,7 +5,8 @@ playback of gait_sim.human; ``reactive``: the physics-driven person of gait_sim.
 ``reflex``: the muscle-reflex person of gait_sim.reflex), walks the FSM controller
 (Dempster-Shafer detector) at the person's default impedance (the FSM's configured one for the
 scripted person, knee_fsm_ic.factory.PUBLISHED_IMPEDANCE for the reactive and reflex ones)
-and prints, over the strides between true prosthetic heel strikes after the first two:
+and prints, over the strides between true prosthetic heel strikes after the first two (noise
+seed 0, or one row per seed of ``--seeds``, the task column then ``task:seed``):
 
 - walked: seconds without a fall (goal 120); n, stride: strides measured, mean stride [s]
 - stance: prosthetic stance fraction, mean (goal 0.58-0.70 every stride)
@@ -24,9 +25,10 @@ and prints, over the strides between true prosthetic heel strikes after the firs
 Strides run from true prosthetic heel strike to the next; a contact or flight shorter than
 50 ms is taken for a bounce, not a step.
 
-``--reactive-gains ab1_treadmill`` (``ab1_treadmill_swing``, ``treadmill``, ``both_tasks``) walks
-the reactive person with gait_sim.person.AB1_TREADMILL_GAINS (AB1_TREADMILL_SWING_GAINS,
-TREADMILL_GAINS, BOTH_TASKS_GAINS; CMA-ES searches) instead of its defaults;
+``--reactive-gains ab1_treadmill`` (``ab1_treadmill_swing``, ``treadmill``, ``both_tasks``,
+``robust_treadmill``) walks the reactive person with gait_sim.person.AB1_TREADMILL_GAINS
+(AB1_TREADMILL_SWING_GAINS, TREADMILL_GAINS, BOTH_TASKS_GAINS, ROBUST_TREADMILL_GAINS; CMA-ES
+searches) instead of its defaults;
 ``--reflex-gains searched`` the reflex person with gait_sim.reflex.SEARCHED_GAINS.
 
 ``--directions`` prints instead, per subject and task (reactive person), whether the person
@@ -37,8 +39,9 @@ by :data:`DIRECTIONS` (STF K up should lower the STF peak, SWF theta_e down lowe
 peak, SWE C up lengthen SWE), or the time of a fall.
 
 Run: .venv/bin/python benchmarks/plant_physiology.py [--seconds 120] [--persons scripted reactive reflex]
-     [--reactive-gains default|ab1_treadmill|ab1_treadmill_swing|treadmill|both_tasks]
-     [--reflex-gains default|searched] [--directions [--direction-seconds 30] [--direction-seeds 0 1]]
+     [--reactive-gains default|ab1_treadmill|ab1_treadmill_swing|treadmill|both_tasks|robust_treadmill]
+     [--reflex-gains default|searched] [--seeds 0 1 2]
+     [--directions [--direction-seconds 30] [--direction-seeds 0 1]]
 """
 
 from __future__ import annotations
@@ -51,6 +54,7 @@ from gait_sim.person import (
     AB1_TREADMILL_GAINS,
     AB1_TREADMILL_SWING_GAINS,
     BOTH_TASKS_GAINS,
+    ROBUST_TREADMILL_GAINS,
     TREADMILL_GAINS,
     ReactiveGains,
 )
@@ -65,7 +69,7 @@ from kneesim.sim.walk import WalkLog, walk
 TASKS = ("treadmill", "level_ground")
 REACTIVE_GAINS = {"default": None, "ab1_treadmill": AB1_TREADMILL_GAINS,
                   "ab1_treadmill_swing": AB1_TREADMILL_SWING_GAINS, "treadmill": TREADMILL_GAINS,
-                  "both_tasks": BOTH_TASKS_GAINS}
+                  "both_tasks": BOTH_TASKS_GAINS, "robust_treadmill": ROBUST_TREADMILL_GAINS}
 REFLEX_GAINS = {"default": None, "searched": SEARCHED_GAINS}
 SKIP_STRIDES = 2  # gait initiation, as a gait lab drops it
 # Schwartz, Rozumalski and Trost 2008 (J Biomech 41:1639), mean knee flexion [deg] every 2 %
@@ -236,6 +240,7 @@ if __name__ == "__main__":
     parser.add_argument("--direction-seconds", type=float, default=30.0)
     parser.add_argument("--direction-seeds", nargs="+", type=int, default=[0, 1])
     parser.add_argument("--reflex-gains", choices=REFLEX_GAINS, default="default")
+    parser.add_argument("--seeds", nargs="+", type=int, default=[0], help="noise seeds, one row each")
     args = parser.parse_args()
     if args.directions:
         for subject in args.subjects:
@@ -251,10 +256,12 @@ if __name__ == "__main__":
     for person in args.persons:
         for subject in args.subjects:
             for task in args.tasks:
-                clearance = ToeClearance()
-                plant, log = walk(subject, task, args.seconds, seed=0, person=person, on_step=clearance,
-                                  reactive_gains=REACTIVE_GAINS[args.reactive_gains],
-                                  reflex_gains=REFLEX_GAINS[args.reflex_gains])
-                row = measure(log, plant, clearance)
-                print(f"{person:9s} {subject:7s} {task:12s} "
-                      + " ".join(_cell(row, key, fmt) for key, _, fmt in COLUMNS), flush=True)
+                for seed in args.seeds:
+                    clearance = ToeClearance()
+                    plant, log = walk(subject, task, args.seconds, seed=seed, person=person, on_step=clearance,
+                                      reactive_gains=REACTIVE_GAINS[args.reactive_gains],
+                                      reflex_gains=REFLEX_GAINS[args.reflex_gains])
+                    row = measure(log, plant, clearance)
+                    label = task if args.seeds == [0] else f"{task[:9]}:{seed}"
+                    print(f"{person:9s} {subject:7s} {label:12s} "
+                          + " ".join(_cell(row, key, fmt) for key, _, fmt in COLUMNS), flush=True)

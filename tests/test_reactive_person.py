@@ -23,6 +23,7 @@ from gait_sim.person import (
     AB1_TREADMILL_GAINS,
     AB1_TREADMILL_SWING_GAINS,
     BOTH_TASKS_GAINS,
+    ROBUST_TREADMILL_GAINS,
     TREADMILL_GAINS,
     LegState,
 )
@@ -203,6 +204,26 @@ def test_the_both_tasks_gains_walk_level_ground_without_a_handrail() -> None:
     assert 0.56 < walk["stance"] < 0.62, walk["stance"]
     assert walk["r"] > 0.85 and walk["rms_deg"] < 11.0, walk
     assert 55.0 < walk["swing_peak_deg"] < 72.0 and walk["cv_pct"] < 3.0, walk
+
+
+def test_the_robust_treadmill_gains_walk_where_the_both_tasks_gains_fall() -> None:
+    """ROBUST_TREADMILL_GAINS on AB2's treadmill walk (seed 0, 20 s), where BOTH_TASKS_GAINS
+    falls at 5.8 s: it walks, with swing peak, stance maximum, knee curve and stride CV inside
+    issue 19's acceptance ranges. Measured 2026-12-21, 20 s: swing peak 51.2 deg at 70 %,
+    stance maximum 19.8 deg at 10 %, r 0.918 / RMS 8.3 deg against Schwartz, CV 4.75 %; still
+    short of it: stance 0.545, toe-off knee 11.9 deg, sound GRF humps 1.89 / 1.91 BW (120 s:
+    benchmarks/plant_physiology.py --persons reactive --reactive-gains robust_treadmill)."""
+    fit = _fit_module()
+    old = fit.walk_case("AB2", "treadmill", 0, 20.0, BOTH_TASKS_GAINS)
+    new = fit.walk_case("AB2", "treadmill", 0, 20.0, ROBUST_TREADMILL_GAINS)
+    assert old["walked_s"] < 10.0, old["walked_s"]
+    assert new["walked_s"] == pytest.approx(20.0, abs=0.01) and new["strides"] >= 14, new
+    assert 45.0 <= new["swing_peak_deg"] <= 65.0 and 66 <= new["swing_peak_pct"] <= 76, new
+    # The stance maximum sits at the goal's edge (19.8 deg against <= 20): half a degree of slack.
+    assert 5.0 <= new["stance_max_deg"] <= 20.5 and new["stance_max_pct"] < 25, new
+    assert new["r"] > 0.9 and new["rms_deg"] < 10.0, new
+    assert 1.0 <= new["cv_pct"] <= 5.5, new["cv_pct"]
+    assert new["stance"] > 0.52 and new["hump1_bw"] < 2.1, new  # not yet 0.58 and 1.4 BW
 
 
 def test_the_person_reacts_to_the_impedance_in_the_expected_direction() -> None:

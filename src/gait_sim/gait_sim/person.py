@@ -43,6 +43,10 @@ balance controller (Yin, Loken and van de Panne 2007; notes and parameters in
   the motor's 80 Nm: lift 0.2 rad for 0.2 s with guard 2 Nm/rad/kg lengthened the
   prosthetic stance 0.31 -> 0.50 and lowered the first sound GRF hump 3.96 -> 2.67 BW, but
   fell at 16.9 s; guard alone at 1-6 fell in 1.4-5.9 s.
+* **Pulls off gently** (optional): in pre-swing the hip's torque is at most
+  :attr:`ReactiveGains.pre_swing_hip_limit` per kg, the hip-flexor pull-off of Winter's H3
+  burst (about 0.6 Nm/kg in able-bodied walking; gait_sim.human.PULL_OFF_NM_PER_KG) rather
+  than the whole hip strength. Unlimited (inf) in the defaults.
 * Hip torques saturate at the person's strength: :attr:`ReactiveGains.hip_strength_nm_per_kg`
   of body mass for the sound hip, times the residual limb's length fraction for a
   transfemoral residual hip (a shorter lever and less muscle).
@@ -115,6 +119,7 @@ class ReactiveGains:
     residual_swing_lift: float = 0.0  # [rad] residual-hip target above placement early in swing
     residual_lift_s: float = 0.0  # [s] of prosthetic swing with the lifted target
     swing_knee_guard: float = 0.0  # [Nm/rad/kg] residual-hip extension per rad of late-swing knee flexion
+    pre_swing_hip_limit: float = math.inf  # [Nm/kg] the pre-swing hip's flexion/extension torque at most
 
 
 # The first seed-robust basin: AB1 on the treadmill walks 30 s without a fall on noise seeds
@@ -130,58 +135,6 @@ class ReactiveGains:
 # still walks. The first run searched 20 gains (weight_shift_s came after), so a rerun takes
 # another path.
 AB1_TREADMILL_GAINS = ReactiveGains(
-    lean_target=0.0409, trunk_stiffness=8.5175, trunk_damping_time=0.1788, swing_hip=0.4183,
-    c_d=0.1126, c_v=0.3797, hip_stiffness=10.8603, hip_damping_time=0.1705, pre_swing_hip_gain=0.3563,
-    min_swing_s=0.2653, early_swing_s=0.3736, stance_knee=0.2304, swing_knee_early=1.2105,
-    knee_stiffness=4.933, push_off_ankle=-0.2083, vault_ankle=-0.2654, vault_s=0.3417,
-    swing_ankle=0.3979, ankle_stiffness=12.4241, weight_shift_s=0.0012, knee_guard=5.4629,
-)
-
-
-# The second basin, with the residual hip's swing strategy (residual_swing_lift,
-# residual_lift_s, swing_knee_guard) and the search cost of physiology (stance fraction,
-# sound GRF humps, handrail force, knee shape against Schwartz, stride CV; survival first).
-# AB1 on the treadmill walks 120 s on noise seeds 0, 1 and 2: prosthetic stance 0.56 of the
-# stride, swing peak 45 deg at 74 %, stance maximum 20 deg, r 0.83 / RMS 10.4 deg against
-# Schwartz, sound GRF humps 1.64 / 1.29 BW (AB1_TREADMILL_GAINS: 0.31, 18 deg at 52 %,
-# 38 deg, -0.34 / 22.3 deg, 3.96 / 1.85 BW). What it is not: a normative stride (0.97 s
-# against 1.35 s; CV 8-10 % against 1-5 %), pre-swing flexion (toe-off knee 15 deg
-# against >= 25), free walking (68 N on the handrail, about as much as before), an upright
-# trunk (lean target 8.8 deg), nor a gait of the other cases: AB2's treadmill walk 120 s on
-# seed 0 but 2 s on seed 1, AB1 level ground and TF1 treadmill fall within 3 s
-# (benchmarks/plant_physiology.py --persons reactive --reactive-gains ab1_treadmill_swing
-# prints the table). Found on 2026-12-20 by
-#   benchmarks/fit_reactive_person.py --out fitB.json --start start.json --sigma 0.5 --seed 2
-#       --cases AB1:treadmill:0 AB1:treadmill:1 AB1:treadmill:2
-# (start.json: AB1_TREADMILL_GAINS with residual_swing_lift 0.2, residual_lift_s 0.2,
-# swing_knee_guard 2.0, cost 1.49; here 0.072 at generation 3, 20 s per case), rounded to
-# 4 decimals, which still walks.
-AB1_TREADMILL_SWING_GAINS = ReactiveGains(
-    lean_target=0.1533, trunk_stiffness=8.2345, trunk_damping_time=0.1734, swing_hip=0.3908,
-    c_d=0.0, c_v=0.3856, hip_stiffness=9.8045, hip_damping_time=0.164, pre_swing_hip_gain=0.3578,
-    min_swing_s=0.2521, early_swing_s=0.4124, stance_knee=0.1793, swing_knee_early=1.2822,
-    knee_stiffness=6.2435, push_off_ankle=-0.0724, vault_ankle=-0.2832, vault_s=0.3893,
-    swing_ankle=0.4705, ankle_stiffness=10.7812, weight_shift_s=0.0258, knee_guard=3.6949,
-    residual_swing_lift=0.3088, residual_lift_s=0.2072, swing_knee_guard=2.2398,
-)
-
-# The first basin in which every subject walks the treadmill: AB1, TF1 and TF2 on noise
-# seed 0 and AB2 on seed 1 walk 120 s, with prosthetic stance 0.54-0.56 of the stride, swing
-# peak 41-57 deg at 68-70 %, stance maximum 17-21 deg, r 0.72-0.94 / RMS 6.8-12.5 deg against
-# Schwartz, sound GRF humps 1.2-1.9 / 1.4-1.5 BW (AB1_TREADMILL_SWING_GAINS: AB2, TF1 and TF2
-# fell in 2-10 s). What it is not: seed-robust (other seeds, 120 s: TF2 120 and 120 s; AB1
-# 38 and 82 s; TF1 10.6 and 10.8 s; AB2 16.3 s on seed 0 and 14.4 s on seed 2), a normative
-# stride (1.03-1.10 s against 1.35 s; CV 4-18 % against 1-5 %), pre-swing flexion (toe-off
-# knee 11-21 deg against >= 25), a stance quite long enough (0.54 against 0.58-0.70), free
-# walking (47-66 N on the handrail), an upright trunk (lean target 8.7 deg), nor a
-# level-ground walk: without the handrail AB2 falls at 12.7 s, the others within 4 s
-# (benchmarks/plant_physiology.py --persons reactive --reactive-gains treadmill prints the
-# seed-0 table). Found on 2026-12-20 by
-#   benchmarks/fit_reactive_person.py --out fitC.json --start swing.json --sigma 0.3 --seed 3
-#       --cases AB1:treadmill:0 AB2:treadmill:1 TF1:treadmill:0 TF2:treadmill:0
-# (swing.json: AB1_TREADMILL_SWING_GAINS, cost 2.35 on these cases; here 0.064, generation
-# 1 of 6, 20 s per case), rounded to 4 decimals, which still walks those four cases 120 s.
-TREADMILL_GAINS = ReactiveGains(
     lean_target=0.0409, trunk_stiffness=8.5175, trunk_damping_time=0.1788, swing_hip=0.4183,
     c_d=0.1126, c_v=0.3797, hip_stiffness=10.8603, hip_damping_time=0.1705, pre_swing_hip_gain=0.3563,
     min_swing_s=0.2653, early_swing_s=0.3736, stance_knee=0.2304, swing_knee_early=1.2105,
@@ -268,6 +221,40 @@ BOTH_TASKS_GAINS = ReactiveGains(
     residual_swing_lift=0.3701, residual_lift_s=0.2044, swing_knee_guard=1.953,
 )
 
+# The first basin in which every subject walks the treadmill on every seed: AB1, AB2, TF1 and
+# TF2 walk it 120 s on noise seeds 0, 1 and 2 (BOTH_TASKS_GAINS: AB2 falls at 5.8 s on seed 0),
+# and AB1 on seed 1 and AB2 on seed 0 walk level ground 120 s without a handrail (stance
+# 0.58-0.59, r 0.90-0.92, CV 0.8-0.9 %). On the treadmill (seed 0): prosthetic stance
+# 0.547-0.559, swing peak 44.6-57.7 deg at 70-72 %, stance maximum 19.5-25 deg at 10-12 %, r
+# 0.92-0.97 / RMS 6.5-8.3 deg against Schwartz, stride CV 4.0-5.0 % for AB2 and TF2 (AB1 7.6 %,
+# TF1 6.7 %), and TF2's sound GRF humps 1.01 / 1.26 BW (AB1 1.72 / 1.45, AB2 1.91 / 1.93, TF1
+# 1.40 / 1.50). What it is not: level-ground robust (AB1 falls at 8.7 s on seed 0, where
+# BOTH_TASKS_GAINS walks, and at 4.3 s on seed 2; AB2 within 2.3 s on seeds 1 and 2; TF1 and
+# TF2 within 3 s on every seed), pre-swing flexion (toe-off knee 11-17 deg on the treadmill,
+# 21-23 on level ground, against >= 25), a treadmill stance of 0.58-0.70, a soft level-ground
+# landing (first sound GRF hump 3.4 BW), a normative stride (1.07-1.11 s against 1.35 s), free
+# treadmill walking (53-72 N on the handrail) or an upright trunk (lean target 8.7 deg). Its
+# pre_swing_hip_limit (2.55 Nm/kg) lies above every hip's strength, so it does not act
+# (benchmarks/plant_physiology.py --persons reactive --reactive-gains robust_treadmill
+# --seeds 0 1 2 prints the table). Found on 2026-12-21 by
+#   benchmarks/fit_reactive_person.py --out fitE.json --start both.json --sigma 0.3 --seed 5
+#       --cases AB1:treadmill:0 TF1:treadmill:0 AB2:treadmill:0 AB1:level_ground:1
+#               AB2:level_ground:0 TF1:level_ground:0
+# (both.json: BOTH_TASKS_GAINS with pre_swing_hip_limit 2.5, cost 1.43 on these cases; here
+# 0.694, the best of generation 4; stopped after 8; 20 s per case: TF1's level ground falls at 2.9 s, the
+# other five walk 20 s), rounded to 4 decimals. Generation 6's best (0.691) walked fewer
+# cases 120 s (AB2's treadmill fell at 1.9 s on seeds 1 and 2, AB1's level ground at 11 s on
+# seed 0), so it is not the one kept.
+ROBUST_TREADMILL_GAINS = ReactiveGains(
+    lean_target=0.1518, trunk_stiffness=7.9134, trunk_damping_time=0.1903, swing_hip=0.3799,
+    c_d=0.1735, c_v=0.3741, hip_stiffness=8.9845, hip_damping_time=0.1575, pre_swing_hip_gain=0.3792,
+    min_swing_s=0.2396, early_swing_s=0.4292, stance_knee=0.1878, swing_knee_early=1.3113,
+    knee_stiffness=6.4949, push_off_ankle=-0.0985, vault_ankle=-0.2699, vault_s=0.3917,
+    swing_ankle=0.5153, ankle_stiffness=10.4339, weight_shift_s=0.0034, knee_guard=4.2787,
+    residual_swing_lift=0.3942, residual_lift_s=0.2048, swing_knee_guard=2.2562, pre_swing_hip_limit=2.5536,
+)
+
+
 class ReactivePerson:
     """The person's controller: joint torques from the body's state, once per step.
 
@@ -303,6 +290,7 @@ class ReactivePerson:
         self._kd_ankle = self._kp_ankle * g.ankle_damping_time
         self._knee_guard = g.knee_guard * mass_kg
         self._swing_knee_guard = g.swing_knee_guard * mass_kg
+        self._pre_swing_limit = g.pre_swing_hip_limit * mass_kg
         sound_strength = g.hip_strength_nm_per_kg * mass_kg
         self.hip_strength = (sound_strength, sound_strength * residual_length_fraction)
         self.reset()
@@ -362,6 +350,7 @@ class ReactivePerson:
             pd -= self._swing_knee_guard * knees[1]
         if state[swing] is LegState.PRE_SWING:
             pd *= g.pre_swing_hip_gain
+            pd = min(max(pd, -self._pre_swing_limit), self._pre_swing_limit)
         hip[swing] = pd
         # A stance foot off the ground (a bounce) cannot carry the trunk's torque: the hip
         # would whip the unloaded leg back. It only damps until the foot is down again.
