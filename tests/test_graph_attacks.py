@@ -156,7 +156,8 @@ def test_a_rogue_node_moves_no_knee_and_is_reported(tmp_path):
     plant_health = [_values(m) for m in diagnostics if decode_status(m).name == c.PLANT_NODE]
     fsm_health = [_values(m) for m in diagnostics if decode_status(m).name == c.FSM_NODE]
     assert int(plant_health[-1]["foreign_publishers"]) == 2  # bad_input_peer and the second fsm_ic
-    impostors = [decode_status(m).message for m in faults if "another node named fsm_ic" in decode_status(m).message]
+    messages = [decode_status(m).message for m in faults]
+    impostors = [text for text in messages if "another node named fsm_ic" in text]
     assert len(impostors) == 1 and impostors[0].startswith(f"second publisher on {c.TORQUE_COMMAND.name}")
     assert int(plant_health[-1]["foreign_commands_refused"]) > 2000
     assert int(fsm_health[-1]["foreign_publishers"]) == 3
