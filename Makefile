@@ -48,7 +48,7 @@ test: $(STAMP) ros-source
 	$(BIN)/ruff check src tests benchmarks ros_ws/src
 	# The in-process tests on every core, then the ROS-graph tests alone: their real-time
 	# deadlines are wall-clock (tests/conftest.py names them).
-	$(BIN)/python -m pytest -q -m "not ros_graph" -n auto --dist loadgroup
+	$(BIN)/python -m pytest -q -m "not ros_graph" -n auto --dist loadfile
 	$(BIN)/python -m pytest -q -m ros_graph
 
 # bags/sample: 9 s of sim time of the default graph (8 strides, the first update computed;

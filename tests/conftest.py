@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+from filelock import FileLock
 from kneesim.experiments.provenance import README_BEGIN, README_END
 
 from kneesim import cli
@@ -19,28 +20,31 @@ ROS_GRAPH_MODULES = frozenset({
 })
 
 
-@pytest.hookimpl(tryfirst=True)  # before xdist's own hook reads the groups
 def pytest_collection_modifyitems(config, items) -> None:
-    """Mark the ROS-graph modules, and keep each module on one xdist worker (its module
-    fixtures are built once), with every test of ``quick_all`` on the same one."""
     for item in items:
-        module = item.path.stem
-        if module in ROS_GRAPH_MODULES:
+        if item.path.stem in ROS_GRAPH_MODULES:
             item.add_marker(pytest.mark.ros_graph)
-        group = "quick_all" if "quick_all" in item.fixturenames else module
-        item.add_marker(pytest.mark.xdist_group(group))
 
 
 @pytest.fixture(scope="session")
-def quick_all(tmp_path_factory) -> tuple[Path, Path]:
+def quick_all(tmp_path_factory, worker_id) -> tuple[Path, Path]:
     """``kneesim experiment all --quick`` (seed 0, one trial, default initial impedance, both tuner
     presets) into a temporary docs/ folder, with a README whose results block it rewrites.
 
+    Made once per test run: under pytest-xdist every worker has a session of its own, so the
+    first worker to need it runs it and the others wait for it and read it (tests only read it).
+
     Returns (docs folder, README path); the reports are under ``docs/results/<preset>/<experiment>``.
     """
-    docs = tmp_path_factory.mktemp("docs")
+    shared = tmp_path_factory.getbasetemp()
+    shared = shared.parent if worker_id != "master" else shared
+    docs, done = shared / "quick_all_docs", shared / "quick_all_docs.done"
     readme = docs / "README.md"
-    readme.write_text(f"# x\n\nbefore\n\n{README_BEGIN}\nold figures\n{README_END}\n\nafter\n")
-    assert cli.main(["experiment", "all", "--quick", "--trials", "1", "--initial", "default",
-                     "--out", str(docs / "results"), "--readme", str(readme)]) == 0
+    with FileLock(f"{docs}.lock"):
+        if not done.exists():
+            docs.mkdir()
+            readme.write_text(f"# x\n\nbefore\n\n{README_BEGIN}\nold figures\n{README_END}\n\nafter\n")
+            assert cli.main(["experiment", "all", "--quick", "--trials", "1", "--initial", "default",
+                             "--out", str(docs / "results"), "--readme", str(readme)]) == 0
+            done.touch()
     return docs, readme
