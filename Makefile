@@ -47,9 +47,10 @@ run: $(STAMP) ros-source
 test: $(STAMP) ros-source
 	$(BIN)/ruff check src tests benchmarks ros_ws/src
 	# The in-process tests on every core, then the ROS-graph tests alone: their real-time
-	# deadlines are wall-clock (tests/conftest.py names them).
-	$(BIN)/python -m pytest -q -m "not ros_graph" -n auto --dist loadfile
-	$(BIN)/python -m pytest -q -m ros_graph
+	# deadlines are wall-clock (tests/conftest.py names them). Both parts always run.
+	$(BIN)/python -m pytest -q -m "not ros_graph" -n auto --dist loadfile; in_process=$$?; \
+	$(BIN)/python -m pytest -q -m ros_graph; ros_graph=$$?; \
+	test $$in_process -eq 0 && test $$ros_graph -eq 0
 
 # bags/sample: 9 s of sim time of the default graph (8 strides, the first update computed;
 # about 4.5 MiB), to open at once: kneesim bag info|plot, Foxglove with docs/foxglove/kneesim_layout.json.

@@ -31,7 +31,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 PYPROJECT = tomllib.loads((ROOT / "pyproject.toml").read_text())
 # What the 3.12 check installs: the pins of the algorithm modules' dependencies, and pytest.
-PURE_DEPENDENCIES = ("numpy", "scipy", "osqp", "pydantic", "PyYAML", "pytest")
+PURE_DEPENDENCIES = ("numpy", "scipy", "osqp", "pydantic", "PyYAML", "pytest", "filelock")  # filelock: conftest
 PY312_TESTS = ["tests/test_pice_core.py", "tests/test_features.py"]
 
 
