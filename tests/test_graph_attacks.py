@@ -17,34 +17,17 @@ from array import array
 from pathlib import Path
 
 import test_graph_bad_input as bad_input
+from graph_peer import IMPOSTOR_TORQUE_NM, PEER, ROGUE_TORQUE_NM, Peer, just_after, sample_pair, torque_command
 from kneesim_core.codecs import decode_impedance, decode_status
 from std_msgs.msg import Float64MultiArray
-from test_graph_bad_input import BIN, FSM_IC, PEER, Peer, _sample_pair, domain_id, env_for, start, stop
+from test_graph_bad_input import BIN, FSM_IC, domain_id, env_for, start, stop
 
 from kneesim_core import contract as c
 
 fsm_graph = bad_input.fsm_graph  # fsm_ic alone, fed by the test's peer
 
-ROGUE_TORQUE_NM = 60.0
-IMPOSTOR_TORQUE_NM = 61.0  # from a second node that names itself fsm_ic
-
-
 def _values(msg) -> dict[str, str]:
     return decode_status(msg).values
-
-
-def _command(stamp, name: str, efforts: list[float]):
-    msg = c.msg_type(c.TORQUE_COMMAND.type)()
-    msg.header.stamp = stamp
-    msg.name = [name]
-    msg.effort = array("d", efforts)
-    return msg
-
-
-def _just_after(stamp):
-    """A stamp 1 ns after ``stamp``: the newest command the real-time plant would apply."""
-    after = type(stamp)(sec=stamp.sec, nanosec=stamp.nanosec + 1)
-    return after if after.nanosec < 1_000_000_000 else type(stamp)(sec=stamp.sec + 1, nanosec=0)
 
 
 PERIOD_NS = round(1e9 / c.DEFAULT_RATE_HZ)  # the plants here run at the default rate
@@ -105,9 +88,9 @@ def test_a_rogue_node_moves_no_knee_and_is_reported(tmp_path):
                 stamp = joints[answered].header.stamp
                 answered += 1
                 name = "evil_joint" if answered % 2 else c.JOINT_NAME
-                pub_command.publish(_command(_just_after(stamp), name, [ROGUE_TORQUE_NM]))
+                pub_command.publish(torque_command(just_after(stamp), name, [ROGUE_TORQUE_NM]))
                 if answered > 500:  # once the real fsm_ic's commands are in use
-                    pub_impostor.publish(_command(_just_after(stamp), c.JOINT_NAME, [IMPOSTOR_TORQUE_NM]))
+                    pub_impostor.publish(torque_command(just_after(stamp), c.JOINT_NAME, [IMPOSTOR_TORQUE_NM]))
             t = len(joints) * 1e-3
             if t > 2.0 and "update" not in attacked:  # a small, valid change of the set in force
                 attacked.add("update")
@@ -119,13 +102,13 @@ def test_a_rogue_node_moves_no_knee_and_is_reported(tmp_path):
             if t > 2.5 and "restart" not in attacked:  # a forged plant restart
                 attacked.add("restart")
                 for k in range(1, 30):
-                    joint, wrench = _sample_pair(k * 1e-3, 0.3, 300.0)
+                    joint, wrench = sample_pair(k * 1e-3, 0.3, 300.0)
                     pub_joint.publish(joint)
                     pub_wrench.publish(wrench)
             if t > 3.0 and "future" not in attacked:  # far-future joint states, without their load
                 attacked.add("future")
                 for k in range(2000):
-                    pub_joint.publish(_sample_pair(1e5 + k * 1e-3, 0.3, 300.0)[0])
+                    pub_joint.publish(sample_pair(1e5 + k * 1e-3, 0.3, 300.0)[0])
         peer.spin_until(lambda: False, timeout=1.0)
         assert attacked == {"update", "restart", "future"}, attacked
         assert fsm.poll() is None
@@ -188,7 +171,7 @@ def test_malformed_torque_commands_are_rejected_not_applied(tmp_path):
                 stamp = joints[answered].header.stamp
                 name, efforts = bad[answered % 3]
                 answered += 1
-                pub.publish(_command(stamp, name, efforts))
+                pub.publish(torque_command(stamp, name, efforts))
         peer.spin_until(lambda: False, timeout=0.5)
         output = plant.communicate(timeout=30)[0]
     finally:
@@ -245,12 +228,12 @@ def test_far_future_halves_are_dropped_within_a_window(fsm_graph):
     k = 0
     while not commands:  # fsm_ic has a sample: the window starts there
         k += 1
-        for msg in _sample_pair(k * 1e-3, 0.1, 600.0):
+        for msg in sample_pair(k * 1e-3, 0.1, 600.0):
             msg_pub = pub_joint if msg.__class__.__name__ == "JointState" else pub_wrench
             msg_pub.publish(msg)
         assert peer.spin_until(lambda: bool(commands), timeout=0.2) or k < 100
     for i in range(5000):
-        pub_joint.publish(_sample_pair(1e5 + i * 1e-3, 0.1, 600.0)[0])
+        pub_joint.publish(sample_pair(1e5 + i * 1e-3, 0.1, 600.0)[0])
         if i % 100 == 0:
             peer.executor.spin_once(timeout_sec=0.0)
 

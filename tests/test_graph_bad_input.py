@@ -16,18 +16,16 @@ from array import array
 from pathlib import Path
 
 import pytest
-import rclpy
 from gait_sim.subject import body_weight_n, load_subject
+from graph_peer import PEER, Peer, sample_pair
 from kneesim_core.codecs import decode_status
 from kneesim_core.node_support import EXIT_BAD_PARAMETERS
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
-from rclpy.node import Node
 
 from kneesim_core import contract as c
 
 BIN = Path(sys.executable).parent
-PEER = "bad_input_peer"
 # fsm_ic has no body weight of its own: it needs the subject's, as the launchers pass it
 # (kneesim.ros_tools.launch.graph_definition). More -p or --params-file arguments may follow.
 BODY_WEIGHT = f"body_weight_n:={body_weight_n(load_subject('AB1'))!r}"
@@ -40,45 +38,6 @@ def domain_id(offset: int) -> int:
 
 def env_for(domain: int) -> dict[str, str]:
     return {**os.environ, "ROS_DOMAIN_ID": str(domain), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
-
-
-class Peer:
-    """The test's side of the graph: its own rclpy context and node on ``domain``."""
-
-    def __init__(self, domain: int, name: str = PEER) -> None:
-        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-        self.context = rclpy.Context()
-        rclpy.init(context=self.context, domain_id=domain)
-        self.node = Node(name, context=self.context)
-        self.executor = rclpy.executors.SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-        self.received: dict[str, list] = {}
-        self.subscriptions = {}
-
-    def listen(self, topic: c.Topic) -> list:
-        messages = self.received.setdefault(topic.name, [])
-        self.subscriptions[topic.name] = self.node.create_subscription(
-            c.msg_type(topic.type), topic.name, messages.append, c.qos_profile(topic.qos))
-        return messages
-
-    def matched(self, topic: c.Topic) -> bool:
-        """True once our subscription of ``topic`` is matched with a publisher."""
-        return self.subscriptions[topic.name].get_publisher_count() > 0
-
-    def publisher(self, topic: c.Topic):
-        return self.node.create_publisher(c.msg_type(topic.type), topic.name, c.qos_profile(topic.qos))
-
-    def spin_until(self, condition, timeout: float = 20.0) -> bool:
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
-            if condition():
-                return True
-            self.executor.spin_once(timeout_sec=0.05)
-        return condition()
-
-    def close(self) -> None:
-        self.node.destroy_node()
-        rclpy.shutdown(context=self.context)
 
 
 def start(argv: list[str], env: dict[str, str]) -> subprocess.Popen:
@@ -105,18 +64,6 @@ def fsm_graph():
     peer.close()
 
 
-def _sample_pair(t: float, angle: float, load: float):
-    joint = c.msg_type(c.JOINT_STATE.type)()
-    wrench = c.msg_type(c.PYLON_WRENCH.type)()
-    sec, nanosec = c.stamp_of(t)
-    for msg in (joint, wrench):
-        msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
-    joint.name = [c.JOINT_NAME]
-    joint.position, joint.velocity, joint.effort = array("d", [angle]), array("d", [0.0]), array("d", [0.0])
-    wrench.wrench.force.z = load
-    return joint, wrench
-
-
 def test_nan_joint_states_are_rejected_counted_and_answered(fsm_graph):
     fsm, peer = fsm_graph
     commands = peer.listen(c.TORQUE_COMMAND)
@@ -129,7 +76,7 @@ def test_nan_joint_states_are_rejected_counted_and_answered(fsm_graph):
     k = 0
     while not commands:
         k += 1
-        joint, wrench = _sample_pair(k * 1e-3, 0.1, 600.0)
+        joint, wrench = sample_pair(k * 1e-3, 0.1, 600.0)
         pub_joint.publish(joint)
         pub_wrench.publish(wrench)
         assert peer.spin_until(lambda: bool(commands), timeout=0.2) or k < 100
@@ -137,7 +84,7 @@ def test_nan_joint_states_are_rejected_counted_and_answered(fsm_graph):
     commands.clear()
     angles = [0.1] * 20 + [math.nan] * 50 + [0.1] * 20  # a run of 50 bad samples, more than the hold
     for i, angle in enumerate(angles):
-        joint, wrench = _sample_pair((k + 1 + i) * 1e-3, angle, 600.0)
+        joint, wrench = sample_pair((k + 1 + i) * 1e-3, angle, 600.0)
         pub_joint.publish(joint)
         pub_wrench.publish(wrench)
         peer.executor.spin_once(timeout_sec=0.0)
