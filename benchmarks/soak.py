@@ -165,6 +165,9 @@ def bag_figures(bag: Path) -> dict:
             if is_forged_sample(msg):
                 forged[topic] += 1
                 continue
+            if topic == c.JOINT_STATE.name and len(msg.effort) != 1:
+                forged[f"{topic} without one effort"] += 1  # not the plant's layout
+                continue
             sensors[topic] += 1
             if topic == c.JOINT_STATE.name:
                 sample_ns.append(_ns(msg))
