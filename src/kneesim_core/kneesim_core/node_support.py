@@ -369,13 +369,11 @@ class SenderGuard:
         """Whether ``gid``, a publisher of the expected node's name, is (now) the one in use."""
         now = time.monotonic()
         if gid != self._in_use and self._in_use is not None and now - self._in_use_at < self.HANDOVER_S:
-            if gid not in self._reported:
-                self._reported.add(gid)
-                self.foreign_publishers += 1
-                self._on_foreign(f"second publisher on {self.topic.name}: another node named "
-                                 f"{self.expected_node} (gid {gid.hex()}) while gid {self._in_use.hex()} "
-                                 f"is in use; only the one in use is accepted until it is silent for "
-                                 f"{self.HANDOVER_S} s")
+            if gid not in self._reported:  # the message is built once, not for every refused command
+                self._report_once(gid, f"second publisher on {self.topic.name}: another node named "
+                                  f"{self.expected_node} (gid {gid.hex()}) while gid {self._in_use.hex()} "
+                                  f"is in use; only the one in use is accepted until it is silent for "
+                                  f"{self.HANDOVER_S} s")
             return False
         self._in_use, self._in_use_at = gid, now
         return True
@@ -394,13 +392,17 @@ class SenderGuard:
                 self._report(bytes(info.endpoint_gid)[:16], info)
 
     def _report(self, gid: bytes, info: Any) -> None:
+        who = f"{info.node_namespace.rstrip('/')}/{info.node_name}"
+        self._report_once(gid, f"second publisher on {self.topic.name}: node {who} (gid {gid.hex()}); only "
+                          f"{self.expected_node}'s messages are accepted")
+
+    def _report_once(self, gid: bytes, message: str) -> None:
+        """Count and report publisher ``gid`` the first time it is refused."""
         if gid in self._reported:
             return
         self._reported.add(gid)
         self.foreign_publishers += 1
-        who = f"{info.node_namespace.rstrip('/')}/{info.node_name}"
-        self._on_foreign(f"second publisher on {self.topic.name}: node {who} (gid {gid.hex()}); only "
-                         f"{self.expected_node}'s messages are accepted")
+        self._on_foreign(message)
 
 
 UNKNOWN_HOLD = 1000  # messages of not-yet-known publishers held by HotTopics ...
