@@ -309,11 +309,23 @@ class Attacker(threading.Thread):
         self.sent["future_burst"] += FUTURE_BURST
 
 
+def nodes_on(domain: int, listen_s: float = 3.0) -> set[str]:
+    """The names of the nodes already on ROS domain ``domain`` (after ``listen_s`` of discovery)."""
+    probe = Peer(domain, name="soak_domain_probe")
+    try:
+        probe.spin_until(lambda: False, timeout=listen_s)
+        return {name for name, _ in probe.node.get_node_names_and_namespaces()} - {"soak_domain_probe"}
+    finally:
+        probe.close()
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--minutes", type=float, default=30.0, help="wall-clock minutes of real time")
     parser.add_argument("--sample-s", type=float, default=10.0, help="memory sampling period [s]")
-    parser.add_argument("--domain-id", type=int, default=80 + os.getpid() % 10)
+    # Outside the graph tests' domains (1-100) and the other benchmarks' (80-99): a soak beside a test
+    # run would otherwise record the other graph's faults.
+    parser.add_argument("--domain-id", type=int, default=201 + os.getpid() % 31)
     parser.add_argument("--keep-bag", default="", help="copy the bag here (default: deleted)")
     parser.add_argument("--attacks", action="store_true", help="inject issue 24's attacks in rotation")
     parser.add_argument("--attack-every-s", type=float, default=3.0, help="one attack every this many s")
@@ -332,6 +344,11 @@ def main() -> int:
         elif n.name == c.UPDATE_NODE:
             # The soak outlasts a tuning trial: no cap, and the node stays up after a success.
             n.argv += ["-p", "max_updates:=100000", "-p", "exit_at_trial_end:=false"]
+    others = nodes_on(args.domain_id)
+    if others:
+        print(f"ROS domain {args.domain_id} is not private: nodes {sorted(others)} are on it; "
+              f"choose another with --domain-id", file=sys.stderr)
+        return 1
     load_at_start = os.getloadavg()
     sampler = MemorySampler(nodes, args.sample_s)
     sampler.start()
@@ -359,6 +376,7 @@ def main() -> int:
     samples = stats["samples"]
     report = {
         "minutes": stats["wall_s"] / 60.0, "exit": code, "bag_complete": summary.complete,
+        "domain_id": args.domain_id,
         # The machine's load from others as well: (1, 5, 15 min) load averages at the start and the end.
         "cores": os.cpu_count(), "load_average": {"start": load_at_start, "end": load_at_end},
         # After the ordered stop: 0 = the node lived to the end and stopped cleanly.
@@ -398,7 +416,7 @@ def main() -> int:
           f"{trips['sample']} on a late sample")
     start_load, end_load = ("/".join(f"{x:.2f}" for x in load) for load in (load_at_start, load_at_end))
     print(f"{report['cores']} cores, load average (1/5/15 min) {start_load} at the start, "
-          f"{end_load} at the end")
+          f"{end_load} at the end; ROS domain {args.domain_id}, no other node on it at the start")
     print("dropped: " + ", ".join(f"{k} {v}" for k, v in report["dropped"].items()))
     print("torque commands: " + ", ".join(f"{k} {v}" for k, v in coverage.items()))
     print("node exit codes: " + ", ".join(f"{k} {v}" for k, v in report["node_exit_codes"].items())

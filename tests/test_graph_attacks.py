@@ -65,7 +65,8 @@ def _graph(domain: int, duration_s: float, *plant_args: str) -> tuple[subprocess
 
 def test_a_rogue_node_moves_no_knee_and_is_reported(tmp_path):
     """Rows 2, 4 and 5: a second node's torque commands, impedance update and forged sensor samples;
-    and torque commands from a second node named fsm_ic, once the real one is in use."""
+    and torque commands from a second node named fsm_ic, once the real one is in use, also while the
+    real one sends nothing for 1 s (stopped with SIGSTOP, as a controller starved under load is)."""
     domain = domain_id(40)
     fsm, plant = _graph(domain, 5.0)
     peer = Peer(domain)  # named bad_input_peer: a node the graph does not expect on any topic
@@ -81,6 +82,7 @@ def test_a_rogue_node_moves_no_knee_and_is_reported(tmp_path):
         assert peer.spin_until(lambda: len(joints) > 0 and impedance, timeout=60), "the plant did not start"
         answered = 0
         attacked = set()
+        stopped_at = None
         while plant.poll() is None:
             peer.executor.spin_once(timeout_sec=0.001)
             # Answer every sample first, 1 ns after its stamp: before the fix, the plant applied it.
@@ -109,14 +111,24 @@ def test_a_rogue_node_moves_no_knee_and_is_reported(tmp_path):
                 attacked.add("future")
                 for k in range(2000):
                     pub_joint.publish(sample_pair(1e5 + k * 1e-3, 0.3, 300.0)[0])
+            if t > 3.3 and "starve" not in attacked:  # before the fix the impostor took over after 0.5 s
+                attacked.add("starve")
+                fsm.send_signal(signal.SIGSTOP)
+                stopped_at = time.monotonic()
+            if stopped_at is not None and time.monotonic() - stopped_at > 1.0:
+                fsm.send_signal(signal.SIGCONT)
+                stopped_at = None
+        if stopped_at is not None:
+            fsm.send_signal(signal.SIGCONT)
         peer.spin_until(lambda: False, timeout=1.0)
-        assert attacked == {"update", "restart", "future"}, attacked
+        assert attacked == {"update", "restart", "future", "starve"}, attacked
         assert fsm.poll() is None
         rc_fsm, fsm_out = stop(fsm)
         plant_out = plant.communicate(timeout=30)[0]
     finally:
         for proc in (plant, fsm):
             if proc.poll() is None:
+                proc.send_signal(signal.SIGCONT)
                 proc.kill()
                 proc.wait()
         peer.close()

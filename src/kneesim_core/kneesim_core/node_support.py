@@ -306,8 +306,17 @@ class SenderGuard:
     name; only DDS Security (SROS2, see the README) authenticates it. What the
     guard can do without it, it does: one publisher of the expected name is in
     use at a time (the first to send), and another of that name is refused and
-    reported until the one in use has been silent for ``HANDOVER_S``, as a node
-    restarted after a SIGKILL is (about 1.6 s).
+    reported, with two exceptions:
+
+    * **a successor**: a publisher that first appeared (in the graph or by a message)
+      after the one in use last sent, once that one has been silent for
+      ``HANDOVER_S``: a node restarted after a SIGKILL is one (it comes back after
+      about 1.6 s). A publisher that was already there while the one in use spoke is
+      never its successor, however long the one in use is then silent (a controller
+      starved of samples under load stops sending for a second or more);
+    * **an earlier one back**: a publisher that was in use before the one in use now
+      takes over again when it speaks, and the later one is refused from then on: a
+      successor that came up while the first was only starved gives way to it.
 
     Parameters
     ----------
@@ -335,6 +344,8 @@ class SenderGuard:
         self.foreign_publishers = 0
         self._in_use: bytes | None = None  # GID of the expected node's publisher in use ...
         self._in_use_at = 0.0  # ... and when it last sent [s, monotonic]
+        self._first_seen: dict[bytes, float] = {}  # publishers of the expected name: first seen [s, monotonic]
+        self._use_order: dict[bytes, int] = {}  # publishers once in use: in which order they came into use
         # When the message being delivered was published [ns since the epoch, the publisher's clock]:
         # a latched topic's history is older than the subscriber.
         self.source_ns = 0
@@ -360,21 +371,41 @@ class SenderGuard:
                     return None
                 ok = not self.expected_node or info.node_name == self.expected_node
                 self._verdicts[gid] = ok
-                if not ok:
+                if ok:
+                    self._seen(gid)
+                else:
                     self._report(gid, info)
                 return ok
         return None
 
+    def _seen(self, gid: bytes) -> None:
+        """Note when publisher ``gid`` of the expected name was first seen."""
+        if gid not in self._first_seen:
+            if len(self._first_seen) >= self._KEEP:  # keep the ones that have been in use
+                self._first_seen = {k: v for k, v in self._first_seen.items() if k in self._use_order}
+            self._first_seen[gid] = time.monotonic()
+
     def _in_use_by(self, gid: bytes) -> bool:
         """Whether ``gid``, a publisher of the expected node's name, is (now) the one in use."""
         now = time.monotonic()
-        if gid != self._in_use and self._in_use is not None and now - self._in_use_at < self.HANDOVER_S:
-            if gid not in self._reported:  # the message is built once, not for every refused command
-                self._report_once(gid, f"second publisher on {self.topic.name}: another node named "
-                                  f"{self.expected_node} (gid {gid.hex()}) while gid {self._in_use.hex()} "
-                                  f"is in use; only the one in use is accepted until it is silent for "
-                                  f"{self.HANDOVER_S} s")
-            return False
+        in_use = self._in_use
+        if in_use is not None and gid != in_use:
+            earlier = self._use_order.get(gid, len(self._use_order)) < self._use_order[in_use]
+            successor = (now - self._in_use_at >= self.HANDOVER_S
+                         and self._first_seen.get(gid, now) > self._in_use_at)
+            if earlier:
+                self._report_once(in_use, f"second publisher on {self.topic.name}: gid {gid.hex()} of "
+                                  f"{self.expected_node}, in use before, speaks again; gid {in_use.hex()}, "
+                                  f"which took over during its silence, is refused from now on")
+            elif not successor:
+                if gid not in self._reported:  # the message is built once, not for every refused command
+                    self._report_once(gid, f"second publisher on {self.topic.name}: another node named "
+                                      f"{self.expected_node} (gid {gid.hex()}) while gid {in_use.hex()} "
+                                      f"is in use; only the one in use, or one that appears after it has "
+                                      f"been silent for {self.HANDOVER_S} s, is accepted")
+                return False
+        if gid != in_use:
+            self._use_order.setdefault(gid, len(self._use_order))
         self._in_use, self._in_use_at = gid, now
         return True
 
@@ -383,12 +414,15 @@ class SenderGuard:
 
         Two endpoints of the expected node are not reported: a node restarted
         after a SIGKILL shows beside its dead predecessor until the latter's
-        discovery lease runs out.
+        discovery lease runs out. When each of them first appeared is noted: only
+        one that appeared after the one in use last sent can succeed it.
         """
         if not self.expected_node:
             return
         for info in self._node.get_publishers_info_by_topic(self.topic.name):
-            if info.node_name not in (self.expected_node, UNKNOWN_NODE_NAME):
+            if info.node_name == self.expected_node:
+                self._seen(bytes(info.endpoint_gid)[:16])
+            elif info.node_name != UNKNOWN_NODE_NAME:
                 self._report(bytes(info.endpoint_gid)[:16], info)
 
     def _report(self, gid: bytes, info: Any) -> None:
