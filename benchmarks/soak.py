@@ -18,7 +18,9 @@ realtime`` (every node its own process; the recorder on), lets the plant run
   statistics;
 - memory: resident set size of every node process, sampled every
   ``--sample-s``; growth = last sample - the sample one minute in (after
-  start-up), and the fitted slope [MiB/h];
+  start-up), the fitted slope [MiB/h], and the course: the RSS at the start and at each
+  quarter of the run after that minute, with the slope of the last half (growth that levels
+  off is the allocator's, growth that keeps its slope a leak);
 - the watchdog trips ``fsm_ic`` reported (each one is 20 ms without a sample);
 - every node's exit code after the ordered stop (0: it lived to the end and stopped cleanly)
   and its restarts.
@@ -118,8 +120,17 @@ class MemorySampler(threading.Thread):
             t, rss = np.array(samples).T
             late = t >= min(WARMUP_S, t[-1] / 2)
             slope = np.polyfit(t[late], rss[late], 1)[0] * 3600.0 if late.sum() >= 2 else float("nan")
+            # Growth that levels off (allocator arenas filling) tells itself from a leak by its course:
+            # the RSS at each fifth of the run after the warm-up, and the slope of its last half.
+            t_late, rss_late = t[late], rss[late]
+            marks = np.linspace(t_late[0], t_late[-1], 5)
+            course = [float(rss_late[np.searchsorted(t_late, m, side="right") - 1]) for m in marks]
+            last = t_late >= marks[2]
+            last_slope = np.polyfit(t_late[last], rss_late[last], 1)[0] * 3600.0 if last.sum() >= 2 \
+                else float("nan")
             out[name] = {"start_mib": float(rss[late][0]), "end_mib": float(rss[-1]),
-                         "growth_mib": float(rss[-1] - rss[late][0]), "slope_mib_per_h": float(slope)}
+                         "growth_mib": float(rss[-1] - rss[late][0]), "slope_mib_per_h": float(slope),
+                         "course_mib": course, "last_half_slope_mib_per_h": float(last_slope)}
         return out
 
 
@@ -423,7 +434,9 @@ def main() -> int:
           + "; restarts: " + ", ".join(f"{k} {v}" for k, v in supervisor.restarts.items()))
     for name, m in report["memory"].items():
         print(f"memory {name:20s} {m['start_mib']:7.1f} -> {m['end_mib']:7.1f} MiB "
-              f"({m['growth_mib']:+.1f} MiB, {m['slope_mib_per_h']:+.1f} MiB/h)")
+              f"({m['growth_mib']:+.1f} MiB, {m['slope_mib_per_h']:+.1f} MiB/h; at each quarter "
+              + " / ".join(f"{x:.1f}" for x in m["course_mib"])
+              + f" MiB; last half {m['last_half_slope_mib_per_h']:+.1f} MiB/h)")
     if attacker is not None:
         attacks = report["attacks"]
         print("attacks injected (messages): " + ", ".join(
