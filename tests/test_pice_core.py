@@ -590,14 +590,19 @@ def test_online_pice_stays_stopped_while_enough_updates_are_on_target():
     assert learner.learning and learner.events[-1].kind == "reactivate"
 
 
-def test_online_nan_sample_is_logged_but_not_used():
-    learner = OnlinePice(PiceConfig(), calibrated_online(exploration_sd=0.0))
+@pytest.mark.parametrize("update_check", ["none", "model"])
+def test_online_nan_sample_is_logged_but_not_used(update_check):
+    learner = OnlinePice(PiceConfig(), calibrated_online(exploration_sd=0.0, update_check=update_check))
     rng = np.random.default_rng(3)
     for k in range(15):
         x = rng.uniform(-1, 1, 2)
         x_next = np.array([np.nan, 0.0]) if k == 4 else rng.uniform(-1, 1, 2)
         event = learner.record(x, rng.uniform(-1, 1, 3), x_next)
-    assert event.kind == "update" and event.info.n_dropped == 1 and event.info.n_used == 14
+    assert event.info.n_dropped == 1 and event.info.n_used == 14
+    # Random transitions: the linear model fitted to the 14 finite ones (the NaN one never
+    # reaches it) rates the update worse than u = 0, so the check keeps u = 0.
+    assert event.kind == ("update" if update_check == "none" else "refused")
+    assert np.isfinite(learner.H).all() and len(learner.samples.x) == 15
 
 
 # --- samples file (item h) ---------------------------------------------------------------

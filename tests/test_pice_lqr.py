@@ -6,8 +6,10 @@ that cover an inactive box with R_a = 1e-5 and 1e-2, an active box with and
 without process noise, one that cycles, the seed preset's 2-cycle (system 20),
 and one whose near-cycle the calibrated cycle_tol ends in time (system 36);
 the secant option on a slow convergence (system 51); the final model check on
-a fixed point whose closed loop diverges (system 135); and Fig. 4a's scoring of
-each solver against a fitted linear model, on four noise-free systems as phases.
+a fixed point whose closed loop diverges (system 135); its online counterpart,
+the update check, on a sampled evaluation that makes the policy worse (system
+185); and Fig. 4a's scoring of each solver against a fitted linear model, on
+four noise-free systems as phases.
 """
 
 from __future__ import annotations
@@ -18,8 +20,8 @@ from functools import cache
 import numpy as np
 import pytest
 from pice_tuner.config import load_tuner_config
-from pice_tuner.lq_check import LqSystem, fitted_model, make_system
-from pice_tuner.pice import model_cost, train_offline
+from pice_tuner.lq_check import LqSystem, fitted_model, make_system, run_online
+from pice_tuner.pice import OnlinePice, model_cost, train_offline
 from pice_tuner.qfunction import matrix_to_weights
 from pice_tuner.solvers import evaluate_policy, initial_matrix, make_policy, project_feasible
 
@@ -28,6 +30,7 @@ from pice_tuner import offline
 SYSTEMS = (1, 3, 6, 16, 44)
 SLOW = 51  # inactive box, 1 % noise, 15 samples: plain iteration contracts by 0.63 a step
 DIVERGING = 135  # inactive box, 5 % noise, 15 samples: a fixed point whose closed loop diverges
+TINY_BOX = 185  # inactive box in a state box of 0.0145, noise-free: online exploration leaves it every step
 
 
 @cache
@@ -168,6 +171,34 @@ def test_the_final_model_check_refuses_a_diverging_fixed_point():
     assert model_cost(checked.policy, lq.samples, config) < 1e-3 * model_cost(last.policy, lq.samples, config)
     assert lq.closed_loop_cost(checked.policy.batch) < 1e-3 * lq.closed_loop_cost(last.policy.batch)
 
+
+def test_the_online_update_check_refuses_an_update_the_data_rate_worse():
+    """System 185 online: the second update's sampled evaluation (cond ~1e9) makes the policy 1e3x worse."""
+    lq = system(TINY_BOX)
+    tuner = load_tuner_config(preset="calibrated")
+    assert tuner.online_config().update_check == "model"  # the calibrated preset's choice
+    assert load_tuner_config(preset="seed").online_config().update_check == "none"
+    # No early stop: eps_b is the plant's, and would stop this small box's first batch.
+    online = dataclasses.replace(tuner.online_config(), eps_b=0.0, confidence=1.0 - 1e-12)
+
+    def two_batches(update_check: str) -> OnlinePice:
+        learner = OnlinePice(calibrated(lq), dataclasses.replace(online, update_check=update_check),
+                             seed=lq.index)
+        run_online(lq, learner, 2 * online.batch_size)
+        return learner
+
+    unchecked = two_batches("none")
+    assert [e.kind for e in unchecked.events] == ["update", "update"]
+    assert lq.closed_loop_cost(unchecked.policy.batch) > 1e3 * lq.optimal_cost
+    checked = two_batches("model")
+    assert [e.kind for e in checked.events] == ["update", "refused"]  # same data, same first update
+    first = OnlinePice(calibrated(lq), dataclasses.replace(online, update_check="none"), seed=lq.index)
+    run_online(lq, first, online.batch_size)
+    assert np.array_equal(checked.H, first.H)  # the refused update left the policy in force
+    assert lq.closed_loop_cost(checked.policy.batch) <= 1.2 * lq.optimal_cost
+    # The data's model (noise-free here: the truth) is what refused it.
+    data, config = checked.samples, calibrated(lq)
+    assert model_cost(unchecked.policy, data, config) > 100 * model_cost(checked.policy, data, config)
 
 
 def test_fig4a_scores_each_solver_against_the_fitted_model_per_phase():

@@ -67,6 +67,8 @@ class OnlineSettings(StrictModel):
     reactivate_off_target: bool = Field(description="also resume when the phase stays off target")
     reactivation_window: PositiveInt = Field(description="updates the off-target rule looks at")
     reactivation_required: PositiveInt = Field(description="of which this many must be on target")
+    update_check: Literal["none", "model"] = Field(
+        default="none", description="put an update in force only where the fitted model rates it no worse")
 
     @model_validator(mode="after")
     def _window(self) -> OnlineSettings:
@@ -145,6 +147,7 @@ class TunerConfig(StrictModel):
             reactivation_threshold=o.reactivation_threshold,
             target_box=box if o.reactivate_off_target else None,
             reactivation_window=o.reactivation_window, reactivation_required=o.reactivation_required,
+            update_check=o.update_check,
         )
 
     @property

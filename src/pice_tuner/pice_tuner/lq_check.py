@@ -31,7 +31,7 @@ import scipy.linalg as sla
 import scipy.sparse as sp
 from numpy.typing import NDArray
 
-from pice_tuner.pice import GreedyPolicy, PiceConfig, stage_cost
+from pice_tuner.pice import GreedyPolicy, OnlinePice, PiceConfig, stage_cost
 from pice_tuner.samples import SampleSet
 
 N_X, N_U = 2, 3
@@ -131,6 +131,23 @@ def closed_loop_cost(
         if not np.isfinite(x).all() or np.abs(x).max() > 1e6:
             return float("inf")
     return total + config.alpha**HORIZON * float(np.einsum("ni,ij,nj->", x, P_terminal, x))
+
+
+def run_online(system: LqSystem, learner: OnlinePice, steps: int) -> None:
+    """Run ``learner`` (online PICE) for ``steps`` transitions of the true ``system``.
+
+    The state starts uniform in the state box [-s, s]^2 and restarts there
+    (seeded by the system's index) whenever it leaves it, as the plant's safety
+    reset restarts a trial; the process noise is that of the system's data.
+    """
+    rng = np.random.default_rng([21, system.index])
+    s = system.state_box
+    x = rng.uniform(-s, s, N_X)
+    for _ in range(steps):
+        u = learner.act(x)
+        x_next = system.A @ x + system.B @ u + s * system.noise * rng.normal(size=N_X)
+        learner.record(x, u, x_next)
+        x = x_next if np.abs(x_next).max() <= s else rng.uniform(-s, s, N_X)
 
 
 def fitted_model(samples: SampleSet) -> tuple[NDArray[np.float64], NDArray[np.float64]]:

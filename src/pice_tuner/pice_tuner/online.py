@@ -2,8 +2,9 @@
 
 The learner acts greedily (plus optional exploration noise), and every batch of
 ``batch_size`` new samples runs the early-stop test, then one policy
-evaluation and improvement (:mod:`pice_tuner.solvers`); after a stop, optional
-re-activation rules resume learning.
+evaluation and improvement (:mod:`pice_tuner.solvers`), put in force unless an
+optional check on the data's linear model rates it worse than the policy in
+force; after a stop, optional re-activation rules resume learning.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from pice_tuner.early_stop import EPS_B, EarlyStopDecision, early_stop_test
+from pice_tuner.offline import model_cost
 from pice_tuner.qfunction import matrix_to_weights
 from pice_tuner.samples import Sample, SampleSet
 from pice_tuner.solvers import (
@@ -64,6 +66,17 @@ class OnlineConfig:
         the box (**inferred**, the success rule turned round). None: cost rule only.
     reactivation_window, reactivation_required : int
         That window and count (10 and 8, the seed's success rule).
+    update_check : {"none", "model"}
+        Whether an update is put in force unconditionally ("none", default, the
+        seed's Algorithm 2) or only where the new greedy policy's discounted
+        cost on a linear model fitted to the update's evaluation data
+        (:func:`pice_tuner.offline.model_cost`, from those data's states) is no
+        higher than the policy's in force ("model", **not in the seed**; the
+        online counterpart of ``PiceConfig.final_check``: exact policy
+        improvement never raises the cost, so a new policy the data's own model
+        rates worse is an artefact of the sampled evaluation). A refused update
+        keeps H and its policy; the next batch evaluates that policy again, on
+        more data where ``evaluation_data="all"``.
     """
 
     batch_size: int = 15
@@ -75,6 +88,7 @@ class OnlineConfig:
     target_box: tuple[float, float] | None = None
     reactivation_window: int = 10
     reactivation_required: int = 8
+    update_check: Literal["none", "model"] = "none"
 
     def __post_init__(self) -> None:
         if self.batch_size < 3:
@@ -85,6 +99,8 @@ class OnlineConfig:
             raise ValueError("reactivation_required must lie in [1, reactivation_window]")
         if self.evaluation_data not in ("batch", "all"):
             raise ValueError(f"unknown evaluation data {self.evaluation_data!r}")
+        if self.update_check not in ("none", "model"):
+            raise ValueError(f"unknown update check {self.update_check!r}")
         if self.reactivation_threshold is not None and self.reactivation_threshold <= 0.0:
             raise ValueError("reactivation_threshold must be positive or None")
         if self.target_box is not None and min(self.target_box) <= 0.0:
@@ -97,21 +113,23 @@ class OnlineEvent:
 
     Attributes
     ----------
-    kind : {"update", "stop", "reactivate"}
-        A policy update, an early stop, or a re-activation of learning.
+    kind : {"update", "refused", "stop", "reactivate"}
+        A policy update, an evaluation the update check did not put in force
+        (``OnlineConfig.update_check``), an early stop, or a re-activation of learning.
     n_online : int
         Online samples recorded when it happened.
     decision : EarlyStopDecision or None
         The early-stop test of the batch (None for "reactivate").
     info : EvaluationInfo or None
-        The policy evaluation (only for "update").
+        The policy evaluation (only for "update" and "refused").
     distance : float
-        ||r_new - r_old|| of an update, NaN otherwise.
+        ||r_new - r_old|| of an update (of the refused candidate for "refused"),
+        NaN otherwise.
     wall_time : float
         Time spent deciding and updating [s].
     """
 
-    kind: Literal["update", "stop", "reactivate"]
+    kind: Literal["update", "refused", "stop", "reactivate"]
     n_online: int
     decision: EarlyStopDecision | None
     info: EvaluationInfo | None
@@ -139,7 +157,9 @@ class OnlinePice:
        not after, the update of the pseudocode);
     2. otherwise, the current policy is evaluated on the batch (Algorithm 2,
        ``evaluation_data="batch"``) or on all data so far (the offline set
-       plus every online sample, ``"all"``) and improved once.
+       plus every online sample, ``"all"``) and improved once; with
+       ``update_check="model"`` the improved policy replaces the current one
+       only if a linear model fitted to those data rates it no worse.
 
     Re-activation (inferred rules, off by default): while stopped, after each
     new sample, learning resumes with a fresh batch if the last ``batch_size`` samples
@@ -276,10 +296,16 @@ class OnlinePice:
             if self.offline is not None:
                 data = self.offline.concatenate(data)
         r_old = matrix_to_weights(self.H)
-        self.H, info = evaluate_policy(data, self._policy, self.config, warm_start=r_old)
-        self._policy = make_policy(self.H, self.config)
+        H, info = evaluate_policy(data, self._policy, self.config, warm_start=r_old)
+        policy = make_policy(H, self.config)
+        distance = float(np.linalg.norm(matrix_to_weights(H) - r_old))
         self._must_update = False
-        distance = float(np.linalg.norm(matrix_to_weights(self.H) - r_old))
+        if self.online.update_check == "model":
+            clean, _ = data.filter_valid()
+            if model_cost(policy, clean, self.config) > model_cost(self._policy, clean, self.config):
+                return OnlineEvent("refused", len(self._records), decision, info, distance,
+                                   time.perf_counter() - t0)
+        self.H, self._policy = H, policy
         return OnlineEvent("update", len(self._records), decision, info, distance,
                            time.perf_counter() - t0)
 

@@ -75,6 +75,15 @@ online:
                                    # a duration error of 3.5 % of the cycle, outside the target
                                    # set, costs 0.011, a quarter of eps_b, so the cost rule alone
                                    # keeps a phase parked there (arithmetic, not a plant measurement)
+  update_check: model              # an online update is put in force only where a linear model
+                                   # fitted to its evaluation data rates the new policy no worse
+                                   # than the one in force (the online counterpart of
+                                   # final_check; pice_tuner.online). On a state box of 0.0145
+                                   # (benchmarks/pice_lqr.py, system 185, noise-free) the
+                                   # exploration leaves the box every step and the sampled
+                                   # evaluation (condition 1e9) makes the second update 1e3x
+                                   # worse: 1.41e7x the optimum after 135 updates without the
+                                   # check, 1.13x with it (tests/test_pice_lqr.py)
 
 scaling:
   # x = [peak error / peak_error_deg, duration error / duration_error_fraction]

@@ -31,6 +31,7 @@ online:
   reactivate_off_target: false     # what triggers learning again)
   reactivation_window: 10          # (used only by the off-target rule)
   reactivation_required: 8
+  update_check: none               # every update is put in force (Algorithm 2)
 
 scaling:
   # x = [peak error / peak_error_deg, duration error / duration_error_fraction]
