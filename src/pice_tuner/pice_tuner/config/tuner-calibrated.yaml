@@ -15,10 +15,14 @@ pice:
   # systems (0-59) against their box-constrained optimum (synthetic, not the plant); each
   # figure is this preset with that one change undone, "ended" = converged or cycle
   # resolved within 10 iterations, "cost" = closed loop within 1.1x the optimum. This
-  # preset (`benchmarks/pice_lqr.py --sets 0 60 120 180 --no-online`): ended 98 %, cost
-  # 97 % on 0-59; 93 %, 92 % on 60-119 (held out up to cycle_tol, then looked at: the goal,
-  # ended >= 95 %, is missed there); 97 % / 95 %, 92 % / 93 % on 120-179 / 180-239, seen by
-  # nobody before the last choice (acceleration). The figures of cost_floor, cycle_tol and
+  # preset (`benchmarks/pice_lqr.py --sets 0 60 120 180 240 300 --no-online`, the README's
+  # table) on 0-59 / 60-119 / 120-179 / 180-239 / 240-299 / 300-359: ended 98 / 93 / 97 /
+  # 95 / 95 / 97 %, cost 97 / 93 / 93 / 95 / 88 / 95 %. 60-119 was held out up to cycle_tol,
+  # then looked at (the goal, ended >= 95 %, is missed there); 120-239 was seen by nobody
+  # before acceleration, 240-359 by nobody before update_check: on 240-299 the cost goal
+  # (>= 90 %) is missed, and the gain-error goal (<= 1e-6) by system 289 (7.6e-6: its H is
+  # within 1.1e-9 of the optimum's Q, of norm 6, but H_uu's smallest eigenvalue is R_a =
+  # 1e-5, which turns round-off into gain error). The figures of cost_floor, cycle_tol and
   # cycle_estimate below were measured before acceleration was added; with it, undoing each
   # ends 82 %, 75 % and 98 % of 0-59 (cost 73 %, 95 %, 95 %).
   cost_floor: true                 # H - blkdiag(R_s, R_a) PSD, against H PSD (the seed's
@@ -51,8 +55,8 @@ pice:
                                    # 60-119 / 120-179 / 180-239: cost 93 / 93 / 95 % against
                                    # 92 / 92 / 93 %, worst 1.8 / 18 / 1.9x against 11 / 4.1e5 /
                                    # 3.0x (135 was seen before the choice). Offline training
-                                   # only (the policy bank's pretraining included), not the
-                                   # online updates
+                                   # only (the policy bank's pretraining included); online
+                                   # updates have update_check (below)
 
 online:
   batch_size: 15                   # N_b (printed in the seed)
