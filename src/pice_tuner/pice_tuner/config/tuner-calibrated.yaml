@@ -87,7 +87,16 @@ online:
                                    # exploration leaves the box every step and the sampled
                                    # evaluation (condition 1e9) makes the second update 1e3x
                                    # worse: 1.41e7x the optimum after 135 updates without the
-                                   # check, 1.13x with it (tests/test_pice_lqr.py)
+                                   # check, 1.13x with it (tests/test_pice_lqr.py). All six sets
+                                   # (the README's online table, no early stop), with / without:
+                                   # cost <= 1.1x on 100 / 98, 95 / 100, 98 / 95, 95 / 97, 88 /
+                                   # 88, 98 / 97 % (345 of 360 either way), worst 12.7x / 1.41e7x,
+                                   # median 1.0006 / 1.0012x. The check refuses 1432 of 3240
+                                   # updates; where it costs (e.g. system 69, 1.66x against
+                                   # 1.006x) the fitted model is right (1 % error) that the new
+                                   # policy is worse from the data's states, which it is, while
+                                   # it is better from the benchmark's start states: refused,
+                                   # the same policy is evaluated again and learning stalls
 
 scaling:
   # x = [peak error / peak_error_deg, duration error / duration_error_fraction]
