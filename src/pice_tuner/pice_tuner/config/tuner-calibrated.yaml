@@ -43,7 +43,8 @@ pice:
                                    # 95 % without (cost 97 % and max gain error 8.9e-7 either
                                    # way); chosen on systems 0-59 alone. Held out: 93 %
                                    # against 92 % on 60-119, 97 % / 95 % either way on
-                                   # 120-179 / 180-239
+                                   # 120-179 / 180-239; fresh 240-299 / 300-359: 95 / 97 %
+                                   # against 93 / 90 %
   final_check: model               # the policy returned is the cheapest one training evaluated
                                    # (its start included) on a linear model fitted to the data,
                                    # where it is cheaper than the last (pice_tuner.offline):
@@ -54,7 +55,8 @@ pice:
                                    # 1.0197, same gain errors; the iterations are unchanged.
                                    # 60-119 / 120-179 / 180-239: cost 93 / 93 / 95 % against
                                    # 92 / 92 / 93 %, worst 1.8 / 18 / 1.9x against 11 / 4.1e5 /
-                                   # 3.0x (135 was seen before the choice). Offline training
+                                   # 3.0x (135 was seen before the choice); fresh 240-299 /
+                                   # 300-359: cost 88 / 95 % against 87 / 92 %. Offline training
                                    # only (the policy bank's pretraining included); online
                                    # updates have update_check (below)
 
