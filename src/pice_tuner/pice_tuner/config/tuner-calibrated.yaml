@@ -15,10 +15,14 @@ pice:
   # systems (0-59) against their box-constrained optimum (synthetic, not the plant); each
   # figure is this preset with that one change undone, "ended" = converged or cycle
   # resolved within 10 iterations, "cost" = closed loop within 1.1x the optimum. This
-  # preset (`benchmarks/pice_lqr.py --sets 0 60 120 180 --no-online`): ended 98 %, cost
-  # 97 % on 0-59; 93 %, 92 % on 60-119 (held out up to cycle_tol, then looked at: the goal,
-  # ended >= 95 %, is missed there); 97 % / 95 %, 92 % / 93 % on 120-179 / 180-239, seen by
-  # nobody before the last choice (acceleration). The figures of cost_floor, cycle_tol and
+  # preset (`benchmarks/pice_lqr.py --sets 0 60 120 180 240 300 --no-online`, the README's
+  # table) on 0-59 / 60-119 / 120-179 / 180-239 / 240-299 / 300-359: ended 98 / 93 / 97 /
+  # 95 / 95 / 97 %, cost 97 / 93 / 93 / 95 / 88 / 95 %. 60-119 was held out up to cycle_tol,
+  # then looked at (the goal, ended >= 95 %, is missed there); 120-239 was seen by nobody
+  # before acceleration, 240-359 by nobody before update_check: on 240-299 the cost goal
+  # (>= 90 %) is missed, and the gain-error goal (<= 1e-6) by system 289 (7.6e-6: its H is
+  # within 1.1e-9 of the optimum's Q, of norm 6, but H_uu's smallest eigenvalue is R_a =
+  # 1e-5, which turns round-off into gain error). The figures of cost_floor, cycle_tol and
   # cycle_estimate below were measured before acceleration was added; with it, undoing each
   # ends 82 %, 75 % and 98 % of 0-59 (cost 73 %, 95 %, 95 %).
   cost_floor: true                 # H - blkdiag(R_s, R_a) PSD, against H PSD (the seed's
@@ -39,7 +43,8 @@ pice:
                                    # 95 % without (cost 97 % and max gain error 8.9e-7 either
                                    # way); chosen on systems 0-59 alone. Held out: 93 %
                                    # against 92 % on 60-119, 97 % / 95 % either way on
-                                   # 120-179 / 180-239
+                                   # 120-179 / 180-239; fresh 240-299 / 300-359: 95 / 97 %
+                                   # against 93 / 90 %
   final_check: model               # the policy returned is the cheapest one training evaluated
                                    # (its start included) on a linear model fitted to the data,
                                    # where it is cheaper than the last (pice_tuner.offline):
@@ -50,9 +55,10 @@ pice:
                                    # 1.0197, same gain errors; the iterations are unchanged.
                                    # 60-119 / 120-179 / 180-239: cost 93 / 93 / 95 % against
                                    # 92 / 92 / 93 %, worst 1.8 / 18 / 1.9x against 11 / 4.1e5 /
-                                   # 3.0x (135 was seen before the choice). Offline training
-                                   # only (the policy bank's pretraining included), not the
-                                   # online updates
+                                   # 3.0x (135 was seen before the choice); fresh 240-299 /
+                                   # 300-359: cost 88 / 95 % against 87 / 92 %. Offline training
+                                   # only (the policy bank's pretraining included); online
+                                   # updates have update_check (below)
 
 online:
   batch_size: 15                   # N_b (printed in the seed)
@@ -75,6 +81,24 @@ online:
                                    # a duration error of 3.5 % of the cycle, outside the target
                                    # set, costs 0.011, a quarter of eps_b, so the cost rule alone
                                    # keeps a phase parked there (arithmetic, not a plant measurement)
+  update_check: model              # an online update is put in force only where a linear model
+                                   # fitted to its evaluation data rates the new policy no worse
+                                   # than the one in force (the online counterpart of
+                                   # final_check; pice_tuner.online). On a state box of 0.0145
+                                   # (benchmarks/pice_lqr.py, system 185, noise-free) the
+                                   # exploration leaves the box every step and the sampled
+                                   # evaluation (condition 1e9) makes the second update 1e3x
+                                   # worse: 1.41e7x the optimum after 135 updates without the
+                                   # check, 1.13x with it (tests/test_pice_lqr.py). All six sets
+                                   # (the README's online table, no early stop), with / without:
+                                   # cost <= 1.1x on 100 / 98, 95 / 100, 98 / 95, 95 / 97, 88 /
+                                   # 88, 98 / 97 % (345 of 360 either way), worst 12.7x / 1.41e7x,
+                                   # median 1.0006 / 1.0012x. The check refuses 1432 of 3240
+                                   # updates; where it costs (e.g. system 69, 1.66x against
+                                   # 1.006x) the fitted model is right (1 % error) that the new
+                                   # policy is worse from the data's states, which it is, while
+                                   # it is better from the benchmark's start states: refused,
+                                   # the same policy is evaluated again and learning stalls
 
 scaling:
   # x = [peak error / peak_error_deg, duration error / duration_error_fraction]
