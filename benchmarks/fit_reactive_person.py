@@ -35,7 +35,8 @@ or the seed's Table I enters the cost.
 The search runs in one process (the machine is shared) and checkpoints after every
 generation: ``--out`` (JSON: the best gains, their cost, per-case walks and gait terms) and
 ``--out``.pkl (CMA-ES's state). Run it again with the same ``--out`` to resume;
-``--start`` another checkpoint's JSON (or ``ab1_treadmill``) to search around its best gains.
+``--start`` another checkpoint's JSON (or a named set of :data:`START_GAINS`) to search around
+its best gains.
 
 Run: timeout 900 .venv/bin/python benchmarks/fit_reactive_person.py --out /tmp/fit.json
 """
@@ -50,7 +51,7 @@ from pathlib import Path
 
 import numpy as np
 from gain_search import search
-from gait_sim.person import AB1_TREADMILL_GAINS, ReactiveGains
+from gait_sim.person import AB1_TREADMILL_GAINS, ROBUST_TREADMILL_GAINS, ReactiveGains
 from kneesim.sim.walk import walk
 from plant_physiology import ToeClearance, measure
 
@@ -101,7 +102,17 @@ SEARCH = (
     # From the defaults' inf it stays at 4.0, above every hip's strength (2.5 Nm/kg), where it does
     # not act: start from finite gains (--start) to search it. Searches before it, 24 gains.
     ("pre_swing_hip_limit", 0.4, 0.3, 4.0),
+    # The sound leg's landing (gait_sim.person: loading response, late-swing knee damping).
+    # Searches before them, 25 gains; from gains with loading_response_s 0 about half the draws
+    # clip to 0, where the other four loading values do not act.
+    ("loading_response_s", 0.03, 0.0, 0.3),
+    ("loading_knee", 0.08, 0.0, 0.7),
+    ("loading_knee_stiffness", 1.0, 0.5, 10.0),
+    ("loading_knee_damping_time", 0.04, 0.02, 0.4),
+    ("loading_ankle_stiffness", 1.5, 0.2, 15.0),
+    ("late_swing_knee_damping_scale", 0.3, 0.5, 4.0),
 )
+START_GAINS = {"ab1_treadmill": AB1_TREADMILL_GAINS, "robust_treadmill": ROBUST_TREADMILL_GAINS}
 DEFAULT_CASES = ("AB1:treadmill:0", "AB1:treadmill:1", "AB1:treadmill:2", "TF1:treadmill:0")
 
 
@@ -159,16 +170,16 @@ def main() -> None:
     parser.add_argument("--popsize", type=int, default=10)
     parser.add_argument("--sigma", type=float, default=1.0)
     parser.add_argument("--seed", type=int, default=1)
-    parser.add_argument("--start", type=Path,
-                        help="start from the best gains of this checkpoint JSON, or ab1_treadmill")
+    parser.add_argument("--start", help="start from the best gains of this checkpoint JSON, or a "
+                        f"named set: {', '.join(START_GAINS)}")
     args = parser.parse_args()
     cases = [(c.split(":")[0], c.split(":")[1], int(c.split(":")[2])) for c in args.cases]
     if args.start is None:
         base = ReactiveGains()
-    elif str(args.start) == "ab1_treadmill":
-        base = AB1_TREADMILL_GAINS
+    elif args.start in START_GAINS:
+        base = START_GAINS[args.start]
     else:
-        base = ReactiveGains(**json.loads(args.start.read_text())["gains"])
+        base = ReactiveGains(**json.loads(Path(args.start).read_text())["gains"])
     search(lambda gains: evaluate(gains, cases, args.seconds), gains_from, base, len(SEARCH), args.out,
            sigma=args.sigma, popsize=args.popsize, seed=args.seed,
            record={"cases": args.cases, "seconds": args.seconds}, summary=_summary)

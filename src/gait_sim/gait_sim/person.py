@@ -47,6 +47,23 @@ balance controller (Yin, Loken and van de Panne 2007; notes and parameters in
   :attr:`ReactiveGains.pre_swing_hip_limit` per kg, the hip-flexor pull-off of Winter's H3
   burst (about 0.6 Nm/kg in able-bodied walking; gait_sim.human.PULL_OFF_NM_PER_KG) rather
   than the whole hip strength. Unlimited (inf) in the defaults.
+* **Lands on the sound leg as a person does** (optional): for
+  :attr:`ReactiveGains.loading_response_s` after the sound foot lands, the sound knee aims at
+  :attr:`ReactiveGains.loading_knee` with its own, lower stiffness and longer damping time
+  (``loading_knee_stiffness``, ``loading_knee_damping_time``): the quadriceps yielding
+  eccentrically in loading response, the knee flexing 15-20 deg by 12 % of the cycle (Perry;
+  Winter's K1 power absorption), and the sound ankle is driven to a flat foot (sole angle 0)
+  with ``loading_ankle_stiffness`` instead of its stance or vault target: the pretibial
+  muscles lowering the forefoot at the heel rocker (Perry), not the calf pushing. In late swing
+  the sound knee's damping is :attr:`ReactiveGains.late_swing_knee_damping_scale` times its
+  own: the hamstrings decelerating the shank in terminal swing (Winter's K4 burst), so that
+  the foot is not whipped into the ground. Off (0 s, 1) in the defaults. Measured with
+  ROBUST_TREADMILL_GAINS on AB1's treadmill walk (seed 0, 20 s): the sound foot lands
+  0.46-0.50 s into swing, 0.03-0.07 s after its knee began to extend (``early_swing_s``
+  0.43 s), the knee still flexed 27-54 deg and extending at 8-15 rad/s, the foot coming
+  down at 3.4-3.8 m/s, the ground force peaking at up to 6.3 BW within 3 ms of contact; the
+  stance knee (target 11 deg) and ankle (from 29 deg dorsiflexion to 0 or the vault's
+  -15 deg) then push the pelvis up 7-21 cm, into flights (both feet unloaded) of up to 0.2 s.
 * Hip torques saturate at the person's strength: :attr:`ReactiveGains.hip_strength_nm_per_kg`
   of body mass for the sound hip, times the residual limb's length fraction for a
   transfemoral residual hip (a shorter lever and less muscle).
@@ -120,6 +137,12 @@ class ReactiveGains:
     residual_lift_s: float = 0.0  # [s] of prosthetic swing with the lifted target
     swing_knee_guard: float = 0.0  # [Nm/rad/kg] residual-hip extension per rad of late-swing knee flexion
     pre_swing_hip_limit: float = math.inf  # [Nm/kg] the pre-swing hip's flexion/extension torque at most
+    loading_response_s: float = 0.0  # [s] of sound stance after its landing with the loading-response knee
+    loading_knee: float = 0.3  # [rad] the sound knee's target in loading response
+    loading_knee_stiffness: float = 2.0  # [Nm/rad/kg] the sound knee's stiffness in loading response
+    loading_knee_damping_time: float = 0.15  # [s] its damping time then
+    loading_ankle_stiffness: float = 2.0  # [Nm/rad/kg] the sound ankle's, to a flat foot, then
+    late_swing_knee_damping_scale: float = 1.0  # the late-swing sound knee's damping, times its own
 
 
 # The first seed-robust basin: AB1 on the treadmill walks 30 s without a fall on noise seeds
@@ -286,6 +309,10 @@ class ReactivePerson:
         self._kd_hip = self._kp_hip * g.hip_damping_time
         self._kp_knee = g.knee_stiffness * mass_kg
         self._kd_knee = self._kp_knee * g.knee_damping_time
+        self._kd_late_swing_knee = self._kd_knee * g.late_swing_knee_damping_scale
+        self._kp_loading_knee = g.loading_knee_stiffness * mass_kg
+        self._kp_loading_ankle = g.loading_ankle_stiffness * mass_kg
+        self._kd_loading_knee = self._kp_loading_knee * g.loading_knee_damping_time
         self._kp_ankle = g.ankle_stiffness * mass_kg
         self._kd_ankle = self._kp_ankle * g.ankle_damping_time
         self._knee_guard = g.knee_guard * mass_kg
@@ -362,8 +389,11 @@ class ReactivePerson:
             hip[leg] = min(max(hip[leg], -limit), limit)
 
         sound = state[0]
+        kp_knee, kd_knee, kp_ankle = self._kp_knee, self._kd_knee, self._kp_ankle
         if sound is LegState.SWING:
             knee_target = g.swing_knee_early if timer[0] < g.early_swing_s else g.swing_knee_late
+            if timer[0] >= g.early_swing_s:
+                kd_knee = self._kd_late_swing_knee
             ankle_target = g.swing_ankle
         elif sound is LegState.PRE_SWING:
             shifting = timer[0] < g.weight_shift_s
@@ -375,9 +405,13 @@ class ReactivePerson:
             knee_target, ankle_target = g.stance_knee, g.vault_ankle
         else:
             knee_target, ankle_target = g.stance_knee, g.stance_ankle
-        knee = self._kp_knee * (knee_target - knees[0]) - self._kd_knee * sound_knee_rate
+        if sound is LegState.STANCE and timer[0] < g.loading_response_s:
+            knee_target, kp_knee, kd_knee = g.loading_knee, self._kp_loading_knee, self._kd_loading_knee
+            # The foot flat on the ground: the sole's angle hip - knee + ankle at zero.
+            ankle_target, kp_ankle = knees[0] - hips[0], self._kp_loading_ankle
+        knee = kp_knee * (knee_target - knees[0]) - kd_knee * sound_knee_rate
         if knees[0] < 0.0:
             # The knee's passive extension stop (the model's sound knee has no joint limit).
             knee -= KNEE_STOP_NM_PER_RAD * knees[0] + KNEE_STOP_NMS_PER_RAD * min(sound_knee_rate, 0.0)
-        ankle = self._kp_ankle * (ankle_target - sound_ankle) - self._kd_ankle * sound_ankle_rate
+        ankle = kp_ankle * (ankle_target - sound_ankle) - self._kd_ankle * sound_ankle_rate
         return hip[0], hip[1], knee, ankle
