@@ -13,6 +13,8 @@ AB1's treadmill 30 s on seeds 0-4 (re-measured 2026-12-20: every seed 30 s, stri
 
 from __future__ import annotations
 
+import dataclasses
+import functools
 import importlib
 import sys
 from pathlib import Path
@@ -144,6 +146,12 @@ def _fit_module():
         sys.path.pop(0)
 
 
+@functools.cache
+def _walk_case(subject: str, task: str, seed: int, seconds: float, gains) -> dict[str, float]:
+    """fit_reactive_person.walk_case, once per module for each case (two tests share a walk)."""
+    return _fit_module().walk_case(subject, task, seed, seconds, gains)
+
+
 def test_search_cost_pulls_towards_a_physiological_gait() -> None:
     """benchmarks/fit_reactive_person.py's cost: the stance term keeps pulling far below
     0.58 (its former cap stopped at 0.48), sound-leg GRF humps and the handrail's force
@@ -213,9 +221,8 @@ def test_the_robust_treadmill_gains_walk_where_the_both_tasks_gains_fall() -> No
     stance maximum 19.8 deg at 10 %, r 0.918 / RMS 8.3 deg against Schwartz, CV 4.75 %; still
     short of it: stance 0.545, toe-off knee 11.9 deg, sound GRF humps 1.89 / 1.91 BW (120 s:
     benchmarks/plant_physiology.py --persons reactive --reactive-gains robust_treadmill)."""
-    fit = _fit_module()
-    old = fit.walk_case("AB2", "treadmill", 0, 20.0, BOTH_TASKS_GAINS)
-    new = fit.walk_case("AB2", "treadmill", 0, 20.0, ROBUST_TREADMILL_GAINS)
+    old = _walk_case("AB2", "treadmill", 0, 20.0, BOTH_TASKS_GAINS)
+    new = _walk_case("AB2", "treadmill", 0, 20.0, ROBUST_TREADMILL_GAINS)
     assert old["walked_s"] < 10.0, old["walked_s"]
     assert new["walked_s"] == pytest.approx(20.0, abs=0.01) and new["strides"] >= 14, new
     assert 45.0 <= new["swing_peak_deg"] <= 65.0 and 66 <= new["swing_peak_pct"] <= 76, new
@@ -224,6 +231,29 @@ def test_the_robust_treadmill_gains_walk_where_the_both_tasks_gains_fall() -> No
     assert new["r"] > 0.9 and new["rms_deg"] < 10.0, new
     assert 1.0 <= new["cv_pct"] <= 5.5, new["cv_pct"]
     assert new["stance"] > 0.52 and new["hump1_bw"] < 2.1, new  # not yet 0.58 and 1.4 BW
+
+
+# The sound leg's landing (gait_sim.person's loading response and late-swing knee damping) at
+# the values of a CMA-ES search around ROBUST_TREADMILL_GAINS (benchmarks/fit_reactive_person.py,
+# 2026-12-21, 20 s per case; rounded to 4 digits), added to ROBUST_TREADMILL_GAINS unchanged.
+SOFT_LANDING = {"loading_response_s": 0.0758, "loading_knee": 0.2924, "loading_knee_stiffness": 3.629,
+                "loading_knee_damping_time": 0.1424, "loading_ankle_stiffness": 6.818,
+                "late_swing_knee_damping_scale": 2.1746}
+
+
+def test_the_loading_response_lands_the_sound_leg_softer_and_loads_the_prosthesis_longer() -> None:
+    """ROBUST_TREADMILL_GAINS with and without :data:`SOFT_LANDING` on AB2's treadmill walk
+    (seed 0, 20 s; the walk of the test above): the sound leg's first GRF hump 1.23 against
+    1.89 BW, the prosthetic stance 0.569 against 0.545, the toe-off knee 23.9 against 11.9 deg,
+    the stride CV 1.4 against 4.8 % (measured 2026-12-21). The same gains on AB1's treadmill
+    walk, seed 1, fall at 2.5 s (ROBUST_TREADMILL_GAINS walks 120 s): not a kept gain set."""
+    old = _walk_case("AB2", "treadmill", 0, 20.0, ROBUST_TREADMILL_GAINS)
+    new = _walk_case("AB2", "treadmill", 0, 20.0, dataclasses.replace(ROBUST_TREADMILL_GAINS, **SOFT_LANDING))
+    assert new["walked_s"] == pytest.approx(20.0, abs=0.01) and new["strides"] >= 14, new
+    assert new["hump1_bw"] < 1.5 < old["hump1_bw"], (new["hump1_bw"], old["hump1_bw"])
+    assert new["stance"] > old["stance"] + 0.01, (new["stance"], old["stance"])
+    assert new["toe_off_knee_deg"] > old["toe_off_knee_deg"] + 8.0, (new, old)
+    assert new["cv_pct"] < 3.0 < old["cv_pct"], (new["cv_pct"], old["cv_pct"])
 
 
 def test_the_person_reacts_to_the_impedance_in_the_expected_direction() -> None:

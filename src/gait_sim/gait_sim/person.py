@@ -64,6 +64,13 @@ balance controller (Yin, Loken and van de Panne 2007; notes and parameters in
   down at 3.4-3.8 m/s, the ground force peaking at up to 6.3 BW within 3 ms of contact; the
   stance knee (target 11 deg) and ankle (from 29 deg dorsiflexion to 0 or the vault's
   -15 deg) then push the pelvis up 7-21 cm, into flights (both feet unloaded) of up to 0.2 s.
+  A CMA-ES search of every gain from there (benchmarks/fit_reactive_person.py, treadmill
+  seed 0 of each subject, 20 s) landed the foot at 1.0-1.7 m/s, the peak 80-100 ms after
+  contact, and walked all four treadmills and AB1's and AB2's level ground 120 s on seed 0
+  (stance 0.56-0.61, toe-off knee 20-30 deg, CV 1-2 % but TF1's 7 %, level-ground first
+  hump 1.6-1.8 BW against 3.4), but TF1 and TF2 fell at 1.6 s on seeds 1 and 2 and AB1 at
+  26 s on seed 1, so no gain set of it is kept; tests/test_reactive_person.py measures the
+  mechanism on ROBUST_TREADMILL_GAINS.
 * Hip torques saturate at the person's strength: :attr:`ReactiveGains.hip_strength_nm_per_kg`
   of body mass for the sound hip, times the residual limb's length fraction for a
   transfemoral residual hip (a shorter lever and less muscle).
