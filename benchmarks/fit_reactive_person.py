@@ -35,7 +35,8 @@ or the seed's Table I enters the cost.
 The search runs in one process (the machine is shared) and checkpoints after every
 generation: ``--out`` (JSON: the best gains, their cost, per-case walks and gait terms) and
 ``--out``.pkl (CMA-ES's state). Run it again with the same ``--out`` to resume;
-``--start`` another checkpoint's JSON (or ``ab1_treadmill``) to search around its best gains.
+``--start`` another checkpoint's JSON (or ``ab1_treadmill``, ``robust_treadmill``: gait_sim.person's
+named gains) to search around its best gains.
 
 Run: timeout 900 .venv/bin/python benchmarks/fit_reactive_person.py --out /tmp/fit.json
 """
@@ -50,7 +51,7 @@ from pathlib import Path
 
 import numpy as np
 from gain_search import search
-from gait_sim.person import AB1_TREADMILL_GAINS, ReactiveGains
+from gait_sim.person import AB1_TREADMILL_GAINS, ROBUST_TREADMILL_GAINS, ReactiveGains
 from kneesim.sim.walk import walk
 from plant_physiology import ToeClearance, measure
 
@@ -101,7 +102,14 @@ SEARCH = (
     # From the defaults' inf it stays at 4.0, above every hip's strength (2.5 Nm/kg), where it does
     # not act: start from finite gains (--start) to search it. Searches before it, 24 gains.
     ("pre_swing_hip_limit", 0.4, 0.3, 4.0),
+    # Level ground without the handrail (issue 19; searches before them, 25 gains).
+    ("lean_speed_gain", 0.05, 0.0, 0.5),
+    ("sound_hip_trunk_share", 0.2, 0.0, 1.0),
+    # From the defaults' inf it stays at 4.0 residual-hip strengths, where it does not act.
+    ("sound_swing_hip_limit", 0.3, 0.3, 4.0),
+    ("knee_guard_from", 0.05, 0.0, 0.5),
 )
+NAMED_STARTS = {"ab1_treadmill": AB1_TREADMILL_GAINS, "robust_treadmill": ROBUST_TREADMILL_GAINS}
 DEFAULT_CASES = ("AB1:treadmill:0", "AB1:treadmill:1", "AB1:treadmill:2", "TF1:treadmill:0")
 
 
@@ -160,13 +168,14 @@ def main() -> None:
     parser.add_argument("--sigma", type=float, default=1.0)
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--start", type=Path,
-                        help="start from the best gains of this checkpoint JSON, or ab1_treadmill")
+                        help="start from the best gains of this checkpoint JSON, or one of "
+                             + ", ".join(NAMED_STARTS))
     args = parser.parse_args()
     cases = [(c.split(":")[0], c.split(":")[1], int(c.split(":")[2])) for c in args.cases]
     if args.start is None:
         base = ReactiveGains()
-    elif str(args.start) == "ab1_treadmill":
-        base = AB1_TREADMILL_GAINS
+    elif str(args.start) in NAMED_STARTS:
+        base = NAMED_STARTS[str(args.start)]
     else:
         base = ReactiveGains(**json.loads(args.start.read_text())["gains"])
     search(lambda gains: evaluate(gains, cases, args.seconds), gains_from, base, len(SEARCH), args.out,

@@ -47,6 +47,30 @@ balance controller (Yin, Loken and van de Panne 2007; notes and parameters in
   :attr:`ReactiveGains.pre_swing_hip_limit` per kg, the hip-flexor pull-off of Winter's H3
   burst (about 0.6 Nm/kg in able-bodied walking; gait_sim.human.PULL_OFF_NM_PER_KG) rather
   than the whole hip strength. Unlimited (inf) in the defaults.
+* **Lets the sound hip take over the trunk in prosthetic stance** (optional): the part of the
+  residual stance hip's torque beyond its strength, times
+  :attr:`ReactiveGains.sound_hip_trunk_share`, is added to the sound hip (in pre-swing, its
+  foot still down, or in swing), so that the trunk still gets its torque from the stronger
+  side, as transfemoral users shift the trunk's work to the intact side. Off (0) in the
+  defaults. Measured (ROBUST_TREADMILL_GAINS, level ground, no handrail): TF1 and TF2 fall
+  within 3.2 s on every seed, the trunk pitching forward over a prosthetic knee that
+  buckles (landing at 28-43 deg, flexing to 64-72 deg under the motor's 80 Nm); given the
+  sound hip's strength (2.5 Nm/kg against TF1's 1.375) for the first 0.15 s of prosthetic
+  stance only, TF1 (seed 0) and TF2 (seeds 0, 1) walk 20 s, and in any other phase it does
+  not help. There TF1's residual hip asked a median 140 Nm (the trunk's share -58 Nm, the
+  knee guard up to -181 Nm) while the trailing sound hip, its foot still down, gave 4 Nm.
+* **Slows down by leaning back** (optional): the trunk's lean target drops by
+  :attr:`ReactiveGains.lean_speed_gain` per m/s the pelvis is faster than the speed target
+  (and rises when slower), SIMBICON's speed control by trunk lean, which the handrail does
+  for the person on the treadmill. Off (0) in the defaults. Measured: without the handrail
+  TF1's pelvis speeds up 1.0 -> 2.0 m/s in three strides before it falls (its sound stance
+  in flight 0.45 of the time), AB1's (seed 0) slows to 0.3 m/s before it falls at 8.7 s.
+* **Steps short with the sound leg** (optional): the sound swing hip's torque is at most
+  :attr:`ReactiveGains.sound_swing_hip_limit` times the residual hip's strength, since the
+  weak residual stance hip must react it on the pelvis: the shorter, slower sound step of
+  transfemoral users. Unlimited (inf) in the defaults. Measured: in TF1's prosthetic stance
+  the residual hip saturates (110 Nm) whenever the sound swing hip pulls its thigh forward
+  with its whole 200 Nm before landing.
 * Hip torques saturate at the person's strength: :attr:`ReactiveGains.hip_strength_nm_per_kg`
   of body mass for the sound hip, times the residual limb's length fraction for a
   transfemoral residual hip (a shorter lever and less muscle).
@@ -120,6 +144,9 @@ class ReactiveGains:
     residual_lift_s: float = 0.0  # [s] of prosthetic swing with the lifted target
     swing_knee_guard: float = 0.0  # [Nm/rad/kg] residual-hip extension per rad of late-swing knee flexion
     pre_swing_hip_limit: float = math.inf  # [Nm/kg] the pre-swing hip's flexion/extension torque at most
+    sound_hip_trunk_share: float = 0.0  # the sound hip adds this of the residual stance hip's excess
+    lean_speed_gain: float = 0.0  # [rad/(m/s)] lean target lowered per m/s above the speed target
+    sound_swing_hip_limit: float = math.inf  # the sound swing hip's torque at most [residual hip strengths]
 
 
 # The first seed-robust basin: AB1 on the treadmill walks 30 s without a fall on noise seeds
@@ -293,6 +320,7 @@ class ReactivePerson:
         self._pre_swing_limit = g.pre_swing_hip_limit * mass_kg
         sound_strength = g.hip_strength_nm_per_kg * mass_kg
         self.hip_strength = (sound_strength, sound_strength * residual_length_fraction)
+        self._sound_swing_limit = g.sound_swing_hip_limit * self.hip_strength[1]
         self.reset()
 
     def reset(self) -> None:
@@ -336,7 +364,8 @@ class ReactivePerson:
         shank = hips[stance] - knees[stance]
         d = -(self._thigh * math.sin(hips[stance]) + self._shanks[stance] * math.sin(shank))
         target = g.swing_hip + g.c_d * d + g.c_v * (vx - self.speed_target)
-        trunk = self._kp_trunk * (g.lean_target - lean) - self._kd_trunk * lean_rate
+        lean_target = g.lean_target - g.lean_speed_gain * (vx - self.speed_target)
+        trunk = self._kp_trunk * (lean_target - lean) - self._kd_trunk * lean_rate
         hip = [0.0, 0.0]
         swing = 1 - stance
         late_swing = False
@@ -351,12 +380,17 @@ class ReactivePerson:
         if state[swing] is LegState.PRE_SWING:
             pd *= g.pre_swing_hip_gain
             pd = min(max(pd, -self._pre_swing_limit), self._pre_swing_limit)
+        elif swing == self.SOUND:
+            pd = min(max(pd, -self._sound_swing_limit), self._sound_swing_limit)
         hip[swing] = pd
         # A stance foot off the ground (a bounce) cannot carry the trunk's torque: the hip
         # would whip the unloaded leg back. It only damps until the foot is down again.
         hip[stance] = trunk - pd if self.contact[stance] else -self._kd_hip * hip_rates[stance]
         if stance == self.PROSTHETIC and self.contact[stance] and knees[1] > g.knee_guard_from:
             hip[stance] -= self._knee_guard * (knees[1] - g.knee_guard_from)
+        if stance == self.PROSTHETIC and g.sound_hip_trunk_share > 0.0:
+            limit = self.hip_strength[1]
+            hip[0] += g.sound_hip_trunk_share * (hip[1] - min(max(hip[1], -limit), limit))
         for leg in (0, 1):
             limit = self.hip_strength[leg]
             hip[leg] = min(max(hip[leg], -limit), limit)
