@@ -13,6 +13,7 @@ AB1's treadmill 30 s on seeds 0-4 (re-measured 2026-12-20: every seed 30 s, stri
 
 from __future__ import annotations
 
+import dataclasses
 import importlib
 import sys
 from pathlib import Path
@@ -26,6 +27,7 @@ from gait_sim.person import (
     ROBUST_TREADMILL_GAINS,
     TREADMILL_GAINS,
     LegState,
+    ReactivePerson,
 )
 from gait_sim.plant import Plant
 from gait_sim.subject import load_subject, load_task
@@ -247,3 +249,38 @@ def test_the_person_reacts_to_the_impedance_in_the_expected_direction() -> None:
     assert features(0, 0, 1.0)[0][0] < P[0] - 0.5
     assert features(2, 1, -5.0)[0][2] < P[2] - 0.5
     assert features(3, 2, 0.005)[1][3] > D[3]
+
+
+def test_the_level_ground_mechanisms_act_as_documented() -> None:
+    """ReactiveGains' level-ground fields, on one step of TF1's person (80 kg, residual limb 0.55
+    of the thigh: residual hip 110 Nm, sound hip 200 Nm) in prosthetic loading response, the trunk
+    leaning 17 deg beyond its target and the prosthetic knee flexed 29 deg: the residual hip's
+    demand is beyond its strength. sound_hip_trunk_share moves that excess to the sound hip;
+    lean_speed_gain lowers the trunk's torque when faster than the speed target;
+    sound_swing_hip_limit caps the sound swing hip at a share of the residual hip's strength."""
+    def torques(gains, state=(LegState.PRE_SWING, LegState.STANCE), vx=1.0, hip_strength=2.5):
+        person = ReactivePerson(80.0, 0.55, 0.43, 0.43, 0.43, 1.0,
+                                dataclasses.replace(gains, hip_strength_nm_per_kg=hip_strength))
+        person.state = list(state)
+        return person.torques(0.0, vx, gains.lean_target + 0.3, 0.0, (-0.3, 0.3), (0.0, 0.0), (0.1, 0.5),
+                              0.0, 0.0, 0.0)
+
+    base = ROBUST_TREADMILL_GAINS
+    weak = torques(base)
+    assert weak[1] == pytest.approx(-0.55 * 2.5 * 80.0)  # the residual hip at its strength
+    strong = torques(base, hip_strength=100.0)  # what the person asks for, unsaturated
+    shared = torques(dataclasses.replace(base, sound_hip_trunk_share=1.0))
+    assert shared[1] == weak[1] and abs(shared[0]) < 2.5 * 80.0
+    # The trunk gets the torque asked for: the sound hip adds the residual hip's excess.
+    assert shared[0] + shared[1] == pytest.approx(strong[0] + strong[1])
+    assert abs(weak[0] + weak[1] - (strong[0] + strong[1])) > 50.0
+
+    fast = torques(dataclasses.replace(base, lean_speed_gain=0.1), vx=1.5, hip_strength=100.0)
+    kp_trunk = base.trunk_stiffness * 80.0
+    assert fast[0] + fast[1] == pytest.approx(strong[0] + strong[1] - kp_trunk * 0.1 * 0.5)
+
+    swinging = (LegState.SWING, LegState.STANCE)
+    free = torques(base, state=swinging)
+    capped = torques(dataclasses.replace(base, sound_swing_hip_limit=0.5), state=swinging)
+    assert free[0] == pytest.approx(2.5 * 80.0)  # the sound hip's own strength
+    assert capped[0] == pytest.approx(0.5 * 0.55 * 2.5 * 80.0)
