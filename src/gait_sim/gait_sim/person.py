@@ -59,6 +59,12 @@ balance controller (Yin, Loken and van de Panne 2007; notes and parameters in
   stance only, TF1 (seed 0) and TF2 (seeds 0, 1) walk 20 s, and in any other phase it does
   not help. There TF1's residual hip asked a median 140 Nm (the trunk's share -58 Nm, the
   knee guard up to -181 Nm) while the trailing sound hip, its foot still down, gave 4 Nm.
+  A search with the three level-ground fields (benchmarks/fit_reactive_person.py from
+  ROBUST_TREADMILL_GAINS, 2026-12-21, ten generations; cases TF1, TF2, AB1, AB2 level ground
+  and TF1, AB2 treadmill) found gains with which, at a share of 0.8, TF1 walks level ground
+  120 s on seeds 0-2 (with the share at 0 it falls at 3.0 and 3.2 s on seeds 0 and 2), but
+  AB2's treadmill falls at 4.2 s on seeds 1 and 2; at 0.7 every treadmill case walks 120 s
+  and TF1's level ground 39-94 s. So no gain set is named for it yet.
 * **Slows down by leaning back** (optional): the trunk's lean target drops by
   :attr:`ReactiveGains.lean_speed_gain` per m/s the pelvis is faster than the speed target
   (and rises when slower), SIMBICON's speed control by trunk lean, which the handrail does
@@ -69,7 +75,7 @@ balance controller (Yin, Loken and van de Panne 2007; notes and parameters in
   :attr:`ReactiveGains.sound_swing_hip_limit` times the residual hip's strength, since the
   weak residual stance hip must react it on the pelvis: the shorter, slower sound step of
   transfemoral users. Unlimited (inf) in the defaults. Measured: in TF1's prosthetic stance
-  the residual hip saturates (110 Nm) whenever the sound swing hip pulls its thigh forward
+  the residual hip saturates (110 Nm) when the sound swing hip pulls its thigh forward
   with its whole 200 Nm before landing.
 * Hip torques saturate at the person's strength: :attr:`ReactiveGains.hip_strength_nm_per_kg`
   of body mass for the sound hip, times the residual limb's length fraction for a
