@@ -51,7 +51,7 @@ from pathlib import Path
 
 import numpy as np
 from gain_search import search
-from gait_sim.person import AB1_TREADMILL_GAINS, ROBUST_TREADMILL_GAINS, ReactiveGains
+from gait_sim.person import AB1_TREADMILL_GAINS, ROBUST_TREADMILL_GAINS, SOFT_LANDING_GAINS, ReactiveGains
 from kneesim.sim.walk import walk
 from plant_physiology import ToeClearance, measure
 
@@ -111,8 +111,15 @@ SEARCH = (
     ("loading_knee_damping_time", 0.04, 0.02, 0.4),
     ("loading_ankle_stiffness", 1.5, 0.2, 15.0),
     ("late_swing_knee_damping_scale", 0.3, 0.5, 4.0),
+    # Level ground without the handrail (issue 19; searches before them, 31 gains).
+    ("lean_speed_gain", 0.05, 0.0, 0.5),
+    ("sound_hip_trunk_share", 0.2, 0.0, 1.0),
+    # From the defaults' inf it stays at 4.0 residual-hip strengths, where it does not act.
+    ("sound_swing_hip_limit", 0.3, 0.3, 4.0),
+    ("knee_guard_from", 0.05, 0.0, 0.5),
 )
-START_GAINS = {"ab1_treadmill": AB1_TREADMILL_GAINS, "robust_treadmill": ROBUST_TREADMILL_GAINS}
+START_GAINS = {"ab1_treadmill": AB1_TREADMILL_GAINS, "robust_treadmill": ROBUST_TREADMILL_GAINS,
+               "soft_landing": SOFT_LANDING_GAINS}
 DEFAULT_CASES = ("AB1:treadmill:0", "AB1:treadmill:1", "AB1:treadmill:2", "TF1:treadmill:0")
 
 

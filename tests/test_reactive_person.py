@@ -26,8 +26,10 @@ from gait_sim.person import (
     AB1_TREADMILL_SWING_GAINS,
     BOTH_TASKS_GAINS,
     ROBUST_TREADMILL_GAINS,
+    SOFT_LANDING_GAINS,
     TREADMILL_GAINS,
     LegState,
+    ReactivePerson,
 )
 from gait_sim.plant import Plant
 from gait_sim.subject import load_subject, load_task
@@ -236,24 +238,39 @@ def test_the_robust_treadmill_gains_walk_where_the_both_tasks_gains_fall() -> No
 # The sound leg's landing (gait_sim.person's loading response and late-swing knee damping) at
 # the values of a CMA-ES search around ROBUST_TREADMILL_GAINS (benchmarks/fit_reactive_person.py,
 # 2026-12-21, 20 s per case; rounded to 4 digits), added to ROBUST_TREADMILL_GAINS unchanged.
-SOFT_LANDING = {"loading_response_s": 0.0758, "loading_knee": 0.2924, "loading_knee_stiffness": 3.629,
-                "loading_knee_damping_time": 0.1424, "loading_ankle_stiffness": 6.818,
-                "late_swing_knee_damping_scale": 2.1746}
+LANDING_VALUES = {"loading_response_s": 0.0758, "loading_knee": 0.2924, "loading_knee_stiffness": 3.629,
+                  "loading_knee_damping_time": 0.1424, "loading_ankle_stiffness": 6.818,
+                  "late_swing_knee_damping_scale": 2.1746}
 
 
 def test_the_loading_response_lands_the_sound_leg_softer_and_loads_the_prosthesis_longer() -> None:
-    """ROBUST_TREADMILL_GAINS with and without :data:`SOFT_LANDING` on AB2's treadmill walk
+    """ROBUST_TREADMILL_GAINS with and without :data:`LANDING_VALUES` on AB2's treadmill walk
     (seed 0, 20 s; the walk of the test above): the sound leg's first GRF hump 1.23 against
     1.89 BW, the prosthetic stance 0.569 against 0.545, the toe-off knee 23.9 against 11.9 deg,
     the stride CV 1.4 against 4.8 % (measured 2026-12-21). The same gains on AB1's treadmill
     walk, seed 1, fall at 2.5 s (ROBUST_TREADMILL_GAINS walks 120 s): not a kept gain set."""
     old = _walk_case("AB2", "treadmill", 0, 20.0, ROBUST_TREADMILL_GAINS)
-    new = _walk_case("AB2", "treadmill", 0, 20.0, dataclasses.replace(ROBUST_TREADMILL_GAINS, **SOFT_LANDING))
+    new = _walk_case("AB2", "treadmill", 0, 20.0, dataclasses.replace(ROBUST_TREADMILL_GAINS, **LANDING_VALUES))
     assert new["walked_s"] == pytest.approx(20.0, abs=0.01) and new["strides"] >= 14, new
     assert new["hump1_bw"] < 1.5 < old["hump1_bw"], (new["hump1_bw"], old["hump1_bw"])
     assert new["stance"] > old["stance"] + 0.01, (new["stance"], old["stance"])
     assert new["toe_off_knee_deg"] > old["toe_off_knee_deg"] + 8.0, (new, old)
     assert new["cv_pct"] < 3.0 < old["cv_pct"], (new["cv_pct"], old["cv_pct"])
+
+
+def test_the_soft_landing_gains_walk_level_ground_where_the_robust_treadmill_gains_fall() -> None:
+    """SOFT_LANDING_GAINS on AB1's level-ground walk (seed 0, 20 s, no handrail), where
+    ROBUST_TREADMILL_GAINS falls at 8.7 s with a stride CV of 14.5 %: measured 2026-12-21,
+    prosthetic stance 0.61, toe-off knee 30.2 deg, stride CV 1.4 %, r 0.94 / RMS 7.7 deg
+    against Schwartz, first sound GRF hump 1.80 BW (ROBUST_TREADMILL_GAINS 2.29)."""
+    old = _walk_case("AB1", "level_ground", 0, 20.0, ROBUST_TREADMILL_GAINS)
+    new = _walk_case("AB1", "level_ground", 0, 20.0, SOFT_LANDING_GAINS)
+    assert old["walked_s"] < 12.0, old
+    assert new["walked_s"] == pytest.approx(20.0, abs=0.01) and new["strides"] >= 14, new
+    assert 0.58 <= new["stance"] <= 0.70 and new["toe_off_knee_deg"] >= 25.0, new  # issue 19's ranges
+    assert new["cv_pct"] < 5.0 < old["cv_pct"], (new["cv_pct"], old["cv_pct"])
+    assert new["r"] >= 0.9 and new["rms_deg"] <= 12.0, new
+    assert new["hump1_bw"] < old["hump1_bw"] - 0.3, (new["hump1_bw"], old["hump1_bw"])
 
 
 def test_the_person_reacts_to_the_impedance_in_the_expected_direction() -> None:
@@ -277,3 +294,38 @@ def test_the_person_reacts_to_the_impedance_in_the_expected_direction() -> None:
     assert features(0, 0, 1.0)[0][0] < P[0] - 0.5
     assert features(2, 1, -5.0)[0][2] < P[2] - 0.5
     assert features(3, 2, 0.005)[1][3] > D[3]
+
+
+def test_the_level_ground_mechanisms_act_as_documented() -> None:
+    """ReactiveGains' level-ground fields, on one step of TF1's person (80 kg, residual limb 0.55
+    of the thigh: residual hip 110 Nm, sound hip 200 Nm) in prosthetic loading response, the trunk
+    leaning 17 deg beyond its target and the prosthetic knee flexed 29 deg: the residual hip's
+    demand is beyond its strength. sound_hip_trunk_share moves that excess to the sound hip;
+    lean_speed_gain lowers the trunk's torque when faster than the speed target;
+    sound_swing_hip_limit caps the sound swing hip at a share of the residual hip's strength."""
+    def torques(gains, state=(LegState.PRE_SWING, LegState.STANCE), vx=1.0, hip_strength=2.5):
+        person = ReactivePerson(80.0, 0.55, 0.43, 0.43, 0.43, 1.0,
+                                dataclasses.replace(gains, hip_strength_nm_per_kg=hip_strength))
+        person.state = list(state)
+        return person.torques(0.0, vx, gains.lean_target + 0.3, 0.0, (-0.3, 0.3), (0.0, 0.0), (0.1, 0.5),
+                              0.0, 0.0, 0.0)
+
+    base = ROBUST_TREADMILL_GAINS
+    weak = torques(base)
+    assert weak[1] == pytest.approx(-0.55 * 2.5 * 80.0)  # the residual hip at its strength
+    strong = torques(base, hip_strength=100.0)  # what the person asks for, unsaturated
+    shared = torques(dataclasses.replace(base, sound_hip_trunk_share=1.0))
+    assert shared[1] == weak[1] and abs(shared[0]) < 2.5 * 80.0
+    # The trunk gets the torque asked for: the sound hip adds the residual hip's excess.
+    assert shared[0] + shared[1] == pytest.approx(strong[0] + strong[1])
+    assert abs(weak[0] + weak[1] - (strong[0] + strong[1])) > 50.0
+
+    fast = torques(dataclasses.replace(base, lean_speed_gain=0.1), vx=1.5, hip_strength=100.0)
+    kp_trunk = base.trunk_stiffness * 80.0
+    assert fast[0] + fast[1] == pytest.approx(strong[0] + strong[1] - kp_trunk * 0.1 * 0.5)
+
+    swinging = (LegState.SWING, LegState.STANCE)
+    free = torques(base, state=swinging)
+    capped = torques(dataclasses.replace(base, sound_swing_hip_limit=0.5), state=swinging)
+    assert free[0] == pytest.approx(2.5 * 80.0)  # the sound hip's own strength
+    assert capped[0] == pytest.approx(0.5 * 0.55 * 2.5 * 80.0)

@@ -69,8 +69,38 @@ balance controller (Yin, Loken and van de Panne 2007; notes and parameters in
   contact, and walked all four treadmills and AB1's and AB2's level ground 120 s on seed 0
   (stance 0.56-0.61, toe-off knee 20-30 deg, CV 1-2 % but TF1's 7 %, level-ground first
   hump 1.6-1.8 BW against 3.4), but TF1 and TF2 fell at 1.6 s on seeds 1 and 2 and AB1 at
-  26 s on seed 1, so no gain set of it is kept; tests/test_reactive_person.py measures the
-  mechanism on ROBUST_TREADMILL_GAINS.
+  26 s on seed 1: SOFT_LANDING_GAINS, not seed-robust; tests/test_reactive_person.py measures
+  the mechanism on ROBUST_TREADMILL_GAINS.
+* **Lets the sound hip take over the trunk in prosthetic stance** (optional): the part of the
+  residual stance hip's torque beyond its strength, times
+  :attr:`ReactiveGains.sound_hip_trunk_share`, is added to the sound hip (in pre-swing, its
+  foot still down, or in swing), so that the trunk still gets its torque from the stronger
+  side, as transfemoral users shift the trunk's work to the intact side. Off (0) in the
+  defaults. Measured (ROBUST_TREADMILL_GAINS, level ground, no handrail): TF1 and TF2 fall
+  within 3.2 s on every seed, the trunk pitching forward over a prosthetic knee that
+  buckles (landing at 28-43 deg, flexing to 64-72 deg under the motor's 80 Nm); given the
+  sound hip's strength (2.5 Nm/kg against TF1's 1.375) for the first 0.15 s of prosthetic
+  stance only, TF1 (seed 0) and TF2 (seeds 0, 1) walk 20 s, and in any other phase it does
+  not help. There TF1's residual hip asked a median 140 Nm (the trunk's share -58 Nm, the
+  knee guard up to -181 Nm) while the trailing sound hip, its foot still down, gave 4 Nm.
+  A search with the three level-ground fields (benchmarks/fit_reactive_person.py from
+  ROBUST_TREADMILL_GAINS, 2026-12-21, ten generations; cases TF1, TF2, AB1, AB2 level ground
+  and TF1, AB2 treadmill) found gains with which, at a share of 0.8, TF1 walks level ground
+  120 s on seeds 0-2 (with the share at 0 it falls at 3.0 and 3.2 s on seeds 0 and 2), but
+  AB2's treadmill falls at 4.2 s on seeds 1 and 2; at 0.7 every treadmill case walks 120 s
+  and TF1's level ground 39-94 s. So no gain set is named for it yet.
+* **Slows down by leaning back** (optional): the trunk's lean target drops by
+  :attr:`ReactiveGains.lean_speed_gain` per m/s the pelvis is faster than the speed target
+  (and rises when slower), SIMBICON's speed control by trunk lean, which the handrail does
+  for the person on the treadmill. Off (0) in the defaults. Measured: without the handrail
+  TF1's pelvis speeds up 1.0 -> 2.0 m/s in three strides before it falls (its sound stance
+  in flight 0.45 of the time), AB1's (seed 0) slows to 0.3 m/s before it falls at 8.7 s.
+* **Steps short with the sound leg** (optional): the sound swing hip's torque is at most
+  :attr:`ReactiveGains.sound_swing_hip_limit` times the residual hip's strength, since the
+  weak residual stance hip must react it on the pelvis: the shorter, slower sound step of
+  transfemoral users. Unlimited (inf) in the defaults. Measured: in TF1's prosthetic stance
+  the residual hip saturates (110 Nm) when the sound swing hip pulls its thigh forward
+  with its whole 200 Nm before landing.
 * Hip torques saturate at the person's strength: :attr:`ReactiveGains.hip_strength_nm_per_kg`
   of body mass for the sound hip, times the residual limb's length fraction for a
   transfemoral residual hip (a shorter lever and less muscle).
@@ -150,6 +180,9 @@ class ReactiveGains:
     loading_knee_damping_time: float = 0.15  # [s] its damping time then
     loading_ankle_stiffness: float = 2.0  # [Nm/rad/kg] the sound ankle's, to a flat foot, then
     late_swing_knee_damping_scale: float = 1.0  # the late-swing sound knee's damping, times its own
+    sound_hip_trunk_share: float = 0.0  # the sound hip adds this of the residual stance hip's excess
+    lean_speed_gain: float = 0.0  # [rad/(m/s)] lean target lowered per m/s above the speed target
+    sound_swing_hip_limit: float = math.inf  # the sound swing hip's torque at most [residual hip strengths]
 
 
 # The first seed-robust basin: AB1 on the treadmill walks 30 s without a fall on noise seeds
@@ -285,6 +318,42 @@ ROBUST_TREADMILL_GAINS = ReactiveGains(
 )
 
 
+# The first set that lands the sound leg softly (the loading response and late-swing knee damping
+# above) and walks level ground: on noise seed 0 every treadmill case and AB1's and AB2's level
+# ground walk 120 s. Level ground: prosthetic stance 0.61, toe-off knee 27.6-30.2 deg (>= 25
+# met), stride CV 1.2-1.9 %, r 0.94 / RMS 7.8 deg against Schwartz (AB1), first sound GRF hump
+# 1.6-1.8 BW (ROBUST_TREADMILL_GAINS 3.4); treadmill: stance 0.562-0.584, toe-off knee 19.7-24.3
+# deg, CV 1.2-1.9 % (TF1 7.3 %), first hump 1.21-1.70 BW; the sound foot lands at 1.0-1.7 m/s
+# (3.4-3.8 before), its force peaking 80-100 ms after contact (within 3 ms before). What it is
+# not: seed-robust (TF1 and TF2 fall on the treadmill at 1.6 s on seeds 1 and 2, AB1 at 25.8 s
+# on seed 1; TF1 and TF2 fall on level ground), a soft enough landing (flights remain on the
+# treadmill, about 1.8 a second, where the loading response hands over to the stiff stance
+# knee), a stance flexion after heel strike (the prosthetic knee lands flexed: the maximum
+# sits at 0-8 % of the cycle, 27.5 deg on AB1's level ground), toe clearance (-9 to -13 mm, the
+# foot scuffs), a swing peak of 45-65 deg (44.8-48.9 on the treadmill, 70.5 on AB1's level
+# ground), free treadmill walking (60-83 N on the handrail). Kept at full precision: rounded
+# to 4 decimals, TF1's seed-0 treadmill walk fell at 30.1 s. Found on 2026-12-21 by
+#   benchmarks/fit_reactive_person.py --out fitL.json --start start.json --sigma 0.3 --seed 6
+#       --cases AB1:treadmill:0 AB2:treadmill:0 TF1:treadmill:0 TF2:treadmill:0
+# (start.json: ROBUST_TREADMILL_GAINS with the six landing fields; cost 1.416 there, 0.0523 here,
+# the best of generation 9, 20 s per case). Its seed-0 table:
+#   benchmarks/plant_physiology.py --persons reactive --reactive-gains soft_landing
+SOFT_LANDING_GAINS = ReactiveGains(
+    lean_target=0.1672094679501302, trunk_stiffness=7.080462992371059, trunk_damping_time=0.15777619219056305,
+    swing_hip=0.34015895380996963, c_d=0.3273961175909763, c_v=0.2536706705467173,
+    hip_stiffness=9.604296053918038, hip_damping_time=0.12889147713551807,
+    pre_swing_hip_gain=0.3631259699653617, min_swing_s=0.2319303888472982, early_swing_s=0.4158269013633391,
+    stance_knee=0.21323887873166508, swing_knee_early=1.1908113334827692, knee_stiffness=5.741797609840171,
+    push_off_ankle=-0.11166187080517861, vault_ankle=-0.2567301448742132, vault_s=0.4197973318884131,
+    swing_ankle=0.5184237919393518, ankle_stiffness=9.962792259947463, knee_guard=4.759385097182577,
+    residual_swing_lift=0.3830918235814529, residual_lift_s=0.20942803802515156,
+    swing_knee_guard=2.457911988748601, pre_swing_hip_limit=2.4123964737849213,
+    loading_response_s=0.07576581374396137, loading_knee=0.29241289766016537,
+    loading_knee_stiffness=3.628965934001442, loading_knee_damping_time=0.14237019380972687,
+    loading_ankle_stiffness=6.818331947170228, late_swing_knee_damping_scale=2.174575380486554,
+)
+
+
 class ReactivePerson:
     """The person's controller: joint torques from the body's state, once per step.
 
@@ -327,6 +396,7 @@ class ReactivePerson:
         self._pre_swing_limit = g.pre_swing_hip_limit * mass_kg
         sound_strength = g.hip_strength_nm_per_kg * mass_kg
         self.hip_strength = (sound_strength, sound_strength * residual_length_fraction)
+        self._sound_swing_limit = g.sound_swing_hip_limit * self.hip_strength[1]
         self.reset()
 
     def reset(self) -> None:
@@ -370,7 +440,8 @@ class ReactivePerson:
         shank = hips[stance] - knees[stance]
         d = -(self._thigh * math.sin(hips[stance]) + self._shanks[stance] * math.sin(shank))
         target = g.swing_hip + g.c_d * d + g.c_v * (vx - self.speed_target)
-        trunk = self._kp_trunk * (g.lean_target - lean) - self._kd_trunk * lean_rate
+        lean_target = g.lean_target - g.lean_speed_gain * (vx - self.speed_target)
+        trunk = self._kp_trunk * (lean_target - lean) - self._kd_trunk * lean_rate
         hip = [0.0, 0.0]
         swing = 1 - stance
         late_swing = False
@@ -385,12 +456,17 @@ class ReactivePerson:
         if state[swing] is LegState.PRE_SWING:
             pd *= g.pre_swing_hip_gain
             pd = min(max(pd, -self._pre_swing_limit), self._pre_swing_limit)
+        elif swing == self.SOUND:
+            pd = min(max(pd, -self._sound_swing_limit), self._sound_swing_limit)
         hip[swing] = pd
         # A stance foot off the ground (a bounce) cannot carry the trunk's torque: the hip
         # would whip the unloaded leg back. It only damps until the foot is down again.
         hip[stance] = trunk - pd if self.contact[stance] else -self._kd_hip * hip_rates[stance]
         if stance == self.PROSTHETIC and self.contact[stance] and knees[1] > g.knee_guard_from:
             hip[stance] -= self._knee_guard * (knees[1] - g.knee_guard_from)
+        if stance == self.PROSTHETIC and g.sound_hip_trunk_share > 0.0:
+            limit = self.hip_strength[1]
+            hip[0] += g.sound_hip_trunk_share * (hip[1] - min(max(hip[1], -limit), limit))
         for leg in (0, 1):
             limit = self.hip_strength[leg]
             hip[leg] = min(max(hip[leg], -limit), limit)
