@@ -15,8 +15,8 @@ from kneesim import cli
 # (`-m ros_graph`), while the in-process tests share the cores through pytest-xdist.
 ROS_GRAPH_MODULES = frozenset({
     "test_bag_tools", "test_colcon", "test_contract_codecs", "test_graph", "test_graph_attacks",
-    "test_graph_bad_input", "test_graph_bounds", "test_graph_faults", "test_node_support",
-    "test_plant_node_person", "test_rclpy_private_api", "test_recorder",
+    "test_graph_bad_input", "test_graph_bounds", "test_graph_faults", "test_graph_update_stream",
+    "test_node_support", "test_plant_node_person", "test_rclpy_private_api", "test_recorder",
 })
 
 

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from gait_sim.subject import gait_timing, load_task
 from knee_fsm_ic.features import (
+    ReceivedStrides,
     StrideFeatureTracker,
     average_features,
     extract_features,
@@ -127,6 +128,60 @@ def test_streaming_tracker_matches_the_batch_function() -> None:
     assert n_valid == 8
     np.testing.assert_allclose(P, WINTER_P, atol=0.5)
     np.testing.assert_allclose(D, WINTER_D, atol=0.015)
+
+
+def _labelled_gait(strides: int, seed: int) -> tuple[list[float], list[float], list[Phase]]:
+    gait = synthetic_gait(strides, seed=seed)
+    index = np.searchsorted(gait.heel_strikes, gait.t, side="right") - 1
+    x = (gait.t - gait.heel_strikes[index]) / np.diff(gait.heel_strikes)[index]
+    labels = np.searchsorted([0.25, 0.62, 0.8], x, side="right")
+    return gait.t.tolist(), np.degrees(gait.true_knee_angle).tolist(), [Phase(li) for li in labels.tolist()]
+
+
+def test_received_strides_measure_gaps_and_restarts_instead_of_averaging_them_in() -> None:
+    """A subscriber's stream (issue 26's start-up race: the update node missed the first stride,
+    and every update of the run differed from the fast path's): a complete stream gives the
+    tracker's strides exactly; a gap beyond max_gap_s voids the stride it falls in, a shorter
+    one is only counted; the stream starting again voids the stride in progress."""
+    t, angle, phase = _labelled_gait(8, seed=4)
+    tracker = StrideFeatureTracker()
+    reference = [f for sample in zip(t, angle, phase, strict=True) if (f := tracker.update(*sample))]
+
+    def received(keep, times=t) -> tuple[ReceivedStrides, list, list[str]]:
+        stream, strides, notices = ReceivedStrides(max_gap_s=0.02), [], []
+        for i, sample in enumerate(zip(times, angle, phase, strict=True)):
+            if keep(i):
+                stride, notice = stream.update(*sample)
+                strides += [stride] if stride else []
+                notices += [notice] if notice else []
+        return stream, strides, notices
+
+    stream, strides, notices = received(lambda i: True)
+    assert [astuple(s) for s in strides] == [astuple(s) for s in reference] and notices == []
+    assert stream.first_t == t[0] and stream.samples_missed == 0 == stream.strides_discarded
+
+    # 5 samples (5 ms) lost in the middle of stride 3: counted, the stride kept.
+    dt = t[1] - t[0]
+    mid = int((reference[3].t_start + 0.5) / dt)
+    stream, strides, notices = received(lambda i: not mid <= i < mid + 5)
+    assert stream.samples_missed == 5 and stream.strides_discarded == 0 and len(strides) == len(reference)
+    assert notices == [f"5 samples missed between t = {t[mid - 1]:.3f} and {t[mid + 5]:.3f} s"]
+
+    # 50 ms lost in stride 3: that stride is void, and the next one starts at the next heel strike.
+    stream, strides, notices = received(lambda i: not mid <= i < mid + 50)
+    assert stream.samples_missed == 50 and stream.strides_discarded == 1
+    assert [s.t_start for s in strides] == [s.t_start for s in reference if s.t_start != reference[3].t_start]
+    assert notices[0].endswith("the stride in progress is discarded")
+
+    # The plant restarted in stride 3: time starts again from 0; the stride in progress is void.
+    restart = int((reference[3].t_start + 0.3) / dt)
+    again = t[:restart] + [ti - t[restart] for ti in t[restart:]]
+    stream, strides, notices = received(lambda i: True, again)
+    assert stream.restarts == 1 and stream.strides_discarded == 1 and stream.samples_missed == 0
+    kept = reference[:3] + reference[4:]
+    assert [s.duration_s for s in strides] == [s.duration_s for s in kept]
+    assert [s.t_start for s in strides][:3] == [s.t_start for s in reference][:3]
+    assert "the stream restarted" in notices[0]
 
 
 def _plateau_cycle(noise_deg: float, seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -32,9 +32,11 @@ at most once a second); another publisher on ``/knee/torque_command`` is
 reported there (``plant/foreign_publisher``) and on ``/diagnostics``.
 
 Before the first step it waits until the nodes named in ``wait_for_nodes``
-are in the graph and its sensor publishers are matched, so that nobody misses
-the first samples. With ``stats_path`` set it writes loop statistics (rate,
-real-time factor, sensor-to-command latency, missed deadlines) as JSON on exit.
+are in the graph with their subscriptions of the streams they read
+(``contract.STREAM_READERS``), and their subscriptions of its sensor topics
+are matched, so that nobody misses the first samples. With
+``stats_path`` set it writes loop statistics (rate, real-time factor,
+sensor-to-command latency, missed deadlines) as JSON on exit.
 A fall of the subject is reported on ``/knee/fault`` and, with ``stop_on_fall``,
 ends the run with exit code 3 (what the in-process trial does too).
 
@@ -588,20 +590,39 @@ class PlantNode(GraphNode):
         wanted = {name.strip() for name in self.params["wait_for_nodes"].split(",") if name.strip()}
         deadline = time.monotonic() + self.params["startup_timeout_s"]
         while rclpy.ok():
-            missing = wanted - set(self.get_node_names())
-            matched = not wanted or (self._pub_joint.get_subscription_count() > 0
-                                     and self._command_sub.get_publisher_count() > 0)
-            if not missing and matched:
+            missing = self._not_ready(wanted)
+            if not missing:
                 break
             if time.monotonic() > deadline:
-                self.get_logger().error(f"nodes {sorted(missing)} did not come up within "
-                                        f"{self.params['startup_timeout_s']:g} s")
+                self.get_logger().error(f"the graph was not ready within "
+                                        f"{self.params['startup_timeout_s']:g} s: missing {'; '.join(missing)}")
                 return False
             executor.spin_once(timeout_sec=0.05)
         settle = time.monotonic() + self.params["settle_s"]
         while rclpy.ok() and time.monotonic() < settle:
             executor.spin_once(timeout_sec=0.05)
         return rclpy.ok()
+
+    def _not_ready(self, wanted: set[str]) -> list[str]:
+        """What the graph still lacks for the first step, in words (empty: ready)."""
+        if not wanted:
+            return []
+        missing = [f"node {name}" for name in sorted(wanted - set(self.get_node_names()))]
+        readers = {topic.name: [info.node_name for info in self.get_subscriptions_info_by_topic(topic.name)]
+                   for topic in {t for topics in c.STREAM_READERS.values() for t in topics}}
+        missing += [f"{name}'s subscription of {topic.name}" for name in sorted(wanted)
+                    for topic in c.STREAM_READERS.get(name, ()) if name not in readers[topic.name]]
+        # Only the waited nodes' readers count (an outside reader with an incompatible QoS never
+        # matches), and someone must read the joint state.
+        sensors = ((self._pub_joint, c.JOINT_STATE, 1), (self._pub_wrench, c.PYLON_WRENCH, 0))
+        for sensor_pub, topic, least in sensors:
+            waited = sum(name in wanted for name in readers[topic.name])
+            matched = sensor_pub.get_subscription_count()
+            if matched < max(waited, least):
+                missing.append(f"matches of {topic.name} ({matched} of the waited nodes' {waited})")
+        if self._command_sub.get_publisher_count() == 0:
+            missing.append(f"a matched publisher of {c.TORQUE_COMMAND.name}")
+        return missing
 
     def statistics(self) -> dict[str, float]:
         wall = time.perf_counter() - getattr(self, "_started", time.perf_counter())

@@ -223,6 +223,11 @@ class StrideFeatureTracker:
     def __post_init__(self) -> None:
         self._extrema = [_FirstArrival(self.plateau_tolerance_deg, is_max) for is_max in _IS_MAXIMUM]
 
+    @property
+    def in_stride(self) -> bool:
+        """A cycle is in progress: a heel strike has been seen since the start."""
+        return self._t_start is not None
+
     def update(self, t: float, angle_deg: float, phase: Phase | None) -> StrideFeatures | None:
         """Feed one sample (time [s], knee angle [deg], phase or None in safe mode).
 
@@ -268,6 +273,92 @@ class StrideFeatureTracker:
             self.min_cycle_s,
             self.max_cycle_s,
         )
+
+
+DEFAULT_MAX_SAMPLE_GAP_S = 0.02  # 2 % of a stride: a longer gap voids the stride it falls in
+DEFAULT_RESTART_GAP_S = 1.0  # time going back by more than this: the stream restarted (a new trial)
+
+
+@dataclass
+class ReceivedStrides:
+    """Strides of a sample stream received over the network, where samples can be missed.
+
+    In one process every sample reaches the :class:`StrideFeatureTracker`; a
+    subscriber can miss some (it matched after the first ones, or its history
+    overflowed in a stall) or see the stream start again (the plant restarted:
+    a new trial from t = 0). Both are measured here instead of being averaged
+    into the features unseen:
+
+    - time going back by more than ``restart_gap_s``: a restart; the stride in
+      progress is discarded;
+    - a step longer than ``max_gap_s``: the stride in progress is discarded,
+      since its features would be measured without those samples;
+    - shorter gaps are counted, not acted on (a few ms move a feature point by
+      at most that much).
+
+    Missed samples are counted from the stream's own period, its smallest step
+    so far. After a discard the next stride starts at the next heel strike seen
+    (as at the start of a stream).
+
+    Attributes
+    ----------
+    first_t : float
+        Time of the first sample received [s] (NaN before it).
+    samples_missed : int
+        Samples missing from the gaps seen.
+    strides_discarded : int
+        Strides in progress discarded for a gap or a restart.
+    restarts : int
+        Restarts of the stream seen.
+    """
+
+    max_gap_s: float = DEFAULT_MAX_SAMPLE_GAP_S
+    restart_gap_s: float = DEFAULT_RESTART_GAP_S
+    first_t: float = math.nan
+    samples_missed: int = 0
+    strides_discarded: int = 0
+    restarts: int = 0
+    _tracker: StrideFeatureTracker = field(default_factory=StrideFeatureTracker, init=False)
+    _last_t: float = field(default=math.nan, init=False)
+    _period_s: float = field(default=math.inf, init=False)
+
+    def update(self, t: float, angle_deg: float, phase: Phase | None) -> tuple[StrideFeatures | None, str]:
+        """Feed one received sample (time [s], knee angle [deg], phase or None in safe mode).
+
+        Returns
+        -------
+        stride : StrideFeatures or None
+            The features of the cycle closed by this sample's heel strike, else None.
+        notice : str
+            What was wrong with the stream at this sample (a restart, a gap), or "".
+        """
+        notice = ""
+        if math.isnan(self._last_t):
+            self.first_t = t
+        else:
+            step = t - self._last_t
+            if step < -self.restart_gap_s:
+                self.restarts += 1
+                notice = (f"sample time went back from {self._last_t:.3f} s to {t:.3f} s: the stream "
+                          "restarted; the stride in progress is discarded")
+                self._discard()
+            elif step > 0:
+                if step > 1.5 * self._period_s:
+                    missed = round(step / self._period_s) - 1
+                    self.samples_missed += missed
+                    notice = f"{missed} samples missed between t = {self._last_t:.3f} and {t:.3f} s"
+                    if step > self.max_gap_s:
+                        notice += "; the stride in progress is discarded"
+                        self._discard()
+                self._period_s = min(self._period_s, step)
+        self._last_t = t
+        return self._tracker.update(t, angle_deg, phase), notice
+
+    def _discard(self) -> None:
+        if self._tracker.in_stride:
+            self.strides_discarded += 1
+        self._tracker = StrideFeatureTracker(self._tracker.min_cycle_s, self._tracker.max_cycle_s,
+                                             self._tracker.plateau_tolerance_deg)
 
 
 class _FirstArrival:

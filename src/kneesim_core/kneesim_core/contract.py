@@ -177,6 +177,15 @@ PICE_POLICY = Topic("/pice/policy", "std_msgs/msg/Float64MultiArray", Qos(1, tra
 TOPICS = (CLOCK, JOINT_STATE, PYLON_WRENCH, TORQUE_COMMAND, FSM_STATE, PHASE, GAIT_EVENT, IMPEDANCE,
           IMPEDANCE_BOUNDS, IMPEDANCE_COMMAND, FAULT, TRUTH_EVENT, TUNER_UPDATE, PICE_REQUEST, PICE_ACTION,
           PICE_POLICY, DIAGNOSTICS)
+# The streams each node must be subscribed to, as the plant sees the graph, before the plant's first
+# step. A volatile topic's messages published before a reader matched are lost to that reader, and one
+# stride the update node missed at the start shifted every update window after it (issue 26: the
+# lockstep graph's first update then differed from the fast path's in every phase).
+STREAM_READERS = {
+    FSM_NODE: (JOINT_STATE, PYLON_WRENCH),
+    UPDATE_NODE: (FSM_STATE,),
+    RECORDER_NODE: tuple(topic for topic in TOPICS if topic.rate == "sample"),
+}
 RETRAIN_SERVICE = ("/pice/retrain_offline", "std_srvs/srv/Trigger", "-> pice_policy_server",
                    "retrain offline from offline_data, or else from the samples received so far")
 # What the plant's two sensor topics are called when a bag is replayed into fsm_ic.

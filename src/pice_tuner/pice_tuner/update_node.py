@@ -2,8 +2,13 @@
 
 A thin wrapper of :class:`pice_tuner.update_loop.ImpedanceUpdateLoop`, fed from
 ``/knee/fsm/state`` exactly as the in-process trial (``kneesim.sim.tuning``) feeds
-it: every sample goes to a :class:`~knee_fsm_ic.features.StrideFeatureTracker`,
-every closed stride to :meth:`~ImpedanceUpdateLoop.on_stride`. A request goes
+it: every sample goes to a stride tracker, every closed stride to
+:meth:`~ImpedanceUpdateLoop.on_stride`. What only a subscriber sees is measured
+(:class:`~knee_fsm_ic.features.ReceivedStrides`): a gap longer than
+``max_sample_gap_s`` discards the stride it falls in, the stream starting again
+(a restarted plant) discards the stride in progress, and a first sample later
+than that gap says the node joined late; each is logged, and counted in
+``/diagnostics``. A request goes
 to the policy server on ``/pice/request``; its ``/pice/action`` completes the
 update (:meth:`~ImpedanceUpdateLoop.complete`), whose impedance goes to
 ``fsm_ic`` on ``/knee/impedance_command`` (queued there for the next heel
@@ -12,8 +17,9 @@ strike) and whose summary goes to ``/tuner/update``.
 The trial's initial impedance (restored at a safety reset) is the one
 ``fsm_ic`` reports in force at start (latched ``/knee/impedance``), and each
 update is clipped to the bounds fsm_ic enforces (latched
-``/knee/impedance_bounds``, so the two cannot differ); samples before both have
-arrived are not used. With ``stop_after_updates`` > 0 the node
+``/knee/impedance_bounds``, so the two cannot differ). Strides closed before both
+have arrived are held and given to the loop when it starts, so the loop sees the
+strides the fast path sees whatever the order of discovery. With ``stop_after_updates`` > 0 the node
 ends after that many updates, or at the trial's end (success or cap), and
 prints a summary: ``kneesim launch --updates N`` waits for that exit. With
 ``exit_at_trial_end`` false it prints the summary at the trial's end and stays up.
@@ -39,7 +45,8 @@ time guard are the in-process trial's (``kneesim.sim.tuning``); in the graph the
 reports a fall on ``/knee/fault``.
 
 ``/diagnostics`` (1 Hz, wall time): updates, local updates, requests
-re-sent, policy version held, open request and its age, malformed messages.
+re-sent, policy version held, open request and its age, malformed messages,
+first sample time, samples missed, strides discarded.
 """
 
 from __future__ import annotations
@@ -52,7 +59,7 @@ from typing import Any
 import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticStatus
-from knee_fsm_ic.features import StrideFeatureTracker, load_targets
+from knee_fsm_ic.features import DEFAULT_MAX_SAMPLE_GAP_S, ReceivedStrides, StrideFeatures, load_targets
 from knee_fsm_ic.impedance import ImpedanceBounds, ImpedanceSet, Phase
 from kneesim_core.codecs import (
     CodecError,
@@ -98,11 +105,13 @@ PARAMS = (
           range=(0, 100000)),
     Param("exit_at_trial_end", True, "exit when the trial ends (success or cap); false: stay up without "
           "updating, for runs that outlast the trial (benchmarks/soak.py)"),
+    Param("max_sample_gap_s", DEFAULT_MAX_SAMPLE_GAP_S, "a gap in /knee/fsm/state longer than this discards "
+          "the stride it falls in (its features would be measured without those samples) [s]",
+          range=(0.001, 10.0)),
     Param("action_timeout_s", 5.0, "act locally with the last policy when the policy server has not "
           "answered a request for this long (wall clock) [s]", range=(0.1, 600.0), read_only=False),
 )
 CHECK_S = 0.25  # period of the action-timeout check [s of wall time]
-RESTART_GAP_S = 1.0  # sample time going back by more than this: the plant was restarted [s]
 RESEND_S = 1.0  # period of re-sending requests the server has not acknowledged [s of wall time]
 _PHASES = {float(p): p for p in Phase}
 
@@ -128,7 +137,9 @@ class UpdateNode(GraphNode):
         self.bounds: ImpedanceBounds | None = None
         self._initial: ImpedanceSet | None = None
         self.loop: ImpedanceUpdateLoop | None = None  # made when both have arrived
-        self.tracker = StrideFeatureTracker()
+        self.stream = ReceivedStrides(max_gap_s=p["max_sample_gap_s"])
+        self._early_strides: list[StrideFeatures] = []  # closed before the loop could start
+        self._stream_logged = -math.inf
         self.results: list[UpdateResult] = []
         self._request: UpdateRequest | None = None
         self._requested_at = 0.0
@@ -143,7 +154,6 @@ class UpdateNode(GraphNode):
         self._server_matched = False
         self.local_updates = 0
         self.resent = 0
-        self._last_t = -math.inf
 
         self._pub_request = publisher(self, c.PICE_REQUEST)
         self._pub_command = publisher(self, c.IMPEDANCE_COMMAND)
@@ -218,29 +228,51 @@ class UpdateNode(GraphNode):
             return
         self.loop = ImpedanceUpdateLoop(self.config, self.targets, self._initial, self.bounds)
         self.get_logger().info(f"initial impedance from {c.FSM_NODE}: {self._initial.as_array().tolist()}, "
-                               f"bounds {self.bounds.as_array().tolist()}")
+                               f"bounds {self.bounds.as_array().tolist()}"
+                               + (f"; {len(self._early_strides)} strides closed before it"
+                                  if self._early_strides else ""))
+        early, self._early_strides = self._early_strides, []
+        for stride in early:
+            self._on_stride(stride)
 
     def _on_state(self, row: tuple) -> None:
-        if self.loop is None or self.done:
+        if self.done:
             return
         try:
             state = fsm_state_of_row(row)
         except CodecError as problem:
             self._malformed(c.FSM_STATE.name, str(problem))
             return
-        t = state.t
-        if t < self._last_t - RESTART_GAP_S:
-            # The plant was restarted (a new trial from t = 0): the stride in progress is void.
-            self.get_logger().warn(f"sample time went back from {self._last_t:.3f} s to {t:.3f} s: plant "
-                                   "restarted; the stride in progress is discarded")
-            self.tracker = StrideFeatureTracker()
-        self._last_t = t
-        stride = self.tracker.update(t, math.degrees(state.knee_angle), _PHASES.get(state.phase))
+        s = self.stream
+        first, voided = math.isnan(s.first_t), s.strides_discarded + s.restarts
+        stride, notice = s.update(state.t, math.degrees(state.knee_angle), _PHASES.get(state.phase))
+        if first and state.t > s.max_gap_s:
+            notice = (f"joined {c.FSM_STATE.name} at t = {state.t:.3f} s: the samples before it were not "
+                      "received, so strides count from the next heel strike")
+        if notice:
+            # A join or a voided stride is logged always (at most one a stride); short gaps, which a
+            # stalled subscriber can see every few samples, at most once a second.
+            self._stream_notice(notice, throttle=not first and s.strides_discarded + s.restarts == voided)
         if stride is None:
             return
+        if self.loop is None:
+            self._early_strides.append(stride)
+        else:
+            self._on_stride(stride)
+
+    def _on_stride(self, stride: StrideFeatures) -> None:
         request = self.loop.on_stride(stride)
         if request is not None:
             self._send(request)
+
+    def _stream_notice(self, notice: str, throttle: bool) -> None:
+        """Log what was wrong with the sample stream (``throttle``: at most one line a second)."""
+        now = time.monotonic()
+        if not throttle or now - self._stream_logged >= 1.0:
+            self._stream_logged = now
+            s = self.stream
+            self.get_logger().warn(f"{notice} ({s.samples_missed} samples missed, {s.strides_discarded} "
+                                   f"strides discarded, {s.restarts} restarts so far)")
 
     def _send(self, request: UpdateRequest) -> None:
         if not np.isfinite(request.x).all():
@@ -319,7 +351,7 @@ class UpdateNode(GraphNode):
         if (result.finished and self.params["exit_at_trial_end"]) or (stop and len(self.results) >= stop):
             self.done = True
         elif result.finished:
-            print(summary_text(self.results, self.loop), flush=True)
+            print(summary_text(self.results, self.loop, self.stream), flush=True)
 
     def _check_action(self) -> None:
         undelivered = self._request is not None and not self._server_matched
@@ -343,6 +375,8 @@ class UpdateNode(GraphNode):
             "open_request": self._request.index if self._request is not None else -1,
             "open_request_age_s": waiting, "malformed_messages": self.malformed,
             "strides": self.loop.counters.strides if self.loop is not None else 0,
+            "first_sample_t": self.stream.first_t, "samples_missed": self.stream.samples_missed,
+            "strides_discarded": self.stream.strides_discarded, "stream_restarts": self.stream.restarts,
         }
 
     def run(self, executor: Executor) -> int:
@@ -352,7 +386,7 @@ class UpdateNode(GraphNode):
             end = time.monotonic() + 0.5
             while rclpy.ok() and time.monotonic() < end:
                 executor.spin_once(timeout_sec=0.05)
-            print(summary_text(self.results, self.loop), flush=True)
+            print(summary_text(self.results, self.loop, self.stream), flush=True)
         return EXIT_OK
 
 
@@ -369,7 +403,8 @@ def summary_values(result: UpdateResult) -> dict[str, str]:
     }
 
 
-def summary_text(results: list[UpdateResult], loop: ImpedanceUpdateLoop | None) -> str:
+def summary_text(results: list[UpdateResult], loop: ImpedanceUpdateLoop | None,
+                 stream: ReceivedStrides | None = None) -> str:
     """The final summary printed on exit."""
     if not results:
         return "tuning summary: no impedance update was made"
@@ -387,6 +422,10 @@ def summary_text(results: list[UpdateResult], loop: ImpedanceUpdateLoop | None) 
         c_ = loop.counters
         lines.append(f"  strides {c_.strides}, invalid {c_.invalid}, windows discarded {c_.windows_discarded}, "
                      f"resets for a missing phase {c_.missing_phase_resets}")
+    if stream is not None:
+        lines.append(f"  sample stream: first sample at t = {stream.first_t:.3f} s, {stream.samples_missed} "
+                     f"samples missed, {stream.strides_discarded} strides discarded, "
+                     f"{stream.restarts} restarts")
     return "\n".join(lines)
 
 
