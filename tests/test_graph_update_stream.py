@@ -1,7 +1,9 @@
-"""The update node's side of the start-up race (issue 26's lockstep equality): strides that close
-before fsm_ic's latched impedance and bounds arrive are held for the loop, a node that joins the
-stream late says so, and a gap in the stream voids the stride it falls in. A real
-``kneesim-impedance-update`` process, fed by the test's peer in place of fsm_ic."""
+"""The start-up race behind a failed lockstep equality (the update node missed the first stride, so
+every update window was one stride late). The plant's side: it takes no step before the waited
+nodes are subscribed to the streams they read. The update node's side: strides that close before
+fsm_ic's latched impedance and bounds arrive are held for the loop, a node that joins the stream
+late says so, and a gap in the stream voids the stride it falls in. Real node processes, with the
+test's peer in place of the nodes they talk to."""
 
 from __future__ import annotations
 
@@ -17,7 +19,7 @@ from knee_fsm_ic.impedance import Phase
 from knee_fsm_ic.reference import synthetic_gait
 from knee_fsm_ic.settings import load_controller_config
 from kneesim_core.codecs import encode_bounds, encode_fsm_state, encode_impedance
-from test_graph_bad_input import BIN, domain_id, env_for
+from test_graph_bad_input import BIN, domain_id, env_for, start, stop
 
 from kneesim_core import contract as c
 
@@ -73,3 +75,28 @@ def test_strides_before_the_latched_impedance_reach_the_loop_and_gaps_are_measur
     assert f"{missed} samples missed between" in log, log[-3000:]
     assert "the stride in progress is discarded" in log, log[-3000:]
     assert f"{missed} samples missed, 1 strides discarded, 0 restarts" in log, log[-3000:]
+
+
+def test_the_plant_takes_no_step_before_the_update_node_reads_the_fsm_state(tmp_path) -> None:
+    """A node named impedance_update that has matched the plant's topics but has no subscription of
+    /knee/fsm/state yet: the plant waits (before the fix it started within settle_s); once the
+    subscription is there, it steps."""
+    domain = domain_id(48)
+    plant = start([str(BIN / "kneesim-plant"), "--ros-args", "-p", "mode:=realtime", "-p", "duration_s:=0.5",
+                   "-p", "stop_on_fall:=false", "-p", f"wait_for_nodes:={c.UPDATE_NODE}",
+                   "-p", f"command_publisher:={c.UPDATE_NODE}", "-p", "settle_s:=0.2"], env_for(domain))
+    peer = Peer(domain, name=c.UPDATE_NODE)
+    try:
+        joints = peer.listen(c.JOINT_STATE)
+        command = peer.publisher(c.TORQUE_COMMAND)
+        assert peer.spin_until(lambda: peer.matched(c.JOINT_STATE) and command.get_subscription_count() > 0,
+                               timeout=90), "the plant did not come up"
+        peer.spin_until(lambda: False, timeout=2.0)  # ten times settle_s
+        assert joints == [], "the plant stepped before impedance_update read /knee/fsm/state"
+        peer.listen(c.FSM_STATE)
+        assert peer.spin_until(lambda: len(joints) > 0, timeout=30), "the plant did not start"
+        assert joints[0].header.stamp.sec == 0 and joints[0].header.stamp.nanosec == 1_000_000
+    finally:
+        rc, output = stop(plant) if plant.poll() is None else (plant.wait(), plant.stdout.read())
+        peer.close()
+    assert rc == 0, output[-2000:]
