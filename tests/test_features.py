@@ -183,6 +183,13 @@ def test_received_strides_measure_gaps_and_restarts_instead_of_averaging_them_in
     assert [s.t_start for s in strides][:3] == [s.t_start for s in reference][:3]
     assert "the stream restarted" in notices[0]
 
+    # Forged stamps (the graph's fuzz test): a sample 1e300 s after the last is a gap, not a crash.
+    stream = ReceivedStrides()
+    stream.update(0.001, 0.0, Phase.STF)
+    stream.update(0.002, 0.0, Phase.STF)
+    assert stream.update(1e300, 0.0, Phase.STF)[1].endswith("the stride in progress is discarded")
+    assert stream.samples_missed == 1e12 - 1
+
 
 def _plateau_cycle(noise_deg: float, seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """A 1 s cycle whose STE extends the knee onto its stop at 0.42 and rests there until 0.62,

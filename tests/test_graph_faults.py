@@ -394,7 +394,7 @@ def test_launch_restarts_a_crashed_controller_and_plant_and_they_rejoin(tmp_path
     # Both rejoined: fsm_ic recognised the new trial, the update node discarded its stride in progress, and
     # the tuning went on to its end on the restarted nodes.
     assert "plant restarted (1); fresh controller on the impedance in force" in output
-    assert "plant restarted; the stride in progress is discarded" in output
+    assert "the stream restarted; the stride in progress is discarded" in output
     after = output[output.index("node plant exited"):]
     assert "update 2:" in after and "tuning summary: 3 updates" in after
     assert "[launch] restarts: " in output and "fsm_ic 1" in output and "plant 1" in output

@@ -277,6 +277,7 @@ class StrideFeatureTracker:
 
 DEFAULT_MAX_SAMPLE_GAP_S = 0.02  # 2 % of a stride: a longer gap voids the stride it falls in
 DEFAULT_RESTART_GAP_S = 1.0  # time going back by more than this: the stream restarted (a new trial)
+MAX_COUNTED_GAP = 1e12  # samples one gap can count as missed
 
 
 @dataclass
@@ -344,7 +345,8 @@ class ReceivedStrides:
                 self._discard()
             elif step > 0:
                 if step > 1.5 * self._period_s:
-                    missed = round(step / self._period_s) - 1
+                    # Capped: a forged stamp can put the next sample 1e300 s later.
+                    missed = round(min(step / self._period_s, MAX_COUNTED_GAP)) - 1
                     self.samples_missed += missed
                     notice = f"{missed} samples missed between t = {self._last_t:.3f} and {t:.3f} s"
                     if step > self.max_gap_s:
