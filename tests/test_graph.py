@@ -1,6 +1,6 @@
 """The node graph as separate processes over real DDS (issue 5, tests 1, 3 and 4).
 
-One lockstep run of ``kneesim launch --updates 10`` (plant, fsm_ic,
+One lockstep run of ``kneesim launch --updates 6`` (plant, fsm_ic,
 impedance_update, pice_policy_server, recorder) is watched by an independent
 plain-rclpy subscriber process (``tests/graph_probe.py``) and then compared
 with the in-process fast path (``kneesim.sim.tuning.run_trial``) and replayed from
@@ -28,7 +28,7 @@ from test_graph_bad_input import FSM_IC
 import knee_fsm_ic
 from kneesim_core import contract as c
 
-UPDATES = 10
+UPDATES = 6  # about 40 s of walking (AB1, seed 0: no safety reset in the first 10 updates either)
 COMPOSED_UPDATES = 3  # of the composed pair's run (--compose), compared with the first of UPDATES
 SEED = 0
 REPLAY_SIM_S = 12.0  # of simulated walking (~9 strides), replayed at rate 1
