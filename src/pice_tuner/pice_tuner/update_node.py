@@ -54,6 +54,7 @@ from __future__ import annotations
 import math
 import sys
 import time
+from collections import deque
 from typing import Any
 
 import numpy as np
@@ -112,6 +113,7 @@ PARAMS = (
           "answered a request for this long (wall clock) [s]", range=(0.1, 600.0), read_only=False),
 )
 CHECK_S = 0.25  # period of the action-timeout check [s of wall time]
+EARLY_STRIDES_KEPT = 100  # strides held for the loop before fsm_ic's impedance and bounds arrive
 RESEND_S = 1.0  # period of re-sending requests the server has not acknowledged [s of wall time]
 _PHASES = {float(p): p for p in Phase}
 
@@ -138,7 +140,8 @@ class UpdateNode(GraphNode):
         self._initial: ImpedanceSet | None = None
         self.loop: ImpedanceUpdateLoop | None = None  # made when both have arrived
         self.stream = ReceivedStrides(max_gap_s=p["max_sample_gap_s"])
-        self._early_strides: list[StrideFeatures] = []  # closed before the loop could start
+        # Closed before the loop could start; bounded, for an fsm_ic that never sends its impedance.
+        self._early_strides: deque[StrideFeatures] = deque(maxlen=EARLY_STRIDES_KEPT)
         self._stream_logged = -math.inf
         self.results: list[UpdateResult] = []
         self._request: UpdateRequest | None = None
@@ -231,7 +234,7 @@ class UpdateNode(GraphNode):
                                f"bounds {self.bounds.as_array().tolist()}"
                                + (f"; {len(self._early_strides)} strides closed before it"
                                   if self._early_strides else ""))
-        early, self._early_strides = self._early_strides, []
+        early, self._early_strides = list(self._early_strides), deque()
         for stride in early:
             self._on_stride(stride)
 
@@ -256,6 +259,9 @@ class UpdateNode(GraphNode):
         if stride is None:
             return
         if self.loop is None:
+            if len(self._early_strides) == EARLY_STRIDES_KEPT:
+                self._stream_notice(f"no impedance from {c.FSM_NODE} after {EARLY_STRIDES_KEPT} strides: "
+                                    "the oldest held stride is dropped", throttle=True)
             self._early_strides.append(stride)
         else:
             self._on_stride(stride)
