@@ -22,7 +22,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
-from knee_fsm_ic.features import StrideFeatureTracker, load_targets
+from knee_fsm_ic.features import ReceivedStrides, load_targets
 from knee_fsm_ic.impedance import Phase
 from kneesim_core.codecs import CodecError, decode_fsm_state, decode_impedance, decode_status
 from kneesim_core.config import ConfigError
@@ -44,7 +44,8 @@ def walk_log_from_bag(bag: str | Path) -> tuple[WalkLog, list[tuple[int, np.ndar
     -------
     log : WalkLog
         ``t`` [s, sim time], ``knee_angle`` [rad], ``pylon_load`` [N], ``torque`` [Nm] and
-        ``phase`` per sample from /knee/fsm/state; ``strides`` cut at fsm_ic's heel strikes;
+        ``phase`` per sample from /knee/fsm/state; ``strides`` cut at fsm_ic's heel strikes, less
+        those with a gap in the record (:class:`~knee_fsm_ic.features.ReceivedStrides`);
         ``heel_strikes`` / ``toe_offs`` [s] from /ground_truth/gait_event.
     impedance : list of (update index, ndarray of shape (4, 3))
         Each impedance put in force, in order (index -1: the initial one).
@@ -55,7 +56,7 @@ def walk_log_from_bag(bag: str | Path) -> tuple[WalkLog, list[tuple[int, np.ndar
         If the bag has no /knee/fsm/state samples.
     """
     log = WalkLog(detector="fsm_ic")
-    tracker = StrideFeatureTracker()
+    stream = ReceivedStrides()  # a gap (a recorder restarted between bag parts) voids its stride
     impedance: list[tuple[int, np.ndarray]] = []
     for topic, _, msg in read_messages(bag, list(DECODERS)):
         try:  # a message without its topic's layout is left out of the figures
@@ -72,8 +73,8 @@ def walk_log_from_bag(bag: str | Path) -> tuple[WalkLog, list[tuple[int, np.ndar
             log.pylon_load.append(decoded.pylon_load)
             log.torque.append(decoded.torque)
             log.phase.append(label)
-            stride = tracker.update(t, math.degrees(decoded.knee_angle),
-                                    Phase(label) if label in Phase._value2member_map_ else None)
+            stride, _ = stream.update(t, math.degrees(decoded.knee_angle),
+                                      Phase(label) if label in Phase._value2member_map_ else None)
             if stride is not None:
                 log.strides.append(stride)
         elif topic == c.TRUTH_EVENT.name:
