@@ -8,8 +8,9 @@ and one whose near-cycle the calibrated cycle_tol ends in time (system 36);
 the secant option on a slow convergence (system 51); the final model check on
 a fixed point whose closed loop diverges (system 135); its online counterpart,
 the update check, on a sampled evaluation that makes the policy worse (system
-185); and Fig. 4a's scoring of each solver against a fitted linear model, on
-four noise-free systems as phases.
+185); the evaluation's round-off where H_uu's smallest eigenvalue is R_a
+(system 289); and Fig. 4a's scoring of each solver against a fitted linear
+model, on four noise-free systems as phases.
 """
 
 from __future__ import annotations
@@ -23,7 +24,8 @@ from pice_tuner.config import load_tuner_config
 from pice_tuner.lq_check import LqSystem, fitted_model, make_system, run_online
 from pice_tuner.pice import OnlinePice, model_cost, train_offline
 from pice_tuner.qfunction import matrix_to_weights
-from pice_tuner.solvers import evaluate_policy, initial_matrix, make_policy, project_feasible
+from pice_tuner.solvers import build_lstd, evaluate_policy, initial_matrix, make_policy, project_feasible
+from scipy.linalg import block_diag
 
 from pice_tuner import offline
 
@@ -31,6 +33,7 @@ SYSTEMS = (1, 3, 6, 16, 44)
 SLOW = 51  # inactive box, 1 % noise, 15 samples: plain iteration contracts by 0.63 a step
 DIVERGING = 135  # inactive box, 5 % noise, 15 samples: a fixed point whose closed loop diverges
 TINY_BOX = 185  # inactive box in a state box of 0.0145, noise-free: online exploration leaves it every step
+NEAR_DEADBEAT = 289  # inactive box, noise-free, 15 samples, R_a 1e-5: H_uu's smallest eigenvalue is R_a
 
 
 @cache
@@ -55,6 +58,28 @@ def test_calibrated_solver_ends_near_the_optimum(index):
     # The cost floor keeps H - blkdiag(R_s, R_a) PSD, so H_uu >= R_a.
     floor = np.diag(lq.config.r_s_diag + lq.config.r_a_diag)
     assert np.linalg.eigvalsh(result.H - floor)[0] >= -1e-9
+
+
+@pytest.mark.parametrize("preset", ["seed", "calibrated"])
+def test_the_evaluation_keeps_its_digits_where_h_uu_is_nearly_singular(preset):
+    """System 289: an error of 1e-9 in H moves the gain by 1e-9 / R_a; A = Phi' D squares it up."""
+    lq = system(NEAR_DEADBEAT)
+    config = dataclasses.replace(load_tuner_config(preset=preset).pice_config(), r_a_diag=lq.config.r_a_diag)
+    R_s, R_a = config.cost_matrices()
+    AB = np.hstack([lq.A, lq.B])
+    Q_optimal = block_diag(R_s, R_a) + config.alpha * AB.T @ lq.P_lqr @ AB  # the LQR policy's Q
+    assert np.linalg.eigvalsh(Q_optimal[2:, 2:])[0] == pytest.approx(R_a[0, 0], rel=1e-6)  # B has rank 2
+    optimal = make_policy(Q_optimal, config)
+    Q, info = evaluate_policy(lq.samples, optimal, config)
+    assert info.method == "lstsq"
+    # Solving A r = b itself: 1.5e-10 (seed) and 1.9e-10 (calibrated) relative.
+    assert np.linalg.norm(Q - Q_optimal) <= 1e-11 * np.linalg.norm(Q_optimal)
+    result = train_offline(lq.samples, config=config)
+    assert result.converged and result.iterations <= 10
+    assert lq.gain_error(result.policy) <= 1e-6  # the benchmark's goal; A r = b: 3.1e-6 / 7.6e-6
+    # Why: cond(A) = cond(Phi' D) is about cond(Phi) cond(D); the orthogonal form's is cond(D).
+    lstd = build_lstd(lq.samples, optimal, config.alpha)
+    assert np.linalg.cond(lstd.A) > 1e7 > 100 * np.linalg.cond(lstd.A_orth)
 
 
 def test_seed_schedule_misses_the_lqr_gain_where_the_box_is_inactive():

@@ -390,6 +390,15 @@ class LstdSystem:
     A = 1/(N+1) sum_n phi(z_n) (phi(z_n) - alpha phi(z'_n))',
     b = 1/(N+1) sum_n phi(z_n) g_n,  with z = [x; u] and z' = [x'; pi(x')].
 
+    In matrix form A = Phi' D / (N+1) and b = Phi' g / (N+1), with the
+    features Phi (N, m), D = Phi - alpha Phi' and the costs g. With the thin
+    SVD Phi = U S V' (rank k), A r = b holds exactly where U' D r = U' g
+    (V S is injective), so the two have the same solutions wherever the
+    equation is consistent; A_orth = U' D and b_orth = U' g are that second
+    form. Its condition number is about cond(D), A's up to cond(Phi) cond(D):
+    on 15 noise-free samples (benchmarks/pice_lqr.py, system 289) 2.7e4
+    against 2.0e7, and solving A r = b loses the difference in digits.
+
     Attributes
     ----------
     A : ndarray, shape (m, m)
@@ -398,12 +407,19 @@ class LstdSystem:
         Samples that entered A and b.
     n_dropped : int
         Samples removed for non-finite values before building A and b.
+    A_orth : ndarray, shape (k, m)
+        U' D, k = rank of Phi (singular values above max(N, m) eps times the
+        largest, numpy's rank rule).
+    b_orth : ndarray, shape (k,)
+        U' g.
     """
 
     A: NDArray[np.float64]
     b: NDArray[np.float64]
     n_used: int
     n_dropped: int
+    A_orth: NDArray[np.float64]
+    b_orth: NDArray[np.float64]
 
 
 def build_lstd(samples: SampleSet, policy: GreedyPolicy, alpha: float) -> LstdSystem:
@@ -425,9 +441,12 @@ def build_lstd(samples: SampleSet, policy: GreedyPolicy, alpha: float) -> LstdSy
         raise ValueError(f"no finite samples to evaluate ({n_dropped} dropped)")
     phi = quadratic_features(np.hstack([clean.x, clean.u]))
     phi_next = quadratic_features(np.hstack([clean.x_next, policy.batch(clean.x_next)]))
-    A = phi.T @ (phi - alpha * phi_next) / (n + 1)
+    difference = phi - alpha * phi_next
+    A = phi.T @ difference / (n + 1)
     b = phi.T @ clean.g / (n + 1)
-    return LstdSystem(A, b, n, n_dropped)
+    U, sv, _ = np.linalg.svd(phi, full_matrices=False)
+    U = U[:, sv > sv[0] * max(phi.shape) * np.finfo(float).eps]
+    return LstdSystem(A, b, n, n_dropped, U.T @ difference, U.T @ clean.g)
 
 
 @dataclass(frozen=True)
@@ -496,7 +515,8 @@ def evaluate_policy(
     floor = np.block([[R_s, np.zeros((config.n_x, config.n_u))],
                       [np.zeros((config.n_u, config.n_x)), R_a]])
     w_floor = matrix_to_weights(floor)
-    shifted = LstdSystem(system.A, system.b - system.A @ w_floor, system.n_used, system.n_dropped)
+    shifted = replace(system, b=system.b - system.A @ w_floor,
+                      b_orth=system.b_orth - system.A_orth @ w_floor)
     inner = replace(config, delta=config.delta - float(np.linalg.norm(floor)))
     start = None if warm_start is None else np.asarray(warm_start, dtype=float) - w_floor
     M, info = solve_projected_bellman(shifted, n, inner, start)
@@ -518,7 +538,9 @@ def solve_projected_bellman(
     "exact" (default)
         Solve A r = b by ``numpy.linalg.lstsq`` (minimum-norm least squares: a
         rank-deficient A, e.g. an action component that never varied, gives zero
-        weight to the unidentifiable directions, the vanishing-ridge limit). If
+        weight to the unidentifiable directions, the vanishing-ridge limit), in
+        its orthogonal form A_orth r = b_orth (:class:`LstdSystem`), which has
+        the same solutions and loses cond(Phi) fewer digits. If
         H(r) is PSD (min eigenvalue >= -1e-9) and ||H||_F <= delta, r solves the
         variational inequality (16) with zero residual and is returned.
         Otherwise solve the convex problem
@@ -541,7 +563,8 @@ def solve_projected_bellman(
     Parameters
     ----------
     system : LstdSystem
-        A (m, m) and b (m,) from :func:`build_lstd`, m = n (n + 1) / 2.
+        A (m, m) and b (m,), and their orthogonal form, from :func:`build_lstd`;
+        m = n (n + 1) / 2.
     n : int
         Dimension of z = [x; u].
     config : PiceConfig
@@ -561,7 +584,8 @@ def solve_projected_bellman(
         r, iterations = _paper_schedule(A, b, n, config, system.n_used)
         method, gap = "paper", float("nan")
     else:
-        r = np.linalg.lstsq(A, b, rcond=None)[0]
+        # A r = b in its orthogonal form (LstdSystem): the same solutions, fewer digits lost.
+        r = np.linalg.lstsq(system.A_orth, system.b_orth, rcond=None)[0]
         method, iterations, gap = "lstsq", 0, 0.0
         if not is_feasible(weights_to_matrix(r, n), config.delta):
             start = r if warm_start is None else np.asarray(warm_start, dtype=float)
