@@ -20,11 +20,13 @@ pice:
   # 95 / 95 / 97 %, cost 97 / 93 / 93 / 95 / 88 / 95 %. 60-119 was held out up to cycle_tol,
   # then looked at (the goal, ended >= 95 %, is missed there); 120-239 was seen by nobody
   # before acceleration, 240-359 by nobody before update_check: on 240-299 the cost goal
-  # (>= 90 %) is missed, and the gain-error goal (<= 1e-6) by system 289 (7.6e-6: its H is
-  # within 1.1e-9 of the optimum's Q, of norm 6, but H_uu's smallest eigenvalue is R_a =
-  # 1e-5, which turns round-off into gain error). The figures of cost_floor, cycle_tol and
-  # cycle_estimate below were measured before acceleration was added; with it, undoing each
-  # ends 82 %, 75 % and 98 % of 0-59 (cost 73 %, 95 %, 95 %).
+  # (>= 90 %) is missed. The gain-error goal (<= 1e-6) was missed there by system 289
+  # (7.6e-6: H_uu's smallest eigenvalue is R_a = 1e-5, which turns round-off in H into gain
+  # error) until the evaluation solved the LSTD equation in its orthogonal form
+  # (pice_tuner.solvers.LstdSystem, both presets): max gain error 1.2e-9 / 1.7e-10 / 1.8e-10
+  # / 1.7e-9 / 6.0e-9 / 4.1e-10 on the six sets, the shares above unchanged. The figures of
+  # cost_floor, cycle_tol and cycle_estimate below were measured before acceleration was
+  # added; with it, undoing each ends 82 %, 75 % and 98 % of 0-59 (cost 73 %, 95 %, 95 %).
   cost_floor: true                 # H - blkdiag(R_s, R_a) PSD, against H PSD (the seed's
                                    # E): ended 95 % / 82 %, cost 97 % / 75 %
   cycle_tol: 0.2                   # near-repeats end a cycle: ended 95 %, against 73 %
@@ -40,7 +42,7 @@ pice:
                                    # last, along one direction) is extrapolated to its limit,
                                    # kept only if the residual there drops
                                    # (pice_tuner.offline.train_offline): ended 98 %, against
-                                   # 95 % without (cost 97 % and max gain error 8.9e-7 either
+                                   # 95 % without (cost 97 % and max gain error 1.2e-9 either
                                    # way); chosen on systems 0-59 alone. Held out: 93 %
                                    # against 92 % on 60-119, 97 % / 95 % either way on
                                    # 120-179 / 180-239; fresh 240-299 / 300-359: 95 / 97 %
