@@ -391,13 +391,14 @@ class LstdSystem:
     b = 1/(N+1) sum_n phi(z_n) g_n,  with z = [x; u] and z' = [x'; pi(x')].
 
     In matrix form A = Phi' D / (N+1) and b = Phi' g / (N+1), with the
-    features Phi (N, m), D = Phi - alpha Phi' and the costs g. With the thin
-    SVD Phi = U S V' (rank k), A r = b holds exactly where U' D r = U' g
-    (V S is injective), so the two have the same solutions wherever the
-    equation is consistent; A_orth = U' D and b_orth = U' g are that second
-    form. Its condition number is about cond(D), A's up to cond(Phi) cond(D):
-    on 15 noise-free samples (benchmarks/pice_lqr.py, system 289) 2.7e4
-    against 2.0e7, and solving A r = b loses the difference in digits.
+    features Phi (N, m) of z, Phi_next of z', D = Phi - alpha Phi_next and the
+    costs g (N,). With the thin SVD Phi = U S V' (rank k), A r = b holds
+    exactly where U' D r = U' g (V S is injective), so the two have the same
+    solutions wherever the equation is consistent; A_orth = U' D and
+    b_orth = U' g are that second form. Its condition number is about
+    cond(D), A's up to cond(Phi) cond(D): on 15 noise-free samples
+    (benchmarks/pice_lqr.py, system 289) 2.7e4 against 2.0e7, and solving
+    A r = b loses the difference in digits.
 
     Attributes
     ----------
