@@ -285,6 +285,23 @@ def test_paper_schedule_with_dykstra_projection_is_feasible():
     assert_feasible(H, config.delta)
 
 
+def test_an_action_that_never_varied_gets_zero_weight_and_the_rest_solves_lstd():
+    """Rank-deficient features: the orthogonal form keeps lstsq's minimum-norm answer."""
+    A, B = lq_system(0)
+    data = lq_samples(A, B, R_A_LQ, 40, seed=100)
+    data = SampleSet(data.phase, data.x, data.u * [1.0, 1.0, 0.0], data.g, data.x_next)
+    policy = make_policy(np.eye(5), LQ_CONFIG)  # u' = 0: u_2 is zero in every z and z'
+    system = build_lstd(data, policy, ALPHA)
+    assert system.A_orth.shape == (10, 15)  # the 5 monomials with u_2 vanish
+    H, info = evaluate_policy(data, policy, LQ_CONFIG)
+    assert info.method == "lstsq"
+    assert np.abs(H[4]).max() <= 1e-12  # no weight where the data say nothing
+    r = matrix_to_weights(H)
+    assert np.linalg.norm(system.A @ r - system.b) <= 1e-12 * np.linalg.norm(system.b)
+    r_normal = np.linalg.lstsq(system.A, system.b, rcond=None)[0]
+    assert np.linalg.norm(r - r_normal) <= 1e-9 * np.linalg.norm(r)  # the same solution
+
+
 # --- constrained evaluation (item b) -------------------------------------------------------
 
 
