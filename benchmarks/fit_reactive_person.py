@@ -36,7 +36,8 @@ The search runs in one process (the machine is shared) and checkpoints after eve
 generation: ``--out`` (JSON: the best gains, their cost, per-case walks and gait terms) and
 ``--out``.pkl (CMA-ES's state). Run it again with the same ``--out`` to resume;
 ``--start`` another checkpoint's JSON (or a named set of :data:`START_GAINS`) to search around
-its best gains.
+its best gains; ``--set NAME=VALUE`` changes a start value, ``--bound NAME=LO:HI`` the range a
+searched gain is clipped to (e.g. to keep sound_hip_trunk_share within 0.7-0.8).
 
 Run: timeout 900 .venv/bin/python benchmarks/fit_reactive_person.py --out /tmp/fit.json
 """
@@ -51,7 +52,13 @@ from pathlib import Path
 
 import numpy as np
 from gain_search import search
-from gait_sim.person import AB1_TREADMILL_GAINS, ROBUST_TREADMILL_GAINS, SOFT_LANDING_GAINS, ReactiveGains
+from gait_sim.person import (
+    AB1_TREADMILL_GAINS,
+    PRE_SWING_LIMIT_GAINS,
+    ROBUST_TREADMILL_GAINS,
+    SOFT_LANDING_GAINS,
+    ReactiveGains,
+)
 from kneesim.sim.walk import walk
 from plant_physiology import ToeClearance, measure
 
@@ -119,16 +126,26 @@ SEARCH = (
     ("knee_guard_from", 0.05, 0.0, 0.5),
 )
 START_GAINS = {"ab1_treadmill": AB1_TREADMILL_GAINS, "robust_treadmill": ROBUST_TREADMILL_GAINS,
-               "soft_landing": SOFT_LANDING_GAINS}
+               "soft_landing": SOFT_LANDING_GAINS, "pre_swing_limit": PRE_SWING_LIMIT_GAINS}
 DEFAULT_CASES = ("AB1:treadmill:0", "AB1:treadmill:1", "AB1:treadmill:2", "TF1:treadmill:0")
 
 
-def gains_from(x: np.ndarray, base: ReactiveGains) -> ReactiveGains:
-    """The gains at CMA-ES coordinate ``x`` (shape (len(SEARCH),)) around ``base``."""
+def gains_from(x: np.ndarray, base: ReactiveGains,
+               bounds: dict[str, tuple[float, float]] | None = None) -> ReactiveGains:
+    """The gains at CMA-ES coordinate ``x`` (shape (len(SEARCH),)) around ``base``, each clipped
+    to its :data:`SEARCH` range or to ``bounds[name]`` (low, high) where given."""
     values = {}
     for xi, (name, scale, lo, hi) in zip(x, SEARCH, strict=True):
+        lo, hi = (bounds or {}).get(name, (lo, hi))
         values[name] = float(min(max(getattr(base, name) + scale * xi, lo), hi))
     return dataclasses.replace(base, **values)
+
+
+def _assignment(text: str) -> tuple[str, str]:
+    name, _, value = text.partition("=")
+    if name not in {f.name for f in dataclasses.fields(ReactiveGains)} or not value:
+        raise argparse.ArgumentTypeError(f"expected NAME=VALUE with NAME a ReactiveGains field, got {text!r}")
+    return name, value
 
 
 def walk_case(subject: str, task: str, seed: int, seconds: float, gains: ReactiveGains) -> dict[str, float]:
@@ -179,7 +196,18 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--start", help="start from the best gains of this checkpoint JSON, or a "
                         f"named set: {', '.join(START_GAINS)}")
+    parser.add_argument("--set", nargs="+", type=_assignment, default=[], metavar="NAME=VALUE",
+                        help="start values instead of the start set's")
+    parser.add_argument("--bound", nargs="+", type=_assignment, default=[], metavar="NAME=LO:HI",
+                        help="clip a searched gain to [LO, HI] instead of its SEARCH range")
     args = parser.parse_args()
+    searched = {name for name, *_ in SEARCH}
+    bounds = {}
+    for name, value in args.bound:
+        lo, _, hi = value.partition(":")
+        if name not in searched:
+            parser.error(f"--bound {name}: not a searched gain")
+        bounds[name] = (float(lo), float(hi))
     cases = [(c.split(":")[0], c.split(":")[1], int(c.split(":")[2])) for c in args.cases]
     if args.start is None:
         base = ReactiveGains()
@@ -187,9 +215,10 @@ def main() -> None:
         base = START_GAINS[args.start]
     else:
         base = ReactiveGains(**json.loads(Path(args.start).read_text())["gains"])
-    search(lambda gains: evaluate(gains, cases, args.seconds), gains_from, base, len(SEARCH), args.out,
-           sigma=args.sigma, popsize=args.popsize, seed=args.seed,
-           record={"cases": args.cases, "seconds": args.seconds}, summary=_summary)
+    base = dataclasses.replace(base, **{name: float(value) for name, value in args.set})
+    search(lambda gains: evaluate(gains, cases, args.seconds), lambda x, b: gains_from(x, b, bounds),
+           base, len(SEARCH), args.out, sigma=args.sigma, popsize=args.popsize, seed=args.seed,
+           record={"cases": args.cases, "seconds": args.seconds, "bounds": bounds}, summary=_summary)
 
 
 if __name__ == "__main__":

@@ -25,6 +25,7 @@ from gait_sim.person import (
     AB1_TREADMILL_GAINS,
     AB1_TREADMILL_SWING_GAINS,
     BOTH_TASKS_GAINS,
+    PRE_SWING_LIMIT_GAINS,
     ROBUST_TREADMILL_GAINS,
     SOFT_LANDING_GAINS,
     TREADMILL_GAINS,
@@ -271,6 +272,20 @@ def test_the_soft_landing_gains_walk_level_ground_where_the_robust_treadmill_gai
     assert new["cv_pct"] < 5.0 < old["cv_pct"], (new["cv_pct"], old["cv_pct"])
     assert new["r"] >= 0.9 and new["rms_deg"] <= 12.0, new
     assert new["hump1_bw"] < old["hump1_bw"] - 0.3, (new["hump1_bw"], old["hump1_bw"])
+
+
+def test_the_pre_swing_limit_walks_the_start_where_the_soft_landing_gains_fall() -> None:
+    """PRE_SWING_LIMIT_GAINS (SOFT_LANDING_GAINS with max_pre_swing_s 0.2) on TF1's treadmill walk,
+    seed 1 (20 s), whose start pose (a reference-stride hip excursion of 0.777) SOFT_LANDING_GAINS
+    falls from at 1.6 s, the trailing prosthetic foot dragging through a 0.42 s pre-swing.
+    Measured 2026-12-21: 15 strides, prosthetic stance 0.581, swing peak 45.7 deg at 70 %,
+    r 0.90 / RMS 9.6 deg against Schwartz, stride CV 4.5 % (120 s: 0.583, CV 6.8 %)."""
+    old = _walk_case("TF1", "treadmill", 1, 20.0, SOFT_LANDING_GAINS)
+    new = _walk_case("TF1", "treadmill", 1, 20.0, PRE_SWING_LIMIT_GAINS)
+    assert old["walked_s"] < 3.0, old
+    assert new["walked_s"] == pytest.approx(20.0, abs=0.01) and new["strides"] >= 14, new
+    assert 0.55 <= new["stance"] <= 0.70 and 45.0 <= new["swing_peak_deg"] <= 65.0, new
+    assert new["r"] >= 0.85 and new["rms_deg"] <= 12.0 and new["cv_pct"] < 6.0, new
 
 
 def test_the_person_reacts_to_the_impedance_in_the_expected_direction() -> None:

@@ -11,6 +11,25 @@ balance controller (Yin, Loken and van de Panne 2007; notes and parameters in
   lands after at least :attr:`ReactiveGains.min_swing_s` of swing. Contact is the
   foot's vertical ground force with hysteresis (on above ``contact_on_n``, off
   below ``contact_off_n``), as the prototype needed.
+* **Swings a trailing foot that does not come off** (optional): a leg in pre-swing longer
+  than :attr:`ReactiveGains.max_pre_swing_s` enters swing even while its foot still touches
+  the ground, so the hip's whole swing drive lifts it (the hip flexors initiate swing;
+  pre-swing is about 12 % of the stride, 0.16-0.18 s at these strides). Off (inf) in the
+  defaults. Measured with SOFT_LANDING_GAINS on the treadmill (20 s walks): TF1 and TF2 fall
+  at 1.6 s on noise seeds 1 and 2 because of the start pose alone (seed 0's pose with seed 1's
+  or 2's sensor noise walks; seed 1's or 2's pose with seed 0's noise falls): the reference
+  stride's hip excursion the walk starts from is 0.845, 0.777 and 0.710 for TF1 on seeds 0-2,
+  and TF1 falls with it at 0.78 and below, walks from 0.80 to 0.90 (5 s walks; at 0.95 it
+  falls at 4.9 s). At the first sound landing
+  the trailing prosthetic toe unloads to 25-50 N, above ``contact_off_n`` (20 N), so the leg
+  stays in pre-swing 0.42 s (seed 0: 0.13 s), its hip at ``pre_swing_hip_gain`` while the
+  foot drags and the knee flexes to 54 deg on the ground; the swing that follows aims the
+  thigh 44 deg forward, lands 34 deg ahead with the pelvis at 0.835 m, and the knee buckles
+  under the motor's 80 Nm. After the first two steps the prosthetic pre-swings last 0.08-0.16 s,
+  the sound ones at most 0.23 s for TF1 and 0.12 s for AB1, AB2 and TF2 (20 s walks, seed 0,
+  both tasks); the first prosthetic pre-swing is 0.35-0.41 s for AB1 and AB2 too, who survive
+  it. With a limit of 0.15, 0.2 or 0.25 s all six TF treadmill walks (seeds 0-2) walk 20 s,
+  with 0.3 s two still fall.
 * **Balances the trunk with its stance hip.** The trunk needs the torque
   ``T = kp (lean_target - lean) - kd * lean_rate``; the hips are the only joints
   that act on it, so the stance hip supplies ``T`` less whatever the other hip does
@@ -112,6 +131,7 @@ thighs' from the vertical), trunk lean positive forward.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from enum import IntEnum
@@ -183,6 +203,7 @@ class ReactiveGains:
     sound_hip_trunk_share: float = 0.0  # the sound hip adds this of the residual stance hip's excess
     lean_speed_gain: float = 0.0  # [rad/(m/s)] lean target lowered per m/s above the speed target
     sound_swing_hip_limit: float = math.inf  # the sound swing hip's torque at most [residual hip strengths]
+    max_pre_swing_s: float = math.inf  # [s] of pre-swing after which the leg swings, its foot down or not
 
 
 # The first seed-robust basin: AB1 on the treadmill walks 30 s without a fall on noise seeds
@@ -354,6 +375,20 @@ SOFT_LANDING_GAINS = ReactiveGains(
 )
 
 
+# SOFT_LANDING_GAINS whose trailing leg swings after 0.2 s of pre-swing (max_pre_swing_s above), every
+# other value the same. Where SOFT_LANDING_GAINS falls at 1.6 s (TF1 and TF2 on the treadmill,
+# seeds 1 and 2) the first prosthetic pre-swing lasted 0.42 s, the foot dragging; with the limit
+# the leg swings at 0.2 s and the walk goes on. Of the 24 cases (AB1, AB2, TF1, TF2 x treadmill,
+# level ground x noise seeds 0-2), 120 s each, SOFT_LANDING_GAINS walks 10 and these 18, every one
+# of the 10 among them (AB1's treadmill on seed 1, AB1's level ground on seed 2 and AB2's on
+# seeds 1-2 also walk now); TF1 and TF2 still fall on level ground (2.4-2.5 and 0.5 s). After the first two
+# steps the limit swings 0-2 % of the AB and TF2 pre-swings and 8-12 % of TF1's sound pre-swings
+# (60 s walks). Limits of 0.15 and 0.25 s walked 15 and 17 of the 24 (0.15 cuts TF1's sound
+# pre-swings, which last up to 0.23 s, and TF1's treadmill falls at 52-75 s). The table:
+#   benchmarks/plant_physiology.py --persons reactive --reactive-gains pre_swing_limit --seeds 0 1 2
+PRE_SWING_LIMIT_GAINS = dataclasses.replace(SOFT_LANDING_GAINS, max_pre_swing_s=0.2)
+
+
 class ReactivePerson:
     """The person's controller: joint torques from the body's state, once per step.
 
@@ -421,7 +456,7 @@ class ReactivePerson:
                 self.stance_leg = leg
                 if state[other] is LegState.STANCE:
                     state[other], timer[other] = LegState.PRE_SWING, 0.0
-            elif state[leg] is LegState.PRE_SWING and not contact[leg]:
+            elif state[leg] is LegState.PRE_SWING and (not contact[leg] or timer[leg] >= g.max_pre_swing_s):
                 state[leg], timer[leg] = LegState.SWING, 0.0
 
     def torques(self, x: float, vx: float, lean: float, lean_rate: float,
