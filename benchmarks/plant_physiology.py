@@ -26,10 +26,10 @@ Strides run from true prosthetic heel strike to the next; a contact or flight sh
 50 ms is taken for a bounce, not a step.
 
 ``--reactive-gains ab1_treadmill`` (``ab1_treadmill_swing``, ``treadmill``, ``both_tasks``,
-``robust_treadmill``, ``soft_landing``, ``pre_swing_limit``) walks the reactive person with
+``robust_treadmill``, ``soft_landing``, ``pre_swing_limit``, ``shared_trunk``) walks the reactive person with
 gait_sim.person.AB1_TREADMILL_GAINS (AB1_TREADMILL_SWING_GAINS, TREADMILL_GAINS, BOTH_TASKS_GAINS,
-ROBUST_TREADMILL_GAINS, SOFT_LANDING_GAINS: CMA-ES searches; PRE_SWING_LIMIT_GAINS: SOFT_LANDING_GAINS
-with a pre-swing limit) instead of its defaults;
+ROBUST_TREADMILL_GAINS, SOFT_LANDING_GAINS, SHARED_TRUNK_GAINS: CMA-ES searches;
+PRE_SWING_LIMIT_GAINS: SOFT_LANDING_GAINS with a pre-swing limit) instead of its defaults;
 ``--reflex-gains searched`` the reflex person with gait_sim.reflex.SEARCHED_GAINS.
 
 ``--directions`` prints instead, per subject and task (reactive person), whether the person
@@ -41,7 +41,7 @@ peak, SWE C up lengthen SWE), or the time of a fall.
 
 Run: .venv/bin/python benchmarks/plant_physiology.py [--seconds 120] [--persons scripted reactive reflex]
      [--reactive-gains default|ab1_treadmill|ab1_treadmill_swing|treadmill|both_tasks|robust_treadmill|
-                       soft_landing|pre_swing_limit]
+                       soft_landing|pre_swing_limit|shared_trunk]
      [--reflex-gains default|searched] [--seeds 0 1 2]
      [--directions [--direction-seconds 30] [--direction-seeds 0 1]]
 """
@@ -58,6 +58,7 @@ from gait_sim.person import (
     BOTH_TASKS_GAINS,
     PRE_SWING_LIMIT_GAINS,
     ROBUST_TREADMILL_GAINS,
+    SHARED_TRUNK_GAINS,
     SOFT_LANDING_GAINS,
     TREADMILL_GAINS,
     ReactiveGains,
@@ -74,7 +75,8 @@ TASKS = ("treadmill", "level_ground")
 REACTIVE_GAINS = {"default": None, "ab1_treadmill": AB1_TREADMILL_GAINS,
                   "ab1_treadmill_swing": AB1_TREADMILL_SWING_GAINS, "treadmill": TREADMILL_GAINS,
                   "both_tasks": BOTH_TASKS_GAINS, "robust_treadmill": ROBUST_TREADMILL_GAINS,
-                  "soft_landing": SOFT_LANDING_GAINS, "pre_swing_limit": PRE_SWING_LIMIT_GAINS}
+                  "soft_landing": SOFT_LANDING_GAINS, "pre_swing_limit": PRE_SWING_LIMIT_GAINS,
+                  "shared_trunk": SHARED_TRUNK_GAINS}
 REFLEX_GAINS = {"default": None, "searched": SEARCHED_GAINS}
 SKIP_STRIDES = 2  # gait initiation, as a gait lab drops it
 # Schwartz, Rozumalski and Trost 2008 (J Biomech 41:1639), mean knee flexion [deg] every 2 %

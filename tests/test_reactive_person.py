@@ -27,6 +27,7 @@ from gait_sim.person import (
     BOTH_TASKS_GAINS,
     PRE_SWING_LIMIT_GAINS,
     ROBUST_TREADMILL_GAINS,
+    SHARED_TRUNK_GAINS,
     SOFT_LANDING_GAINS,
     TREADMILL_GAINS,
     LegState,
@@ -274,12 +275,14 @@ def test_the_soft_landing_gains_walk_level_ground_where_the_robust_treadmill_gai
     assert new["hump1_bw"] < old["hump1_bw"] - 0.3, (new["hump1_bw"], old["hump1_bw"])
 
 
-def test_the_pre_swing_limit_walks_the_start_where_the_soft_landing_gains_fall() -> None:
+def test_the_pre_swing_limit_and_the_shared_trunk_walk_where_the_soft_landing_gains_fall() -> None:
     """PRE_SWING_LIMIT_GAINS (SOFT_LANDING_GAINS with max_pre_swing_s 0.2) on TF1's treadmill walk,
-    seed 1 (20 s), whose start pose (a reference-stride hip excursion of 0.777) SOFT_LANDING_GAINS
-    falls from at 1.6 s, the trailing prosthetic foot dragging through a 0.42 s pre-swing.
-    Measured 2026-12-21: 15 strides, prosthetic stance 0.581, swing peak 45.7 deg at 70 %,
-    r 0.90 / RMS 9.6 deg against Schwartz, stride CV 4.5 % (120 s: 0.583, CV 6.8 %)."""
+    seed 1, whose start pose (a reference-stride hip excursion of 0.777) SOFT_LANDING_GAINS falls
+    from at 1.6 s, the trailing prosthetic foot dragging through a 0.42 s pre-swing; and
+    SHARED_TRUNK_GAINS on TF1's level ground, seed 0, where both fall at 2.5 s. 20 s each.
+    Measured 2026-12-21: treadmill 15 strides, prosthetic stance 0.581, swing peak 45.7 deg at
+    70 %, r 0.90 / RMS 9.6 deg against Schwartz, stride CV 4.5 %; level ground 17 strides,
+    stance 0.617, toe-off knee 25.9 deg, r 0.90 / RMS 9.0 deg, CV 7.5 %."""
     old = _walk_case("TF1", "treadmill", 1, 20.0, SOFT_LANDING_GAINS)
     new = _walk_case("TF1", "treadmill", 1, 20.0, PRE_SWING_LIMIT_GAINS)
     assert old["walked_s"] < 3.0, old
@@ -287,6 +290,12 @@ def test_the_pre_swing_limit_walks_the_start_where_the_soft_landing_gains_fall()
     assert 0.55 <= new["stance"] <= 0.70 and 45.0 <= new["swing_peak_deg"] <= 65.0, new
     assert new["r"] >= 0.85 and new["rms_deg"] <= 12.0 and new["cv_pct"] < 6.0, new
 
+    old = _walk_case("TF1", "level_ground", 0, 20.0, PRE_SWING_LIMIT_GAINS)
+    new = _walk_case("TF1", "level_ground", 0, 20.0, SHARED_TRUNK_GAINS)
+    assert old["walked_s"] < 3.0, old
+    assert new["walked_s"] == pytest.approx(20.0, abs=0.01) and new["strides"] >= 15, new
+    assert 0.58 <= new["stance"] <= 0.70 and new["toe_off_knee_deg"] >= 25.0, new  # issue 19's ranges
+    assert new["r"] >= 0.88 and new["rms_deg"] <= 12.0, new
 
 def test_the_person_reacts_to_the_impedance_in_the_expected_direction() -> None:
     """Issue 19's directions on TF1's treadmill walk with BOTH_TASKS_GAINS (seed 0, 15 s, the

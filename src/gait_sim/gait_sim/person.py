@@ -383,10 +383,62 @@ SOFT_LANDING_GAINS = ReactiveGains(
 # of the 10 among them (AB1's treadmill on seed 1, AB1's level ground on seed 2 and AB2's on
 # seeds 1-2 also walk now); TF1 and TF2 still fall on level ground (2.4-2.5 and 0.5 s). After the first two
 # steps the limit swings 0-2 % of the AB and TF2 pre-swings and 8-12 % of TF1's sound pre-swings
-# (60 s walks). Limits of 0.15 and 0.25 s walked 15 and 17 of the 24 (0.15 cuts TF1's sound
-# pre-swings, which last up to 0.23 s, and TF1's treadmill falls at 52-75 s). The table:
+# (60 s walks). AB1's fall at 25.8 s on seed 1 was the same: a prosthetic pre-swing of 1.27 s.
+# Limits of 0.15 and 0.25 s walked 15 and 17 of the 24 (0.15 cuts TF1's sound pre-swings, which
+# last up to 0.23 s, and TF1's treadmill falls at 52-75 s). Where both walk, the gait is
+# SOFT_LANDING_GAINS's (treadmill stance 0.562-0.585, toe-off knee 19.7-24.2 deg, CV 1.5-2.2 %,
+# TF1 6.3-7.2 %; AB1's and AB2's level ground 0.61, 27.6-30.2 deg, CV 1.7-1.8 %) but for AB2's
+# treadmill on seed 1: CV 9.2 % against 1.3 %, one stride at 3.9 s split by a 0.11 s re-contact.
+# The table:
 #   benchmarks/plant_physiology.py --persons reactive --reactive-gains pre_swing_limit --seeds 0 1 2
 PRE_SWING_LIMIT_GAINS = dataclasses.replace(SOFT_LANDING_GAINS, max_pre_swing_s=0.2)
+
+
+# PRE_SWING_LIMIT_GAINS searched with the sound hip's share of the residual hip's excess (the
+# level-ground mechanism above, sound_hip_trunk_share clipped to 0.7-0.8): the first set that walks
+# TF1's level ground with the soft landing, and TF2's on seed 0. Of the 24 cases (as above, 120 s)
+# it walks 22, every one of PRE_SWING_LIMIT_GAINS's 18 and TF1's level ground on seeds 0-2 and
+# TF2's on seed 0; TF2's level ground falls at 18.4 and 15.1 s on seeds 1 and 2. Found on
+# 2026-12-21 by two searches (20 s, then 30 s per case):
+#   benchmarks/fit_reactive_person.py --out fitP.json --start pre_swing_limit
+#       --set sound_hip_trunk_share=0.75 --bound sound_hip_trunk_share=0.7:0.8 --sigma 0.3 --seed 7
+#       --cases TF1:treadmill:1 TF1:treadmill:2 TF2:treadmill:1 TF2:treadmill:2 AB1:treadmill:1
+#               AB1:treadmill:2 AB2:treadmill:1 TF1:level_ground:0 TF1:level_ground:1
+#               TF2:level_ground:0 AB1:level_ground:2
+#   (cost 1.081 at the start, where the three level-ground cases fall within 2.7 s; 0.219, the best
+#   of generation 13, stopped after 13: TF1's level ground 120 s on seeds 0-2 but TF1's treadmill
+#   falling at 51.7 and 28.6 s on seeds 0 and 1, so not kept), then
+#   benchmarks/fit_reactive_person.py --out fitQ.json --start fitP.json --bound
+#       sound_hip_trunk_share=0.7:0.8 --sigma 0.15 --popsize 8 --seed 8 --seconds 30
+#       --cases TF1:treadmill:0 TF1:treadmill:1 TF1:treadmill:2 TF2:treadmill:1 TF2:treadmill:2
+#               AB1:treadmill:1 TF1:level_ground:0 TF1:level_ground:2 TF2:level_ground:0
+#   (cost 0.361 at the start; 0.0625 here, found in generation 4, stopped there), at full precision.
+# Its sound_swing_hip_limit (3.9 residual-hip strengths) lies above every sound hip's strength, so
+# it does not act. What it costs against PRE_SWING_LIMIT_GAINS (120 s, seeds 0-2): treadmill stance
+# 0.537-0.558 (0.562-0.585), toe-off knee 19.0-21.6 deg (19.7-24.2), r 0.81-0.88 against Schwartz
+# (0.86-0.91); AB1's and AB2's level ground toe-off knee 21.2-23.5 deg (27.6-30.2: below 25 now),
+# first sound GRF hump 2.06-2.16 BW (1.62-1.81). Better: treadmill swing peak 49.4-50.5 deg
+# (44.5-49.2), CV 0.6-2.9 % (TF1 6.3-7.2). TF1's level ground: stance 0.62, toe-off knee 24.3-24.6
+# deg, swing peak 70.8-71.6 deg at 78 %, stance maximum 34-35 deg, r 0.85-0.86 / RMS 12.1-12.7 deg,
+# CV 1.0-3.6 %; TF2's (seed 0) is irregular: CV 25.5 %, swing peak 36 deg. The table:
+#   benchmarks/plant_physiology.py --persons reactive --reactive-gains shared_trunk --seeds 0 1 2
+SHARED_TRUNK_GAINS = ReactiveGains(
+    lean_target=0.12902637729640634, trunk_stiffness=8.073393776365691,
+    trunk_damping_time=0.1643687552108059, swing_hip=0.3546368864498248, c_d=0.1272030015755508,
+    c_v=0.19916331447064628, hip_stiffness=9.33831476824039, hip_damping_time=0.12515877296337044,
+    pre_swing_hip_gain=0.24559434350320625, min_swing_s=0.21117453439029682,
+    early_swing_s=0.3908706986609989, stance_knee=0.2224604428337233, swing_knee_early=1.1616704422049984,
+    knee_stiffness=6.438313354240788, push_off_ankle=-0.11799159203002445, vault_ankle=-0.2783742090717925,
+    vault_s=0.4502101755612941, swing_ankle=0.5147058674521667, ankle_stiffness=8.601836316162654,
+    weight_shift_s=0.013557462827128976, knee_guard=3.892720049981445, knee_guard_from=0.25021318309756174,
+    residual_swing_lift=0.34365769718377764, residual_lift_s=0.22921417338503855,
+    swing_knee_guard=2.549499027200218, pre_swing_hip_limit=2.6169942588150477,
+    loading_response_s=0.057187539259712754, loading_knee=0.30931827204316176,
+    loading_knee_stiffness=4.4165682350798425, loading_knee_damping_time=0.12873036165661655,
+    loading_ankle_stiffness=6.188376795641219, late_swing_knee_damping_scale=2.2428397456225406,
+    sound_hip_trunk_share=0.7180374691909412, lean_speed_gain=0.09725890980565195,
+    sound_swing_hip_limit=3.898389235945444, max_pre_swing_s=0.2,
+)
 
 
 class ReactivePerson:
