@@ -20,8 +20,8 @@ balance controller (Yin, Loken and van de Panne 2007; notes and parameters in
   or 2's sensor noise walks; seed 1's or 2's pose with seed 0's noise falls): the reference
   stride's hip excursion the walk starts from is 0.845, 0.777 and 0.710 for TF1 on seeds 0-2,
   and TF1 falls with it at 0.78 and below, walks from 0.80 to 0.90 (5 s walks; at 0.95 it
-  falls at 4.9 s). At the first sound landing
-  the trailing prosthetic toe unloads to 25-50 N, above ``contact_off_n`` (20 N), so the leg
+  falls at 4.9 s). At the first sound landing the trailing prosthetic toe unloads to 25-50 N,
+  above ``contact_off_n`` (20 N), so the leg
   stays in pre-swing 0.42 s (seed 0: 0.13 s), its hip at ``pre_swing_hip_gain`` while the
   foot drags and the knee flexes to 54 deg on the ground; the swing that follows aims the
   thigh 44 deg forward, lands 34 deg ahead with the pelvis at 0.835 m, and the knee buckles
@@ -381,8 +381,8 @@ SOFT_LANDING_GAINS = ReactiveGains(
 # the leg swings at 0.2 s and the walk goes on. Of the 24 cases (AB1, AB2, TF1, TF2 x treadmill,
 # level ground x noise seeds 0-2), 120 s each, SOFT_LANDING_GAINS walks 10 and these 18, every one
 # of the 10 among them (AB1's treadmill on seed 1, AB1's level ground on seed 2 and AB2's on
-# seeds 1-2 also walk now); TF1 and TF2 still fall on level ground (2.4-2.5 and 0.5 s). After the first two
-# steps the limit swings 0-2 % of the AB and TF2 pre-swings and 8-12 % of TF1's sound pre-swings
+# seeds 1-2 also walk now); TF1 and TF2 still fall on level ground (2.4-2.5 and 0.5 s). After the
+# first two steps the limit swings 0-2 % of the AB and TF2 pre-swings and 8-12 % of TF1's sound pre-swings
 # (60 s walks). AB1's fall at 25.8 s on seed 1 was the same: a prosthetic pre-swing of 1.27 s.
 # Limits of 0.15 and 0.25 s walked 15 and 17 of the 24 (0.15 cuts TF1's sound pre-swings, which
 # last up to 0.23 s, and TF1's treadmill falls at 52-75 s). Where both walk, the gait is
