@@ -52,15 +52,9 @@ from pathlib import Path
 
 import numpy as np
 from gain_search import search
-from gait_sim.person import (
-    AB1_TREADMILL_GAINS,
-    PRE_SWING_LIMIT_GAINS,
-    ROBUST_TREADMILL_GAINS,
-    SOFT_LANDING_GAINS,
-    ReactiveGains,
-)
+from gait_sim.person import ReactiveGains
 from kneesim.sim.walk import walk
-from plant_physiology import ToeClearance, measure
+from plant_physiology import REACTIVE_GAINS, ToeClearance, measure
 
 STRIDE_TARGET_S = 1.35  # normative-gait.md, 0.6 m/s treadmill
 SURVIVAL_WEIGHT, GAIT_WEIGHT = 3.0, 0.2
@@ -125,8 +119,8 @@ SEARCH = (
     ("sound_swing_hip_limit", 0.3, 0.3, 4.0),
     ("knee_guard_from", 0.05, 0.0, 0.5),
 )
-START_GAINS = {"ab1_treadmill": AB1_TREADMILL_GAINS, "robust_treadmill": ROBUST_TREADMILL_GAINS,
-               "soft_landing": SOFT_LANDING_GAINS, "pre_swing_limit": PRE_SWING_LIMIT_GAINS}
+# The named sets the benchmarks walk (plant_physiology.py's --reactive-gains), one registry for all.
+START_GAINS = {name: gains for name, gains in REACTIVE_GAINS.items() if gains is not None}
 DEFAULT_CASES = ("AB1:treadmill:0", "AB1:treadmill:1", "AB1:treadmill:2", "TF1:treadmill:0")
 
 
