@@ -30,7 +30,9 @@ the unconstrained LQR gain clipped to the box (true model, not learned). The
 online rows run each preset's Algorithm 2 on the true system for 135 updates
 from the identity (9 batches of 15), and the calibrated preset without its
 update check (an update put in force only where the data's fitted linear model
-rates it no worse, :class:`pice_tuner.online.OnlineConfig`); their first
+rates it no worse, :class:`pice_tuner.online.OnlineConfig`), and with a refused
+update keeping the policy in force instead of retraining offline on the same data
+(its refused_update, chosen on 0-119 after the sets were all seen); their first
 column is the share that stopped early ("s"), the cost is the final policy's,
 the last column the median number of updates put in force and the total
 refused; each is also run without the early stop (its eps_b is the plant's, and
@@ -106,6 +108,8 @@ ONLINE = {
     "online, calibrated preset": (CALIBRATED, load_tuner_config(preset="calibrated").online_config()),
     "  calibrated, no update check": (CALIBRATED, dataclasses.replace(
         load_tuner_config(preset="calibrated").online_config(), update_check="none")),
+    "  calibrated, refused keeps policy": (CALIBRATED, dataclasses.replace(
+        load_tuner_config(preset="calibrated").online_config(), refused_update="keep")),
 }
 
 
@@ -125,7 +129,11 @@ def online_score(system: LqSystem, solver: PiceConfig, online: OnlineConfig,
     ratio = system.closed_loop_cost(learner.policy.batch) / system.optimal_cost
     return {"ratio": ratio, "stopped": not learner.learning,
             "updates": sum(e.kind == "update" for e in learner.events),
-            "refused": sum(e.kind == "refused" for e in learner.events)}
+            "refused": sum(e.kind == "refused" for e in learner.events),
+            "history": "".join(ONLINE_EVENT_LETTERS[e.kind] for e in learner.events)}
+
+
+ONLINE_EVENT_LETTERS = {"update": "u", "refused": "x", "stop": "s", "reactivate": "r"}  # --detail
 
 
 def shares(rows: list[dict], key: str, test) -> str:
@@ -144,7 +152,8 @@ def main() -> None:
     parser.add_argument("--systems", type=int, default=60, help="systems per set")
     parser.add_argument("--sets", type=int, nargs="+", default=[0, 60],
                         help="index of each set's first system (0: chosen on, 60: held out)")
-    parser.add_argument("--detail", action="store_true", help="one line per system and method")
+    parser.add_argument("--detail", action="store_true",
+                        help="one line per system and method (offline and online rows)")
     parser.add_argument("--methods", nargs="+", metavar="SUBSTRING",
                         help="only the offline rows whose label contains one of these")
     parser.add_argument("--no-online", action="store_true", help="leave out the online rows")
@@ -201,6 +210,11 @@ def main() -> None:
             {} if args.no_online else online_methods.items(), (True, False)):
         rows = [online_score(s, solver, online, early_stop) for s in systems]
         label = label if early_stop else f"{label}, no early stop"
+        if args.detail:
+            for s, r in zip(systems, rows, strict=True):
+                emit(f"  #{s.index:03d} {'active  ' if s.box_active else 'inactive'} noise {s.noise:.2f} "
+                     f"cost {r['ratio']:.4g} events {r['history']} (u update, x refused, s stop, "
+                     f"r reactivate)")
         ratios = np.array([r["ratio"] for r in rows])
         stopped = shares(grouped(rows), "stopped", bool).replace("%", "%s")
         refused = sum(r["refused"] for r in rows)

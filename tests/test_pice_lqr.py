@@ -8,7 +8,7 @@ and one whose near-cycle the calibrated cycle_tol ends in time (system 36);
 the secant option on a slow convergence (system 51); the final model check on
 a fixed point whose closed loop diverges (system 135); its online counterpart,
 the update check, on a sampled evaluation that makes the policy worse (system
-185); the evaluation's round-off where H_uu's smallest eigenvalue is R_a
+185), and the offline retraining after a refused update (system 69); the evaluation's round-off where H_uu's smallest eigenvalue is R_a
 (system 289); and Fig. 4a's scoring of each solver against a fitted linear
 model, on four noise-free systems as phases.
 """
@@ -224,6 +224,34 @@ def test_the_online_update_check_refuses_an_update_the_data_rate_worse():
     # The data's model (noise-free here: the truth) is what refused it.
     data, config = checked.samples, calibrated(lq)
     assert model_cost(unchecked.policy, data, config) > 100 * model_cost(checked.policy, data, config)
+
+
+STALLED = 69  # inactive box, 5 % noise: after the first online update every improvement is refused
+
+
+def test_after_a_refused_update_the_calibrated_preset_retrains_on_the_same_data():
+    """System 69 online: the second update is refused; keeping the policy stalls at 1.66x the optimum."""
+    lq = system(STALLED)
+    tuner = load_tuner_config(preset="calibrated")
+    assert tuner.online_config().refused_update == "retrain"  # the calibrated preset's choice
+    assert load_tuner_config(preset="seed").online_config().refused_update == "keep"
+    online = dataclasses.replace(tuner.online_config(), eps_b=0.0, confidence=1.0 - 1e-12)
+
+    def two_batches(refused_update: str) -> OnlinePice:
+        learner = OnlinePice(calibrated(lq), dataclasses.replace(online, refused_update=refused_update),
+                             seed=lq.index)
+        run_online(lq, learner, 2 * online.batch_size)
+        return learner
+
+    kept, retrained = two_batches("keep"), two_batches("retrain")
+    assert [e.kind for e in kept.events] == ["update", "refused"]
+    assert lq.closed_loop_cost(kept.policy.batch) > 1.5 * lq.optimal_cost
+    # Same data and first update; the refused second one is replaced by offline PICE on the data.
+    assert [e.kind for e in retrained.events] == ["update", "update"]
+    assert lq.closed_loop_cost(retrained.policy.batch) < 1.15 * lq.optimal_cost
+    data, config = retrained.samples, calibrated(lq)
+    assert np.array_equal(data.x, kept.samples.x)
+    assert model_cost(retrained.policy, data, config) <= model_cost(kept.policy, data, config)
 
 
 def test_fig4a_scores_each_solver_against_the_fitted_model_per_phase():

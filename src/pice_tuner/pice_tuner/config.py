@@ -69,6 +69,9 @@ class OnlineSettings(StrictModel):
     reactivation_required: PositiveInt = Field(description="of which this many must be on target")
     update_check: Literal["none", "model"] = Field(
         default="none", description="put an update in force only where the fitted model rates it no worse")
+    refused_update: Literal["keep", "retrain"] = Field(
+        default="keep", description="after a refused update keep the policy in force, or retrain offline "
+                                    "on the same data and put that in force where the model rates it no worse")
 
     @model_validator(mode="after")
     def _window(self) -> OnlineSettings:
@@ -147,7 +150,7 @@ class TunerConfig(StrictModel):
             reactivation_threshold=o.reactivation_threshold,
             target_box=box if o.reactivate_off_target else None,
             reactivation_window=o.reactivation_window, reactivation_required=o.reactivation_required,
-            update_check=o.update_check,
+            update_check=o.update_check, refused_update=o.refused_update,
         )
 
     @property

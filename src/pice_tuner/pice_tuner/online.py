@@ -17,7 +17,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from pice_tuner.early_stop import EPS_B, EarlyStopDecision, early_stop_test
-from pice_tuner.offline import model_cost
+from pice_tuner.offline import model_cost, train_offline
 from pice_tuner.qfunction import matrix_to_weights
 from pice_tuner.samples import Sample, SampleSet
 from pice_tuner.solvers import (
@@ -76,7 +76,17 @@ class OnlineConfig:
         improvement never raises the cost, so a new policy the data's own model
         rates worse is an artefact of the sampled evaluation). A refused update
         keeps H and its policy; the next batch evaluates that policy again, on
-        more data where ``evaluation_data="all"``.
+        more data where ``evaluation_data="all"`` (``refused_update="keep"``).
+    refused_update : {"keep", "retrain"}
+        What a refused update leaves in force: the policy in force ("keep",
+        default), or ("retrain", **not in the seed**) the result of offline PICE
+        (:func:`pice_tuner.offline.train_offline`, this learner's solver) on the
+        same evaluation data from H, where that model rates it no worse than
+        the policy in force (it is put in force as an "update" event; H is kept
+        where it is not). Kept, the next batch evaluates the same policy again,
+        on data that grow by a batch, and its improvement is refused again: on
+        benchmarks/pice_lqr.py's systems 0-119 (no early stop) the calibrated
+        preset's typical history after the first update is eight refusals in a row.
     """
 
     batch_size: int = 15
@@ -89,6 +99,7 @@ class OnlineConfig:
     reactivation_window: int = 10
     reactivation_required: int = 8
     update_check: Literal["none", "model"] = "none"
+    refused_update: Literal["keep", "retrain"] = "keep"
 
     def __post_init__(self) -> None:
         if self.batch_size < 3:
@@ -101,6 +112,8 @@ class OnlineConfig:
             raise ValueError(f"unknown evaluation data {self.evaluation_data!r}")
         if self.update_check not in ("none", "model"):
             raise ValueError(f"unknown update check {self.update_check!r}")
+        if self.refused_update not in ("keep", "retrain"):
+            raise ValueError(f"unknown refused update rule {self.refused_update!r}")
         if self.reactivation_threshold is not None and self.reactivation_threshold <= 0.0:
             raise ValueError("reactivation_threshold must be positive or None")
         if self.target_box is not None and min(self.target_box) <= 0.0:
@@ -159,7 +172,9 @@ class OnlinePice:
        ``evaluation_data="batch"``) or on all data so far (the offline set
        plus every online sample, ``"all"``) and improved once; with
        ``update_check="model"`` the improved policy replaces the current one
-       only if a linear model fitted to those data rates it no worse.
+       only if a linear model fitted to those data rates it no worse (with
+       ``refused_update="retrain"``, a refused one is replaced by offline PICE
+       on the same data, under the same check).
 
     Re-activation (inferred rules, off by default): while stopped, after each
     new sample, learning resumes with a fresh batch if the last ``batch_size`` samples
@@ -302,12 +317,33 @@ class OnlinePice:
         self._must_update = False
         if self.online.update_check == "model":
             clean, _ = data.filter_valid()
-            if model_cost(policy, clean, self.config) > model_cost(self._policy, clean, self.config):
-                return OnlineEvent("refused", len(self._records), decision, info, distance,
-                                   time.perf_counter() - t0)
+            in_force = model_cost(self._policy, clean, self.config)
+            if model_cost(policy, clean, self.config) > in_force:
+                retrained = (self._retrained(clean, in_force)
+                             if self.online.refused_update == "retrain" else None)
+                if retrained is None:
+                    return OnlineEvent("refused", len(self._records), decision, info, distance,
+                                       time.perf_counter() - t0)
+                H, policy = retrained
+                distance = float(np.linalg.norm(matrix_to_weights(H) - r_old))
         self.H, self._policy = H, policy
         return OnlineEvent("update", len(self._records), decision, info, distance,
                            time.perf_counter() - t0)
+
+    def _retrained(
+        self, data: SampleSet, in_force: float,
+    ) -> tuple[NDArray[np.float64], GreedyPolicy] | None:
+        """Offline PICE on ``data`` from the policy in force; its result where it is cheaper, else None.
+
+        ``refused_update="retrain"``: :func:`pice_tuner.offline.train_offline`
+        with this learner's solver, started from H; its result is returned only
+        where ``data``'s linear model rates it no worse than the policy in force
+        (``in_force``, that model's cost) and it is not H itself.
+        """
+        result = train_offline(data, initial_H=self.H, config=self.config)
+        if result.returned_iterate == 0 or model_cost(result.policy, data, self.config) > in_force:
+            return None
+        return result.H, result.policy
 
     def _check_reactivation(self) -> OnlineEvent | None:
         since_stop = self._records[self._batch_start:]

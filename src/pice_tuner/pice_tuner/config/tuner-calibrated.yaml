@@ -101,6 +101,18 @@ online:
                                    # policy is worse from the data's states, which it is, while
                                    # it is better from the benchmark's start states: refused,
                                    # the same policy is evaluated again and learning stalls
+  refused_update: retrain          # after a refused update, offline PICE (this preset's solver)
+                                   # on the same evaluation data from the policy in force, put in
+                                   # force where the same model rates it no worse (pice_tuner.online);
+                                   # "keep" leaves the policy in force, and the next batch's
+                                   # improvement of it is refused again: on systems 0-119 (no
+                                   # early stop) the typical history is one update, then eight
+                                   # refusals. Chosen on 0-59 and 60-119 alone (against keep and a
+                                   # damped step, benchmarks/pice_lqr.py): cost <= 1.1x on 100 / 98 %
+                                   # against 100 / 95 % (damped step 100 / 95 %), worst 1.08 / 1.11x
+                                   # against 1.07 / 1.66x; with the early stop unchanged (38 / 45 %:
+                                   # 81 of those 120 systems stop on their first batch, before any
+                                   # update, as eps_b is the plant's)
 
 scaling:
   # x = [peak error / peak_error_deg, duration error / duration_error_fraction]
