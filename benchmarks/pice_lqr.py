@@ -30,9 +30,9 @@ the unconstrained LQR gain clipped to the box (true model, not learned). The
 online rows run each preset's Algorithm 2 on the true system for 135 updates
 from the identity (9 batches of 15), and the calibrated preset without its
 update check (an update put in force only where the data's fitted linear model
-rates it no worse, :class:`pice_tuner.online.OnlineConfig`), and with a refused
-update keeping the policy in force instead of retraining offline on the same data
-(its refused_update, chosen on 0-119 after the sets were all seen); their first
+rates it no worse, :class:`pice_tuner.online.OnlineConfig`), and that preset with
+a refused update keeping the policy in force instead of retraining offline on the
+same data (its refused_update, chosen on 0-59 and 60-119 alone); their first
 column is the share that stopped early ("s"), the cost is the final policy's,
 the last column the median number of updates put in force and the total
 refused; each is also run without the early stop (its eps_b is the plant's, and
@@ -98,7 +98,8 @@ def score(system: LqSystem, solver: PiceConfig) -> dict:
     ratio = system.closed_loop_cost(result.policy.batch) / system.optimal_cost
     gain = system.gain_error(result.policy) if not system.box_active else float("nan")
     return {"ended": ended, "iterations": result.iterations, "ratio": ratio, "gain": gain,
-            "seconds": seconds}
+            "seconds": seconds, "cycle": result.cycle, "returned": result.returned_iterate,
+            "extrapolations": f"{result.extrapolations}/{result.rejected_extrapolations}"}
 
 
 ONLINE_UPDATES = 135  # the seed's trial cap: 9 batches of 15
@@ -197,7 +198,9 @@ def main() -> None:
                 emit(f"  #{s.index:03d} rho {s.spectral_radius:.2f} noise {s.noise:.2f} "
                       f"n {len(s.samples):3d} R_a {s.config.r_a_diag[0]:.0e} "
                       f"{'active  ' if s.box_active else 'inactive'} iters {r['iterations']:2d} "
-                      f"ended {r['ended']!s:5} cost {r['ratio']:.4g} gain {r['gain']:.2e}")
+                      f"ended {r['ended']!s:5} cost {r['ratio']:.4g} gain {r['gain']:.2e} "
+                      f"cycle {r['cycle'] or '-'} extrapolated/refused {r['extrapolations']} "
+                      f"returned iterate {'last' if r['returned'] is None else r['returned']}")
         ratios = np.array([r["ratio"] for r in rows])
         gains = " ".join(f"{max_gain_error(g, gr):7.1e}" for g, gr in zip(sets, grouped(rows), strict=True))
         iterations = [r["iterations"] for r in rows]
@@ -211,10 +214,10 @@ def main() -> None:
         rows = [online_score(s, solver, online, early_stop) for s in systems]
         label = label if early_stop else f"{label}, no early stop"
         if args.detail:
+            emit("  events: u update, x refused, s stop, r reactivate")
             for s, r in zip(systems, rows, strict=True):
                 emit(f"  #{s.index:03d} {'active  ' if s.box_active else 'inactive'} noise {s.noise:.2f} "
-                     f"cost {r['ratio']:.4g} events {r['history']} (u update, x refused, s stop, "
-                     f"r reactivate)")
+                     f"cost {r['ratio']:.4g} events {r['history']}")
         ratios = np.array([r["ratio"] for r in rows])
         stopped = shares(grouped(rows), "stopped", bool).replace("%", "%s")
         refused = sum(r["refused"] for r in rows)

@@ -8,9 +8,10 @@ and one whose near-cycle the calibrated cycle_tol ends in time (system 36);
 the secant option on a slow convergence (system 51); the final model check on
 a fixed point whose closed loop diverges (system 135); its online counterpart,
 the update check, on a sampled evaluation that makes the policy worse (system
-185), and the offline retraining after a refused update (system 69); the evaluation's round-off where H_uu's smallest eigenvalue is R_a
-(system 289); and Fig. 4a's scoring of each solver against a fitted linear
-model, on four noise-free systems as phases.
+185), and the offline retraining after a refused update (system 69); the
+evaluation's round-off where H_uu's smallest eigenvalue is R_a (system 289);
+and Fig. 4a's scoring of each solver against a fitted linear model, on four
+noise-free systems as phases.
 """
 
 from __future__ import annotations
