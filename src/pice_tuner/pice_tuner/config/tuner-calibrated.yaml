@@ -112,7 +112,14 @@ online:
                                    # against 100 / 95 % (damped step 100 / 95 %), worst 1.08 / 1.11x
                                    # against 1.07 / 1.66x; with the early stop unchanged (38 / 45 %:
                                    # 81 of those 120 systems stop on their first batch, before any
-                                   # update, as eps_b is the plant's)
+                                   # update, as eps_b is the plant's). Then all six sets, untuned
+                                   # (the README's online table, no early stop), retrain / keep:
+                                   # cost <= 1.1x on 100 / 100, 98 / 95, 100 / 98, 98 / 95, 93 / 88,
+                                   # 100 / 98 %, worst 2.19x / 12.7x, median 1.0006x either way,
+                                   # 1351 / 1432 refusals left; with the early stop 38 / 38, 45 / 45,
+                                   # 28 / 27, 45 / 43, 37 / 37, 50 / 50 % (240 of the 360 stop on
+                                   # their first batch). On the plant (tests/test_tuning_closed_loop.py,
+                                   # 96 updates) one retraining ran, 0.22 s
 
 scaling:
   # x = [peak error / peak_error_deg, duration error / duration_error_fraction]
