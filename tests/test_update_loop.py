@@ -339,6 +339,9 @@ def test_malformed_tuner_config_is_refused_naming_the_field(tmp_path):
     text.write_text(source + "\nextra: 1\n")
     with pytest.raises(ConfigError, match="extra"):
         load_tuner_config(CONFIG_PATH)
+    text.write_text(source.replace("  update_check: none", "  refused_update: redo\n  update_check: none"))
+    with pytest.raises(ConfigError, match="online.refused_update"):
+        load_tuner_config(CONFIG_PATH)
 
 
 def test_the_default_preset_is_the_seeds_method_and_presets_are_named():
