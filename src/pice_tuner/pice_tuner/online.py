@@ -85,8 +85,9 @@ class OnlineConfig:
         the policy in force (it is put in force as an "update" event; H is kept
         where it is not). Kept, the next batch evaluates the same policy again,
         on data that grow by a batch, and its improvement is refused again: on
-        benchmarks/pice_lqr.py's systems 0-119 (no early stop) the calibrated
-        preset's typical history after the first update is eight refusals in a row.
+        benchmarks/pice_lqr.py's systems 0-119 (no early stop, 9 updates each) 33
+        of the 120 end in five or more refusals in a row, 11 of them refusing all
+        eight after the first update.
     """
 
     batch_size: int = 15

@@ -106,8 +106,9 @@ online:
                                    # force where the same model rates it no worse (pice_tuner.online);
                                    # "keep" leaves the policy in force, and the next batch's
                                    # improvement of it is refused again: on systems 0-119 (no
-                                   # early stop) the typical history is one update, then eight
-                                   # refusals. Chosen on 0-59 and 60-119 alone (against keep and a
+                                   # early stop, 9 updates) 33 of 120 end in >= 5 refusals in a
+                                   # row, 11 refuse all 8 after the first update (system 69:
+                                   # 1.66x). Chosen on 0-59 and 60-119 alone (against keep and a
                                    # damped step, benchmarks/pice_lqr.py): cost <= 1.1x on 100 / 98 %
                                    # against 100 / 95 % (damped step 100 / 95 %), worst 1.08 / 1.11x
                                    # against 1.07 / 1.66x; with the early stop unchanged (38 / 45 %:
