@@ -32,6 +32,13 @@ halfway costs 0.375, the whole gait term of AB1_TREADMILL_GAINS on AB1's treadmi
 every goal but the stride and its CV) 0.32. Nothing about the knee controller's features, PICE outcomes
 or the seed's Table I enters the cost.
 
+Once every case walks, survival leaves the gait little weight (at GAIT_WEIGHT 0.2 a prosthetic
+stance of 0.54 instead of 0.58 costs 0.007 in a case, a fall at 19 of 20 s 0.15), and the
+handrail's term (2.0-2.3 on the treadmill with SHARED_TRUNK_GAINS, its force not one of issue
+19's acceptance ranges) outweighs every acceptance term there. ``--gait-weight W`` sets the gait
+term's weight, ``--term-weight TERM=W`` multiplies one gait term (the keys of :func:`gait_terms`:
+stride, tether, stance, hump1_bw, ...) before the mean; the defaults are the cost above.
+
 The search runs in one process (the machine is shared) and checkpoints after every
 generation: ``--out`` (JSON: the best gains, their cost, per-case walks and gait terms) and
 ``--out``.pkl (CMA-ES's state). Run it again with the same ``--out`` to resume;
@@ -162,18 +169,24 @@ def gait_terms(walk: dict[str, float]) -> dict[str, float]:
     return terms
 
 
-def cost(walks: list[dict[str, float]], seconds: float) -> float:
+def cost(walks: list[dict[str, float]], seconds: float, gait_weight: float = GAIT_WEIGHT,
+         term_weights: dict[str, float] | None = None) -> float:
+    """The search's cost of ``walks`` (see the module docstring); ``term_weights`` multiplies the
+    named gait terms (:func:`gait_terms`' keys; 1 for the others) before their mean."""
     survived = np.mean([min(w["walked_s"] / seconds, 1.0) for w in walks])
-    gait = np.mean([np.mean(list(gait_terms(w).values())) for w in walks])
-    return float(SURVIVAL_WEIGHT * (1.0 - survived) + GAIT_WEIGHT * gait)
+    weights = term_weights or {}
+    gait = np.mean([np.mean([weights.get(key, 1.0) * term for key, term in gait_terms(w).items()])
+                    for w in walks])
+    return float(SURVIVAL_WEIGHT * (1.0 - survived) + gait_weight * gait)
 
 
-def evaluate(gains: ReactiveGains, cases: list[tuple[str, str, int]], seconds: float
+def evaluate(gains: ReactiveGains, cases: list[tuple[str, str, int]], seconds: float,
+             gait_weight: float = GAIT_WEIGHT, term_weights: dict[str, float] | None = None
              ) -> tuple[float, list[dict[str, float]]]:
     walks = [walk_case(subject, task, seed, seconds, gains) for subject, task, seed in cases]
     for w in walks:
         w["terms"] = gait_terms(w)
-    return cost(walks, seconds), walks
+    return cost(walks, seconds, gait_weight, term_weights), walks
 
 
 def _summary(walks: list[dict[str, float]]) -> str:
@@ -188,6 +201,11 @@ def main() -> None:
     parser.add_argument("--popsize", type=int, default=10)
     parser.add_argument("--sigma", type=float, default=1.0)
     parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--gait-weight", type=float, default=GAIT_WEIGHT,
+                        help="weight of the mean gait term (GAIT_WEIGHT by default); more gives the gait "
+                        "terms weight against survival once every case walks")
+    parser.add_argument("--term-weight", nargs="+", default=[], metavar="TERM=W",
+                        help="multiply a gait term (stride, tether, stance, hump1_bw, ..., cv_pct) by W")
     parser.add_argument("--start", help="start from the best gains of this checkpoint JSON, or a "
                         f"named set: {', '.join(START_GAINS)}")
     parser.add_argument("--set", nargs="+", type=_assignment, default=[], metavar="NAME=VALUE",
@@ -202,6 +220,13 @@ def main() -> None:
         if name not in searched:
             parser.error(f"--bound {name}: not a searched gain")
         bounds[name] = (float(lo), float(hi))
+    term_names = {"stride", "tether", *(t[0] for t in GAIT_TERMS)}
+    term_weights = {}
+    for text in args.term_weight:
+        name, _, value = text.partition("=")
+        if name not in term_names or not value:
+            parser.error(f"--term-weight {text}: expected TERM=W, TERM one of {', '.join(sorted(term_names))}")
+        term_weights[name] = float(value)
     cases = [(c.split(":")[0], c.split(":")[1], int(c.split(":")[2])) for c in args.cases]
     if args.start is None:
         base = ReactiveGains()
@@ -210,9 +235,11 @@ def main() -> None:
     else:
         base = ReactiveGains(**json.loads(Path(args.start).read_text())["gains"])
     base = dataclasses.replace(base, **{name: float(value) for name, value in args.set})
-    search(lambda gains: evaluate(gains, cases, args.seconds), lambda x, b: gains_from(x, b, bounds),
-           base, len(SEARCH), args.out, sigma=args.sigma, popsize=args.popsize, seed=args.seed,
-           record={"cases": args.cases, "seconds": args.seconds, "bounds": bounds}, summary=_summary)
+    search(lambda gains: evaluate(gains, cases, args.seconds, args.gait_weight, term_weights),
+           lambda x, b: gains_from(x, b, bounds), base, len(SEARCH), args.out, sigma=args.sigma,
+           popsize=args.popsize, seed=args.seed,
+           record={"cases": args.cases, "seconds": args.seconds, "bounds": bounds,
+                   "gait_weight": args.gait_weight, "term_weights": term_weights}, summary=_summary)
 
 
 if __name__ == "__main__":

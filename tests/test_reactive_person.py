@@ -175,6 +175,14 @@ def test_search_cost_pulls_towards_a_physiological_gait() -> None:
            "swing_peak_deg": 18.0, "swing_peak_pct": 52.0, "stance_max_deg": 38.0, "r": -0.3, "rms_deg": 22.0}
     fell = {**person, "walked_s": 10.0}
     assert fit.cost([far, person], 20.0) < fit.cost([fell, person], 20.0)
+    # --gait-weight and --term-weight: the defaults are the cost above; a term's weight scales
+    # only that term, and weight 0 drops it.
+    handrail = {**person, "tether_n": 70.0, "stance": 0.5}
+    assert fit.cost([handrail], 20.0, 0.2, {}) == fit.cost([handrail], 20.0)
+    assert fit.cost([handrail], 20.0, 1.0) == pytest.approx(5.0 * fit.cost([handrail], 20.0))
+    without = fit.cost([handrail], 20.0, 1.0, {"tether": 0.0})
+    assert without == pytest.approx(fit.cost([{**handrail, "tether_n": 0.0}], 20.0, 1.0))
+    assert fit.cost([handrail], 20.0, 1.0, {"tether": 0.0, "stance": 2.0}) == pytest.approx(2.0 * without)
 
 
 def test_the_swing_strategy_gains_load_the_prosthesis() -> None:
