@@ -24,6 +24,7 @@ import pytest
 from gait_sim.person import (
     AB1_TREADMILL_GAINS,
     AB1_TREADMILL_SWING_GAINS,
+    ACCEPTANCE_WEIGHTED_GAINS,
     BOTH_TASKS_GAINS,
     PRE_SWING_LIMIT_GAINS,
     ROBUST_TREADMILL_GAINS,
@@ -304,6 +305,21 @@ def test_the_pre_swing_limit_and_the_shared_trunk_walk_where_the_soft_landing_ga
     assert new["walked_s"] == pytest.approx(20.0, abs=0.01) and new["strides"] >= 15, new
     assert 0.58 <= new["stance"] <= 0.70 and new["toe_off_knee_deg"] >= 25.0, new  # issue 19's ranges
     assert new["r"] >= 0.88 and new["rms_deg"] <= 12.0, new
+
+def test_the_acceptance_weighted_gains_walk_where_the_shared_trunk_falls() -> None:
+    """ACCEPTANCE_WEIGHTED_GAINS on TF2's level ground, seed 2, 20 s, where SHARED_TRUNK_GAINS falls
+    at 15.1 s (its swing peak 37.9 deg, stride CV 20 %). Measured 2026-12-21: 16 strides, stance
+    0.604, toe-off knee 24.4 deg, swing peak 59.9 deg at 74 %, r 0.95 / RMS 5.5 deg against
+    Schwartz, first sound GRF hump 1.71 BW (SHARED_TRUNK_GAINS 2.00), CV 2.5 %."""
+    old = _walk_case("TF2", "level_ground", 2, 20.0, SHARED_TRUNK_GAINS)
+    new = _walk_case("TF2", "level_ground", 2, 20.0, ACCEPTANCE_WEIGHTED_GAINS)
+    assert old["walked_s"] < 18.0, old
+    assert new["walked_s"] == pytest.approx(20.0, abs=0.01) and new["strides"] >= 14, new
+    # issue 19's ranges for the stance fraction, the swing peak and its timing, r, RMS and the CV
+    assert 0.58 <= new["stance"] <= 0.70 and 45.0 <= new["swing_peak_deg"] <= 65.0, new
+    assert 66.0 <= new["swing_peak_pct"] <= 76.0 and new["r"] >= 0.9 and new["rms_deg"] <= 12.0, new
+    assert 1.0 <= new["cv_pct"] <= 5.0 and new["hump1_bw"] < old["hump1_bw"] - 0.1, new
+
 
 def test_the_person_reacts_to_the_impedance_in_the_expected_direction() -> None:
     """Issue 19's directions on TF1's treadmill walk with BOTH_TASKS_GAINS (seed 0, 15 s, the

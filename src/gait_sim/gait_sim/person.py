@@ -441,6 +441,62 @@ SHARED_TRUNK_GAINS = ReactiveGains(
 )
 
 
+
+# SHARED_TRUNK_GAINS searched with more weight on issue 19's acceptance terms: the first set that
+# walks all 24 cases (AB1, AB2, TF1, TF2 x treadmill, level ground x noise seeds 0-2) for 120 s,
+# TF2's level ground on seeds 1 and 2 too (SHARED_TRUNK_GAINS: 18.4 and 15.1 s). Why the search
+# needed it: with the default cost a treadmill prosthetic stance of 0.54 instead of 0.58 costs
+# 0.007, a fall at 19 of 20 s 0.15, and the handrail's term (2.0-2.3 on each treadmill case, no
+# acceptance range) outweighs every acceptance term. Measured first (SHARED_TRUNK_GAINS, 20 s):
+# max_pre_swing_s does not end the treadmill prosthetic stance (its pre-swings last 0.075-0.095 s,
+# ended by the foot unloading; contact_off_n 8 N instead of 20 changes nothing); the stance is
+# short because the prosthetic swing is long (AB2: 0.53 s against the sound 0.46 s and the
+# level-ground prosthetic swing's 0.40 s) and the prosthetic knee lands flexed (14 deg, its stance
+# maximum at 0 %); on level ground the knee lands at 13-15 deg and flexes to 20-22 deg (AB2), and
+# the sound foot leaves before the prosthetic one lands (sound pre-swing 0.001 s). One gain at a
+# time moved little or fell: loading_response_s 0.1 s (0.057) lowered AB1's level-ground first
+# hump 2.16 -> 1.51 BW and raised its toe-off knee 23.4 -> 25.7 deg, but TF2's level ground fell
+# at 2.5 s (seed 1); swing_knee_guard 5 (2.5) lengthened AB2's treadmill stance 0.537 -> 0.573 at
+# a CV of 7.4 %. Found on 2026-12-21 by two searches (20 s per case):
+#   benchmarks/fit_reactive_person.py --out fitA.json --start shared_trunk
+#       --bound sound_hip_trunk_share=0.7:0.8 --sigma 0.3 --popsize 10 --seed 19 --gait-weight 1.0
+#       --cases AB2:treadmill:0 TF2:treadmill:0 TF1:treadmill:1 AB1:treadmill:2 AB1:level_ground:0
+#               TF1:level_ground:0 TF2:level_ground:1 TF2:level_ground:2
+#   (cost 0.440 at the start; 0.316, the best of generation 3, stopped after 6), then
+#   benchmarks/fit_reactive_person.py --out fitB.json --start fitA.json
+#       --bound sound_hip_trunk_share=0.7:0.8 --sigma 0.2 --popsize 10 --seed 20 --gait-weight 1.0
+#       --term-weight tether=0.25 stance=2 toe_off_knee_deg=3 r=2 --cases (the same eight)
+#   (cost 0.282 at the start; 0.224 here, the best of generation 2; stopped after 6, its later
+#   best, 0.211 in generation 5, shortened the treadmill stance to 0.51), at full precision.
+# Kept by the rule stated before its 120 s runs: it walks every case SHARED_TRUNK_GAINS walks, and
+# its summed distance from the acceptance ranges (fit_reactive_person's units, over the 24 cases)
+# is smaller: 53.2 -> 45.3. Against SHARED_TRUNK_GAINS (120 s, seeds 0-2), level ground: swing
+# peak 57.3-67.0 deg at 72-74 % (32.3-71.6 at 74-78), toe-off knee 21.4-28.5 deg (19.5-24.6; >= 25
+# now but for AB2), stance maximum 20.7-27.0 deg (21.1-34.6), first sound hump 1.58-1.78 BW
+# (2.00-2.16), r 0.94-0.97 / RMS 4.5-6.6 deg (0.85-0.96 / 8.2-13.4), CV 0.6-4.6 % (1.0-26.2),
+# stance 0.591-0.606 (0.603-0.625); treadmill: toe-off knee 21.3-23.8 deg (19.0-21.6), r
+# 0.87-0.93 / RMS 7.2-9.9 deg (0.81-0.88 / 9.2-11.1), stance 0.536-0.555 (0.537-0.558, still
+# short). Worse on the treadmill: stride CV 6.6-9.1 % (0.6-2.9), first sound hump 1.44-2.39 BW
+# (1.24-1.86), second 1.22-1.77 (1.38-1.43). The table:
+#   benchmarks/plant_physiology.py --persons reactive --reactive-gains acceptance_weighted --seeds 0 1 2
+ACCEPTANCE_WEIGHTED_GAINS = ReactiveGains(
+    lean_target=0.08943530299858919, trunk_stiffness=7.562023217472545,
+    trunk_damping_time=0.15710014285135965, swing_hip=0.35601161232199946, c_d=0.0,
+    c_v=0.24021281096958833, hip_stiffness=8.654678933821092, hip_damping_time=0.12782892755364314,
+    pre_swing_hip_gain=0.26985145899157265, min_swing_s=0.21634412254530921,
+    early_swing_s=0.3567826706196542, stance_knee=0.23194904541296993, swing_knee_early=1.2349071643687728,
+    knee_stiffness=5.30494798779728, push_off_ankle=-0.09648824785079317, vault_ankle=-0.2946952689086025,
+    vault_s=0.45747291068567897, swing_ankle=0.48644959970442125, ankle_stiffness=8.147857852954674,
+    knee_guard=3.4669228139268693, knee_guard_from=0.2521331402600365,
+    residual_swing_lift=0.3967563774744171, residual_lift_s=0.23735805117929984,
+    swing_knee_guard=2.6553243655539225, pre_swing_hip_limit=2.77236714998682,
+    loading_response_s=0.07898668562299864, loading_knee=0.39855949156244264,
+    loading_knee_stiffness=4.042208249060901, loading_knee_damping_time=0.11937880788860117,
+    loading_ankle_stiffness=7.014688834512061, late_swing_knee_damping_scale=2.129370445580572,
+    sound_hip_trunk_share=0.7, lean_speed_gain=0.11896331700716242, sound_swing_hip_limit=3.95976775396561,
+    max_pre_swing_s=0.2,
+)
+
 class ReactivePerson:
     """The person's controller: joint torques from the body's state, once per step.
 
