@@ -477,7 +477,11 @@ SHARED_TRUNK_GAINS = ReactiveGains(
 # stance 0.591-0.606 (0.603-0.625); treadmill: toe-off knee 21.3-23.8 deg (19.0-21.6), r
 # 0.87-0.93 / RMS 7.2-9.9 deg (0.81-0.88 / 9.2-11.1), stance 0.536-0.555 (0.537-0.558, still
 # short). Worse on the treadmill: stride CV 6.6-9.1 % (0.6-2.9), first sound hump 1.44-2.39 BW
-# (1.24-1.86), second 1.22-1.77 (1.38-1.43). The table:
+# (1.24-1.86), second 1.22-1.77 (1.38-1.43). The treadmill CV is every fourth stride short (AB1,
+# seed 0, 20 s: 0.91-0.96 s against 1.07-1.11 s); c_v 0.15 (0.24) brings AB1's to 3.4 % and
+# AB2's to 2.0 %, but AB2's and TF1's level ground fall at 5.0 and 5.2 s; c_d, lean_speed_gain
+# changed alone make it worse, and a third search (cv_pct weighted 3, from this set, two
+# generations) did not improve it. The table:
 #   benchmarks/plant_physiology.py --persons reactive --reactive-gains acceptance_weighted --seeds 0 1 2
 ACCEPTANCE_WEIGHTED_GAINS = ReactiveGains(
     lean_target=0.08943530299858919, trunk_stiffness=7.562023217472545,
