@@ -23,6 +23,7 @@ import numpy as np
 import pytest
 from pice_tuner.config import load_tuner_config
 from pice_tuner.lq_check import LqSystem, fitted_model, make_system, run_online
+from pice_tuner.online import OnlineConfig
 from pice_tuner.pice import OnlinePice, model_cost, train_offline
 from pice_tuner.qfunction import matrix_to_weights
 from pice_tuner.solvers import build_lstd, evaluate_policy, initial_matrix, make_policy, project_feasible
@@ -198,25 +199,30 @@ def test_the_final_model_check_refuses_a_diverging_fixed_point():
     assert lq.closed_loop_cost(checked.policy.batch) < 1e-3 * lq.closed_loop_cost(last.policy.batch)
 
 
+def _without_early_stop(online: OnlineConfig) -> OnlineConfig:
+    """No early stop: eps_b is the plant's, and would stop these small systems' first batch."""
+    return dataclasses.replace(online, eps_b=0.0, confidence=1.0 - 1e-12)
+
+
+def _two_batches(lq: LqSystem, online: OnlineConfig, **changes: str) -> OnlinePice:
+    """Online PICE on ``lq`` for two batches, with ``online`` changed by ``changes``."""
+    learner = OnlinePice(calibrated(lq), dataclasses.replace(online, **changes), seed=lq.index)
+    run_online(lq, learner, 2 * online.batch_size)
+    return learner
+
+
 def test_the_online_update_check_refuses_an_update_the_data_rate_worse():
     """System 185 online: the second update's sampled evaluation (cond ~1e9) makes the policy 1e3x worse."""
     lq = system(TINY_BOX)
     tuner = load_tuner_config(preset="calibrated")
     assert tuner.online_config().update_check == "model"  # the calibrated preset's choice
     assert load_tuner_config(preset="seed").online_config().update_check == "none"
-    # No early stop: eps_b is the plant's, and would stop this small box's first batch.
-    online = dataclasses.replace(tuner.online_config(), eps_b=0.0, confidence=1.0 - 1e-12)
+    online = _without_early_stop(tuner.online_config())
 
-    def two_batches(update_check: str) -> OnlinePice:
-        learner = OnlinePice(calibrated(lq), dataclasses.replace(online, update_check=update_check),
-                             seed=lq.index)
-        run_online(lq, learner, 2 * online.batch_size)
-        return learner
-
-    unchecked = two_batches("none")
+    unchecked = _two_batches(lq, online, update_check="none")
     assert [e.kind for e in unchecked.events] == ["update", "update"]
     assert lq.closed_loop_cost(unchecked.policy.batch) > 1e3 * lq.optimal_cost
-    checked = two_batches("model")
+    checked = _two_batches(lq, online, update_check="model")
     assert [e.kind for e in checked.events] == ["update", "refused"]  # same data, same first update
     first = OnlinePice(calibrated(lq), dataclasses.replace(online, update_check="none"), seed=lq.index)
     run_online(lq, first, online.batch_size)
@@ -236,15 +242,10 @@ def test_after_a_refused_update_the_calibrated_preset_retrains_on_the_same_data(
     tuner = load_tuner_config(preset="calibrated")
     assert tuner.online_config().refused_update == "retrain"  # the calibrated preset's choice
     assert load_tuner_config(preset="seed").online_config().refused_update == "keep"
-    online = dataclasses.replace(tuner.online_config(), eps_b=0.0, confidence=1.0 - 1e-12)
+    online = _without_early_stop(tuner.online_config())
 
-    def two_batches(refused_update: str) -> OnlinePice:
-        learner = OnlinePice(calibrated(lq), dataclasses.replace(online, refused_update=refused_update),
-                             seed=lq.index)
-        run_online(lq, learner, 2 * online.batch_size)
-        return learner
-
-    kept, retrained = two_batches("keep"), two_batches("retrain")
+    kept = _two_batches(lq, online, refused_update="keep")
+    retrained = _two_batches(lq, online, refused_update="retrain")
     assert [e.kind for e in kept.events] == ["update", "refused"]
     assert lq.closed_loop_cost(kept.policy.batch) > 1.5 * lq.optimal_cost
     # Same data and first update; the refused second one is replaced by offline PICE on the data.
