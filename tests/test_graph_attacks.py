@@ -259,6 +259,43 @@ def test_far_future_halves_are_dropped_within_a_window(fsm_graph):
     assert stop(fsm)[0] == 0
 
 
+def test_a_sensor_topic_lagging_the_other_by_seconds_loses_no_sample(fsm_graph):
+    """A bag records by receive time: a recorder behind on one topic replays it late (CI, stop 32:
+    243 samples were dropped). 3 s of joint states before their wrenches: every sample is answered."""
+    fsm, peer = fsm_graph
+    commands = peer.listen(c.TORQUE_COMMAND)
+    faults = peer.listen(c.FAULT)
+    diagnostics = peer.listen(c.DIAGNOSTICS)
+    pub_joint, pub_wrench = peer.publisher(c.JOINT_STATE), peer.publisher(c.PYLON_WRENCH)
+    assert peer.spin_until(lambda: pub_joint.get_subscription_count() and pub_wrench.get_subscription_count()
+                           and peer.matched(c.TORQUE_COMMAND))
+    k = 0
+    while not commands:
+        k += 1
+        for msg, msg_pub in zip(sample_pair(k * 1e-3, 0.1, 600.0), (pub_joint, pub_wrench), strict=True):
+            msg_pub.publish(msg)
+        assert peer.spin_until(lambda: bool(commands), timeout=0.2) or k < 100
+    lagged = [sample_pair((k + 1 + i) * 1e-3, 0.1, 600.0) for i in range(3000)]
+    for i, (joint, _) in enumerate(lagged):
+        pub_joint.publish(joint)
+        if i % 100 == 0:
+            peer.executor.spin_once(timeout_sec=0.0)
+    for i, (_, wrench) in enumerate(lagged):
+        pub_wrench.publish(wrench)
+        if i % 100 == 0:
+            peer.executor.spin_once(timeout_sec=0.0)
+    assert peer.spin_until(lambda: len(commands) >= k + 3000, timeout=60), len(commands)
+    stamps = [m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec for m in commands[k:k + 3000]]
+    sent = [c.stamp_of((k + 1 + i) * 1e-3) for i in range(3000)]
+    assert stamps == [sec * 1_000_000_000 + nanosec for sec, nanosec in sent]
+    assert peer.spin_until(lambda: any(decode_status(m).name == c.FSM_NODE
+                                       and int(_values(m)["samples"]) >= k + 3000 for m in diagnostics))
+    health = [_values(m) for m in diagnostics if decode_status(m).name == c.FSM_NODE][-1]
+    assert health["future_halves_dropped"] == "0" and health["unpaired_halves"] == "0", health
+    assert "fsm_ic/rejected_future_stamp" not in [decode_status(m).name for m in faults]
+    assert stop(fsm)[0] == 0
+
+
 def test_without_commands_the_plant_applies_the_damping_only_safe_torque():
     """Row 7: fsm_ic SIGKILLed; the plant held the last torque. Now: -C omega after the timeout, and a fault."""
     domain = domain_id(42)

@@ -128,10 +128,13 @@ RESTART_GAP_S = 1.0  # stamps going back by more than this: the plant was restar
 SERVICE_PERIOD_S = 0.05  # and at least this often [s of wall time] (see node_support.spin_hot)
 IDLE_S = 0.05  # longest wait for a sample before the executor gets a turn [s]
 # Halves of samples waiting for their partner: at most this many, and none stamped more than
-# PAIR_WINDOW_S after the newest complete sample (a bag replayed fast runs a few ms ahead;
-# a stamp far in the future would otherwise be kept forever).
-MAX_HALVES = 2000
-PAIR_WINDOW_S = 1.0
+# PAIR_WINDOW_S after the newest complete sample (a stamp far in the future would otherwise be
+# kept forever). The margin is the sensor topics' history depth, so that pairing loses no
+# sample the queues keep: a bag records by receive time, and a recorder that fell behind on
+# one topic on a loaded machine replays it late; on CI (stop 32) one topic lagged the other
+# by over 1 s, the old window, and 243 samples were dropped.
+MAX_HALVES = c.SAMPLE_DEPTH
+PAIR_WINDOW_S = c.SAMPLE_DEPTH * 1e-3
 # A first sample stamped later than this: fsm_ic (re)started on a plant already walking [s].
 JOIN_AFTER_S = 0.1
 
@@ -315,14 +318,20 @@ class FsmNode(GraphNode):
         halves[ns] = half
 
     def _drop_unpaired(self, ns: int) -> None:
-        """Forget halves older than the sample at ``ns``: their other half was lost."""
+        """Forget halves older than the sample at ``ns``: their other half was lost.
+
+        Each topic's halves arrive in stamp order, so the stale ones are at the front: with a
+        topic seconds behind the other, thousands wait, and scanning them all per sample would
+        make fsm_ic fall further behind.
+        """
         for halves in (self._joints, self._loads):
-            stale = [k for k in halves if k < ns]
-            for k in stale:
-                del halves[k]
+            stale = 0
+            while halves and (oldest := next(iter(halves))) < ns:
+                del halves[oldest]
+                stale += 1
             if stale:
-                self.unpaired += len(stale)
-                self.get_logger().warn(f"{len(stale)} half sample(s) without a partner before "
+                self.unpaired += stale
+                self.get_logger().warn(f"{stale} half sample(s) without a partner before "
                                        f"t={ns * 1e-9:.3f} s ({self.unpaired} so far)",
                                        throttle_duration_sec=1.0)
 
