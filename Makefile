@@ -70,7 +70,7 @@ bench: $(STAMP)
 # summary.json, docs/results.md and the README's status block. WORKERS=N runs trials in parallel.
 WORKERS ?= 1
 results: $(STAMP)
-	$(BIN)/kneesim experiment all --out docs/results --workers $(WORKERS) --readme README.md
+	$(BIN)/kneesim experiment all --out docs/results --workers $(WORKERS) --readme README.md --stale-only
 
 clean:
 	rm -rf $(VENV) out build *.egg-info

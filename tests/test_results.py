@@ -125,3 +125,44 @@ def test_table_one_statistics_give_mean_median_and_a_seeded_interval():
     assert _interval_text([63.0, 78.0, 64.0, 66.0, 135.0], seed=0) == text
     assert _interval_text([50.0], seed=0) == "50.0 mean, 50.0 median (n=1)"
     assert _interval_text([], seed=0) == "n/a"
+
+
+def test_stale_only_keeps_fresh_results_and_runs_the_stale_and_incomplete_ones(quick_all, tmp_path, capsys):
+    """``make results`` on two cores: what is up to date is read back, not run again."""
+    import shutil
+
+    from kneesim.experiments.suite import _kept
+
+    docs, _ = quick_all
+    results = tmp_path / "results"
+    shutil.copytree(docs / "results", results)
+    before = json.loads((results / "summary.json").read_text())
+    stale, incomplete = results / "seed" / "offline-convergence", results / "calibrated" / "offline-data-size"
+    prov = json.loads((stale / "provenance.json").read_text())
+    prov["fingerprint"]["plant"] = "0" * 16
+    (stale / "provenance.json").write_text(json.dumps(prov))
+    (incomplete / "outcome.json").unlink()  # as an interrupted run leaves it
+    fresh = results / "seed" / "online-vs-pretrained"
+    command = json.loads((fresh / "outcome.json").read_text())["setup"]["command"]
+    assert _kept(fresh, command.replace("--workers 1", "--workers 8")) is not None
+    assert _kept(fresh, command + " --trials 2") is None  # other settings: other numbers
+
+    capsys.readouterr()
+    assert cli.main(["experiment", "all", "--quick", "--trials", "1", "--initial", "default",
+                     "--out", str(results), "--stale-only"]) == 0
+    out = capsys.readouterr().out
+    assert out.count("up to date, kept") == len(SEED_EXPERIMENTS) * len(PRESETS) - 2
+    assert "offline-convergence (seed): up to date" not in out
+    assert "offline-data-size (calibrated): up to date" not in out
+    assert cli.main(["experiment", "check", "--out", str(results)]) == 0  # the faked plant's is run again
+    assert (incomplete / "outcome.json").is_file()
+    after = json.loads((results / "summary.json").read_text())
+    for preset in PRESETS:
+        for name in SEED_EXPERIMENTS:
+            kept, old = after["experiments"][name][preset], before["experiments"][name][preset]
+            if (preset, name) in (("seed", "offline-convergence"), ("calibrated", "offline-data-size")):
+                # Run again: the same points (seeded), but for wall times.
+                assert [(c["quantity"], c["seed"]) for c in kept["comparisons"]] == \
+                    [(c["quantity"], c["seed"]) for c in old["comparisons"]]
+            else:
+                assert kept == old

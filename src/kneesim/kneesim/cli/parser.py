@@ -288,6 +288,9 @@ def _add_experiment(commands: argparse._SubParsersAction) -> None:
                         "default (knee_fsm_ic.factory)")
     parser.add_argument("--readme", default=None, metavar="README",
                         help="with 'all': rewrite this file's results block from the summary")
+    parser.add_argument("--stale-only", action="store_true",
+                        help="with 'all': keep each published result that matches the tree's code "
+                        "fingerprint and this run's settings, run only the missing and out-of-date ones")
     parser.add_argument("--subjects", default=None, metavar="DIR",
                         help="population: a folder of subject YAMLs (kneesim subjects sample) or one "
                         "subject; default the shipped subjects")

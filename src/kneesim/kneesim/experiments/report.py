@@ -11,6 +11,9 @@
   identical whatever the number of workers;
 * ``provenance.json``: commit, date, cores, tuner preset and the code fingerprint
   (:mod:`kneesim.experiments.provenance`) that ``kneesim experiment check`` compares;
+* ``outcome.json``: the title, setup and comparisons, from which :func:`read_outcome`
+  (with ``trials.csv``) rebuilds what the summary needs, so that ``kneesim experiment
+  all --stale-only`` keeps an up-to-date result instead of running it again;
 * the figures (:data:`FIGURES`) and ``report.md``: the setup, each point of the
   seed beside ours with whether it matched (the rule is stated in the row and
   evaluated on the data), the trials table and the figures.
@@ -25,7 +28,7 @@ import json
 import math
 import os
 from collections.abc import Callable, Iterable
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -35,6 +38,7 @@ from knee_fsm_ic.impedance import PHASE_NAMES
 from kneesim.plots import pyplot, save_figure
 
 COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:red")
+OUTCOME_NAME = "outcome.json"
 
 
 @dataclass(frozen=True)
@@ -154,7 +158,29 @@ def write_outcome(outcome: Outcome, out: Path) -> Path:
     outcome.figures = [p for p in FIGURES[outcome.name](outcome, out) if p is not None]
     report = out / "report.md"
     report.write_text(render_report(outcome))
+    # Written last: a folder with it holds a complete result (an interrupted run leaves none).
+    (out / OUTCOME_NAME).write_text(json.dumps(
+        {"name": outcome.name, "title": outcome.title, "setup": outcome.setup,
+         "comparisons": [asdict(c) for c in outcome.comparisons]}, indent=2, default=str) + "\n")
     return report
+
+
+def read_outcome(folder: Path) -> Outcome | None:
+    """The outcome :func:`write_outcome` wrote into ``folder``, as far as the summary needs it.
+
+    Rows come from ``trials.csv`` (as strings; an empty ``error`` is no error), the
+    setup and comparisons from ``outcome.json``, the provenance from ``provenance.json``;
+    series and timing are not read back. None when ``folder`` holds no complete result.
+    """
+    files = [folder / name for name in (OUTCOME_NAME, "trials.csv", "provenance.json")]
+    if not all(f.is_file() for f in files):
+        return None
+    stored = json.loads(files[0].read_text())
+    with files[1].open(newline="") as f:
+        rows = list(csv.DictReader(f))
+    return Outcome(stored["name"], stored["title"], rows, {}, [],
+                   [Comparison(**c) for c in stored["comparisons"]], setup=stored["setup"],
+                   figures=sorted(folder.glob("*.png")), provenance=json.loads(files[2].read_text()))
 
 
 def render_report(outcome: Outcome) -> str:

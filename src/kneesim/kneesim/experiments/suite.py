@@ -53,9 +53,12 @@ Outputs under ``--out/NAME``: ``report.md``, ``trials.csv``, series CSVs,
 ``kneesim experiment all --out docs/results [--readme README.md]`` (``make results``)
 runs experiments 1-4 and the subject matrix and writes, beside their folders, ``docs/results/summary.json``
 and ``docs/results.md`` (generated, never edited), and rewrites the README's status
-block from the summary. ``kneesim experiment check [--out docs/results]`` says which
-published experiments no longer match the tree's code fingerprint
-(:mod:`kneesim.experiments.provenance`), and exits 1 if any is out of date.
+block from the summary. With ``--stale-only`` (``make results`` uses it) a published
+result that matches the tree's fingerprint is kept and read back, not run again: a
+2-core machine can bring the set up to date one experiment at a time.
+``kneesim experiment check [--out docs/results]`` says which published experiments no
+longer match the tree's code fingerprint (:mod:`kneesim.experiments.provenance`), and
+exits 1 if any is out of date.
 """
 
 from __future__ import annotations
@@ -87,7 +90,7 @@ from scipy.stats import bootstrap
 
 from kneesim.experiments import provenance
 from kneesim.experiments.catalog import SEED_EXPERIMENTS
-from kneesim.experiments.report import Comparison, Outcome, write_outcome, write_summary
+from kneesim.experiments.report import Comparison, Outcome, read_outcome, write_outcome, write_summary
 from kneesim.experiments.runner import Backend, make_backend, trial_seed
 from kneesim.sim.subject_start import ranges_around, subject_start
 from kneesim.sim.tuning import collect_samples, random_feasible_impedance, run_trial
@@ -1077,6 +1080,13 @@ def _run(args: argparse.Namespace) -> int:
     try:
         for preset, name in runs:
             folder = out / preset / name if args.name == "all" else out
+            kept = _kept(folder, _command(name, args.trials, args.workers, args.seed, args.ray, args.quick,
+                                          args.targets, args.initial, args.subjects, preset)) \
+                if args.stale_only else None
+            if kept is not None:
+                outcomes.append((folder, kept))
+                print(f"{name} ({preset}): up to date, kept -> {folder / 'report.md'}")
+                continue
             outcome = run_experiment(name, folder, args.trials, args.workers, args.seed, args.ray, args.quick,
                                      args.targets, backend=backend, initial=args.initial,
                                      subjects=args.subjects, preset=preset)
@@ -1093,6 +1103,25 @@ def _run(args: argparse.Namespace) -> int:
     if args.name == "all":
         _write_all(args, out, presets, outcomes, time.perf_counter() - t0)
     return 0
+
+
+def _kept(folder: Path, command: str) -> Outcome | None:
+    """The published outcome in ``folder`` if it is complete, matches the tree's fingerprint and
+    was run with the settings of ``command`` (where it ran, ``--workers`` and ``--ray``, changes
+    no number). A run with ``--targets`` keeps nothing: the fingerprint does not cover that file.
+    """
+    recorded = read_outcome(folder)
+    if (recorded is None or "--targets" in command or provenance.stale_components(recorded.provenance)
+            or _settings(str(recorded.setup.get("command"))) != _settings(command)):
+        return None
+    return recorded
+
+
+def _settings(command: str) -> list[str]:
+    """``command``'s words without ``--workers N`` and ``--ray ADDRESS``."""
+    words = command.split()
+    return [w for i, w in enumerate(words) if w not in ("--workers", "--ray")
+            and (i == 0 or words[i - 1] not in ("--workers", "--ray"))]
 
 
 def _write_all(args: argparse.Namespace, out: Path, presets: list[str], outcomes: list[tuple[Path, Outcome]],
