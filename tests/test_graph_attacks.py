@@ -228,9 +228,11 @@ def test_a_nan_update_index_is_refused_and_fsm_ic_lives_on(fsm_graph):
     assert stop(fsm)[0] == 0
 
 
-def test_far_future_halves_are_dropped_within_a_window(fsm_graph):
-    """Row 6: 5,000 joint states stamped far in the future were kept forever; now dropped and counted."""
-    fsm, peer = fsm_graph
+def _answered(peer: Peer):
+    """Listen to fsm_ic's commands, faults and diagnostics, and send samples until it answers one.
+
+    Returns (commands, faults, diagnostics, joint publisher, wrench publisher, samples sent).
+    """
     commands = peer.listen(c.TORQUE_COMMAND)
     faults = peer.listen(c.FAULT)
     diagnostics = peer.listen(c.DIAGNOSTICS)
@@ -238,12 +240,18 @@ def test_far_future_halves_are_dropped_within_a_window(fsm_graph):
     assert peer.spin_until(lambda: pub_joint.get_subscription_count() and pub_wrench.get_subscription_count()
                            and peer.matched(c.TORQUE_COMMAND))
     k = 0
-    while not commands:  # fsm_ic has a sample: the window starts there
+    while not commands:
         k += 1
-        for msg in sample_pair(k * 1e-3, 0.1, 600.0):
-            msg_pub = pub_joint if msg.__class__.__name__ == "JointState" else pub_wrench
+        for msg, msg_pub in zip(sample_pair(k * 1e-3, 0.1, 600.0), (pub_joint, pub_wrench), strict=True):
             msg_pub.publish(msg)
         assert peer.spin_until(lambda: bool(commands), timeout=0.2) or k < 100
+    return commands, faults, diagnostics, pub_joint, pub_wrench, k
+
+
+def test_far_future_halves_are_dropped_within_a_window(fsm_graph):
+    """Row 6: 5,000 joint states stamped far in the future were kept forever; now dropped and counted."""
+    fsm, peer = fsm_graph
+    commands, faults, diagnostics, pub_joint, pub_wrench, _ = _answered(peer)  # the window starts there
     for i in range(5000):
         pub_joint.publish(sample_pair(1e5 + i * 1e-3, 0.1, 600.0)[0])
         if i % 100 == 0:
@@ -263,18 +271,7 @@ def test_a_sensor_topic_lagging_the_other_by_seconds_loses_no_sample(fsm_graph):
     """A bag records by receive time: a recorder behind on one topic replays it late (CI, stop 32:
     243 samples were dropped). 3 s of joint states before their wrenches: every sample is answered."""
     fsm, peer = fsm_graph
-    commands = peer.listen(c.TORQUE_COMMAND)
-    faults = peer.listen(c.FAULT)
-    diagnostics = peer.listen(c.DIAGNOSTICS)
-    pub_joint, pub_wrench = peer.publisher(c.JOINT_STATE), peer.publisher(c.PYLON_WRENCH)
-    assert peer.spin_until(lambda: pub_joint.get_subscription_count() and pub_wrench.get_subscription_count()
-                           and peer.matched(c.TORQUE_COMMAND))
-    k = 0
-    while not commands:
-        k += 1
-        for msg, msg_pub in zip(sample_pair(k * 1e-3, 0.1, 600.0), (pub_joint, pub_wrench), strict=True):
-            msg_pub.publish(msg)
-        assert peer.spin_until(lambda: bool(commands), timeout=0.2) or k < 100
+    commands, faults, diagnostics, pub_joint, pub_wrench, k = _answered(peer)
     lagged = [sample_pair((k + 1 + i) * 1e-3, 0.1, 600.0) for i in range(3000)]
     for i, (joint, _) in enumerate(lagged):
         pub_joint.publish(joint)
