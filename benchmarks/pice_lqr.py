@@ -84,6 +84,9 @@ METHODS = {
     "  calibrated, Q estimate": dataclasses.replace(CALIBRATED, cycle_estimate="q"),
     "  calibrated, no secant": dataclasses.replace(CALIBRATED, acceleration="none"),
     "  calibrated, no final check": dataclasses.replace(CALIBRATED, final_check="none"),
+    "  calibrated + saturated weight 0": dataclasses.replace(CALIBRATED, saturated_weight=0.0),
+    "  calibrated + saturated weight 0.1": dataclasses.replace(CALIBRATED, saturated_weight=0.1),
+    "  calibrated + saturated weight 0.3": dataclasses.replace(CALIBRATED, saturated_weight=0.3),
     "seed preset + secant": dataclasses.replace(SEED, acceleration="secant"),
     "seed preset + final check": dataclasses.replace(SEED, final_check="model"),
 }

@@ -294,3 +294,22 @@ def test_fig4a_scores_each_solver_against_the_fitted_model_per_phase():
         line = next(n for n in notes if n.startswith(f"{name}, medians over data sets:"))
         assert all(f"{label} " in line for label in solvers) and "gain error" in line
 
+
+
+def test_weighting_down_clipped_next_actions_ends_an_alternation_across_an_active_set_switch():
+    """System 118 (135 noise-free samples, box active): the fit of the saturating policies' Q bends."""
+    lq = system(118)
+    config = calibrated(lq)
+    assert config.saturated_weight == 1.0  # not kept in the preset (notes/readme_issue20.md)
+    every_sample = train_offline(lq.samples, config=config)
+    assert every_sample.iterations > 10
+    unclipped = train_offline(lq.samples, config=dataclasses.replace(config, saturated_weight=0.0))
+    assert unclipped.ended and unclipped.iterations <= 10
+    assert lq.closed_loop_cost(unclipped.policy.batch) <= 1.01 * lq.optimal_cost
+    fitted = [info.n_used for info in unclipped.infos]
+    assert min(fitted) < len(lq.samples) and min(fitted) >= 2 * 15  # dropped, with >= 2x the unknowns left
+    # Too few unclipped next actions (15 samples): every sample is fitted.
+    few = system(SYSTEMS[0])
+    assert len(few.samples) == 15
+    policy = make_policy(np.diag([1.0, 1.0, 1e-3, 1e-3, 1e-3]) + 0.5, config)
+    assert build_lstd(few.samples, policy, config.alpha, saturated_weight=0.0).n_used == 15

@@ -342,6 +342,13 @@ def test_malformed_tuner_config_is_refused_naming_the_field(tmp_path):
     text.write_text(source.replace("  update_check: none", "  refused_update: redo\n  update_check: none"))
     with pytest.raises(ConfigError, match="online.refused_update"):
         load_tuner_config(CONFIG_PATH)
+    for bad in ("1.5", "-0.1", "clipped"):
+        text.write_text(source.replace(
+            "  cost_floor: false", f"  saturated_weight: {bad}\n  cost_floor: false"))
+        with pytest.raises(ConfigError, match="pice.saturated_weight"):
+            load_tuner_config(CONFIG_PATH)
+    text.write_text(source.replace("  cost_floor: false", "  saturated_weight: 0.0\n  cost_floor: false"))
+    assert load_tuner_config(CONFIG_PATH).pice_config().saturated_weight == 0.0
 
 
 def test_the_default_preset_is_the_seeds_method_and_presets_are_named():

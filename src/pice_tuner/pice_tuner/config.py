@@ -45,6 +45,9 @@ class PiceSettings(StrictModel):
         default="none", description="offline step: plain, or a safeguarded secant extrapolation")
     final_check: Literal["none", "model"] = Field(
         default="none", description="return the last policy, or the evaluated one cheapest on a fitted model")
+    saturated_weight: float = Field(
+        default=1.0, ge=0.0, le=1.0,
+        description="evaluation weight of the samples whose next action the box clips (1: all alike, 0: drop)")
 
     @model_validator(mode="after")
     def _psd(self) -> PiceSettings:
@@ -136,7 +139,7 @@ class TunerConfig(StrictModel):
             eps_a=p.eps_a, max_offline_iterations=p.max_offline_iterations,
             evaluation=p.evaluation, cycle_rule=p.cycle_rule, cycle_tol=p.cycle_tol,
             cycle_estimate=p.cycle_estimate, cost_floor=p.cost_floor, acceleration=p.acceleration,
-            final_check=p.final_check,
+            final_check=p.final_check, saturated_weight=p.saturated_weight,
         )
 
     def online_config(self) -> OnlineConfig:

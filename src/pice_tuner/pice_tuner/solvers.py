@@ -135,6 +135,16 @@ class PiceConfig:
         an artefact of the sampled evaluation: on 15 noisy samples
         (15 equations for the 15 entries of H) LSTD can settle on a policy whose
         closed loop diverges, at 4e5x the optimum (benchmarks/pice_lqr.py, system 135).
+    saturated_weight : float
+        Weight in policy evaluation of the samples whose next action pi(x')
+        under the evaluated policy is clipped by the box (a component within
+        ``SATURATION_MARGIN`` of a bound), the others weighing 1; applied only
+        where at least ``UNSATURATED_MIN_FACTOR`` times the number of unknowns
+        of H are unclipped, otherwise every sample weighs 1. 1 (default, the
+        seed's): every sample alike; 0 drops the clipped ones. **Not in the
+        seed.** A saturating policy's true Q is not quadratic where its next
+        action is clipped, and those samples bend the quadratic fit
+        (benchmarks/pice_lqr.py).
     """
 
     alpha: float = 0.9
@@ -156,6 +166,7 @@ class PiceConfig:
     cost_floor: bool = False
     acceleration: Literal["none", "secant"] = "none"
     final_check: Literal["none", "model"] = "none"
+    saturated_weight: float = 1.0
 
     def __post_init__(self) -> None:
         if not 0.0 < self.alpha < 1.0:
@@ -184,6 +195,8 @@ class PiceConfig:
             raise ValueError(f"unknown acceleration {self.acceleration!r}")
         if self.final_check not in ("none", "model"):
             raise ValueError(f"unknown final check {self.final_check!r}")
+        if not 0.0 <= self.saturated_weight <= 1.0:
+            raise ValueError(f"saturated_weight must lie in [0, 1], got {self.saturated_weight}")
 
     @property
     def n_x(self) -> int:
@@ -423,13 +436,25 @@ class LstdSystem:
     b_orth: NDArray[np.float64]
 
 
-def build_lstd(samples: SampleSet, policy: GreedyPolicy, alpha: float) -> LstdSystem:
+# saturated_weight < 1: a next action within this of a bound counts as clipped, and the clipped
+# samples are weighted down only where at least this many times the unknowns of H are unclipped.
+SATURATION_MARGIN = 1e-6
+UNSATURATED_MIN_FACTOR = 2
+
+
+def build_lstd(samples: SampleSet, policy: GreedyPolicy, alpha: float,
+               saturated_weight: float = 1.0) -> LstdSystem:
     """LSTD-Q system of the target ``policy`` from off-policy samples.
 
     The next action is the target policy's own, u' = pi(x'), so the importance
     ratio of eq. 18 (indicator of u' = pi(x') over the behaviour density) is
     accounted for by construction, as in LSPI. Samples with a non-finite value
-    are dropped first (:meth:`SampleSet.filter_valid`) and counted.
+    are dropped first (:meth:`SampleSet.filter_valid`) and counted. With
+    ``saturated_weight`` below 1, the samples whose u' is clipped by the box
+    weigh that much, where enough are unclipped (:attr:`PiceConfig.saturated_weight`):
+    their rows of Phi, D and g are scaled by its square root (A = Phi' W D,
+    b = Phi' W g); at 0 they are left out (not counted in ``n_dropped``, and
+    ``n_used`` is what was fitted).
 
     Raises
     ------
@@ -440,14 +465,25 @@ def build_lstd(samples: SampleSet, policy: GreedyPolicy, alpha: float) -> LstdSy
     n = len(clean)
     if n == 0:
         raise ValueError(f"no finite samples to evaluate ({n_dropped} dropped)")
-    phi = quadratic_features(np.hstack([clean.x, clean.u]))
-    phi_next = quadratic_features(np.hstack([clean.x_next, policy.batch(clean.x_next)]))
+    u_next = policy.batch(clean.x_next)
+    root_weight = np.ones(n)
+    if saturated_weight < 1.0:
+        margin = SATURATION_MARGIN * (policy.high - policy.low)
+        inside = ((u_next > policy.low + margin) & (u_next < policy.high - margin)).all(axis=1)
+        n_z = clean.x.shape[1] + clean.u.shape[1]
+        if inside.sum() >= UNSATURATED_MIN_FACTOR * n_z * (n_z + 1) // 2:
+            root_weight = np.where(inside, 1.0, np.sqrt(saturated_weight))
+            kept = root_weight > 0.0
+            clean, u_next, root_weight, n = clean.select(kept), u_next[kept], root_weight[kept], int(kept.sum())
+    phi = quadratic_features(np.hstack([clean.x, clean.u])) * root_weight[:, None]
+    phi_next = quadratic_features(np.hstack([clean.x_next, u_next])) * root_weight[:, None]
+    g = clean.g * root_weight
     difference = phi - alpha * phi_next
     A = phi.T @ difference / (n + 1)
-    b = phi.T @ clean.g / (n + 1)
+    b = phi.T @ g / (n + 1)
     U, sv, _ = np.linalg.svd(phi, full_matrices=False)
     U = U[:, sv > sv[0] * max(phi.shape) * np.finfo(float).eps]
-    return LstdSystem(A, b, n, n_dropped, U.T @ difference, U.T @ clean.g)
+    return LstdSystem(A, b, n, n_dropped, U.T @ difference, U.T @ g)
 
 
 @dataclass(frozen=True)
@@ -506,7 +542,7 @@ def evaluate_policy(
         radius ``config.delta``.
     info : EvaluationInfo
     """
-    system = build_lstd(samples, policy, config.alpha)
+    system = build_lstd(samples, policy, config.alpha, config.saturated_weight)
     n = config.n_x + config.n_u
     if not config.cost_floor:
         return solve_projected_bellman(system, n, config, warm_start)
