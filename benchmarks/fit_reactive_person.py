@@ -125,6 +125,10 @@ SEARCH = (
     # From the defaults' inf it stays at 4.0 residual-hip strengths, where it does not act.
     ("sound_swing_hip_limit", 0.3, 0.3, 4.0),
     ("knee_guard_from", 0.05, 0.0, 0.5),
+    # The vault's end at the prosthetic knee's extension (searches before it, 37 gains). From the
+    # defaults' -inf it stays at -0.05 rad, where it does not act (the knee stops at 0): start
+    # from a finite value (--set vault_end_knee=0.05) to search it.
+    ("vault_end_knee", 0.05, -0.05, 0.5),
 )
 # The named sets the benchmarks walk (plant_physiology.py's --reactive-gains), one registry for all.
 START_GAINS = {name: gains for name, gains in REACTIVE_GAINS.items() if gains is not None}

@@ -21,6 +21,8 @@ seed 0, or one row per seed of ``--seeds``, the task column then ``task:seed``):
 - tether: mean |horizontal force| of harness or handrail on the pelvis per stride [N]
 - clearance: the prosthetic foot's lowest point in swing [mm], median over swings (the
   bottom of Bullet's bounding box, which includes its collision margin: <= 0 is a scuff)
+- HS knee: the prosthetic knee at heel strike [deg], mean over the strides (no acceptance
+  range; a knee that lands flexed puts the stance maximum at 0 % of the cycle)
 
 Strides run from true prosthetic heel strike to the next; a contact or flight shorter than
 50 ms is taken for a bounce, not a step.
@@ -62,6 +64,7 @@ from gait_sim.person import (
     ROBUST_TREADMILL_GAINS,
     SHARED_TRUNK_GAINS,
     SOFT_LANDING_GAINS,
+    TERMINAL_EXTENSION_GAINS,
     TREADMILL_GAINS,
     ReactiveGains,
 )
@@ -78,7 +81,8 @@ REACTIVE_GAINS = {"default": None, "ab1_treadmill": AB1_TREADMILL_GAINS,
                   "ab1_treadmill_swing": AB1_TREADMILL_SWING_GAINS, "treadmill": TREADMILL_GAINS,
                   "both_tasks": BOTH_TASKS_GAINS, "robust_treadmill": ROBUST_TREADMILL_GAINS,
                   "soft_landing": SOFT_LANDING_GAINS, "pre_swing_limit": PRE_SWING_LIMIT_GAINS,
-                  "shared_trunk": SHARED_TRUNK_GAINS, "acceptance_weighted": ACCEPTANCE_WEIGHTED_GAINS}
+                  "shared_trunk": SHARED_TRUNK_GAINS, "acceptance_weighted": ACCEPTANCE_WEIGHTED_GAINS,
+                  "terminal_extension": TERMINAL_EXTENSION_GAINS}
 REFLEX_GAINS = {"default": None, "searched": SEARCHED_GAINS}
 SKIP_STRIDES = 2  # gait initiation, as a gait lab drops it
 # Schwartz, Rozumalski and Trost 2008 (J Biomech 41:1639), mean knee flexion [deg] every 2 %
@@ -145,7 +149,7 @@ def measure(log: WalkLog, plant: Plant, clearance: ToeClearance) -> dict[str, fl
     strikes, toe_offs = _debounced(np.asarray(log.heel_strikes), np.asarray(log.toe_offs))
     strikes = strikes[SKIP_STRIDES:]
     out = {"walked_s": log.fell_at if log.fell_at is not None else t[-1]}
-    profiles, stance, toe_off_knee, durations, tether = [], [], [], [], []
+    profiles, stance, toe_off_knee, landing_knee, durations, tether = [], [], [], [], [], []
     force = np.asarray(log.tether_force)
     for start, end in zip(strikes[:-1], strikes[1:], strict=False):
         inside = toe_offs[(toe_offs > start) & (toe_offs < end)]
@@ -155,6 +159,7 @@ def measure(log: WalkLog, plant: Plant, clearance: ToeClearance) -> dict[str, fl
         profiles.append(np.interp(grid, t, knee))
         stance.append((inside[0] - start) / (end - start))
         toe_off_knee.append(float(np.interp(inside[0], t, knee)))
+        landing_knee.append(float(np.interp(start, t, knee)))
         durations.append(end - start)
         window = (t >= start) & (t < end)
         tether.append(float(np.abs(force[window]).mean()))
@@ -171,6 +176,7 @@ def measure(log: WalkLog, plant: Plant, clearance: ToeClearance) -> dict[str, fl
     out.update(
         stance=float(np.mean(stance)), stance_min=float(np.min(stance)), stance_max=float(np.max(stance)),
         toe_off_knee_deg=float(np.mean(toe_off_knee)),
+        landing_knee_deg=float(np.mean(landing_knee)),
         swing_peak_deg=float(mean[swing].max()), swing_peak_pct=float(PERCENT[swing][np.argmax(mean[swing])]),
         stance_max_deg=float(mean[early].max()), stance_max_pct=float(PERCENT[early][np.argmax(mean[early])]),
         r=float(np.corrcoef(mean, SCHWARTZ_KNEE_DEG)[0, 1]),
@@ -188,7 +194,8 @@ COLUMNS = (("walked_s", "walked", "{:6.1f}"), ("strides", "n", "{:3d}"), ("strid
            ("swing_peak_pct", "at%", "{:4.0f}"), ("stance_max_deg", "st.max", "{:6.1f}"),
            ("stance_max_pct", "at%", "{:4.0f}"), ("r", "r", "{:5.2f}"), ("rms_deg", "RMS", "{:5.1f}"),
            ("hump1_bw", "GRF1", "{:5.2f}"), ("hump2_bw", "GRF2", "{:5.2f}"), ("cv_pct", "CV%", "{:5.1f}"),
-           ("tether_n", "tether N", "{:8.1f}"), ("clearance_mm", "clear mm", "{:8.1f}"))
+           ("tether_n", "tether N", "{:8.1f}"), ("clearance_mm", "clear mm", "{:8.1f}"),
+           ("landing_knee_deg", "HS knee", "{:7.1f}"))
 
 
 GOALS = {"walked_s": "120", "stance": ".58-.7", "toe_off_knee_deg": ">=25", "swing_peak_deg": "45-65",

@@ -30,6 +30,7 @@ from gait_sim.person import (
     ROBUST_TREADMILL_GAINS,
     SHARED_TRUNK_GAINS,
     SOFT_LANDING_GAINS,
+    TERMINAL_EXTENSION_GAINS,
     TREADMILL_GAINS,
     LegState,
     ReactivePerson,
@@ -377,3 +378,51 @@ def test_the_level_ground_mechanisms_act_as_documented() -> None:
     capped = torques(dataclasses.replace(base, sound_swing_hip_limit=0.5), state=swinging)
     assert free[0] == pytest.approx(2.5 * 80.0)  # the sound hip's own strength
     assert capped[0] == pytest.approx(0.5 * 0.55 * 2.5 * 80.0)
+
+
+def test_the_vault_ends_once_the_prosthetic_knee_is_straight() -> None:
+    """ReactiveGains.vault_end_knee, on one step of TF1's person (80 kg) in prosthetic swing past
+    the residual lift and before vault_s, the sound foot in stance: with the prosthetic knee
+    flexed the sound ankle vaults (drives to vault_ankle); once the knee has extended below
+    vault_end_knee it is driven to its stance target for the rest of that swing, even if the
+    knee flexes again, and vaults again in the next swing. Off (-inf), the vault lasts vault_s."""
+    gains = dataclasses.replace(ACCEPTANCE_WEIGHTED_GAINS, vault_end_knee=0.06)
+    kp_ankle = gains.ankle_stiffness * 80.0
+
+    def sound_ankle_torque(person: ReactivePerson, knee: float) -> float:
+        return person.torques(0.0, 1.0, gains.lean_target, 0.0, (-0.2, 0.3), (0.0, 0.0), (0.1, knee),
+                              0.0, 0.0, 0.0)[3]
+
+    for g, ends in ((gains, True), (dataclasses.replace(gains, vault_end_knee=-np.inf), False)):
+        person = ReactivePerson(80.0, 0.55, 0.43, 0.43, 0.43, 1.0, g)
+        person.state, person.stance_leg = [LegState.STANCE, LegState.PRE_SWING], ReactivePerson.SOUND
+        person.update_contacts(0.001, 800.0, 0.0)  # the prosthetic toe-off
+        assert person.state[1] is LegState.SWING
+        person.time_in_state = [1.0, g.residual_lift_s + 0.01]  # the sound leg past its loading response
+        assert person.time_in_state[1] < g.vault_s
+        assert sound_ankle_torque(person, 0.5) == pytest.approx(kp_ankle * g.vault_ankle)
+        straight = sound_ankle_torque(person, 0.02)
+        assert straight == pytest.approx(kp_ankle * (g.stance_ankle if ends else g.vault_ankle))
+        assert sound_ankle_torque(person, 0.2) == pytest.approx(straight)  # the vault stays ended
+        person.state[1] = LegState.PRE_SWING  # the next swing vaults again
+        person.update_contacts(0.001, 800.0, 0.0)
+        person.time_in_state = [1.0, g.residual_lift_s + 0.01]
+        assert sound_ankle_torque(person, 0.2) == pytest.approx(kp_ankle * g.vault_ankle)
+
+
+def test_the_terminal_extension_gains_load_the_prosthesis_after_a_straight_knee() -> None:
+    """TERMINAL_EXTENSION_GAINS on AB2's treadmill walk (seed 0, 20 s), against the same gains with
+    the vault ending at vault_s only (vault_end_knee -inf). Measured 2026-12-21: prosthetic stance
+    0.556 (0.532), the knee's stance maximum at 26 % of the cycle (at 0 %: the knee landed
+    flexed and only extended), first sound GRF hump 1.14 BW (2.09), r 0.97 (0.92) against
+    Schwartz, knee at heel strike 13.1 deg (13.8); ACCEPTANCE_WEIGHTED_GAINS: 0.529, 0 %, 2.02 BW,
+    0.89, 14.5 deg."""
+    new = _walk_case("AB2", "treadmill", 0, 20.0, TERMINAL_EXTENSION_GAINS)
+    old = _walk_case("AB2", "treadmill", 0, 20.0,
+                     dataclasses.replace(TERMINAL_EXTENSION_GAINS, vault_end_knee=-np.inf))
+    for walked in (new, old):
+        assert walked["walked_s"] == pytest.approx(20.0, abs=0.01) and walked["strides"] >= 14, walked
+    assert new["stance"] > old["stance"] + 0.015, (new["stance"], old["stance"])
+    assert old["stance_max_pct"] == 0.0 and new["stance_max_pct"] >= 10.0, (new, old)
+    assert new["hump1_bw"] < old["hump1_bw"] - 0.5 and new["hump1_bw"] <= 1.4, (new, old)  # issue 19's range
+    assert new["r"] >= 0.95 > old["r"] and new["landing_knee_deg"] < old["landing_knee_deg"], (new, old)

@@ -120,6 +120,19 @@ balance controller (Yin, Loken and van de Panne 2007; notes and parameters in
   transfemoral users. Unlimited (inf) in the defaults. Measured: in TF1's prosthetic stance
   the residual hip saturates (110 Nm) when the sound swing hip pulls its thigh forward
   with its whole 200 Nm before landing.
+* **Comes down off the vault once the prosthetic knee is straight** (optional): the sound
+  ankle's vault ends before :attr:`ReactiveGains.vault_s` once the prosthetic knee, after the
+  residual lift, has extended below :attr:`ReactiveGains.vault_end_knee`: the vault is for the
+  clearance of a flexed knee, and a transfemoral user lowers the sound heel, and so the
+  prosthetic foot, as soon as the knee is straight. Off (-inf) in the defaults. Measured with
+  ACCEPTANCE_WEIGHTED_GAINS on AB2's treadmill walk (seed 0, 12 s): in every other swing the
+  knee reaches 0-3 deg 0.30-0.39 s into the prosthetic swing, but the foot lands only 0.50-0.53
+  s into it, once the vault (vault_s 0.46 s) has ended and the pelvis has come down (0.99 ->
+  0.86 m in one), the knee re-flexed to 5-10 deg by then under gravity and the soft SWE
+  impedance; in the others the thigh retracts at the end of the lift and the knee never
+  extends (landing at 22-27 deg). A fixed shorter vault (vault_s 0.35-0.38) lengthened
+  the treadmill stance to 0.57-0.60 but shortened AB2's level-ground swing peak to 41 deg or
+  fell (TF2's level ground at 3.3 s with 0.35).
 * Hip torques saturate at the person's strength: :attr:`ReactiveGains.hip_strength_nm_per_kg`
   of body mass for the sound hip, times the residual limb's length fraction for a
   transfemoral residual hip (a shorter lever and less muscle).
@@ -204,6 +217,9 @@ class ReactiveGains:
     lean_speed_gain: float = 0.0  # [rad/(m/s)] lean target lowered per m/s above the speed target
     sound_swing_hip_limit: float = math.inf  # the sound swing hip's torque at most [residual hip strengths]
     max_pre_swing_s: float = math.inf  # [s] of pre-swing after which the leg swings, its foot down or not
+    # [rad] the vault ends, before vault_s, once the prosthetic knee past the residual lift is
+    # extended below this (-inf: at vault_s only)
+    vault_end_knee: float = -math.inf
 
 
 # The first seed-robust basin: AB1 on the treadmill walks 30 s without a fall on noise seeds
@@ -501,6 +517,63 @@ ACCEPTANCE_WEIGHTED_GAINS = ReactiveGains(
     max_pre_swing_s=0.2,
 )
 
+# ACCEPTANCE_WEIGHTED_GAINS with the vault ending once the prosthetic knee is straight
+# (vault_end_knee), searched. Measured first (ACCEPTANCE_WEIGHTED_GAINS, AB2's treadmill, seed 0):
+# the prosthetic foot lands 0.50-0.53 s into its swing, 0.1-0.2 s after the knee reached full
+# extension, once the vault has ended and the pelvis has come down, the knee re-flexed to 5-10 deg
+# by then (every other swing it never extends: 22-27 deg); its stance maximum sits at 0 % of the
+# cycle, the stance fraction is 0.53, the first sound hump 2.0 BW (the ReactivePerson docstring
+# has the numbers). vault_end_knee alone (0.09-0.26 rad, 20 s) or a fixed shorter vault
+# (vault_s 0.30-0.42) moved the treadmill stance to 0.56-0.61 but shortened AB2's level-ground
+# swing peak or fell (TF2's level ground at 3.3 s with vault_s 0.35). Found on 2026-12-21 by two
+# searches (20 s per case; the cost weights hump1_bw and cv_pct too, the two largest misses):
+#   benchmarks/fit_reactive_person.py --out fitC.json --start acceptance_weighted
+#       --set vault_end_knee=0.05 --bound sound_hip_trunk_share=0.7:0.8 --sigma 0.2 --popsize 10
+#       --seed 21 --gait-weight 1.0
+#       --term-weight tether=0.25 stance=2 toe_off_knee_deg=3 r=2 hump1_bw=2 cv_pct=2
+#       --cases AB2:treadmill:0 TF2:treadmill:0 TF1:treadmill:1 AB1:treadmill:2 AB1:level_ground:0
+#               TF1:level_ground:0 TF2:level_ground:1 TF2:level_ground:2 AB2:level_ground:0
+#   (cost 0.420 at the start; 0.149, the best of generation 5, stopped after 13; at 120 s AB1's and
+#   AB2's level ground fell at 4.9 and 5.2 s on seed 2, the other 22 cases walked), then
+#   benchmarks/fit_reactive_person.py --out fitD.json --start fitC.json --sigma 0.1 --seed 22
+#       (the same bound, weights and cases, and AB1:level_ground:2 AB2:level_ground:2)
+#   (cost 1.643 at the start; 0.139 here, the best of generation 3, stopped during 4), at full
+#   precision. Without the gate (vault_end_knee -inf) these gains on AB2's treadmill (seed 0, 20 s)
+#   give stance 0.532 (0.556), the stance maximum at 0 % (26 %), first hump 2.09 BW (1.14).
+# Kept by the rule stated before its 120 s runs: every one of the 24 cases walks 120 s, and the
+# summed distance from the acceptance ranges (fit_reactive_person's GAIT_TERMS units, over the 24
+# cases) is smaller: 45.33 -> 18.52. Against ACCEPTANCE_WEIGHTED_GAINS (120 s, seeds 0-2),
+# treadmill: stance 0.553-0.576 (0.536-0.555, still short of 0.58), first sound hump 1.09-1.77 BW
+# (1.44-2.39), stride CV 2.9-5.9 % (6.6-9.1), swing peak 57.2-60.3 deg at 72-76 % (46.9-52.5 at
+# 66-70), r 0.93-0.97 / RMS 4.4-7.6 deg (0.87-0.93 / 7.2-9.9), handrail 57-72 N (58-84), knee at
+# heel strike 12.5-15.9 deg; level ground: first hump 1.50-1.54 BW (1.58-1.78), toe-off knee
+# 24.9-29.2 deg (21.4-28.5; AB2 >= 25 now), knee at heel strike 8.4-10.5 deg. Worse: the treadmill
+# stride 0.96-1.02 s (1.03-1.07; normative 1.35), the second treadmill hump 1.32-1.62 BW
+# (1.22-1.77), the treadmill stance maximum at up to 40 % of the cycle (AB1, seeds 0 and 1; goal
+# before 25 %), TF2's level-ground CV 5.2-6.9 % (1.7-2.8). Still missing: treadmill stance >= 0.58,
+# toe-off knee >= 25 deg on the treadmill (20.0-23.7), stance maximum <= 20 deg on level ground
+# (21.3-26.2), first hump <= 1.4 BW on level ground. The table:
+#   benchmarks/plant_physiology.py --persons reactive --reactive-gains terminal_extension --seeds 0 1 2
+TERMINAL_EXTENSION_GAINS = ReactiveGains(
+    lean_target=0.08509957944624394, trunk_stiffness=7.659942629812588,
+    trunk_damping_time=0.14239300699500632, swing_hip=0.33076985496037375, c_d=0.0,
+    c_v=0.1634023073306605, hip_stiffness=7.907934294290793, hip_damping_time=0.12712104207967836,
+    pre_swing_hip_gain=0.30394817880033753, min_swing_s=0.21731101806713177,
+    early_swing_s=0.33247686518946246, stance_knee=0.24694220333573724, swing_knee_early=1.2772678538372062,
+    knee_stiffness=5.021804074058206, push_off_ankle=-0.10360746569107074,
+    vault_ankle=-0.3018930390629687, vault_s=0.4664807653890991, swing_ankle=0.46570238364223077,
+    ankle_stiffness=7.468222334908764, weight_shift_s=0.008812998849640074, knee_guard=2.8093229693477317,
+    knee_guard_from=0.28178969514108426, residual_swing_lift=0.42047435457906296,
+    residual_lift_s=0.23314139518561897, swing_knee_guard=2.0589132952818217,
+    pre_swing_hip_limit=2.8529278511552563, loading_response_s=0.07519220594720316,
+    loading_knee=0.39494458145079425, loading_knee_stiffness=4.604459468021054,
+    loading_knee_damping_time=0.07855775280544364, loading_ankle_stiffness=7.1571857845193545,
+    late_swing_knee_damping_scale=2.2650214689399504, sound_hip_trunk_share=0.7255287661291696,
+    lean_speed_gain=0.11777146827249967, sound_swing_hip_limit=3.780938730184138, max_pre_swing_s=0.2,
+    vault_end_knee=0.05571923083057065,
+)
+
+
 class ReactivePerson:
     """The person's controller: joint torques from the body's state, once per step.
 
@@ -552,6 +625,7 @@ class ReactivePerson:
         self.time_in_state = [0.0, 0.0]
         self.contact = [True, True]
         self.stance_leg = self.PROSTHETIC
+        self._prosthetic_knee_extended = False  # in this prosthetic swing, past the lift (vault_end_knee)
 
     def update_contacts(self, dt: float, grf_sound: float, grf_prosthetic: float) -> None:
         """Advance the legs' states by ``dt`` [s] on the feet's vertical ground forces [N]."""
@@ -570,6 +644,8 @@ class ReactivePerson:
                     state[other], timer[other] = LegState.PRE_SWING, 0.0
             elif state[leg] is LegState.PRE_SWING and (not contact[leg] or timer[leg] >= g.max_pre_swing_s):
                 state[leg], timer[leg] = LegState.SWING, 0.0
+                if leg == self.PROSTHETIC:
+                    self._prosthetic_knee_extended = False
 
     def torques(self, x: float, vx: float, lean: float, lean_rate: float,
                 hips: tuple[float, float], hip_rates: tuple[float, float],
@@ -620,6 +696,8 @@ class ReactivePerson:
 
         sound = state[0]
         kp_knee, kd_knee, kp_ankle = self._kp_knee, self._kd_knee, self._kp_ankle
+        if state[1] is LegState.SWING and timer[1] >= g.residual_lift_s and knees[1] < g.vault_end_knee:
+            self._prosthetic_knee_extended = True  # the vault has given the clearance it is for
         if sound is LegState.SWING:
             knee_target = g.swing_knee_early if timer[0] < g.early_swing_s else g.swing_knee_late
             if timer[0] >= g.early_swing_s:
@@ -629,7 +707,7 @@ class ReactivePerson:
             shifting = timer[0] < g.weight_shift_s
             knee_target = g.stance_knee if shifting else g.swing_knee_early
             ankle_target = g.stance_ankle if shifting else g.push_off_ankle
-        elif state[1] is LegState.SWING and timer[1] < g.vault_s:
+        elif state[1] is LegState.SWING and timer[1] < g.vault_s and not self._prosthetic_knee_extended:
             # Vaulting: the sound ankle rises on its toes while the prosthesis swings, the
             # clearance a transfemoral user gains so (a planar model cannot hike the hip).
             knee_target, ankle_target = g.stance_knee, g.vault_ankle
