@@ -28,11 +28,11 @@ Strides run from true prosthetic heel strike to the next; a contact or flight sh
 50 ms is taken for a bounce, not a step.
 
 ``--reactive-gains ab1_treadmill`` (``ab1_treadmill_swing``, ``treadmill``, ``both_tasks``,
-``robust_treadmill``, ``soft_landing``, ``pre_swing_limit``, ``shared_trunk``, ``acceptance_weighted``)
-walks the reactive person with gait_sim.person.AB1_TREADMILL_GAINS (AB1_TREADMILL_SWING_GAINS,
-TREADMILL_GAINS, BOTH_TASKS_GAINS, ROBUST_TREADMILL_GAINS, SOFT_LANDING_GAINS, SHARED_TRUNK_GAINS,
-ACCEPTANCE_WEIGHTED_GAINS: CMA-ES searches; PRE_SWING_LIMIT_GAINS: SOFT_LANDING_GAINS with a
-pre-swing limit) instead of its defaults;
+``robust_treadmill``, ``soft_landing``, ``pre_swing_limit``, ``shared_trunk``, ``acceptance_weighted``,
+``terminal_extension``) walks the reactive person with gait_sim.person.AB1_TREADMILL_GAINS
+(AB1_TREADMILL_SWING_GAINS, TREADMILL_GAINS, BOTH_TASKS_GAINS, ROBUST_TREADMILL_GAINS,
+SOFT_LANDING_GAINS, SHARED_TRUNK_GAINS, ACCEPTANCE_WEIGHTED_GAINS, TERMINAL_EXTENSION_GAINS: CMA-ES
+searches; PRE_SWING_LIMIT_GAINS: SOFT_LANDING_GAINS with a pre-swing limit) instead of its defaults;
 ``--reflex-gains searched`` the reflex person with gait_sim.reflex.SEARCHED_GAINS.
 
 ``--directions`` prints instead, per subject and task (reactive person), whether the person
@@ -44,7 +44,7 @@ peak, SWE C up lengthen SWE), or the time of a fall.
 
 Run: .venv/bin/python benchmarks/plant_physiology.py [--seconds 120] [--persons scripted reactive reflex]
      [--reactive-gains default|ab1_treadmill|ab1_treadmill_swing|treadmill|both_tasks|robust_treadmill|
-                       soft_landing|pre_swing_limit|shared_trunk|acceptance_weighted]
+                       soft_landing|pre_swing_limit|shared_trunk|acceptance_weighted|terminal_extension]
      [--reflex-gains default|searched] [--seeds 0 1 2]
      [--directions [--direction-seconds 30] [--direction-seeds 0 1]]
 """
