@@ -117,3 +117,19 @@ def test_ppo_evaluation_replays_the_training_stack(runs) -> None:
     envs.close()
     assert steps == len(trace.phase)
     assert total == pytest.approx(trace.reward, rel=1e-5)
+
+
+def test_an_exported_run_acts_as_the_run_and_is_smaller(runs, tmp_path, capsys) -> None:
+    """What ships in the repository: the final model without the training state, the same policy."""
+    from kneesim.cli import main
+
+    rng = np.random.default_rng(0)
+    for name in ("cma", "ppo"):
+        assert main(["drl", "export", str(runs / name), "--out", str(tmp_path / name)]) == 0
+        original, exported = load_policy(runs / name)[0], load_policy(tmp_path / name)[0]
+        for obs in rng.normal(size=(5, 42)):
+            np.testing.assert_array_equal(exported(obs), original(obs))
+    assert (tmp_path / "cma" / "model.pt").stat().st_size < (runs / "cma" / "model.pt").stat().st_size
+    assert (tmp_path / "ppo" / "vecnormalize.pkl").is_file() == (runs / "ppo" / "vecnormalize.pkl").is_file()
+    assert main(["drl", "export", str(runs / "ppo" / "checkpoints"), "--out", str(tmp_path / "x")]) == 2
+    assert "not a training run" in capsys.readouterr().err

@@ -342,6 +342,47 @@ def resume(out: str | Path, steps: int, checkpoint_every: int = 100_000,
     return _run(run, out, env_config, config, checkpoint_every, start=start, log=log)
 
 
+# What a PPO-CMA model needs to act and to be evaluated; the rest of a saved agent (optimisers,
+# the history of past iterations, random states) is for --resume only.
+EXPORTED_STATE = ("policy", "critic", "scaler", "config", "env_steps")
+
+
+def export_run(run: str | Path, out: str | Path) -> Path:
+    """Copy a finished run's final model, without its training state, to ``out``; returns its path.
+
+    ``out`` gets the run's YAML files (run, environment and algorithm settings), its
+    ``progress.csv`` (the learning curve) and its final model. A PPO model (SB3's zip, whose
+    optimiser state is small for these networks) and its observation scaling are copied as
+    they are. A PPO-CMA model keeps :data:`EXPORTED_STATE` only: the history of past
+    iterations that its variance update replays is about 20 MB after 3M steps, and only
+    ``--resume`` needs it. ``kneesim drl eval OUT`` evaluates the copy as it evaluates the
+    run, with the same actions; a run resumed from it starts with fresh optimisers and an
+    empty history.
+
+    Raises
+    ------
+    FileNotFoundError
+        ``run`` is no finished training run (no ``run.yaml`` or no final model).
+    """
+    run, out = Path(run), Path(out)
+    if not (run / "run.yaml").is_file():
+        raise FileNotFoundError(f"{run} is not a training run: no run.yaml (written by kneesim drl train)")
+    models = [run / name for name in ("model.zip", "model.pt") if (run / name).is_file()]
+    if not models:
+        raise FileNotFoundError(f"{run} holds no final model.zip or model.pt: the training did not finish")
+    out.mkdir(parents=True, exist_ok=True)
+    for source in [*sorted(run.glob("*.yaml")), run / "progress.csv", vecnormalize_of(models[0])]:
+        if source is not None and source.is_file():
+            (out / source.name).write_bytes(source.read_bytes())
+    model = out / models[0].name
+    if model.suffix == ".zip":
+        model.write_bytes(models[0].read_bytes())
+    else:
+        state = torch.load(models[0], map_location="cpu", weights_only=False)
+        torch.save({key: state[key] for key in EXPORTED_STATE if key in state}, model)
+    return model
+
+
 def load_env_config_of(run: Path) -> EnvConfig:
     """The environment settings a run was trained with (its ``env.yaml``)."""
     return validate_mapping(EnvConfig, yaml.safe_load((run / "env.yaml").read_text()), str(run / "env.yaml"))

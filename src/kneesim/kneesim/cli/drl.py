@@ -1,6 +1,7 @@
-"""Train the deep-RL agents and report them as the thesis does (``kneesim drl train|eval``).
+"""Train the deep-RL agents and report them as the thesis does (``kneesim drl train|eval|export``).
 
-``train`` runs :func:`drl_agents.train.train`. ``eval`` runs
+``train`` runs :func:`drl_agents.train.train`; ``export`` runs :func:`drl_agents.train.export_run`
+(a finished run's model without its training state, small enough to commit). ``eval`` runs
 :func:`drl_agents.evaluate.evaluate` on one or more runs (and a random policy as the
 baseline), prints Tables V-VII and writes, to ``--out``:
 
@@ -50,7 +51,7 @@ try:
         run_episodes,
     )
     from drl_agents.reference import ImitationReference
-    from drl_agents.train import resume, train
+    from drl_agents.train import export_run, resume, train
 except ModuleNotFoundError as error:
     MISSING_EXTRA: ModuleNotFoundError | None = error
 else:
@@ -87,6 +88,19 @@ def train_command(args: argparse.Namespace) -> int:
         return 2
     print(f"model: {model}\nlearning curve: {Path(args.out) / 'progress.csv'}\n"
           f"evaluate: kneesim drl eval {args.out}")
+    return 0
+
+
+def export_command(args: argparse.Namespace) -> int:
+    """``kneesim drl export``: 0 copied, 2 no finished run or no drl extra."""
+    if MISSING_EXTRA is not None:
+        return _missing_extra("export", MISSING_EXTRA)
+    try:
+        model = export_run(args.source, args.out)
+    except FileNotFoundError as error:
+        print(f"kneesim drl export: {error}", file=sys.stderr)
+        return 2
+    print(f"model: {model} ({model.stat().st_size / 1e6:.2f} MB)")
     return 0
 
 

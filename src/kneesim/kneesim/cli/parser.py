@@ -174,6 +174,15 @@ def _add_drl(commands: argparse._SubParsersAction) -> None:
     ev.add_argument("--out", default=None, help="output folder (default: FIRST_RUN/eval)")
     ev.add_argument("--threads", type=int, default=1, help="torch CPU threads")
     ev.set_defaults(run="kneesim.cli.drl:eval_command")
+    export = sub.add_parser(
+        "export", help="copy a finished run's model without its training state (to share or commit)",
+        description="Copy a finished run's settings, learning curve and final model to --out, the model "
+        "without what only --resume needs (PPO-CMA's optimisers and history of past iterations): "
+        "kneesim drl eval evaluates the copy with the same actions as the run.",
+    )
+    export.add_argument("source", metavar="RUN", help="a finished run folder (kneesim drl train --out)")
+    export.add_argument("--out", required=True, help="folder of the copy")
+    export.set_defaults(run="kneesim.cli.drl:export_command")
 
 
 def _add_subjects(commands: argparse._SubParsersAction) -> None:
