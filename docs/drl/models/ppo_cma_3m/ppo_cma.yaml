@@ -1,0 +1,12 @@
+critic_time_scale: 0.001
+gae_lambda: 0.95
+gamma: 0.99
+hidden: 128
+history: 12
+init_sigma_fraction: 0.5
+learning_rate: 0.0005
+min_sigma: 0.01
+minibatch_size: 512
+minibatches_per_update: 100
+mirror_kernel_sigma: 1.0
+steps_per_iteration: 4096
