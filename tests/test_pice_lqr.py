@@ -211,13 +211,19 @@ def _two_batches(lq: LqSystem, online: OnlineConfig, **changes: str) -> OnlinePi
     return learner
 
 
+def _calibrated_online_choosing(option: str, calibrated: str, seed: str) -> OnlineConfig:
+    """The calibrated preset's online settings without the early stop, once its ``option`` is
+    ``calibrated`` and the seed preset's is ``seed`` (each preset's choice)."""
+    tuner = load_tuner_config(preset="calibrated")
+    assert getattr(tuner.online_config(), option) == calibrated
+    assert getattr(load_tuner_config(preset="seed").online_config(), option) == seed
+    return _without_early_stop(tuner.online_config())
+
+
 def test_the_online_update_check_refuses_an_update_the_data_rate_worse():
     """System 185 online: the second update's sampled evaluation (cond ~1e9) makes the policy 1e3x worse."""
     lq = system(TINY_BOX)
-    tuner = load_tuner_config(preset="calibrated")
-    assert tuner.online_config().update_check == "model"  # the calibrated preset's choice
-    assert load_tuner_config(preset="seed").online_config().update_check == "none"
-    online = _without_early_stop(tuner.online_config())
+    online = _calibrated_online_choosing("update_check", calibrated="model", seed="none")
 
     unchecked = _two_batches(lq, online, update_check="none")
     assert [e.kind for e in unchecked.events] == ["update", "update"]
@@ -239,10 +245,7 @@ STALLED = 69  # inactive box, 5 % noise: after the first online update every imp
 def test_after_a_refused_update_the_calibrated_preset_retrains_on_the_same_data():
     """System 69 online: the second update is refused; keeping the policy stalls at 1.66x the optimum."""
     lq = system(STALLED)
-    tuner = load_tuner_config(preset="calibrated")
-    assert tuner.online_config().refused_update == "retrain"  # the calibrated preset's choice
-    assert load_tuner_config(preset="seed").online_config().refused_update == "keep"
-    online = _without_early_stop(tuner.online_config())
+    online = _calibrated_online_choosing("refused_update", calibrated="retrain", seed="keep")
 
     kept = _two_batches(lq, online, refused_update="keep")
     retrained = _two_batches(lq, online, refused_update="retrain")
