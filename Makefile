@@ -68,9 +68,13 @@ bench: $(STAMP)
 
 # The seed's experiments at their default sizes (hours on two cores): docs/results/, its
 # summary.json, docs/results.md and the README's status block. WORKERS=N runs trials in parallel.
+# Then docs/drl's tables and figures, from the shipped models, where the environment's or the
+# agents' code changed since they were evaluated. Each part redoes only what is out of date.
 WORKERS ?= 1
+DRL_MODELS := $(wildcard docs/drl/models/*)
 results: $(STAMP)
 	$(BIN)/kneesim experiment all --out docs/results --workers $(WORKERS) --readme README.md --stale-only
+	$(BIN)/kneesim drl check --out docs/drl || $(BIN)/kneesim drl eval $(DRL_MODELS) --episodes 50 --out docs/drl
 
 clean:
 	rm -rf $(VENV) out build *.egg-info

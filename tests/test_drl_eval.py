@@ -50,6 +50,19 @@ def test_eval_command_prints_tables_and_writes_figures(runs, tmp_path, capsys) -
     assert f"{results['random policy']['duration_mean_s']:.3f}" in (out / "tables.md").read_text()
     for figure in ("fig4_learning_curves.png", "fig5_kinematics.png", "fig6_actuators.png"):
         assert (out / figure).stat().st_size > 20_000
+    # The evaluation records what it depends on; `drl check` compares it with the tree, and names
+    # the component an older evaluation was made on.
+    assert list(report["provenance"]["fingerprint"]) == ["core", "body", "drl"]
+    assert "tuner_preset" not in report["provenance"]
+    capsys.readouterr()
+    assert main(["drl", "check", "--out", str(out)]) == 0
+    assert "up to date" in capsys.readouterr().out
+    report["provenance"]["fingerprint"]["drl"] = "0" * 16
+    (out / "evaluation.json").write_text(json.dumps(report))
+    assert main(["drl", "check", "--out", str(out)]) == 1
+    assert "out of date (drl changed)" in capsys.readouterr().out
+    assert main(["drl", "check", "--out", str(tmp_path / "none")]) == 2
+    assert "kneesim drl eval" in capsys.readouterr().err
 
 
 def test_evaluation_is_reproducible_and_its_tables_match_the_traces(runs) -> None:

@@ -10,10 +10,12 @@ from __future__ import annotations
 
 import csv
 import json
+import shutil
 from pathlib import Path
 
 from kneesim.experiments.provenance import (
-    COMPONENTS,
+    DRL_COMPONENTS,
+    PICE_COMPONENTS,
     README_BEGIN,
     README_END,
     check,
@@ -39,7 +41,7 @@ def test_all_writes_every_report_per_preset_its_provenance_summary_and_readme_bl
     docs, readme = quick_all
     summary = json.loads((docs / "results" / "summary.json").read_text())
     assert summary["presets"] == list(PRESETS) and list(summary["experiments"]) == list(SEED_EXPERIMENTS)
-    current = fingerprint()
+    current = fingerprint(PICE_COMPONENTS)
     for preset in PRESETS:
         for name in SEED_EXPERIMENTS:
             folder = docs / "results" / preset / name
@@ -85,27 +87,31 @@ def test_check_passes_on_fresh_results_and_names_what_changed(quick_all, tmp_pat
     (tmp_path / "seed" / "offline-convergence" / "provenance.json").write_text(json.dumps(prov))
     status = dict(check(tmp_path, [f"seed/{name}" for name in SEED_EXPERIMENTS]))
     assert status["seed/offline-convergence"] == ["plant"]
-    assert status["seed/robustness"] == list(COMPONENTS)
+    assert status["seed/robustness"] == list(PICE_COMPONENTS)
     assert status["seed/offline-data-size"] == ["missing"]
     assert cli.main(["experiment", "check", "--out", str(tmp_path)]) == 1
     assert "seed/offline-convergence: out of date (plant changed)" in capsys.readouterr().out
 
 
 def test_fingerprint_follows_the_code(tmp_path, monkeypatch):
-    """Changing one module of a component changes that component's digest and only it."""
+    """Changing one module changes the digest of the component that holds it, and only it; the
+    deep-RL evaluation depends on the body model, not on the PICE plant's person."""
     import gait_sim
 
     before = fingerprint()
     package = tmp_path / "gait_sim"
-    package.mkdir()
-    for source in Path(gait_sim.__file__).parent.glob("*.py"):
-        (package / source.name).write_bytes(source.read_bytes())
+    shutil.copytree(Path(gait_sim.__file__).parent, package, ignore=shutil.ignore_patterns("__pycache__"))
     monkeypatch.setattr(gait_sim, "__file__", str(package / "__init__.py"))
-    assert fingerprint() == {**before, "plant": fingerprint()["plant"]}
-    copied = fingerprint()["plant"]
-    (package / "plant.py").write_text((package / "plant.py").read_text() + "\n# changed\n")
-    assert fingerprint()["plant"] != copied
-    assert stale_components({"fingerprint": before}, fingerprint()) == ["plant"]
+    assert fingerprint() == before
+    (package / "person.py").write_text((package / "person.py").read_text() + "\n# changed\n")
+    assert stale_components({"fingerprint": before}, fingerprint(PICE_COMPONENTS)) == ["plant"]
+    assert stale_components({"fingerprint": before}, fingerprint(DRL_COMPONENTS)) == []
+    (package / "model.py").write_text((package / "model.py").read_text() + "\n# changed\n")
+    assert stale_components({"fingerprint": before}, fingerprint(PICE_COMPONENTS)) == ["body", "plant"]
+    assert stale_components({"fingerprint": before}, fingerprint(DRL_COMPONENTS)) == ["body"]
+    # A node module is not part of any fingerprint: how the graph wires the objects changes no number.
+    (package / "plant_node.py").write_text((package / "plant_node.py").read_text() + "\n# changed\n")
+    assert stale_components({"fingerprint": before}, fingerprint(PICE_COMPONENTS)) == ["body", "plant"]
 
 
 def test_readme_block_is_what_the_published_summary_renders():
@@ -144,8 +150,10 @@ def test_stale_only_keeps_fresh_results_and_runs_the_stale_and_incomplete_ones(q
     (incomplete / "outcome.json").unlink()  # as an interrupted run leaves it
     fresh = results / "seed" / "online-vs-pretrained"
     command = json.loads((fresh / "outcome.json").read_text())["setup"]["command"]
-    assert _kept(fresh, command.replace("--workers 1", "--workers 8")) is not None
-    assert _kept(fresh, command + " --trials 2") is None  # other settings: other numbers
+    current = fingerprint(PICE_COMPONENTS)
+    assert _kept(fresh, command.replace("--workers 1", "--workers 8"), current) is not None
+    assert _kept(fresh, command + " --trials 2", current) is None  # other settings: other numbers
+    assert _kept(fresh, command, {**current, "tuner": "0" * 16}) is None  # the tuner changed since
 
     capsys.readouterr()
     assert cli.main(["experiment", "all", "--quick", "--trials", "1", "--initial", "default",

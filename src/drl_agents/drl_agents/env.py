@@ -21,7 +21,7 @@ sagittal plane of the plant's pybullet model (:mod:`drl_agents.body`):
 * Control step 0.005 s (the thesis's), :attr:`EnvConfig.physics_substeps` physics steps each.
 * Termination: the pelvis (hip joints) below 0.6 x leg length. The thesis's threshold
   is 0.6 m for its model; scaling it with the subject keeps the same posture meaning
-  (the plant's :data:`gait_sim.plant.FALL_HEIGHT_FRACTION`). Also a trunk pitched more
+  (the plant's :data:`gait_sim.model.FALL_HEIGHT_FRACTION`). Also a trunk pitched more
   than :data:`TRUNK_FALL_DEG` from upright: the trunk has no collision shape, so
   without this a model could fold over at the hips with the pelvis still high (random
   policies did, hanging the trunk at its pitch stop) where a person would be on the
@@ -57,7 +57,7 @@ from typing import Any, Literal
 import gymnasium as gym
 import numpy as np
 import pybullet
-from gait_sim.plant import FALL_HEIGHT_FRACTION, SOLE_DAMPING_NS_PER_M, SOLE_STIFFNESS_N_PER_M
+from gait_sim.model import FALL_HEIGHT_FRACTION, SOLE_DAMPING_NS_PER_M, SOLE_STIFFNESS_N_PER_M
 from gait_sim.subject import anthropometry, load_subject
 from kneesim_core.config import StrictModel, load_model, validate_mapping
 from pybullet_utils.bullet_client import BulletClient

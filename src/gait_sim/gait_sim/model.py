@@ -45,6 +45,12 @@ PELVIS_MASS_KG = 1.0  # what the pelvis link keeps of the HAT in a free-trunk mo
 FOOT_WIDTH_M = 0.09
 HIP_HALF_WIDTH_M = 0.09
 SOLE_SPHERE_RADIUS_M = 0.01  # heel and ball contact spheres of the feet
+# Per contact sphere. Softer and less damped than the 1e5 N/m, 6e3 Ns/m of the former box
+# sole: the damping force C*v at touch-down is the landing's impact: with 5e3 Ns/m on the
+# spheres, a third of the level-ground strides loaded the prosthesis above 1.3 BW. The plant
+# and the deep-RL environment set them on the feet.
+SOLE_STIFFNESS_N_PER_M, SOLE_DAMPING_NS_PER_M = 5e4, 3e3
+FALL_HEIGHT_FRACTION = 0.6  # pelvis below 60 % of leg length counts as a fall (plant and DRL env)
 
 
 def _inertial(mass: float, com_z: float, izz: float, com_x: float = 0.0) -> str:

@@ -21,7 +21,14 @@ from kneesim_core.sample import GroundTruth, SensorSample
 from pybullet_utils.bullet_client import BulletClient
 
 from gait_sim.human import PULL_OFF_NM_PER_KG, HumanModel
-from gait_sim.model import JOINTS, TRUNK_JOINT, build_urdf
+from gait_sim.model import (
+    FALL_HEIGHT_FRACTION,
+    JOINTS,
+    SOLE_DAMPING_NS_PER_M,
+    SOLE_STIFFNESS_N_PER_M,
+    TRUNK_JOINT,
+    build_urdf,
+)
 from gait_sim.person import ReactiveGains, ReactivePerson
 from gait_sim.reflex import ReflexGains, ReflexPerson
 from gait_sim.subject import Anthropometry, Subject, Task, anthropometry
@@ -34,18 +41,12 @@ DEFAULT_DT_S = 0.001
 # (benchmarks/solver_iterations.py). Bullet's step took 28 us against 37 us at 50 on the
 # development machine (benchmarks/plant_rtf.py --solver-iterations N prints it).
 SOLVER_ITERATIONS = 20
-FALL_HEIGHT_FRACTION = 0.6  # pelvis below 60 % of leg length counts as a fall
 CONTACT_ON_N, CONTACT_OFF_N = 30.0, 10.0  # hysteresis of ground-truth stance [N]
 _NOISE_BLOCK = 4096  # steps of noise drawn at once
 # Columns of a step's draws. Column 0 is drawn and unused: four draws a step keep the noise
 # stream, and so every seed's trace, as it was before a step took its draws as one row.
 _ANGLE_NOISE, _LOAD_NOISE, _SPEED_NOISE = 1, 2, 3
 START_S, START_KNEE_DEG = 0.72, 55.0  # initial gait fraction and prosthetic knee angle (near the swing peak)
-# Per contact sphere (model.SOLE_SPHERE_RADIUS_M). Softer and less damped than the 1e5 N/m,
-# 6e3 Ns/m of the former box sole: the damping force C*v at touch-down is the landing's
-# impact: with 5e3 Ns/m on the spheres, a third of the level-ground strides loaded the
-# prosthesis above 1.3 BW.
-SOLE_STIFFNESS_N_PER_M, SOLE_DAMPING_NS_PER_M = 5e4, 3e3
 # The person fits the stride (gait_sim.human) to the hip height it walks at, and soles that give
 # under load lower it. Fitted to rigid ground, the swinging foot came down early: the prosthetic
 # heel struck at 95-96 % of the gait clock and the prosthetic stance lasted 69-70 % of the

@@ -1,11 +1,13 @@
-"""Train the deep-RL agents and report them as the thesis does (``kneesim drl train|eval|export``).
+"""Train the deep-RL agents and report them as the thesis does (``kneesim drl train|eval|export|check``).
 
 ``train`` runs :func:`drl_agents.train.train`; ``export`` runs :func:`drl_agents.train.export_run`
 (a finished run's model without its training state, small enough to commit). ``eval`` runs
 :func:`drl_agents.evaluate.evaluate` on one or more runs (and a random policy as the
 baseline), prints Tables V-VII and writes, to ``--out``:
 
-* ``tables.md`` and ``evaluation.json`` (the same numbers);
+* ``tables.md`` and ``evaluation.json`` (the same numbers, and the provenance: commit, date and
+  the fingerprint of :data:`kneesim.experiments.provenance.DRL_COMPONENTS`, which ``check``
+  compares with the tree's);
 * ``fig4_learning_curves.png``: mean episode reward and duration per training
   iteration against the episodes trained (``progress.csv``);
 * ``fig5_kinematics.png``: the six leg joint angles against the gait phase, each run's
@@ -32,6 +34,7 @@ import numpy as np
 from gait_sim.subject import anthropometry, load_subject
 from kneesim_core.config import ConfigError
 
+from kneesim.experiments import provenance
 from kneesim.plots import pyplot, save_figure
 
 # The drl extra (torch, stable-baselines3, gymnasium) is optional: without it both commands say
@@ -130,13 +133,28 @@ def eval_command(args: argparse.Namespace) -> int:
                                                      "episodes": args.episodes, "seed": args.seed,
                                                      "reference_speed_m_s": reference_speed,
                                                      "deterministic": not args.stochastic,
-                                                     "results": summary}, indent=2))
+                                                     "results": summary,
+                                                     "provenance": provenance.provenance(
+                                                         None, provenance.DRL_COMPONENTS)}, indent=2))
     names = [ev.name for ev in evaluations]
     figures = [plot_learning_curves(args.runs, names, out / "fig4_learning_curves.png"),
                plot_kinematics(everything, out / "fig5_kinematics.png"),
                plot_actuators(everything, out / "fig6_actuators.png")]
     print("wrote " + " ".join(str(p) for p in [out / "tables.md", out / "evaluation.json", *figures]))
     return 0
+
+
+def check_command(args: argparse.Namespace) -> int:
+    """``kneesim drl check``: 0 when ``--out``'s evaluation matches the tree, 1 when it does not, 2 none."""
+    path = Path(args.out) / "evaluation.json"
+    if not path.exists():
+        print(f"kneesim drl check: no {path} (kneesim drl eval RUN ... --out {args.out} writes it)",
+              file=sys.stderr)
+        return 2
+    stale = provenance.stale_components(json.loads(path.read_text()).get("provenance"),
+                                        provenance.fingerprint(provenance.DRL_COMPONENTS))
+    print(f"{path}: " + ("up to date" if not stale else f"out of date ({', '.join(stale)} changed)"))
+    return 1 if stale else 0
 
 
 def _colour(k: int, ev: Evaluation) -> str:

@@ -133,7 +133,7 @@ def _add_bag(commands: argparse._SubParsersAction) -> None:
 
 def _add_drl(commands: argparse._SubParsersAction) -> None:
     parser = commands.add_parser("drl", help="deep-RL agents learning to walk with the prosthesis "
-                                 "(train, eval; needs the drl extra)",
+                                 "(train, eval, export, check; needs the drl extra)",
                                  description="Train the deep-RL agents and report them as the thesis does.")
     sub = parser.add_subparsers(dest="drl_command", required=True, metavar="ACTION")
     train = sub.add_parser(
@@ -183,6 +183,14 @@ def _add_drl(commands: argparse._SubParsersAction) -> None:
     export.add_argument("source", metavar="RUN", help="a finished run folder (kneesim drl train --out)")
     export.add_argument("--out", required=True, help="folder of the copy")
     export.set_defaults(run="kneesim.cli.drl:export_command")
+    check = sub.add_parser(
+        "check", help="whether an evaluation still describes the environment and agents' code",
+        description="Compare the code fingerprint that kneesim drl eval recorded in DIR/evaluation.json "
+        "with the tree's (the shared core, the body model and drl_agents; not the PICE plant's person). "
+        "Exit 0 when up to date, 1 when out of date or recorded without a fingerprint.",
+    )
+    check.add_argument("--out", default="docs/drl", metavar="DIR", help="folder of the evaluation")
+    check.set_defaults(run="kneesim.cli.drl:check_command")
 
 
 def _add_subjects(commands: argparse._SubParsersAction) -> None:

@@ -1072,6 +1072,7 @@ def _run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     outcomes = []
     t0 = time.perf_counter()
+    current = provenance.fingerprint(provenance.PICE_COMPONENTS) if args.stale_only else {}
     try:
         backend = make_backend(args.workers, args.ray)
     except (RuntimeError, ValueError) as error:
@@ -1081,7 +1082,7 @@ def _run(args: argparse.Namespace) -> int:
         for preset, name in runs:
             folder = out / preset / name if args.name == "all" else out
             kept = _kept(folder, _command(name, args.trials, args.workers, args.seed, args.ray, args.quick,
-                                          args.targets, args.initial, args.subjects, preset)) \
+                                          args.targets, args.initial, args.subjects, preset), current) \
                 if args.stale_only else None
             if kept is not None:
                 outcomes.append((folder, kept))
@@ -1105,13 +1106,14 @@ def _run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _kept(folder: Path, command: str) -> Outcome | None:
-    """The published outcome in ``folder`` if it is complete, matches the tree's fingerprint and
+def _kept(folder: Path, command: str, current: dict[str, str]) -> Outcome | None:
+    """The published outcome in ``folder`` if it is complete, matches ``current`` (the tree's
+    :func:`provenance.fingerprint` of :data:`provenance.PICE_COMPONENTS`, hashed once a run) and
     was run with the settings of ``command`` (where it ran, ``--workers`` and ``--ray``, changes
     no number). A run with ``--targets`` keeps nothing: the fingerprint does not cover that file.
     """
     recorded = read_outcome(folder)
-    if (recorded is None or "--targets" in command or provenance.stale_components(recorded.provenance)
+    if (recorded is None or "--targets" in command or provenance.stale_components(recorded.provenance, current)
             or _settings(str(recorded.setup.get("command"))) != _settings(command)):
         return None
     return recorded
