@@ -190,15 +190,27 @@ def test_population_takes_a_folder_of_subjects(tmp_path):
     assert cli.main(["experiment", "population", "--quick", "--initial", "default", "--subjects", str(folder),
                      "--out", str(tmp_path / "out")]) == 0
     rows = read_csv(tmp_path / "out" / "trials.csv")
-    assert [(r["subject"], r["kind"], r["task"], r["start"]) for r in rows] == [
-        ("TFs4n000", "TF", task, start) for task in ("treadmill", "level_ground")
-        for start in ("default", "subject")]
+    assert [(r["subject"], r["kind"], r["task"], r["start"], r["condition"]) for r in rows] == [
+        ("TFs4n000", "TF", task, start, condition) for task in ("treadmill", "level_ground")
+        for start in ("default", "subject") for condition in ("pretrained", "random")]
     for r in rows:
-        assert r["error"] == "" and r["end_reason"] in END_REASONS
+        if r["error"]:  # TF1's quick level-ground collection from the default: every update a safety reset
+            assert (r["task"], r["condition"]) == ("level_ground", "pretrained")
+            assert "collection trials gave" in r["error"]
+            continue
+        assert r["end_reason"] in END_REASONS
         assert 1 <= int(r["n_updates"]) <= QUICK.max_updates
         assert (r["end_reason"] == "infeasible") == (r["end_message"].startswith("the initial impedance"))
+    # Pre-trained and random trials of one start walk the same first window (same start, same plant seed).
+    ran = [(a, b) for a, b in zip(rows[::2], rows[1::2], strict=True) if not a["error"]]
+    assert len(ran) >= 2
+    for pretrained, random in ran:
+        assert [pretrained[f"first_P_deg_{n}"] for n in PHASE_NAMES] == [random[f"first_P_deg_{n}"]
+                                                                         for n in PHASE_NAMES]
     report = (tmp_path / "out" / "report.md").read_text()
-    assert "TF subjects, subject start: success within 3 updates" in report
+    assert "TF subjects, subject start, pretrained policies: success within 3 updates" in report
+    assert "TF subjects: pre-trained needs fewer updates than random" in report
+    assert "pre-training on TF1 treadmill" in report and "pre-training on AB1" not in report
     # The seed's experiments keep the seed's subjects; an empty folder is refused before any trial.
     with pytest.raises(ValueError, match="--subjects is for the population experiment"):
         run_experiment("robustness", tmp_path / "r", quick=True, subjects=str(folder))

@@ -30,10 +30,13 @@
     ``kneesim subjects sample``; default the four shipped ones) on both tasks,
     from two starts: the seed's random feasible draw (around the FSM default
     found on AB1) and a random feasible draw around the subject's own
-    target-free start (``kneesim.sim.subject_start``), ``--trials`` each, random
-    initial policies. Success rate, updates to success, resets, falls and end
-    reasons per kind of subject (AB, TF). With ``--initial default`` the two
-    starts are the default itself and the subject's start itself.
+    target-free start (``kneesim.sim.subject_start``), ``--trials`` each; from
+    each start two trials, random initial policies and policies pre-trained on the
+    shipped subject of the same kind and task (AB1 or TF1, collected as Table I
+    collects; none of the sampled subjects' data). Success rate, updates to
+    success, resets, falls and end reasons per kind of subject (AB, TF), start and
+    policy, and whether pre-training needs fewer updates. With ``--initial default``
+    the two starts are the default itself and the subject's start itself.
 ``drl-compare`` (thesis Tables V-VII)
     PPO+IL and PPO-CMA+IL (``drl_agents.train``) under the same step budget,
     ``--trials`` seeds each, each trained agent then evaluated with
@@ -69,6 +72,7 @@ import json
 import sys
 import tempfile
 import time
+from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -836,10 +840,15 @@ def robustness(ctx: Context) -> Outcome:
 
 POPULATION_TASKS = ("treadmill", "level_ground")
 POPULATION_GOAL = 0.8  # issue 23: success on >= 80 % of sampled subjects within the update cap
+# Whose data pre-trains the policies a sampled subject starts from: the shipped subject of its
+# kind, on the same task, collected as Table I collects it. None of the sampled subjects' data
+# is used, so the pre-trained start measures what pre-training on other people buys.
+POPULATION_PRETRAIN_SUBJECT = {"AB": "AB1", "TF": "TF1"}
 
 
 def population(ctx: Context) -> Outcome:
-    """Issue 23: tuning success over a folder of subjects, both tasks, two starting procedures."""
+    """Issue 23: tuning success over a folder of subjects, both tasks, two starting procedures,
+    from random and from pre-trained initial policies (paired: the same start for both)."""
     b = ctx.budget
     subjects = list(ctx.subjects) or subject_names()
     starts = ("default", "subject") if ctx.initial == "default" else ("random", "subject-random")
@@ -851,19 +860,36 @@ def population(ctx: Context) -> Outcome:
         kind = "TF" if loaded.residual_limb.kind == "transfemoral" else "AB"
         bases.append({"subject": loaded.name, "kind": kind, "task": task, "start": start, "trial": k,
                       "seed": ctx.seed_of(i), "path": subject})
-    initials = ctx.backend.map(
-        [(initial_task, {"subject": base["path"], "task": base["task"], "seed": base["seed"],
-                         "tries": b.feasible_tries, "mode": base["start"], "targets": ctx.targets,
-                         "start_strides": b.start_strides}) for base in bases],
-        desc="population: starts")
-    tasks = [(tune_task, {"subject": base["path"], "task": base["task"], "seed": base["seed"],
-                          "policy": "random", "initial": start["impedance"], "max_updates": b.max_updates,
-                          "targets": ctx.targets})
-             for base, start in zip(bases, initials, strict=True) if not _error_of(start)]
+    pretrain_cells = sorted({(POPULATION_PRETRAIN_SUBJECT[base["kind"]], base["task"]) for base in bases})
+    prep = ctx.backend.map(
+        [(collect_task, {"subject": s, "task": t, "n_samples": b.offline_samples, "seed": ctx.seed_of(1000 + k),
+                         "updates": b.collect_updates, "max_trials": b.collect_max_trials,
+                         "mode": ctx.initial, "targets": ctx.targets, "preset": ctx.preset})
+         for k, (s, t) in enumerate(pretrain_cells)]
+        + [(initial_task, {"subject": base["path"], "task": base["task"], "seed": base["seed"],
+                           "tries": b.feasible_tries, "mode": base["start"], "targets": ctx.targets,
+                           "start_strides": b.start_strides, "preset": ctx.preset}) for base in bases],
+        desc="population: pre-training, starts")
+    pre = dict(zip(pretrain_cells, prep[:len(pretrain_cells)], strict=True))
+    initials = prep[len(pretrain_cells):]
+    tasks, trials = [], []
+    for base, start in zip(bases, initials, strict=True):
+        collection = pre[POPULATION_PRETRAIN_SUBJECT[base["kind"]], base["task"]]
+        for condition in ("pretrained", "random"):
+            error = _error_of(start) or (_error_of(collection) if condition == "pretrained" else "")
+            trials.append(({**base, "condition": condition}, error))
+            if error:
+                continue
+            spec = {"subject": base["path"], "task": base["task"], "seed": base["seed"], "policy": condition,
+                    "initial": start["impedance"], "max_updates": b.max_updates, "targets": ctx.targets,
+                    "preset": ctx.preset}
+            if condition == "pretrained":
+                spec.update(H=collection["H"], data=_first_per_phase(collection["data"], b.offline_samples))
+            tasks.append((tune_task, spec))
     results = iter(ctx.backend.map(tasks, desc="population: trials"))
     rows, timing, series = [], [], []
-    for base, start in zip(bases, initials, strict=True):
-        res = {"error": _error_of(start)} if _error_of(start) else next(results)
+    for base, error in trials:
+        res = {"error": error} if error else next(results)
         base = {k: v for k, v in base.items() if k != "path"}
         rows.append(_trial_row(base, res))
         timing.append({**base, "wall_s": res.get("wall_s")})
@@ -871,33 +897,51 @@ def population(ctx: Context) -> Outcome:
     comparisons = []
     for kind in ("AB", "TF"):
         for start in starts:
-            mine = [r for r in rows if r["kind"] == kind and r["start"] == start]
-            if not mine:
-                continue
-            ok = [r for r in mine if r.get("success")]
-            rate = len(ok) / len(mine)
-            updates = [r["n_updates"] for r in ok]
-            spread = (f"median {np.median(updates):.0f} ({min(updates)}-{max(updates)})" if updates
-                      else "none")
-            ended: dict[str, int] = {}
-            for r in mine:
-                reason = r.get("end_reason") or "error"
-                ended[reason] = ended.get(reason, 0) + 1
+            for condition in ("random", "pretrained"):
+                mine = [r for r in rows if (r["kind"], r["start"], r["condition"]) == (kind, start, condition)]
+                if mine:
+                    comparisons.append(_population_success(kind, start, condition, mine, b.max_updates))
+        mine = [r for r in rows if r["kind"] == kind]
+        if mine:
+            # Failures count at the cap, as in the subject matrix: a policy that never succeeds is not faster.
+            mean = {c: _mean(r["n_updates"] if r.get("success") else b.max_updates
+                             for r in mine if r["condition"] == c and not r["error"])
+                    for c in ("pretrained", "random")}
             comparisons.append(Comparison(
-                f"{kind} subjects, {start} start: success within {b.max_updates} updates",
-                f"no seed number; issue 23 goal >= {POPULATION_GOAL:.0%}",
-                f"{len(ok)}/{len(mine)} ({rate:.0%}); updates to success {spread}; resets "
-                f"{sum(r.get('resets') or 0 for r in mine)}; falls "
-                f"{sum(r.get('fell_at_s') is not None for r in mine)}; ended: "
-                + ", ".join(f"{k} {n}" for k, n in sorted(ended.items())),
-                rate >= POPULATION_GOAL, f"success rate >= {POPULATION_GOAL:.0%}"))
+                f"{kind} subjects: pre-trained needs fewer updates than random",
+                "no seed number; issue 23 goal",
+                f"mean {_num(mean['pretrained'])} against {_num(mean['random'])} (failures at the cap)",
+                bool(mean["pretrained"] < mean["random"]), "pre-trained mean < random mean"))
     setup = {"subjects": f"{len(subjects)} ({', '.join(sorted({r['subject'] for r in rows}))})",
              "tasks": ", ".join(POPULATION_TASKS), "starts": ", ".join(starts),
-             "trials per subject, task and start": ctx.trials, "policies": "random, online PICE",
-             "update cap": b.max_updates,
+             "trials per subject, task and start": ctx.trials,
+             "policies": "random and pre-trained initial policies from the same start, online PICE",
+             "update cap": b.max_updates, "pre-training samples per phase": b.offline_samples,
              "calibration": "the method is calibrated on the shipped subjects; this reports on others"}
+    for (s, t), collection in pre.items():
+        setup[f"pre-training on {s} {t}"] = (_error_of(collection) or
+                                             f"{collection['collection_trials']} collection trials, offline "
+                                             f"iterations {collection['iterations']}")
     return Outcome("population", "Issue 23: tuning a virtual population", rows, {"updates": series},
                    timing, comparisons, setup)
+
+
+def _population_success(kind: str, start: str, condition: str, rows: list[dict[str, Any]],
+                        cap: int) -> Comparison:
+    """Success rate, updates to success, resets, falls and end reasons of one kind, start and policy."""
+    ok = [r for r in rows if r.get("success")]
+    rate = len(ok) / len(rows)
+    updates = [r["n_updates"] for r in ok]
+    spread = f"median {np.median(updates):.0f} ({min(updates)}-{max(updates)})" if updates else "none"
+    ended = Counter(r.get("end_reason") or "error" for r in rows)
+    return Comparison(
+        f"{kind} subjects, {start} start, {condition} policies: success within {cap} updates",
+        f"no seed number; issue 23 goal >= {POPULATION_GOAL:.0%}",
+        f"{len(ok)}/{len(rows)} ({rate:.0%}); updates to success {spread}; resets "
+        f"{sum(r.get('resets') or 0 for r in rows)}; falls "
+        f"{sum(r.get('fell_at_s') is not None for r in rows)}; ended: "
+        + ", ".join(f"{k} {n}" for k, n in sorted(ended.items())),
+        rate >= POPULATION_GOAL, f"success rate >= {POPULATION_GOAL:.0%}")
 
 
 def drl_compare(ctx: Context) -> Outcome:
