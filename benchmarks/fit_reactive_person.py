@@ -129,6 +129,9 @@ SEARCH = (
     # defaults' -inf it stays at -0.05 rad, where it does not act (the knee stops at 0): start
     # from a finite value (--set vault_end_knee=0.05) to search it.
     ("vault_end_knee", 0.05, -0.05, 0.5),
+    # The residual lift held while the prosthetic shank still swings backward (searches before it,
+    # 38 gains). From the defaults' 0 about half the draws clip to 0, where it does not act.
+    ("residual_lift_hold_s", 0.05, 0.0, 0.3),
 )
 # The named sets the benchmarks walk (plant_physiology.py's --reactive-gains), one registry for all.
 START_GAINS = {name: gains for name, gains in REACTIVE_GAINS.items() if gains is not None}

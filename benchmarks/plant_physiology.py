@@ -29,10 +29,11 @@ Strides run from true prosthetic heel strike to the next; a contact or flight sh
 
 ``--reactive-gains ab1_treadmill`` (``ab1_treadmill_swing``, ``treadmill``, ``both_tasks``,
 ``robust_treadmill``, ``soft_landing``, ``pre_swing_limit``, ``shared_trunk``, ``acceptance_weighted``,
-``terminal_extension``) walks the reactive person with gait_sim.person.AB1_TREADMILL_GAINS
+``terminal_extension``, ``lift_hold``) walks the reactive person with gait_sim.person.AB1_TREADMILL_GAINS
 (AB1_TREADMILL_SWING_GAINS, TREADMILL_GAINS, BOTH_TASKS_GAINS, ROBUST_TREADMILL_GAINS,
-SOFT_LANDING_GAINS, SHARED_TRUNK_GAINS, ACCEPTANCE_WEIGHTED_GAINS, TERMINAL_EXTENSION_GAINS: CMA-ES
-searches; PRE_SWING_LIMIT_GAINS: SOFT_LANDING_GAINS with a pre-swing limit) instead of its defaults;
+SOFT_LANDING_GAINS, SHARED_TRUNK_GAINS, ACCEPTANCE_WEIGHTED_GAINS, TERMINAL_EXTENSION_GAINS,
+LIFT_HOLD_GAINS: CMA-ES searches; PRE_SWING_LIMIT_GAINS: SOFT_LANDING_GAINS with a pre-swing limit)
+instead of its defaults;
 ``--reflex-gains searched`` the reflex person with gait_sim.reflex.SEARCHED_GAINS.
 
 ``--directions`` prints instead, per subject and task (reactive person), whether the person
@@ -44,7 +45,8 @@ peak, SWE C up lengthen SWE), or the time of a fall.
 
 Run: .venv/bin/python benchmarks/plant_physiology.py [--seconds 120] [--persons scripted reactive reflex]
      [--reactive-gains default|ab1_treadmill|ab1_treadmill_swing|treadmill|both_tasks|robust_treadmill|
-                       soft_landing|pre_swing_limit|shared_trunk|acceptance_weighted|terminal_extension]
+                       soft_landing|pre_swing_limit|shared_trunk|acceptance_weighted|terminal_extension|
+                       lift_hold]
      [--reflex-gains default|searched] [--seeds 0 1 2]
      [--directions [--direction-seconds 30] [--direction-seeds 0 1]]
 """
@@ -60,6 +62,7 @@ from gait_sim.person import (
     AB1_TREADMILL_SWING_GAINS,
     ACCEPTANCE_WEIGHTED_GAINS,
     BOTH_TASKS_GAINS,
+    LIFT_HOLD_GAINS,
     PRE_SWING_LIMIT_GAINS,
     ROBUST_TREADMILL_GAINS,
     SHARED_TRUNK_GAINS,
@@ -82,7 +85,8 @@ REACTIVE_GAINS = {"default": None, "ab1_treadmill": AB1_TREADMILL_GAINS,
                   "both_tasks": BOTH_TASKS_GAINS, "robust_treadmill": ROBUST_TREADMILL_GAINS,
                   "soft_landing": SOFT_LANDING_GAINS, "pre_swing_limit": PRE_SWING_LIMIT_GAINS,
                   "shared_trunk": SHARED_TRUNK_GAINS, "acceptance_weighted": ACCEPTANCE_WEIGHTED_GAINS,
-                  "terminal_extension": TERMINAL_EXTENSION_GAINS}
+                  "terminal_extension": TERMINAL_EXTENSION_GAINS,
+                  "lift_hold": LIFT_HOLD_GAINS}
 REFLEX_GAINS = {"default": None, "searched": SEARCHED_GAINS}
 SKIP_STRIDES = 2  # gait initiation, as a gait lab drops it
 # Schwartz, Rozumalski and Trost 2008 (J Biomech 41:1639), mean knee flexion [deg] every 2 %

@@ -426,3 +426,41 @@ def test_the_terminal_extension_gains_load_the_prosthesis_after_a_straight_knee(
     assert old["stance_max_pct"] == 0.0 and new["stance_max_pct"] >= 10.0, (new, old)
     assert new["hump1_bw"] < old["hump1_bw"] - 0.5 and new["hump1_bw"] <= 1.4, (new, old)  # issue 19's range
     assert new["r"] >= 0.95 > old["r"] and new["landing_knee_deg"] < old["landing_knee_deg"], (new, old)
+
+
+def test_the_residual_lift_is_held_while_the_prosthetic_shank_swings_back() -> None:
+    """ReactiveGains.residual_lift_hold_s, on one step of TF1's person (80 kg) in prosthetic swing
+    just past residual_lift_s, the sound foot in stance, the thigh at its placement target: while
+    the shank still swings backward (the thigh's rate less the knee's below 0) the residual hip
+    keeps the lifted target; once the shank swings forward the lift ends (the hip returns to the
+    placement target and adds the late-swing knee guard) and stays ended in that swing; it ends
+    anyway at residual_lift_s + residual_lift_hold_s, and the next swing is held again. Off (0),
+    the lift ends at residual_lift_s. A small lift (0.05 rad) keeps the torques below the residual
+    hip's strength (110 Nm)."""
+    gains = dataclasses.replace(TERMINAL_EXTENSION_GAINS, residual_lift_hold_s=0.1, residual_swing_lift=0.05)
+    kp = gains.hip_stiffness * 80.0
+    kd = kp * gains.hip_damping_time
+    lifted = kp * 0.05 - kd * 0.1
+    lowered = -kd * 0.1 - gains.swing_knee_guard * 80.0 * 0.1
+
+    def residual_hip(person: ReactivePerson, knee_rate: float) -> float:
+        # vx at the speed target and c_d 0: the placement target is swing_hip; thigh rate 0.1 rad/s.
+        return person.torques(0.0, 1.0, gains.lean_target, 0.0, (-0.2, gains.swing_hip), (0.0, 0.1),
+                              (0.1, 0.1), 0.0, 0.0, 0.0, knee_rate)[1]
+
+    back, forward = 0.3, -0.3  # knee rates [rad/s]: the shank at -0.2 and +0.4 rad/s
+    for g, held in ((gains, True), (dataclasses.replace(gains, residual_lift_hold_s=0.0), False)):
+        person = ReactivePerson(80.0, 0.55, 0.43, 0.43, 0.43, 1.0, g)
+        person.state, person.stance_leg = [LegState.STANCE, LegState.PRE_SWING], ReactivePerson.SOUND
+        person.update_contacts(0.001, 800.0, 0.0)  # the prosthetic toe-off
+        assert person.state[1] is LegState.SWING
+        person.time_in_state = [1.0, g.residual_lift_s + 0.01]
+        assert residual_hip(person, back) == pytest.approx(lifted if held else lowered)
+        assert residual_hip(person, forward) == pytest.approx(lowered)  # the shank swings forward
+        assert residual_hip(person, back) == pytest.approx(lowered)  # the lift stays ended
+        person.state[1] = LegState.PRE_SWING  # the next swing
+        person.update_contacts(0.001, 800.0, 0.0)
+        person.time_in_state = [1.0, g.residual_lift_s + 0.01]
+        assert residual_hip(person, back) == pytest.approx(lifted if held else lowered)
+        person.time_in_state = [1.0, g.residual_lift_s + g.residual_lift_hold_s + 0.01]
+        assert residual_hip(person, back) == pytest.approx(lowered)  # past the hold

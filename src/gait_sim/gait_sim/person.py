@@ -133,6 +133,26 @@ balance controller (Yin, Loken and van de Panne 2007; notes and parameters in
   extends (landing at 22-27 deg). A fixed shorter vault (vault_s 0.35-0.38) lengthened
   the treadmill stance to 0.57-0.60 but shortened AB2's level-ground swing peak to 41 deg or
   fell (TF2's level ground at 3.3 s with 0.35).
+* **Ends the residual lift once the shank swings forward** (optional): the residual lift goes on
+  past :attr:`ReactiveGains.residual_lift_s`, at most :attr:`ReactiveGains.residual_lift_hold_s`
+  longer, while the prosthetic shank still swings backward (its world-frame rate, the thigh's
+  less the knee's, below 0). The terminal-swing hip extension with which transfemoral users
+  straighten a passive knee decelerates the thigh so that the shank swings on forward: it can
+  only do that once the shank swings forward; applied to a shank still swinging back it pulls the
+  whole limb back. Off (0) in the defaults. Measured with TERMINAL_EXTENSION_GAINS on AB2's
+  treadmill walk (seed 0, 20 s): the strides alternate. In one kind the toe leaves with the thigh
+  16 deg behind the vertical, the knee peaks (62 deg) 0.12 s into the swing, at the lift's end
+  (0.233 s) the shank swings forward at 405 deg/s and the knee straightens 0.32 s in. In the other
+  (after a prosthetic stance that stalls, below) the toe leaves with the thigh 23 deg forward, the
+  knee still flexes at the lift's end (63 deg, the shank swinging back at 75 deg/s), and the
+  lift's end pulls the thigh back 37 -> 13 deg while the knee only comes to 25-26 deg, the foot
+  landing under the hip. The stall follows a straight-knee landing 25 deg ahead at 0.95 m/s: the
+  knee yields 1 -> 29 deg under STF while the knee guard acts only past knee_guard_from (16 deg),
+  the thigh rotates forward 25 -> 32 deg, the pelvis slows to 0 m/s and the sound foot lands
+  behind the hip. The hold alone (0.1 s) leaves that swing's landing knee at 26.6 deg (its lift now
+  ends at 0.29 s, at 38 deg of thigh) and the alternation stays; LIFT_HOLD_GAINS (a search from
+  TERMINAL_EXTENSION_GAINS with it) lowers the summed acceptance distance of the 24 cases, not the
+  treadmill knee at heel strike.
 * Hip torques saturate at the person's strength: :attr:`ReactiveGains.hip_strength_nm_per_kg`
   of body mass for the sound hip, times the residual limb's length fraction for a
   transfemoral residual hip (a shorter lever and less muscle).
@@ -220,6 +240,9 @@ class ReactiveGains:
     # [rad] the vault ends, before vault_s, once the prosthetic knee past the residual lift is
     # extended below this (-inf: at vault_s only)
     vault_end_knee: float = -math.inf
+    # [s] the residual lift goes on past residual_lift_s, at most this long, while the prosthetic
+    # shank still swings backward (0: it ends at residual_lift_s)
+    residual_lift_hold_s: float = 0.0
 
 
 # The first seed-robust basin: AB1 on the treadmill walks 30 s without a fall on noise seeds
@@ -574,6 +597,59 @@ TERMINAL_EXTENSION_GAINS = ReactiveGains(
 )
 
 
+
+# TERMINAL_EXTENSION_GAINS with the residual lift held while the prosthetic shank still swings
+# backward (residual_lift_hold_s), searched. Measured first (TERMINAL_EXTENSION_GAINS, 20 s, seed 0;
+# the ReactivePerson docstring has the numbers): the treadmill strides alternate. After a swing
+# whose knee straightens the foot lands 25 deg ahead at 0.9-1.0 m/s and the prosthetic stance
+# stalls (the knee yields to 29-47 deg, the guard acting only past knee_guard_from, 16 deg; the
+# pelvis advances 0.09-0.20 m); the next toe-off leaves with the thigh 16-31 deg forward, the knee
+# peaks only at the lift's end with the shank still swinging back, the lift's end pulls the limb
+# back (thigh 37 -> 13 deg) and the foot lands under the hip at 22-31 deg. Eight 20 s walks (the
+# four subjects, both tasks, seed 0), summed distance in fit_reactive_person's units: 7.42 as
+# TERMINAL_EXTENSION_GAINS, 6.49 with the hold (0.1 s) alone, 6.29 with knee_guard_from 0.2 alone,
+# 5.36 with both (from 0.18 or 0.15: 10.5, 11.5; hold 0.05 or 0.15: 8.7, 5.2). That start walks
+# 23 of the 24 cases 120 s (AB1's level ground, seed 1, falls at 6.7 s; summed distance 19.36), so
+# it was searched, with the fall among the cases, on 2026-12-21:
+#   benchmarks/fit_reactive_person.py --out fitH.json --start terminal_extension
+#       --set residual_lift_hold_s=0.1 knee_guard_from=0.2 --bound sound_hip_trunk_share=0.7:0.8
+#       --sigma 0.1 --popsize 10 --seed 23 --gait-weight 1.0
+#       --term-weight tether=0.25 stance=2 toe_off_knee_deg=3 r=2 hump1_bw=2 cv_pct=2
+#       --cases AB1:treadmill:0 AB2:treadmill:0 TF1:treadmill:1 TF2:treadmill:0 AB1:level_ground:0
+#               AB1:level_ground:1 AB2:level_ground:2 TF1:level_ground:0 TF2:level_ground:0
+#               TF2:level_ground:1
+#   (cost 0.422 at the start; 0.148, the best of generation 1, unbeaten to generation 5, stopped
+#   during 6), at full precision. Kept by the rule stated before its 120 s runs: every one of the
+#   24 cases walks 120 s, and the summed distance from the acceptance ranges falls, 18.52 -> 14.83
+#   (first hump 5.80 -> 3.62, second 3.14 -> 1.54, CV 0.70 -> 0.32; worse: stance 2.02 -> 2.18,
+#   toe-off knee 1.62 -> 1.88, r 0 -> 0.18). Against TERMINAL_EXTENSION_GAINS (120 s, seeds 0-2):
+#   level ground stance maximum 20.8-26.7 deg (21.3-26.2), first hump 1.43-1.51 BW (1.50-1.54),
+#   r 0.93-0.97; treadmill first hump 1.35-1.56 BW (1.09-1.77), CV 0.8-4.3 % (2.9-5.9). Worse on the
+#   treadmill: the knee lands at 15.1-19.8 deg (12.5-15.9), AB1's r 0.87-0.88 (0.93-0.97, below
+#   0.9) with its stance maximum at 0 % of the cycle. The alternation stays (AB2's treadmill, seed
+#   0: 9 swings land at 0.0-0.1 deg, 9 at 19.5-33.1 deg): neither field removes the stall. The table:
+#   benchmarks/plant_physiology.py --persons reactive --reactive-gains lift_hold --seeds 0 1 2
+LIFT_HOLD_GAINS = ReactiveGains(
+    lean_target=0.08429185739666147, trunk_stiffness=7.521772221674124,
+    trunk_damping_time=0.1498549647772653, swing_hip=0.3108695248104244, c_d=0.004938405951045672,
+    c_v=0.15981148632856224, hip_stiffness=8.104054574981035, hip_damping_time=0.12712854532851525,
+    pre_swing_hip_gain=0.2811446547427129, min_swing_s=0.21829038953402105,
+    early_swing_s=0.3441282886912628, stance_knee=0.24400314901823233,
+    swing_knee_early=1.2546675219530383, knee_stiffness=5.16321427528188,
+    push_off_ankle=-0.1019747055022829, vault_ankle=-0.30568545081407644, vault_s=0.4762846557225961,
+    swing_ankle=0.4361658585187529, ankle_stiffness=7.322539953595522,
+    weight_shift_s=0.0060546272657333675, knee_guard=2.150924994432369,
+    knee_guard_from=0.2203892519214945, residual_swing_lift=0.4115535545997129,
+    residual_lift_s=0.23535578306897206, swing_knee_guard=1.915035747817837,
+    pre_swing_hip_limit=2.7055904611589523, loading_response_s=0.07927539288156103,
+    loading_knee=0.3950215437301565, loading_knee_stiffness=4.5363944971711145,
+    loading_knee_damping_time=0.0711080339812853, loading_ankle_stiffness=7.019958042806056,
+    late_swing_knee_damping_scale=2.29840396652132, sound_hip_trunk_share=0.7286716942137837,
+    lean_speed_gain=0.10763723711113789, sound_swing_hip_limit=3.8483058026687043, max_pre_swing_s=0.2,
+    vault_end_knee=0.05479499278535217, residual_lift_hold_s=0.10755915421585635,
+)
+
+
 class ReactivePerson:
     """The person's controller: joint torques from the body's state, once per step.
 
@@ -626,6 +702,7 @@ class ReactivePerson:
         self.contact = [True, True]
         self.stance_leg = self.PROSTHETIC
         self._prosthetic_knee_extended = False  # in this prosthetic swing, past the lift (vault_end_knee)
+        self._lift_ended = False  # in this prosthetic swing, the residual lift is over (residual_lift_hold_s)
 
     def update_contacts(self, dt: float, grf_sound: float, grf_prosthetic: float) -> None:
         """Advance the legs' states by ``dt`` [s] on the feet's vertical ground forces [N]."""
@@ -646,11 +723,12 @@ class ReactivePerson:
                 state[leg], timer[leg] = LegState.SWING, 0.0
                 if leg == self.PROSTHETIC:
                     self._prosthetic_knee_extended = False
+                    self._lift_ended = False
 
     def torques(self, x: float, vx: float, lean: float, lean_rate: float,
                 hips: tuple[float, float], hip_rates: tuple[float, float],
                 knees: tuple[float, float], sound_ankle: float, sound_ankle_rate: float,
-                sound_knee_rate: float) -> tuple[float, float, float, float]:
+                sound_knee_rate: float, prosthetic_knee_rate: float = 0.0) -> tuple[float, float, float, float]:
         """Torques [Nm] of the sound hip, the residual hip, the sound knee and the sound ankle.
 
         ``x``, ``vx``: pelvis position [m] and speed [m/s]; ``lean``, ``lean_rate``: the
@@ -669,9 +747,14 @@ class ReactivePerson:
         swing = 1 - stance
         late_swing = False
         if swing == self.PROSTHETIC and state[swing] is LegState.SWING:
-            if timer[swing] < g.residual_lift_s:
+            # The shank's world-frame rate is the thigh's less the knee's (flexion positive).
+            lifting = timer[swing] < g.residual_lift_s or (
+                not self._lift_ended and timer[swing] < g.residual_lift_s + g.residual_lift_hold_s
+                and hip_rates[1] - prosthetic_knee_rate < 0.0)
+            if lifting:
                 target += g.residual_swing_lift
             else:
+                self._lift_ended = True
                 late_swing = True
         pd = self._kp_hip * (target - hips[swing]) - self._kd_hip * hip_rates[swing]
         if late_swing and knees[1] > 0.0:

@@ -442,7 +442,8 @@ class Plant:
             person.update_contacts(self.dt, self._last_grf[1], self._last_grf[0])
             hip_s, hip_p, knee_s, ankle_s = person.torques(
                 q[_SLIDE_X], qd[_SLIDE_X], q[_TRUNK], qd[_TRUNK], (q[_HIP_S], q[_HIP_P]),
-                (qd[_HIP_S], qd[_HIP_P]), (q[_KNEE_S], q[_KNEE_P]), q[_ANKLE_S], qd[_ANKLE_S], qd[_KNEE_S])
+                (qd[_HIP_S], qd[_HIP_P]), (q[_KNEE_S], q[_KNEE_P]), q[_ANKLE_S], qd[_ANKLE_S], qd[_KNEE_S],
+                qd[_KNEE_P])
         task = self.task
         self._tether_force = (task.handrail_stiffness_n_per_m * (self._progress_x - q[_SLIDE_X])
                              + task.handrail_damping_ns_per_m * (self.speed - qd[_SLIDE_X]))
