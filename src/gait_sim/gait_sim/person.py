@@ -145,7 +145,7 @@ balance controller (Yin, Loken and van de Panne 2007; notes and parameters in
   (0.233 s) the shank swings forward at 405 deg/s and the knee straightens 0.32 s in. In the other
   (after a prosthetic stance that stalls, below) the toe leaves with the thigh 23 deg forward, the
   knee still flexes at the lift's end (63 deg, the shank swinging back at 75 deg/s), and the
-  lift's end pulls the thigh back 37 -> 13 deg while the knee only comes to 25-26 deg, the foot
+  lift's end pulls the thigh back 37 -> 13 deg while the knee only comes to 22-30 deg, the foot
   landing under the hip. The stall follows a straight-knee landing 25 deg ahead at 0.95 m/s: the
   knee yields 1 -> 29 deg under STF while the knee guard acts only past knee_guard_from (16 deg),
   the thigh rotates forward 25 -> 32 deg, the pelvis slows to 0 m/s and the sound foot lands
