@@ -28,11 +28,14 @@ def runs(tmp_path_factory):
 
 def test_eval_command_prints_tables_and_writes_figures(runs, tmp_path, capsys) -> None:
     from kneesim.cli import main
+    from kneesim.cli.drl import README_BEGIN, README_END, readme_block
 
     checkpoint = runs / "ppo" / "checkpoints" / "model_2048_steps.zip"
     out = tmp_path / "eval"
+    readme = tmp_path / "README.md"
+    readme.write_text(f"# x\n\n{README_BEGIN}\nold table\n{README_END}\n\nafter\n")
     assert main(["drl", "eval", str(runs / "cma"), str(runs / "ppo"), str(checkpoint), "--episodes", "3",
-                 "--out", str(out)]) == 0
+                 "--out", str(out), "--readme", str(readme)]) == 0
     printed = capsys.readouterr().out
     for table in ("Table V", "Table VI", "Table VII"):
         assert table in printed
@@ -50,6 +53,13 @@ def test_eval_command_prints_tables_and_writes_figures(runs, tmp_path, capsys) -
     assert f"{results['random policy']['duration_mean_s']:.3f}" in (out / "tables.md").read_text()
     for figure in ("fig4_learning_curves.png", "fig5_kinematics.png", "fig6_actuators.png"):
         assert (out / figure).stat().st_size > 20_000
+    # The README's block is what the JSON renders: each agent's trained steps, durations and distance.
+    text = readme.read_text()
+    assert readme_block(report) in text and "old table" not in text and text.endswith("\n\nafter\n")
+    assert f"`{report['command']}` at commit" in text and "--readme" in report["command"]
+    assert [r.get("trained_steps") for r in results.values()] == [400, 4096, 2048, None]
+    duration = results["PPO+IL (ppo)"]["duration_mean_s"]
+    assert f"| PPO+IL (ppo) | 0.004096M | {duration:.2f} | " in text
     # The evaluation records what it depends on; `drl check` compares it with the tree, and names
     # the component an older evaluation was made on.
     assert list(report["provenance"]["fingerprint"]) == ["core", "body", "drl"]

@@ -173,6 +173,9 @@ def _add_drl(commands: argparse._SubParsersAction) -> None:
     ev.add_argument("--stochastic", action="store_true", help="sample actions instead of the policy's mean")
     ev.add_argument("--out", default=None, help="output folder (default: FIRST_RUN/eval)")
     ev.add_argument("--threads", type=int, default=1, help="torch CPU threads")
+    ev.add_argument("--readme", default=None, metavar="PATH",
+                    help="also rewrite the deep-RL block of this README (between its drl:begin and drl:end "
+                    "markers) from the evaluation")
     ev.set_defaults(run="kneesim.cli.drl:eval_command")
     export = sub.add_parser(
         "export", help="copy a finished run's model without its training state (to share or commit)",

@@ -189,14 +189,20 @@ def readme_block(summary: dict[str, Any] | None) -> str:
     return "\n".join([*lines, README_END])
 
 
-def rewrite_readme(readme: str | Path, summary: dict[str, Any] | None) -> None:
-    """Replace the block between the markers of ``readme`` with :func:`readme_block`."""
+def rewrite_block(readme: str | Path, begin: str, end: str, block: str) -> None:
+    """Replace the text from the line ``begin`` to the line ``end`` of ``readme`` with ``block``
+    (which starts with ``begin`` and ends with ``end``)."""
     path = Path(readme)
     text = path.read_text()
-    start, end = text.find(README_BEGIN), text.find(README_END)
-    if start < 0 or end < start:
-        raise ValueError(f"{path}: no '{README_BEGIN}' ... '{README_END}' block to rewrite")
-    path.write_text(text[:start] + readme_block(summary) + text[end + len(README_END):])
+    start, stop = text.find(begin), text.find(end)
+    if start < 0 or stop < start:
+        raise ValueError(f"{path}: no '{begin}' ... '{end}' block to rewrite")
+    path.write_text(text[:start] + block + text[stop + len(end):])
+
+
+def rewrite_readme(readme: str | Path, summary: dict[str, Any] | None) -> None:
+    """Replace the block between the markers of ``readme`` with :func:`readme_block`."""
+    rewrite_block(readme, README_BEGIN, README_END, readme_block(summary))
 
 
 def read_summary(results_dir: str | Path) -> dict[str, Any] | None:
