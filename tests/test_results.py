@@ -121,6 +121,18 @@ def test_readme_block_is_what_the_published_summary_renders():
     assert text[start:end] == readme_block(read_summary(ROOT / "docs" / "results"))
 
 
+def test_readme_drl_block_is_what_docs_drl_renders():
+    """The README's deep-RL table is docs/drl/evaluation.json's, and every agent in it ships."""
+    from kneesim.cli import drl
+
+    evaluation = json.loads((ROOT / "docs" / "drl" / "evaluation.json").read_text())
+    text = (ROOT / "README.md").read_text()
+    start, end = text.index(drl.README_BEGIN), text.index(drl.README_END) + len(drl.README_END)
+    assert text[start:end] == drl.readme_block(evaluation)
+    for run in evaluation["runs"]:
+        assert (ROOT / run / "run.yaml").is_file(), f"{run} is evaluated in docs/drl but not shipped"
+
+
 def test_table_one_statistics_give_mean_median_and_a_seeded_interval():
     from kneesim.experiments.suite import _interval_text
 
