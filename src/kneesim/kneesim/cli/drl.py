@@ -116,6 +116,9 @@ def eval_command(args: argparse.Namespace) -> int:
     if MISSING_EXTRA is not None:
         return _missing_extra("eval", MISSING_EXTRA)
     torch.set_num_threads(args.threads)
+    # Taken before anything is written: the outputs below are tracked files, and a provenance taken
+    # after writing them would call the checkout dirty.
+    prov = provenance.provenance(None, provenance.DRL_COMPONENTS)
     try:
         evaluations = [evaluate(run, args.episodes, args.seed, deterministic=not args.stochastic)
                        for run in args.runs]
@@ -141,7 +144,7 @@ def eval_command(args: argparse.Namespace) -> int:
     evaluation = {"runs": [str(r) for r in args.runs], "episodes": args.episodes, "seed": args.seed,
                   "reference_speed_m_s": reference_speed, "deterministic": not args.stochastic,
                   "command": command, "results": summary,
-                  "provenance": provenance.provenance(None, provenance.DRL_COMPONENTS)}
+                  "provenance": prov}
     (out / "evaluation.json").write_text(json.dumps(evaluation, indent=2) + "\n")
     names = [ev.name for ev in evaluations]
     figures = [plot_learning_curves(args.runs, names, out / "fig4_learning_curves.png"),
