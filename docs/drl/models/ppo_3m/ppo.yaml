@@ -1,0 +1,15 @@
+activation: tanh
+batch_size: 512
+clip_range: 0.2
+ent_coef: 0.01
+gae_lambda: 0.95
+gamma: 0.999
+hidden: 312
+learning_rate: 0.0003
+log_std_init: -1.0
+n_epochs: 4
+n_steps: 2048
+normalize_observations: true
+normalize_rewards: true
+target_kl: 0.9
+use_sde: false
