@@ -411,7 +411,9 @@ def test_a_restarted_recorder_records_into_the_next_part(tmp_path: Path, ros_env
     first.wait(timeout=10)
     second = procs(recorder_args(bag), ros_env, tmp_path / "second.log")
     wait_for_text(tmp_path / "second.log", "recording to", second)
-    assert publisher.wait(timeout=60) == 0
+    # The publisher's own worst case: 12 s of publishing, then up to 10 s per reliable publisher
+    # for acks, which a SIGKILLed reader holds back until its DDS lease runs out.
+    assert publisher.wait(timeout=120) == 0
     time.sleep(0.5)
     second.send_signal(signal.SIGINT)
     assert second.wait(timeout=30) == 0
