@@ -23,6 +23,10 @@ seed 0, or one row per seed of ``--seeds``, the task column then ``task:seed``):
   bottom of Bullet's bounding box, which includes its collision margin: <= 0 is a scuff)
 - HS knee: the prosthetic knee at heel strike [deg], mean over the strides (no acceptance
   range; a knee that lands flexed puts the stance maximum at 0 % of the cycle)
+- per stride: the largest stance-flexion maximum of a single stride (its own knee curve up to
+  40 %) [deg], and the share of strides whose own maximum meets the goal (5-20 deg before
+  25 %) [%]. The columns above judge the mean curve, which hides strides that alternate (a
+  knee that yields to 38 deg in one stride and lands at 40 deg in the next averages to 20)
 
 Strides run from true prosthetic heel strike to the next; a contact or flight shorter than
 50 ms is taken for a bounce, not a step.
@@ -154,6 +158,7 @@ def measure(log: WalkLog, plant: Plant, clearance: ToeClearance) -> dict[str, fl
     strikes = strikes[SKIP_STRIDES:]
     out = {"walked_s": log.fell_at if log.fell_at is not None else t[-1]}
     profiles, stance, toe_off_knee, landing_knee, durations, tether = [], [], [], [], [], []
+    stride_max, stride_max_ok = [], []
     force = np.asarray(log.tether_force)
     for start, end in zip(strikes[:-1], strikes[1:], strict=False):
         inside = toe_offs[(toe_offs > start) & (toe_offs < end)]
@@ -161,6 +166,9 @@ def measure(log: WalkLog, plant: Plant, clearance: ToeClearance) -> dict[str, fl
             continue
         grid = start + (end - start) * PERCENT / 100.0
         profiles.append(np.interp(grid, t, knee))
+        own = profiles[-1][PERCENT <= 40]
+        stride_max.append(float(own.max()))
+        stride_max_ok.append(5.0 <= own.max() <= 20.0 and PERCENT[np.argmax(own)] < 25.0)
         stance.append((inside[0] - start) / (end - start))
         toe_off_knee.append(float(np.interp(inside[0], t, knee)))
         landing_knee.append(float(np.interp(start, t, knee)))
@@ -188,6 +196,8 @@ def measure(log: WalkLog, plant: Plant, clearance: ToeClearance) -> dict[str, fl
         stride_s=float(np.mean(durations)),
         cv_pct=100.0 * float(np.std(durations) / np.mean(durations)),
         tether_n=float(np.mean(tether)),
+        stride_stance_max_deg=float(np.max(stride_max)),
+        stride_stance_max_ok_pct=100.0 * float(np.mean(stride_max_ok)),
     )
     return out
 
@@ -199,12 +209,14 @@ COLUMNS = (("walked_s", "walked", "{:6.1f}"), ("strides", "n", "{:3d}"), ("strid
            ("stance_max_pct", "at%", "{:4.0f}"), ("r", "r", "{:5.2f}"), ("rms_deg", "RMS", "{:5.1f}"),
            ("hump1_bw", "GRF1", "{:5.2f}"), ("hump2_bw", "GRF2", "{:5.2f}"), ("cv_pct", "CV%", "{:5.1f}"),
            ("tether_n", "tether N", "{:8.1f}"), ("clearance_mm", "clear mm", "{:8.1f}"),
-           ("landing_knee_deg", "HS knee", "{:7.1f}"))
+           ("landing_knee_deg", "HS knee", "{:7.1f}"), ("stride_stance_max_deg", "st.max/str", "{:10.1f}"),
+           ("stride_stance_max_ok_pct", "ok%", "{:4.0f}"))
 
 
 GOALS = {"walked_s": "120", "stance": ".58-.7", "toe_off_knee_deg": ">=25", "swing_peak_deg": "45-65",
          "swing_peak_pct": "66-76", "stance_max_deg": "5-20", "stance_max_pct": "<25", "r": ">=.9",
-         "rms_deg": "<=12", "hump1_bw": ".9-1.4", "hump2_bw": ".9-1.4", "cv_pct": "1-5"}
+         "rms_deg": "<=12", "hump1_bw": ".9-1.4", "hump2_bw": ".9-1.4", "cv_pct": "1-5",
+         "stride_stance_max_deg": "<=20", "stride_stance_max_ok_pct": "100"}
 
 
 # (label, phase row, parameter column (K, theta_e, C), change, the feature it should move:
