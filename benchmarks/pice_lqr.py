@@ -47,9 +47,9 @@ and system 185's online outlier the update check. 240-359 (``--sets 240 300``)
 had been seen by nobody before the update check.
 
 Run: .venv/bin/python benchmarks/pice_lqr.py [--systems 60] [--sets 0 60] [--detail]
-     [--methods SUBSTRING ...] [--no-online | --online SUBSTRING ...] [--readme README.md]
-With --readme, the output also replaces the README's block for the same command
-(the README's tables are written so, never by hand).
+     [--methods SUBSTRING ...] [--no-online | --online SUBSTRING ...] [--readme docs/pice-lq.md]
+With --readme, the output also replaces that page's block for the same command
+(docs/pice-lq.md's tables are written so, never by hand).
 """
 
 from __future__ import annotations
@@ -240,7 +240,7 @@ def main() -> None:
 
 
 def command() -> str:
-    """This run's command line without its --readme option, as the README prints it."""
+    """This run's command line without its --readme option, as docs/pice-lq.md prints it."""
     argv, kept = sys.argv[1:], []
     while argv:
         arg = argv.pop(0)
@@ -255,7 +255,7 @@ def rewrite_readme(path: Path, cmd: str, lines: list[str]) -> None:
     """Replace the block between ``<!-- pice_lqr:begin CMD -->`` and the next end marker.
 
     Raises SystemExit, naming the marker, where ``path`` has no block for this command:
-    a new command's block is added to the README by hand once (its two markers), its
+    a new command's block is added to the page by hand once (its two markers), its
     contents only by this function.
     """
     begin, end = f"<!-- pice_lqr:begin {cmd} -->", "<!-- pice_lqr:end -->"
