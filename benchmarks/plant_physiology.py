@@ -23,6 +23,9 @@ seed 0, or one row per seed of ``--seeds``, the task column then ``task:seed``):
   bottom of Bullet's bounding box, which includes its collision margin: <= 0 is a scuff)
 - HS knee: the prosthetic knee at heel strike [deg], mean over the strides (no acceptance
   range; a knee that lands flexed puts the stance maximum at 0 % of the cycle)
+- P GRF1: the prosthetic leg's first vertical GRF peak [BW], median over its stances (no
+  acceptance range; normative-gait.md's able-bodied first peak is 1.09 BW): the load under which
+  the stance knee yields or holds
 - per stride: the largest stance-flexion maximum of a single stride (its own knee curve up to
   40 %) [deg], and the share of strides whose own maximum meets the goal (5-20 deg before
   25 %) [%]. The columns above judge the mean curve, which hides strides that alternate (a
@@ -125,8 +128,9 @@ class ToeClearance:
             self._swing_low = min(self._swing_low, plant.foot_bottom_height())
 
 
-def _sound_humps(grf: np.ndarray, body_weight: float) -> list[tuple[float, float]]:
-    """The two peaks [BW] of each sound-leg stance: the maxima of its first and second half."""
+def _humps(grf: np.ndarray, body_weight: float) -> list[tuple[float, float]]:
+    """The two peaks [BW] of each stance of a leg (``grf``: its vertical GRF [N] per sample): the
+    maxima of the stance's first and second half."""
     loaded = grf > 20.0
     edges = np.flatnonzero(np.diff(loaded.astype(int)))
     humps = []
@@ -176,9 +180,11 @@ def measure(log: WalkLog, plant: Plant, clearance: ToeClearance) -> dict[str, fl
         window = (t >= start) & (t < end)
         tether.append(float(np.abs(force[window]).mean()))
     out["strides"] = len(profiles)
-    humps = _sound_humps(np.asarray(log.grf_sound), plant.body_weight)
+    humps = _humps(np.asarray(log.grf_sound), plant.body_weight)
     out["hump1_bw"] = float(np.median([h[0] for h in humps])) if humps else math.nan
     out["hump2_bw"] = float(np.median([h[1] for h in humps])) if humps else math.nan
+    prosthetic = _humps(np.asarray(log.grf_prosthetic), plant.body_weight)
+    out["prosthetic_hump1_bw"] = float(np.median([h[0] for h in prosthetic])) if prosthetic else math.nan
     out["clearance_mm"] = 1e3 * float(np.median(clearance.lowest)) if clearance.lowest else math.nan
     if not profiles:
         return out
@@ -210,7 +216,7 @@ COLUMNS = (("walked_s", "walked", "{:6.1f}"), ("strides", "n", "{:3d}"), ("strid
            ("hump1_bw", "GRF1", "{:5.2f}"), ("hump2_bw", "GRF2", "{:5.2f}"), ("cv_pct", "CV%", "{:5.1f}"),
            ("tether_n", "tether N", "{:8.1f}"), ("clearance_mm", "clear mm", "{:8.1f}"),
            ("landing_knee_deg", "HS knee", "{:7.1f}"), ("stride_stance_max_deg", "st.max/str", "{:10.1f}"),
-           ("stride_stance_max_ok_pct", "ok%", "{:4.0f}"))
+           ("stride_stance_max_ok_pct", "ok%", "{:4.0f}"), ("prosthetic_hump1_bw", "P GRF1", "{:6.2f}"))
 
 
 GOALS = {"walked_s": "120", "stance": ".58-.7", "toe_off_knee_deg": ">=25", "swing_peak_deg": "45-65",
